@@ -1,0 +1,62 @@
+"""The bake: dice the reflected objects, shade the micropolygons, build the brickmap."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bake.dice import dice_scene
+from bake.geometry import Geometry
+from bake.shade import shade, with_detail
+
+SHADE_BATCH = 1 << 17  # micropolygons shaded per call: bounds the shadow-ray arrays
+
+
+@dataclass
+class BakeResult:
+    brickmap: object
+    points: int
+    seconds: dict = field(default_factory=dict)
+
+
+def radiance_camera_position(scene):
+    """Where view-dependent terms are baked from. 'auto' is the scene camera until the
+    predominant-direction estimate exists."""
+    rc = scene.radiance_camera
+    if rc.mode == "explicit":
+        return rc.position
+    return scene.camera.position
+
+
+def bake_scene(scene, rate=None, geometry=None, progress=None) -> BakeResult:
+    from bake.brickmap import build_brickmap
+
+    t0 = time.perf_counter()
+    rate = rate or scene.rate
+    stage = progress.stage if progress else (lambda label: None)
+    mp = dice_scene(scene, rate, progress=stage("dice"))
+    t1 = time.perf_counter()
+    geometry = geometry or Geometry(scene)
+    eye = radiance_camera_position(scene)
+    radiance = np.zeros((len(mp), 3), np.float32)
+    rng = np.random.default_rng([scene.seed, 0xBA4E])
+    update = stage("shade")
+    for s in range(0, len(mp), SHADE_BATCH):
+        sl = slice(s, min(s + SHADE_BATCH, len(mp)))
+        surf = with_detail(scene, mp.surface.subset(sl))
+        wo = eye - surf.P
+        wo /= np.maximum(np.linalg.norm(wo, axis=1, keepdims=True), 1e-300)
+        radiance[sl] = shade(scene, geometry, surf, wo, rng, face_forward=False)
+        if update:
+            update(sl.stop, len(mp))
+    t2 = time.perf_counter()
+    finest = min([o.rate or rate for o in scene.objects if o.reflected] or [rate])
+    meta = {"scene": str(scene.path) if scene.path else None, "rate": rate,
+            "radiance_camera": [float(x) for x in eye], "points": len(mp)}
+    bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta)
+    t3 = time.perf_counter()
+    return BakeResult(brickmap=bm, points=len(mp),
+                      seconds={"dice": t1 - t0, "shade": t2 - t1, "build": t3 - t2,
+                               "total": t3 - t0})

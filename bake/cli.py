@@ -1,0 +1,63 @@
+"""`bake SCENE.toml [-o CACHE] [--rate R] [--json]`: build a scene's radiance cache."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from bake.errors import BakeError
+
+
+def _positive(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive length, got {text!r}")
+    return value
+
+
+def default_cache_path(scene_path):
+    return Path(scene_path).with_suffix(".rcache")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="bake", description=__doc__)
+    p.add_argument("scene")
+    p.add_argument("-o", "--output", default=None, help="cache file (default: SCENE.rcache)")
+    p.add_argument("--rate", type=_positive, default=None,
+                   help="dicing rate: micropolygon edge length in world units")
+    p.add_argument("--json", action="store_true", help="print one JSON object, no progress")
+    args = p.parse_args(argv)
+    from bake.bakery import bake_scene
+    from bake.cachefile import save_brickmap
+    from bake.progress import Progress
+    from bake.scene import load_scene
+
+    try:
+        scene = load_scene(args.scene)
+        out = Path(args.output) if args.output else default_cache_path(args.scene)
+        result = bake_scene(scene, rate=args.rate,
+                            progress=Progress(enabled=False if args.json else None))
+        save_brickmap(out, result.brickmap)
+    except BakeError as e:
+        print(f"bake: error: {e}", file=sys.stderr)
+        return 2
+    bm = result.brickmap
+    report = {"points": result.points, "bricks": int(sum(bm.brick_counts())),
+              "levels": bm.depth + 1, "bytes": int(out.stat().st_size),
+              "seconds": result.seconds, "cache": str(out)}
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"{out}: {report['points']} points, {report['bricks']} bricks in "
+              f"{report['levels']} levels, {report['bytes'] / 2**20:.1f} MiB, "
+              f"{result.seconds['total']:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

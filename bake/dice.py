@@ -1,0 +1,123 @@
+"""Reyes-style dicing: every triangle of every `reflected` object into micropolygons.
+
+A triangle whose longest edge is e is split uniformly into n*n sub-triangles with
+n = ceil(e / rate), so every micropolygon edge is at most `rate` before displacement
+(dents move corners along the normal by at most the dent amplitude, so an edge can grow by
+at most 2 * amplitude: the documented factor is 1 + 2 * amplitude / rate). Nothing is culled
+or hidden: back faces and faces no camera sees are diced like any other, because reflection
+rays can reach them.
+
+Each micropolygon carries its centroid P, shading normal N (interpolated, then dents and
+scratches), geometric normal Ng of the displaced sub-triangle, area, uv and object id: a
+`bake.geometry.Surface` plus an `area` array. Memory is linear in micropolygons: triangles
+are processed in groups of equal n, in chunks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bake.geometry import Surface, shading_normal
+
+CHUNK_MICROPOLYGONS = 1 << 20
+
+
+@dataclass
+class Micropolygons:
+    surface: Surface
+    area: np.ndarray  # (n,) float64
+
+    def __len__(self):
+        return len(self.area)
+
+
+def _template(n):
+    """Barycentric weights (n*n, 3 corners, 3 vertices) of the uniform n-subdivision."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    up = (i + j) <= n - 1
+    dn = (i + j) <= n - 2
+    iu, ju, idn, jdn = i[up], j[up], i[dn], j[dn]
+
+    def bary(a, b):  # weights of vertices (v0, v1, v2) at grid point (a, b) / n
+        a, b = a / n, b / n
+        return np.stack([1 - a - b, a, b], axis=-1)
+
+    ups = np.stack([bary(iu, ju), bary(iu + 1, ju), bary(iu, ju + 1)], axis=1)
+    dns = np.stack([bary(idn + 1, jdn), bary(idn + 1, jdn + 1), bary(idn, jdn + 1)], axis=1)
+    return np.concatenate([ups, dns])
+
+
+def subdivisions(tri, rate):
+    """Per-triangle n (k,) such that every sub-edge is at most `rate`."""
+    edges = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).max(axis=1)
+    return np.maximum(1, np.ceil(edges / rate - 1e-9)).astype(np.int64)
+
+
+def dice_object(scene, index, rate) -> Micropolygons:
+    o = scene.objects[index]
+    tri = o.vertices[o.faces]
+    ns = subdivisions(tri, rate)
+    parts = []
+    for n in np.unique(ns):
+        faces = np.flatnonzero(ns == n)
+        per_chunk = max(1, CHUNK_MICROPOLYGONS // (n * n))
+        template = _template(int(n))
+        for s in range(0, len(faces), per_chunk):
+            parts.append(_dice_faces(o, index, faces[s:s + per_chunk], template))
+    return _concat(parts)
+
+
+def _dice_faces(o, index, faces, template):
+    f = o.faces[faces]
+    # corners: (faces, sub, 3 corners, xyz) from barycentric weights of the three vertices.
+    P = np.einsum("scv,fvx->fscx", template, o.vertices[f])
+    Nv = np.einsum("scv,fvx->fscx", template, o.normals[f])
+    Nv /= np.maximum(np.linalg.norm(Nv, axis=-1, keepdims=True), 1e-300)
+    m = o.material
+    if m.dents is not None:
+        from bake.detail import dent_height
+
+        h = dent_height(P.reshape(-1, 3), **m.dents).reshape(P.shape[:-1])
+        P = P + h[..., None] * Nv
+    P = P.reshape(-1, 3, 3)
+    cross = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    length = np.linalg.norm(cross, axis=1)
+    area = 0.5 * length
+    parent = np.repeat(np.cross(o.vertices[f[:, 1]] - o.vertices[f[:, 0]],
+                                o.vertices[f[:, 2]] - o.vertices[f[:, 0]]), len(template), axis=0)
+    parent /= np.linalg.norm(parent, axis=1, keepdims=True)
+    Ng = np.where(length[:, None] > 0, cross / np.where(length > 0, length, 1)[:, None], parent)
+    centre = template.mean(axis=1)  # barycentric centroid of each sub-triangle
+    bary = np.broadcast_to(centre, (len(f),) + centre.shape).reshape(-1, 3)
+    fv = np.repeat(f, len(template), axis=0)
+    N = np.einsum("kv,kvx->kx", bary, o.normals[fv])
+    uv = np.einsum("kv,kvx->kx", bary, o.uv[fv])
+    surf = Surface(P=P.mean(axis=1), Ng=Ng, N=shading_normal(N, Ng), uv=uv,
+                   obj=np.full(len(area), index, np.int32))
+    return Micropolygons(surf, area)
+
+
+def _concat(parts):
+    s = [p.surface for p in parts]
+    return Micropolygons(
+        Surface(*(np.concatenate([getattr(x, k) for x in s]) for k in ("P", "Ng", "N", "uv",
+                                                                         "obj"))),
+        np.concatenate([p.area for p in parts]))
+
+
+def dice_scene(scene, rate=None, object_ids=None, progress=None) -> Micropolygons:
+    """Micropolygons of the `reflected` objects (or of `object_ids`), at each object's rate
+    (its own override, else `rate`, else the scene's)."""
+    ids = [i for i, o in enumerate(scene.objects) if o.reflected] if object_ids is None \
+        else list(object_ids)
+    parts = []
+    for k, i in enumerate(ids):
+        o = scene.objects[i]
+        parts.append(dice_object(scene, i, o.rate or rate or scene.rate))
+        if progress:
+            progress(k + 1, len(ids))
+    if not parts:
+        raise ValueError("no reflected objects to dice")
+    return _concat(parts)

@@ -1,0 +1,113 @@
+"""`preview`: render, report, shot, view, demo, export (see the README for each)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from bake.errors import BakeError
+
+
+def _size(text):
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH, got {text!r}") from None
+    if w < 1 or h < 1:
+        raise argparse.ArgumentTypeError(f"image size must be positive, got {text!r}")
+    return w, h
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    return value
+
+
+def _cone(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected degrees, got {text!r}") from None
+    if not 0 <= value < 90:
+        raise argparse.ArgumentTypeError(f"cone half-angle must be in [0, 90), got {value}")
+    return value
+
+
+def cmd_render(args):
+    from bake.progress import Progress
+    from bake.scene import load_scene
+    from preview.images import write_image
+    from preview.reflect import Context, render
+
+    out = Path(args.output)
+    if out.suffix.lower() not in (".exr", ".png"):
+        raise BakeError(f"{out}: the image must end in .exr or .png")
+    progress = Progress(enabled=False if args.json else None)
+    scene = load_scene(args.scene)
+    ctx = Context.build(scene)
+    brickmap = None
+    if args.method == "cache":
+        brickmap = _cache_for(scene, args.cache, progress, ctx)
+    result = render(ctx, args.method, args.samples, brickmap=brickmap, cone_deg=args.cone,
+                    kernel=args.kernel, size=args.size, seed=args.seed,
+                    progress=progress.stage("reflect"))
+    write_image(out, result.image)
+    other = out.with_suffix(".png" if out.suffix.lower() == ".exr" else ".exr")
+    write_image(other, result.image)
+    report = {"seconds": result.seconds, "rays": result.rays, "image": str(out),
+              "rays_per_second": result.rays / max(result.seconds, 1e-9), **result.stats}
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"{out}: {result.rays} rays in {result.seconds:.2f} s "
+              f"({report['rays_per_second'] / 1e6:.2f} M rays/s)")
+
+
+def _cache_for(scene, cache_path, progress, ctx):
+    from bake.cachefile import load_brickmap
+
+    if cache_path is not None:
+        return load_brickmap(cache_path)
+    from bake.bakery import bake_scene
+
+    progress.note("no --cache given: baking the scene first")
+    return bake_scene(scene, progress=progress).brickmap
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="preview", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("render", help="render reflections from the cache or ray-traced")
+    r.add_argument("scene")
+    r.add_argument("--method", choices=("cache", "traced"), required=True)
+    r.add_argument("--samples", type=_positive_int, required=True)
+    r.add_argument("--cone", type=_cone, default=None, help="override every cone half-angle (deg)")
+    r.add_argument("--kernel", choices=("footprint", "paper"), default=None)
+    r.add_argument("--cache", default=None)
+    r.add_argument("--size", type=_size, default=None)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("-o", "--output", required=True)
+    r.add_argument("--json", action="store_true")
+    r.set_defaults(func=cmd_render)
+    return p
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except BakeError as e:
+        print(f"preview: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
