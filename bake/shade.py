@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from bake.geometry import Surface
-from bake.sampling import cosine_hemisphere, lattice
+from bake.sampling import cosine_hemisphere, lattice, reflect
 
 
 def _dot(a, b):
@@ -130,11 +130,12 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
         xi = _sample_points(k, count, rng, strata)
         idx = np.repeat(np.arange(k), count)
         d = cosine_hemisphere(N[idx], xi)
-        visible = _dot(d, Ng[idx]) > 0  # below the geometric surface: the surface occludes
-        vis_idx = np.flatnonzero(visible)
-        if len(vis_idx):
-            visible[vis_idx] = ~tracer.occluded(surf.P[idx[vis_idx]], d[vis_idx],
-                                                scene.ao_distance, normals=Ng[idx[vis_idx]])
+        # A direction around the shading normal can fall under the geometric surface; it is
+        # mirrored above it (as reflection samples are) so that an unoccluded smooth-shaded
+        # surface sees the whole sky (the furnace test holds exactly).
+        under = _dot(d, Ng[idx]) < 0
+        d[under] = reflect(d[under], Ng[idx[under]])
+        visible = ~tracer.occluded(surf.P[idx], d, scene.ao_distance, normals=Ng[idx])
         env = environment_radiance(scene.environment, d) * visible[:, None]
         out += albedo * env.reshape(k, count, 3).mean(axis=1)
     return np.nan_to_num(out, nan=0.0, posinf=0.0).astype(np.float32)
