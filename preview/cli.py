@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from pathlib import Path
 
 from bake.errors import BakeError
+
+
+# Modules that add subcommands: each has register(subparsers), adding parsers whose
+# `func(args)` runs the command (raising BakeError for user mistakes).
+COMMAND_MODULES = []
 
 
 def _size(text):
@@ -96,6 +102,8 @@ def build_parser():
     r.add_argument("-o", "--output", required=True)
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_render)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
     return p
 
 
