@@ -1,0 +1,250 @@
+"""Seeded, vectorized lattice noise: gradient (Perlin-style) noise, fBm and Worley noise.
+
+Every function takes points as an array of shape (..., d) and returns float64 arrays of
+shape (...). Randomness comes from an integer hash of (lattice cell, seed), never from a
+global RNG, so results depend only on the inputs and are identical across runs, batch
+sizes and machines.
+
+Ranges (guaranteed, not just typical):
+- `noise2`, `noise3`, `fbm2`, `fbm3`: [-1, 1]; 0 at every lattice point. Typical standard
+  deviation is about 0.25 for the single-octave noise.
+- `worley2`, `worley3`: F1 <= F2, both >= 0 (distances in lattice units), and a per-cell
+  uniform random number in [0, 1) for the nearest feature point.
+"""
+
+import numpy as np
+
+_MASK = (1 << 64) - 1
+# Large odd constants: multiplying lattice coordinates by distinct ones before XOR-ing them
+# keeps neighbouring cells from sharing hash inputs; splitmix64's finalizer then avalanches.
+_P = (np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9))
+_M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
+_CHUNK = 1 << 17  # points per batch: bounds temporary memory (Worley makes (n, 27, 3) arrays)
+
+# Fixed gradient tables (unit vectors), indexed by the low hash bits. Unit length gives the
+# strict bound |noise_d| <= sqrt(d)/2 (weighted mean of |g.d| <= rms corner distance <= that),
+# which the 2/sqrt(d) factor below turns into [-1, 1].
+_rng = np.random.default_rng(0x5EED)
+_G3 = _rng.normal(size=(256, 3))
+_G3 /= np.linalg.norm(_G3, axis=1, keepdims=True)
+_a = _rng.permutation(256) * (2.0 * np.pi / 256.0)
+_G2 = np.stack([np.cos(_a), np.sin(_a)], axis=1)
+del _rng, _a
+
+
+def _mix_py(x: int) -> int:
+    """splitmix64 finalizer on Python ints (for seeds: avoids numpy scalar overflow warnings)."""
+    x &= _MASK
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _MASK
+    return x ^ (x >> 31)
+
+
+def sub_seed(seed: int, k: int) -> int:
+    """A derived seed for the k-th independent stream of `seed` (octaves, texture layers)."""
+    return _mix_py(_mix_py(int(seed)) + 0x632BE59BD9B4E019 * (int(k) + 1))
+
+
+def _mix(h: np.ndarray) -> np.ndarray:
+    h = (h ^ (h >> np.uint64(30))) * _M1
+    h = (h ^ (h >> np.uint64(27))) * _M2
+    return h ^ (h >> np.uint64(31))
+
+
+def _u(c: np.ndarray) -> np.ndarray:
+    """int64 lattice coordinate -> uint64 with wrap-around (negative coordinates are fine)."""
+    return np.ascontiguousarray(c, dtype=np.int64).view(np.uint64)
+
+
+def hash_cells(cells, seed: int = 0) -> np.ndarray:
+    """uint64 hash of integer lattice cells, shape (..., d) with d <= 3."""
+    cells = np.asarray(cells, dtype=np.int64)
+    h = np.full(cells.shape[:-1], np.uint64(_mix_py(int(seed))), dtype=np.uint64)
+    for k in range(cells.shape[-1]):
+        h = h ^ (_u(cells[..., k]) * _P[k])
+    return _mix(h)
+
+
+def to_unit(h: np.ndarray, channel: int = 0) -> np.ndarray:
+    """Uniform float64 in [0, 1) from a hash; different channels are independent draws."""
+    if channel:
+        h = _mix(h ^ np.uint64(_mix_py(channel)))
+    return (h >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
+
+
+def cell_random(cells, seed: int = 0, channel: int = 0) -> np.ndarray:
+    """Uniform [0, 1) random number per integer cell (e.g. per-tile colour jitter)."""
+    return to_unit(hash_cells(cells, seed), channel)
+
+
+def _points(p, d: int) -> tuple[np.ndarray, tuple]:
+    p = np.asarray(p, dtype=np.float64)
+    if p.shape[-1] != d:
+        raise ValueError(f"expected points of shape (..., {d}), got {p.shape}")
+    return p.reshape(-1, d), p.shape[:-1]
+
+
+def _chunked(fn, p: np.ndarray, n_out: int):
+    """Apply fn to row batches of p and concatenate its n_out outputs."""
+    if len(p) <= _CHUNK:
+        return fn(p)
+    parts = [fn(p[i : i + _CHUNK]) for i in range(0, len(p), _CHUNK)]
+    return tuple(np.concatenate([q[k] for q in parts]) for k in range(n_out))
+
+
+def _fade(t):  # quintic: C2 continuous noise (no creases in bump-mapped normals)
+    return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+
+
+def _dfade(t):
+    return 30.0 * t * t * (t * (t - 2.0) + 1.0)
+
+
+def _gradient_noise(p: np.ndarray, seed: int, want_grad: bool):
+    """Gradient noise of any dimension d <= 3 (loops over the 2^d corners, not points)."""
+    d = p.shape[1]
+    table = _G3 if d == 3 else _G2
+    base = np.floor(p)
+    f = p - base
+    cell = base.astype(np.int64)
+    u, du = _fade(f), _dfade(f)
+    s = np.uint64(_mix_py(int(seed)))
+    # per-axis hash terms for offsets 0 and 1, combined per corner by XOR
+    terms = [[_u(cell[:, k] + o) * _P[k] for o in (0, 1)] for k in range(d)]
+    val = np.zeros(len(p))
+    grad = np.zeros((len(p), d)) if want_grad else None
+    for corner in range(1 << d):
+        offs = [(corner >> k) & 1 for k in range(d)]
+        h = s
+        for k in range(d):
+            h = h ^ terms[k][offs[k]]
+        g = table[(_mix(h) & np.uint64(255)).astype(np.intp)]
+        dist = f - np.asarray(offs, dtype=np.float64)
+        n = np.einsum("ij,ij->i", g, dist)
+        w_axes = [u[:, k] if offs[k] else 1.0 - u[:, k] for k in range(d)]
+        w = np.prod(w_axes, axis=0)
+        val += w * n
+        if want_grad:
+            grad += w[:, None] * g
+            for k in range(d):
+                dw = du[:, k] if offs[k] else -du[:, k]
+                for j in range(d):
+                    if j != k:
+                        dw = dw * w_axes[j]
+                grad[:, k] += n * dw
+    scale = 2.0 / np.sqrt(d)
+    return (val * scale, grad * scale) if want_grad else (val * scale,)
+
+
+def noise2(p, seed: int = 0) -> np.ndarray:
+    """2D gradient noise in [-1, 1]; p (..., 2) in lattice units (feature size ~1)."""
+    q, shape = _points(p, 2)
+    return _chunked(lambda x: _gradient_noise(x, seed, False), q, 1)[0].reshape(shape)
+
+
+def noise3(p, seed: int = 0) -> np.ndarray:
+    """3D gradient noise in [-1, 1]; p (..., 3) in lattice units."""
+    q, shape = _points(p, 3)
+    return _chunked(lambda x: _gradient_noise(x, seed, False), q, 1)[0].reshape(shape)
+
+
+def noise3_grad(p, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """3D gradient noise and its analytic gradient d noise / d p: ((...), (..., 3))."""
+    q, shape = _points(p, 3)
+    v, g = _chunked(lambda x: _gradient_noise(x, seed, True), q, 2)
+    return v.reshape(shape), g.reshape(shape + (3,))
+
+
+def _fbm(p, d, octaves, lacunarity, gain, seed, want_grad):
+    q, shape = _points(p, d)
+    val = np.zeros(len(q))
+    grad = np.zeros((len(q), d)) if want_grad else None
+    amp, freq, total = 1.0, 1.0, 0.0
+    for o in range(int(octaves)):
+        # independent seed per octave: octaves never line up on a shared lattice point
+        out = _chunked(lambda x, o=o: _gradient_noise(x, sub_seed(seed, o), want_grad),
+                       q * freq, 2 if want_grad else 1)
+        val += amp * out[0]
+        if want_grad:
+            grad += (amp * freq) * out[1]
+        total += amp
+        amp *= gain
+        freq *= lacunarity
+    total = max(total, 1e-300)
+    if want_grad:
+        return (val / total).reshape(shape), (grad / total).reshape(shape + (d,))
+    return (val / total).reshape(shape)
+
+
+def fbm2(p, octaves: int = 5, lacunarity: float = 2.0, gain: float = 0.5, seed: int = 0):
+    """Fractal sum of 2D noise, normalized by the amplitude sum so it stays in [-1, 1]."""
+    return _fbm(p, 2, octaves, lacunarity, gain, seed, False)
+
+
+def fbm3(p, octaves: int = 5, lacunarity: float = 2.0, gain: float = 0.5, seed: int = 0):
+    """Fractal sum of 3D noise in [-1, 1]."""
+    return _fbm(p, 3, octaves, lacunarity, gain, seed, False)
+
+
+def fbm3_grad(p, octaves: int = 5, lacunarity: float = 2.0, gain: float = 0.5, seed: int = 0):
+    """fbm3 and its analytic gradient: ((...), (..., 3))."""
+    return _fbm(p, 3, octaves, lacunarity, gain, seed, True)
+
+
+def _worley(p: np.ndarray, seed: int, jitter: float):
+    n, d = p.shape
+    base = np.floor(p)
+    f = p - base
+    cell = base.astype(np.int64)
+    # hash per axis and offset (-1, 0, 1), combined by broadcasting XOR into (n, 3, ..., 3):
+    # the same hash as hash_cells, without materializing the (n, 3^d, d) cell array
+    h = np.full((n,) + (1,) * d, np.uint64(_mix_py(int(seed))), dtype=np.uint64)
+    for k in range(d):
+        shape = [n] + [1] * d
+        shape[k + 1] = 3
+        t = _u(cell[:, k, None] + np.arange(-1, 2)) * _P[k]
+        h = h ^ t.reshape(shape)
+    h = _mix(h).reshape(n, -1)
+    offs = np.stack(np.meshgrid(*[np.arange(-1.0, 2.0)] * d, indexing="ij"), -1).reshape(-1, d)
+    dist2 = np.zeros(h.shape)
+    for k in range(d):
+        # jitter from disjoint 21-bit fields of the one hash per cell
+        jit = ((h >> np.uint64(21 * k)) & np.uint64(0x1FFFFF)).astype(np.float64) / (1 << 21)
+        # feature minus point relative to the base cell (no cancellation at large coordinates)
+        delta = (offs[:, k] + 0.5)[None] + jitter * (jit - 0.5) - f[:, k, None]
+        dist2 += delta * delta
+    two = np.sqrt(np.partition(dist2, 1, axis=1)[:, :2])
+    nearest = np.argmin(dist2, axis=1)
+    rnd = to_unit(np.take_along_axis(h, nearest[:, None], axis=1)[:, 0], channel=1)
+    return two[:, 0], two[:, 1], rnd
+
+
+def worley2(p, seed: int = 0, jitter: float = 1.0):
+    """Cellular noise (one jittered feature point per unit cell, 3x3 neighbourhood).
+
+    Returns (F1, F2, cell_rand): distances to the nearest and second-nearest feature point
+    and a uniform [0, 1) number owned by the nearest point's cell (for choosing per-cell
+    features such as which cells get a spot).
+    """
+    q, shape = _points(p, 2)
+    out = _chunked(lambda x: _worley(x, seed, float(jitter)), q, 3)
+    return tuple(o.reshape(shape) for o in out)
+
+
+def worley3(p, seed: int = 0, jitter: float = 1.0):
+    """3D cellular noise over the 3x3x3 neighbourhood; returns (F1, F2, cell_rand)."""
+    q, shape = _points(p, 3)
+    out = _chunked(lambda x: _worley(x, seed, float(jitter)), q, 3)
+    return tuple(o.reshape(shape) for o in out)
+
+
+def stretch(p, axis, factor: float) -> np.ndarray:
+    """Scale points by 1/factor along a unit `axis` (per point (..., 3) or one (3,)).
+
+    Evaluating isotropic noise on stretched points gives streaks `factor` times longer
+    along the axis: wood grain, brushed metal.
+    """
+    p = np.asarray(p, dtype=np.float64)
+    a = np.broadcast_to(np.asarray(axis, dtype=np.float64), p.shape)
+    along = np.einsum("...i,...i->...", p, a)
+    return p + ((1.0 / factor) - 1.0) * along[..., None] * a
