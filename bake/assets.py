@@ -1,7 +1,7 @@
 """Procedural meshes for the kitchen: name -> function(**params) -> trimesh.Trimesh.
 
-Every mesh has per-vertex UVs in [0, 1]^2 (`mesh.visual.uv`, v up), outward winding
-(positive signed volume for closed shapes) and explicit vertex normals: smooth across
+Every mesh has per-vertex UVs in [0, 1]^2 (`mesh.visual.uv`, v up; a plane may use metres),
+outward winding (positive signed volume for closed shapes) and explicit vertex normals: smooth across
 gentle bends, split at creases sharper than `crease_angle`. Vertices are duplicated
 along UV seams and creases, so closed shapes are watertight once vertices are merged by
 position (`trimesh.Trimesh(m.vertices, m.faces)` merges them), not before.
@@ -71,11 +71,16 @@ def _quad_grid(origin, du, dv, n: int):
     return v, _grid_faces(n + 1, n + 1), st, np.broadcast_to(nrm, v.shape)
 
 
-def plane(width=1.0, depth=1.0, subdivisions=1):
-    """Rectangle in XZ centred at the origin, normal +Y; u along +X, v along -Z."""
+def plane(width=1.0, depth=1.0, subdivisions=1, uv_metres=False):
+    """Rectangle in XZ centred at the origin, normal +Y; u along +X, v along -Z.
+
+    UVs span [0, 1]^2, or [0, width] x [0, depth] with uv_metres (then a tiles texture's
+    tile_size is in metres and tiles stay square on a non-square plane).
+    """
     n = max(int(subdivisions), 1)
     du, dv = np.array([width, 0.0, 0.0]), np.array([0.0, 0.0, -depth])
-    return _make(*_quad_grid(-0.5 * du - 0.5 * dv, du, dv, n))
+    v, f, uv, vn = _quad_grid(-0.5 * du - 0.5 * dv, du, dv, n)
+    return _make(v, f, uv * [width, depth] if uv_metres else uv, vn)
 
 
 def box(extents=(1.0, 1.0, 1.0), subdivisions=1):

@@ -66,6 +66,8 @@ def test_plane_area_orientation_and_uv():
     np.testing.assert_allclose(uv[:, 0], v[:, 0] / 2.0 + 0.5)
     np.testing.assert_allclose(uv[:, 1], 0.5 - v[:, 2] / 0.5)
     assert len(m.faces) == 2 * 4 * 4
+    metric = plane(width=2.0, depth=0.5, subdivisions=4, uv_metres=True)
+    np.testing.assert_allclose(metric.visual.uv, uv * [2.0, 0.5])
 
 
 @pytest.mark.parametrize("sub", [1, 3])
