@@ -1,8 +1,8 @@
 """Procedural meshes for the kitchen: name -> function(**params) -> trimesh.Trimesh.
 
 Every mesh has per-vertex UVs in [0, 1]^2 (`mesh.visual.uv`, v up; a plane may use metres),
-outward winding (positive signed volume for closed shapes) and explicit vertex normals: smooth across
-gentle bends, split at creases sharper than `crease_angle`. Vertices are duplicated
+outward winding (positive signed volume for closed shapes) and explicit vertex normals:
+smooth across gentle bends, split at creases sharper than `crease_angle`. Vertices are duplicated
 along UV seams and creases, so closed shapes are watertight once vertices are merged by
 position (`trimesh.Trimesh(m.vertices, m.faces)` merges them), not before.
 Sizes are metres; objects sit on y = 0 (plane, box, sphere, slab are centred instead).
