@@ -16,6 +16,7 @@ Conventions (written once, here):
 from __future__ import annotations
 
 import os
+import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -75,7 +76,8 @@ class Tracer:
         self._mesh = TriangleMesh(self._scene, local, self.faces)
         self.threads = threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
-        self.rays = 0  # rays traced so far (a counter for reports)
+        self.rays = 0  # rays traced so far, and wall seconds inside embree (for reports)
+        self.seconds = 0.0
 
     # -- frames -------------------------------------------------------------------------
     def to_local(self, p: np.ndarray) -> np.ndarray:
@@ -91,10 +93,14 @@ class Tracer:
         return o
 
     def _map(self, fn, k):
+        t0 = time.perf_counter()
         starts = range(0, k, CHUNK)
         if self._pool is None or k <= CHUNK:
-            return [fn(s) for s in starts]
-        return list(self._pool.map(fn, starts))
+            out = [fn(s) for s in starts]
+        else:
+            out = list(self._pool.map(fn, starts))
+        self.seconds += time.perf_counter() - t0
+        return out
 
     # -- queries ------------------------------------------------------------------------
     def intersect(self, origins, directions, normals=None, tmax=None) -> Hits:
