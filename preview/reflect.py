@@ -95,6 +95,12 @@ def camera_rays(camera, width=None, height=None):
     return np.broadcast_to(camera.position, d.shape).copy(), d
 
 
+def face_forward(surf: Surface, wo) -> Surface:
+    """The surface with both normals flipped to the side `wo` leaves from (back faces)."""
+    flip = np.where(_dot(surf.Ng, wo) < 0, -1.0, 1.0)[:, None]
+    return Surface(surf.P, surf.Ng * flip, surf.N * flip, surf.uv, surf.obj)
+
+
 def reflection_lobe(scene, surf: Surface, wo, cone_deg=None):
     """Per-point mirror direction R, lobe kind and width for reflector points."""
     mats = [scene.objects[i].material for i in range(len(scene.objects))]
@@ -171,8 +177,8 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     refl_obj = np.array([o.reflector and o.material.reflectivity > 0 for o in scene.objects])
     is_refl = refl_obj[surf.obj]
     rpix = pix[is_refl]
-    rs = surf.subset(is_refl)
     rwo = wo[is_refl]
+    rs = face_forward(surf.subset(is_refl), rwo)
     lobe = reflection_lobe(scene, rs, rwo, cone_deg)
     reflected = np.zeros((len(rpix), 3))
     per_batch = max(1, RAYS_PER_BATCH // samples)

@@ -68,8 +68,12 @@ def transformed(d, scale=1.0, offset=(0.0, 0.0, 0.0)):
     cam = d["camera"]
     cam["position"], cam["look_at"] = pos(cam["position"]), pos(cam["look_at"])
     for light in d["lights"]:
+        if light["type"] in ("point", "spot"):  # radiant intensity: irradiance falls as 1/d^2
+            light["intensity"] = light.get("intensity", 1.0) * scale**2
         if "position" in light:
             light["position"] = pos(light["position"])
+        if "look_at" in light:
+            light["look_at"] = pos(light["look_at"])
         for k in ("u", "v"):
             if k in light:
                 light[k] = list(np.asarray(light[k], float) * scale)

@@ -1,0 +1,173 @@
+"""The bake and the cached reflections against the traced reference and invariants."""
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from bake.bakery import bake_scene
+from bake.cli import main as bake_main
+from bake.scene import load_scene, scene_from_dict
+from preview.cli import main as preview_main
+from preview.reflect import Context, render
+from tests.conftest import transformed
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
+
+
+def cached(scene, samples, rate=None, kernel=None, size=None, bm=None):
+    bm = bm or bake_scene(scene, rate=rate).brickmap
+    return render(Context.build(scene), "cache", samples, brickmap=bm, kernel=kernel, size=size)
+
+
+def test_constant_emission_reads_back_exactly_through_the_cache(mesh_dir):
+    """A room of constant emission: cached reflections equal it at any sample count."""
+    trimesh.creation.box(extents=[4.0, 4.0, 4.0]).export(mesh_dir / "room.obj")
+    E = [0.5, 0.7, 0.9]
+    d = {"scene": {"rate": 0.25},
+         "camera": {"position": [0, 0, 1.5], "look_at": [0, -1.9, 0], "fov": 60,
+                    "resolution": [32, 24]},
+         "materials": {"wall": {"emission": E, "diffuse": 0.0, "reflectivity": 1.0,
+                                "cone": 40.0}},
+         "objects": [{"mesh": "room.obj", "material": "wall"}]}
+    scene = scene_from_dict(d, mesh_dir / "s.toml")
+    for s in (1, 16):
+        r = cached(scene, s)
+        assert r.reflector.all()
+        # own emission E plus reflectivity 1 times the cached E
+        np.testing.assert_allclose(r.image.reshape(-1, 3), 2 * np.broadcast_to(E, (32 * 24, 3)),
+                                   rtol=1e-5)
+
+
+def test_cached_matches_traced_on_the_ball_scene(ball_scene):
+    traced = render(Context.build(ball_scene), "traced", 64)
+    r = cached(ball_scene, 64, rate=0.02)
+    m = traced.reflector
+    rel = np.sqrt(np.mean((r.image[m] - traced.image[m]) ** 2)) / traced.image[m].mean()
+    assert rel < 0.05, rel
+    assert np.all(np.isfinite(r.image))
+
+
+def test_cache_error_falls_as_the_shading_rate_refines(ball_scene_dict, mesh_dir):
+    d = copy.deepcopy(ball_scene_dict)
+    d["materials"]["ball"] = {"texture": {"kind": "checker", "scale": 6.0}}
+    d["materials"]["floor"]["cone"] = 6.0
+    scene = scene_from_dict(d, mesh_dir / "s.toml")
+    ref = render(Context.build(scene), "traced", 256, seed=5)
+    m = ref.reflector
+    errs = [np.sqrt(np.mean((cached(scene, 64, rate=r).image[m] - ref.image[m]) ** 2))
+            for r in (0.16, 0.08, 0.04)]
+    assert errs[0] > errs[1] > errs[2], errs
+
+
+def potato_dict():
+    import tomllib
+
+    d = tomllib.loads((ASSETS / "potato.toml").read_text())
+    d["scene"]["rate"] = 0.012
+    d["scene"]["ao_samples"] = 4
+    for light in d["lights"]:
+        if light["type"] == "area":
+            light["samples"] = 4
+    return d
+
+
+@pytest.fixture(scope="module")
+def potato_pair():
+    """The potato scene and the same scene 100 times larger, cached at 16 samples."""
+    d = potato_dict()
+    size = (96, 54)
+    out = {}
+    for scale in (1.0, 100.0):
+        scene = scene_from_dict(transformed(d, scale), ASSETS / "potato.toml")
+        bm = bake_scene(scene).brickmap
+        ctx = Context.build(scene)
+        out[scale] = {k: render(ctx, "cache", 16, brickmap=bm, kernel=k, size=size)
+                      for k in ("footprint", "paper")}
+    return out
+
+
+def test_footprint_kernel_is_scale_invariant(potato_pair):
+    a, b = potato_pair[1.0]["footprint"], potato_pair[100.0]["footprint"]
+    m = a.reflector & b.reflector
+    rel = np.sqrt(np.mean((a.image[m] - b.image[m]) ** 2)) / a.image[m].mean()
+    assert rel < 0.01, rel
+
+
+def test_paper_kernel_depends_on_scale(potato_pair):
+    """sqrt(h tan / s) has units sqrt(length): 100x larger scene, 10x relatively smaller r."""
+    fp = [potato_pair[s]["footprint"] for s in (1.0, 100.0)]
+    pp = [potato_pair[s]["paper"] for s in (1.0, 100.0)]
+    m = fp[0].reflector & fp[1].reflector
+
+    def rel(x, y):
+        return np.sqrt(np.mean((x.image[m] - y.image[m]) ** 2)) / x.image[m].mean()
+
+    assert rel(pp[0], pp[1]) > 3 * rel(fp[0], fp[1])
+
+
+def test_bake_and_render_cli(mesh_dir, ball_scene_dict, tmp_path, capsys):
+    scene_path = mesh_dir / "scene.toml"
+    scene_path.write_text(_toml(ball_scene_dict))
+    cache = tmp_path / "ball.rcache"
+    assert bake_main([str(scene_path), "-o", str(cache), "--rate", "0.05", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) >= {"points", "bricks", "levels", "bytes", "seconds", "cache"}
+    assert set(out["seconds"]) == {"dice", "shade", "build", "total"}
+    assert out["bytes"] == cache.stat().st_size and out["points"] > 1000
+    img = tmp_path / "c.exr"
+    assert preview_main(["render", str(scene_path), "--method", "cache", "--cache", str(cache),
+                         "--samples", "4", "--size", "32x18", "-o", str(img), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["image"] == str(img) and img.exists() and img.with_suffix(".png").exists()
+    assert out["rays"] > 0 and out["seconds"] > 0
+
+
+def test_render_with_a_damaged_cache_is_a_clear_error(mesh_dir, ball_scene_dict, tmp_path,
+                                                      capsys):
+    scene_path = mesh_dir / "scene.toml"
+    scene_path.write_text(_toml(ball_scene_dict))
+    bad = tmp_path / "bad.rcache"
+    bad.write_bytes(b"not a cache at all")
+    code = preview_main(["render", str(scene_path), "--method", "cache", "--cache", str(bad),
+                         "--samples", "4", "-o", str(tmp_path / "x.png")])
+    err = capsys.readouterr().err
+    assert code == 2 and "bad.rcache" in err and "Traceback" not in err
+
+
+def _toml(d):
+    """A minimal TOML writer for the test dicts (tables, arrays of tables, inline values)."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(float(v)) if isinstance(v, float) else str(v)
+
+    lines = []
+    for k, v in d.items():
+        if isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                lines.append(f"[[{k}]]")
+                lines += [f"{a} = {value(b)}" for a, b in item.items()]
+        elif isinstance(v, dict) and k == "materials":
+            for name, m in v.items():
+                lines.append(f"[materials.{name}]")
+                lines += [f"{a} = {value(b)}" for a, b in m.items()]
+        elif isinstance(v, dict):
+            lines.append(f"[{k}]")
+            lines += [f"{a} = {value(b)}" for a, b in v.items()]
+    return "\n".join(lines) + "\n"
+
+
+def test_default_scenes_load():
+    for name in ("kitchen.toml", "potato.toml"):
+        s = load_scene(ASSETS / name)
+        assert any(o.reflector for o in s.objects) and len(s.objects) >= 3
