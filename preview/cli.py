@@ -13,7 +13,7 @@ from bake.errors import BakeError
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # `func(args)` runs the command (raising BakeError for user mistakes).
-COMMAND_MODULES = []
+COMMAND_MODULES = ["preview.report", "preview.demo"]
 
 
 def _size(text):
