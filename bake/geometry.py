@@ -15,7 +15,7 @@ from bake.trace import Hits, Tracer
 
 # Interpolated vertex normals further than this from the face normal are not trusted (a
 # box's shared corner vertices average three faces): the face normal is used instead.
-_SMOOTH_COS = np.cos(np.radians(40.0))
+_SMOOTH_COS = float(np.cos(np.radians(40.0)))
 
 
 @dataclass
@@ -51,8 +51,8 @@ class Geometry:
         self.object_ids = list(ids)
         self.V = np.concatenate(verts)
         self.F = np.concatenate(faces).astype(np.int32)
-        self.VN = np.concatenate(normals)
-        self.UV = np.concatenate(uvs)
+        self.VN = np.ascontiguousarray(np.concatenate(normals), dtype=np.float64)
+        self.UV = np.ascontiguousarray(np.concatenate(uvs), dtype=np.float64)
         self.tri_obj = np.concatenate(tri_obj)
         fn = np.cross(self.V[self.F[:, 1]] - self.V[self.F[:, 0]],
                       self.V[self.F[:, 2]] - self.V[self.F[:, 0]])
@@ -62,15 +62,16 @@ class Geometry:
 
     def surface_at(self, prim, u, v) -> Surface:
         """Surface records at barycentric (u, v) of triangles `prim` (u: vertex 1, v: vertex 2)."""
-        f = self.F[prim]
-        u = np.asarray(u, np.float64)[:, None]
-        v = np.asarray(v, np.float64)[:, None]
-        w = 1.0 - u - v
-        P = w * self.V[f[:, 0]] + u * self.V[f[:, 1]] + v * self.V[f[:, 2]]
-        Ng = self.FN[prim]
-        N = w * self.VN[f[:, 0]] + u * self.VN[f[:, 1]] + v * self.VN[f[:, 2]]
-        uv = w * self.UV[f[:, 0]] + u * self.UV[f[:, 1]] + v * self.UV[f[:, 2]]
-        return Surface(P=P, Ng=Ng, N=shading_normal(N, Ng), uv=uv, obj=self.tri_obj[prim])
+        from bake.kernels import interpolate_surface
+
+        prim = np.asarray(prim, np.int64)
+        k = len(prim)
+        P, Ng, N, uv = (np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)),
+                        np.empty((k, 2)))
+        interpolate_surface(self.V, self.F, self.VN, self.UV, self.FN, prim,
+                            np.asarray(u, np.float32), np.asarray(v, np.float32), _SMOOTH_COS,
+                            P, Ng, N, uv)
+        return Surface(P=P, Ng=Ng, N=N, uv=uv, obj=self.tri_obj[prim])
 
     def hits_surface(self, hits: Hits) -> Surface:
         return self.surface_at(hits.prim[hits.hit], hits.u[hits.hit], hits.v[hits.hit])

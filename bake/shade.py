@@ -21,7 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 from bake.geometry import Surface
-from bake.sampling import cosine_hemisphere, lattice, reflect
+from bake.kernels import accumulate_light, cosine_directions_above, lattice_points
+from bake.kernels import light_samples as light_samples_kernel
 
 
 def _dot(a, b):
@@ -43,7 +44,7 @@ def environment_radiance(env, d):
 def material_arrays(scene, surf: Surface):
     """Per-point albedo, emission, specular weight and shininess, textures evaluated."""
     n = len(surf)
-    albedo, emission = np.zeros((n, 3)), np.zeros((n, 3))
+    albedo, emission = np.zeros((n, 3)), np.zeros((n, 3))  # float64, C-contiguous
     spec, shin = np.zeros(n), np.ones(n)
     for i in np.unique(surf.obj):
         m = scene.objects[i].material
@@ -77,15 +78,37 @@ def with_detail(scene, surf: Surface) -> Surface:
 
 def _sample_points(k, count, rng, strata):
     """(k*count, 2) stratified points: `count` lattice points per shaded point, or one point
-    per shaded point taken from stratum strata=(index, of) of a per-pixel lattice."""
+    per shaded point taken from stratum strata=(index, of, shift) of a per-pixel lattice."""
     if strata is not None:
         index, of, shift = strata
+        index = np.asarray(index, np.float64)
+        of = np.broadcast_to(np.float64(of), index.shape)
         # One Cranley-Patterson rotation per use keeps the pixel's strata and decorrelates
         # the lights and the AO from each other.
-        return lattice(index, of, shift + rng.random(2))
-    shift = np.repeat(rng.random((k, 2)), count, axis=0)
-    index = np.tile(np.arange(count), k)
-    return lattice(index, count, shift)
+        shift = np.ascontiguousarray(shift + rng.random(2))
+    else:
+        index = np.tile(np.arange(count, dtype=np.float64), k)
+        of = np.full(k * count, float(count))
+        shift = np.repeat(rng.random((k, 2)), count, axis=0)
+    out = np.empty((len(index), 2))
+    lattice_points(index, np.ascontiguousarray(of), shift, out)
+    return out
+
+
+_LIGHT_KIND = {"point": 0, "spot": 1, "directional": 2, "area": 3}
+
+
+def _light_arrays(light):
+    zero = np.zeros(3)
+    pos = light.position if light.position is not None else zero
+    direction = light.direction if light.direction is not None else zero
+    eu = light.u if light.u is not None else zero
+    ev = light.v if light.v is not None else zero
+    cos_outer = np.cos(np.radians(light.cone + light.penumbra))
+    cos_inner = np.cos(np.radians(light.cone))
+    return (_LIGHT_KIND[light.type], np.asarray(pos, np.float64), np.asarray(eu, np.float64),
+            np.asarray(ev, np.float64), np.asarray(direction, np.float64), float(cos_outer),
+            float(cos_inner))
 
 
 def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_samples=None,
@@ -102,9 +125,12 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
     if k == 0:
         return out.astype(np.float32)
     N, Ng = surf.N, surf.Ng
+    wo = np.ascontiguousarray(wo, dtype=np.float64)
     if face_forward:
         flip = np.where(_dot(Ng, wo) < 0, -1.0, 1.0)[:, None]
         N, Ng = N * flip, Ng * flip
+    N, Ng = np.ascontiguousarray(N, np.float64), np.ascontiguousarray(Ng, np.float64)
+    P = np.ascontiguousarray(surf.P, np.float64)
     albedo, emission, spec, shin = material_arrays(scene, surf)
     out += emission
     tracer = geometry.tracer
@@ -113,65 +139,29 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
         count = 1 if single else (light_samples or light.samples)
         xi = _sample_points(k, count, rng, strata)
         idx = np.repeat(np.arange(k), count)
-        E, l, dist = _light_irradiance(light, surf.P[idx], N[idx], xi)
-        lit = np.flatnonzero(np.any(E > 0, axis=1))
+        n = len(idx)
+        l, dist, g = np.empty((n, 3)), np.empty(n), np.empty(n)
+        light_samples_kernel(P, N, idx, xi, *_light_arrays(light), l, dist, g)
+        lit = np.flatnonzero(g > 0)
+        blocked = np.zeros(n, bool)
         if len(lit):
-            blocked = tracer.occluded(surf.P[idx[lit]], l[lit], dist[lit], normals=Ng[idx[lit]])
-            E[lit[blocked]] = 0.0
-        E /= count
-        h = l + wo[idx]
-        h /= np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-12)
-        nh = np.maximum(_dot(N[idx], h), 0.0)
-        brdf = (albedo[idx] / np.pi
-                + (spec[idx] * (shin[idx] + 8) / (8 * np.pi) * nh ** shin[idx])[:, None])
-        out += (brdf * E).reshape(k, count, 3).sum(axis=1)
-    if scene.environment.color.any() or scene.environment.image is not None:
+            blocked[lit] = tracer.occluded(P, l[lit], dist[lit], normals=Ng, index=idx[lit])
+        accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count,
+                         np.asarray(light.intensity * light.color, np.float64))
+    env = scene.environment
+    if env.color.any() or env.image is not None:
         count = 1 if strata is not None else (ao_samples or scene.ao_samples)
         xi = _sample_points(k, count, rng, strata)
         idx = np.repeat(np.arange(k), count)
-        d = cosine_hemisphere(N[idx], xi)
-        # A direction around the shading normal can fall under the geometric surface; it is
-        # mirrored above it (as reflection samples are) so that an unoccluded smooth-shaded
+        # Directions around the shading normal that fall under the geometric surface are
+        # mirrored above it (as reflection samples are), so an unoccluded smooth-shaded
         # surface sees the whole sky (the furnace test holds exactly).
-        under = _dot(d, Ng[idx]) < 0
-        d[under] = reflect(d[under], Ng[idx[under]])
-        visible = ~tracer.occluded(surf.P[idx], d, scene.ao_distance, normals=Ng[idx])
-        env = environment_radiance(scene.environment, d) * visible[:, None]
-        out += albedo * env.reshape(k, count, 3).mean(axis=1)
+        d = np.empty((len(idx), 3))
+        cosine_directions_above(N, Ng, idx, xi, d)
+        visible = ~tracer.occluded(P, d, scene.ao_distance, normals=Ng, index=idx)
+        if env.image is None:
+            out += albedo * env.color * visible.reshape(k, count).mean(axis=1)[:, None]
+        else:
+            seen = environment_radiance(env, d) * visible[:, None]
+            out += albedo * seen.reshape(k, count, 3).mean(axis=1)
     return np.nan_to_num(out, nan=0.0, posinf=0.0).astype(np.float32)
-
-
-def _light_irradiance(light, P, N, xi):
-    """Unshadowed irradiance (k,3) at P from one sample of `light`, the unit direction to it
-    and the distance (for the shadow ray)."""
-    k = len(P)
-    if light.type == "directional":
-        l = np.broadcast_to(-light.direction, (k, 3)).copy()
-        dist = np.full(k, np.inf)
-        E = light.intensity * light.color * np.maximum(_dot(N, l), 0.0)[:, None]
-        return E, l, dist
-    if light.type == "area":
-        y = light.position + xi[:, :1] * light.u + xi[:, 1:] * light.v
-        n_l = np.cross(light.u, light.v)
-        area = np.linalg.norm(n_l)
-        n_l = n_l / area
-    else:
-        y = np.broadcast_to(light.position, (k, 3))
-    L = y - P
-    dist = np.linalg.norm(L, axis=1)
-    dist = np.maximum(dist, np.finfo(np.float64).tiny)
-    l = L / dist[:, None]
-    cos_r = np.maximum(_dot(N, l), 0.0)
-    if light.type == "area":
-        # intensity = emitted radiance of the one-sided rectangle (it emits along u x v).
-        cos_l = np.maximum(-(l @ n_l), 0.0)
-        g = cos_r * cos_l * area / dist**2
-    else:
-        g = cos_r / dist**2  # intensity = radiant intensity (W/sr) of the point
-        if light.type == "spot":
-            c = -(l @ light.direction)
-            outer, inner = np.cos(np.radians(light.cone + light.penumbra)), np.cos(
-                np.radians(light.cone))
-            t = np.clip((c - outer) / max(inner - outer, 1e-9), 0.0, 1.0)
-            g = g * t * t * (3 - 2 * t)
-    return light.intensity * light.color * g[:, None], l, dist

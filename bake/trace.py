@@ -83,14 +83,18 @@ class Tracer:
     def to_local(self, p: np.ndarray) -> np.ndarray:
         return ((np.asarray(p, dtype=np.float64) - self.center) / self.scale).astype(np.float32)
 
-    def _origins(self, origins, directions, normals):
-        o = self.to_local(origins)
-        if normals is not None:
-            n = np.asarray(normals, dtype=np.float64)
-            side = np.sign(np.einsum("ij,ij->i", n, directions))
-            side[side == 0] = 1.0
-            o = offset_ray_origin(o, n * side[:, None])
-        return o
+    def _origins(self, origins, directions, normals, index=None):
+        """Local float32 origins of rays from origins[index] (all when index is None),
+        offset off the surfaces with `normals[index]` when given (kernels.spawn_local)."""
+        from bake.kernels import spawn_local
+
+        origins = np.ascontiguousarray(origins, dtype=np.float64)
+        index = np.arange(len(directions)) if index is None else np.asarray(index, np.int64)
+        n = origins if normals is None else np.ascontiguousarray(normals, dtype=np.float64)
+        out = np.empty((len(directions), 3), np.float32)
+        spawn_local(origins, n, np.ascontiguousarray(directions, dtype=np.float64), index,
+                    self.center, self.scale, normals is not None, out, out.view(np.int32))
+        return out
 
     def _map(self, fn, k):
         t0 = time.perf_counter()
@@ -103,12 +107,13 @@ class Tracer:
         return out
 
     # -- queries ------------------------------------------------------------------------
-    def intersect(self, origins, directions, normals=None, tmax=None) -> Hits:
-        """Closest hits. `directions` unit (k,3); `normals`: offset origins off that surface."""
-        k = len(origins)
+    def intersect(self, origins, directions, normals=None, tmax=None, index=None) -> Hits:
+        """Closest hits. `directions` unit (k,3); `normals`: offset origins off that surface;
+        `index`: ray i starts at origins[index[i]] (saves gathering per-sample copies)."""
+        k = len(directions)
         self.rays += k
         d = np.ascontiguousarray(directions, dtype=np.float32)
-        o = self._origins(origins, directions, normals)
+        o = self._origins(origins, directions, normals, index)
         far = None if tmax is None else (np.broadcast_to(tmax, (k,)) / self.scale).astype(
             np.float32)
 
@@ -124,12 +129,13 @@ class Tracer:
         return Hits(hit=prim >= 0, t=cat["tfar"].astype(np.float64) * self.scale, prim=prim,
                     u=cat["u"].astype(np.float32), v=cat["v"].astype(np.float32))
 
-    def occluded(self, origins, directions, tmax, normals=None) -> np.ndarray:
-        """True where something lies between each origin and `tmax` (world units) along its ray."""
-        k = len(origins)
+    def occluded(self, origins, directions, tmax, normals=None, index=None) -> np.ndarray:
+        """True where something lies between each origin and `tmax` (world units) along its
+        ray; `index` as for `intersect`."""
+        k = len(directions)
         self.rays += k
         d = np.ascontiguousarray(directions, dtype=np.float32)
-        o = self._origins(origins, directions, normals)
+        o = self._origins(origins, directions, normals, index)
         far = (np.broadcast_to(tmax, (k,)) / self.scale).astype(np.float32)
         # Stop just short of the target so a light sitting on a surface does not shadow itself.
         far = np.minimum(far, np.float32(np.finfo(np.float32).max)) * np.float32(1 - 1e-5)

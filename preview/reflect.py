@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bake.geometry import Geometry, Surface
-from bake.sampling import cone, ggx_half_vector, ggx_reflect_pdf, lattice, reflect
+from bake.kernels import cone_directions, keep_above, lattice_points
+from bake.sampling import ggx_half_vector, ggx_reflect_pdf, reflect
 from bake.shade import environment_radiance, shade, with_detail
 
 RAYS_PER_BATCH = 1 << 18
@@ -116,25 +117,23 @@ def reflection_lobe(scene, surf: Surface, wo, cone_deg=None):
     return R, is_ggx, theta, alpha, reflectivity
 
 
-def sample_lobe(surf, wo, R, is_ggx, theta, alpha, xi):
-    """Directions d, and tan of the equivalent per-sample... cone half-angle (see module doc)."""
-    d = cone(R, theta, xi)
-    tan_theta = np.tan(theta)
-    if np.any(is_ggx):
-        g = np.flatnonzero(is_ggx)
-        h = ggx_half_vector(surf.N[g], alpha[g], xi[g])
-        dg = reflect(-wo[g], h)
+def sample_lobe(surf, wo, R, is_ggx, theta, alpha, xi, rep):
+    """Directions d (n,3) for the samples of points rep (n,) with lattice points xi (n,2),
+    and tan of the per-sample equivalent cone half-angle (see the module docstring)."""
+    d = np.empty((len(rep), 3))
+    cone_directions(R, np.cos(theta), rep, xi, d)
+    tan_theta = np.tan(theta)[rep]
+    g = np.flatnonzero(is_ggx[rep])
+    if len(g):
+        pts = rep[g]
+        h = ggx_half_vector(surf.N[pts], alpha[pts], xi[g])
+        dg = reflect(-wo[pts], h)
         d[g] = dg
         # tan of the cone with the solid angle of the whole lobe, 1/pdf; the kernel divides
         # by sqrt(s) (footprint) or s (paper) to share it among the samples.
-        tan_theta = tan_theta.copy()
-        pdf = ggx_reflect_pdf(surf.N[g], wo[g], dg, alpha[g])
+        pdf = ggx_reflect_pdf(surf.N[pts], wo[pts], dg, alpha[pts])
         tan_theta[g] = np.sqrt(1.0 / (np.pi * np.maximum(pdf, 1e-12)))
-    below = _dot(d, surf.Ng) <= 0
-    d[below] = reflect(d[below], surf.Ng[below])
-    flat = _dot(d, surf.Ng) <= 1e-9  # exactly tangent: tilt it off the plane
-    d[flat] += 1e-6 * surf.Ng[flat]
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    keep_above(d, np.ascontiguousarray(surf.Ng), rep)
     return d, tan_theta
 
 
@@ -205,12 +204,12 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
     R, is_ggx, theta, alpha, _ = lobe
     k = len(surf)
     rep = np.repeat(np.arange(k), s)
-    index = np.tile(np.arange(s), k)
+    index = np.tile(np.arange(s, dtype=np.float64), k)
     shift = np.repeat(rng.random((k, 2)), s, axis=0)
-    xi = lattice(index, s, shift)
-    rsurf = surf.subset(rep)
-    d, tan_theta = sample_lobe(rsurf, wo[rep], R[rep], is_ggx[rep], theta[rep], alpha[rep], xi)
-    hits = ctx.reflected.tracer.intersect(rsurf.P, d, normals=rsurf.Ng)
+    xi = np.empty((k * s, 2))
+    lattice_points(index, np.full(k * s, float(s)), shift, xi)
+    d, tan_theta = sample_lobe(surf, wo, np.ascontiguousarray(R), is_ggx, theta, alpha, xi, rep)
+    hits = ctx.reflected.tracer.intersect(surf.P, d, normals=surf.Ng, index=rep)
     L = np.zeros((k * s, 3))
     miss = ~hits.hit
     L[miss] = environment_radiance(ctx.scene.environment, d[miss])
@@ -222,7 +221,7 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
     else:
         from bake.brickmap import lookup
 
-        h = hits.t[hit] * _dot(d[hit], R[rep][hit])
+        h = hits.t[hit] * np.einsum("ij,ij->i", d[hit], R[rep[hit]])
         r = filter_radius(kernel, h, tan_theta[hit], s)
         rgb, _coverage = lookup(brickmap, hs.P, r)
         L[hit] = rgb

@@ -1,0 +1,62 @@
+"""The numba kernels equal the numpy definitions they replace on hot paths."""
+
+import numpy as np
+
+from bake import kernels, sampling
+from bake.trace import offset_ray_origin
+
+RNG = np.random.default_rng(11)
+
+
+def unit(k):
+    a = RNG.normal(size=(k, 3))
+    return a / np.linalg.norm(a, axis=1, keepdims=True)
+
+
+def test_spawn_equals_wachter_binder_offset():
+    k = 20000
+    P = np.concatenate([RNG.normal(size=(k // 2, 3)) * 1e3, RNG.normal(size=(k // 2, 3)) * 1e-3])
+    n, d = unit(k), unit(k)
+    center, scale = np.array([1.0, -2.0, 3.0]), 7.5
+    out = np.empty((k, 3), np.float32)
+    kernels.spawn_local(P, n, d, np.arange(k), center, scale, True, out, out.view(np.int32))
+    side = np.where(np.einsum("ij,ij->i", n, d) < 0, -1.0, 1.0)[:, None]
+    ref = offset_ray_origin(((P - center) / scale).astype(np.float32), n * side)
+    assert np.array_equal(out, ref)
+
+
+def test_lattice_cone_cosine_equal_numpy():
+    k = 5000
+    index = RNG.integers(0, 64, k).astype(float)
+    shift = RNG.random((k, 2))
+    xi = np.empty((k, 2))
+    kernels.lattice_points(index, np.full(k, 64.0), shift, xi)
+    np.testing.assert_allclose(xi, sampling.lattice(index, 64, shift), atol=1e-12)
+    axis, theta = unit(k), RNG.uniform(0, 1.5, k)
+    d = np.empty((k, 3))
+    kernels.cone_directions(axis, np.cos(theta), np.arange(k), xi, d)
+    np.testing.assert_allclose(d, sampling.cone(axis, theta, xi), atol=1e-12)
+    N = unit(k)
+    Ng = N + 0.3 * unit(k)
+    Ng /= np.linalg.norm(Ng, axis=1, keepdims=True)
+    kernels.cosine_directions_above(N, Ng, np.arange(k), xi, d)
+    ref = sampling.cosine_hemisphere(N, xi)
+    under = np.einsum("ij,ij->i", ref, Ng) < 0
+    ref[under] = sampling.reflect(ref[under], Ng[under])
+    np.testing.assert_allclose(d, ref, atol=1e-12)
+    assert np.all(np.einsum("ij,ij->i", d, Ng) >= -1e-12)
+
+
+def test_keep_above_mirrors_and_normalizes():
+    k = 1000
+    d, Ng = unit(k), unit(k)
+    ref = d.copy()
+    under = np.einsum("ij,ij->i", ref, Ng) < 0
+    ref[under] = sampling.reflect(ref[under], Ng[under])
+    kernels.keep_above(d, Ng, np.arange(k))
+    np.testing.assert_allclose(d, ref, atol=1e-9)
+    tangent = np.cross(Ng, unit(k))
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    kernels.keep_above(tangent, Ng, np.arange(k))
+    assert np.all(np.einsum("ij,ij->i", tangent, Ng) > 0)
+    np.testing.assert_allclose(np.linalg.norm(tangent, axis=1), 1.0)
