@@ -13,7 +13,7 @@ from bake.errors import BakeError
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # `func(args)` runs the command (raising BakeError for user mistakes).
-COMMAND_MODULES = ["preview.report", "preview.demo"]
+COMMAND_MODULES = ["preview.report", "preview.demo", "preview.viewer.commands"]
 
 
 def _size(text):

@@ -1,0 +1,204 @@
+"""`preview view`, `preview shot` and `preview export` (registered by preview.cli)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from bake.errors import BakeError
+from preview.viewer.modes import CHANNELS, MODES
+
+
+def _parse_probe(text):
+    import argparse
+
+    try:
+        x, y = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y pixel, got {text!r}") from None
+    return x, y
+
+
+def _common(p):
+    from preview.cli import _cone, _positive_int, _size
+
+    p.add_argument("scene")
+    p.add_argument("--cache", default=None, help="cache file (default: bake the scene first)")
+    p.add_argument("--rate", type=float, default=None, help="dicing rate when baking here")
+    p.add_argument("--level", type=int, default=None,
+                   help="bricks: that level's outlines; cache: read that level only")
+    p.add_argument("--radius", type=float, default=None, help="cache: filter radius of the read")
+    p.add_argument("--samples", type=_positive_int, default=16)
+    p.add_argument("--cone", type=_cone, default=None)
+    p.add_argument("--kernel", choices=("footprint", "paper"), default=None)
+    p.add_argument("--exposure", type=float, default=0.0)
+    p.add_argument("--channel", choices=CHANNELS, default="rgb")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--size", type=_size, default=None, help="WxH (side-by-side: each panel)")
+
+
+def register(sub):
+    s = sub.add_parser("shot", help="render a viewer mode offscreen (EGL) to a PNG")
+    _common(s)
+    s.add_argument("--mode", choices=MODES, required=True)
+    s.add_argument("--probe", type=_parse_probe, default=None, help="spheres: reflector pixel X,Y")
+    s.add_argument("--over", choices=("cache", "beauty"), default="cache",
+                   help="bricks/spheres: what the overlay is drawn over")
+    s.add_argument("-o", "--output", required=True)
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_shot)
+    v = sub.add_parser("view", help="the interactive window")
+    _common(v)
+    v.add_argument("--mode", choices=MODES, default="beauty")
+    v.set_defaults(func=cmd_view)
+    e = sub.add_parser("export", help="write a cache for ParaView (VTK)")
+    e.add_argument("cache")
+    e.add_argument("--vtk", required=True, help="output .vtm (a multiblock of bricks)")
+    e.add_argument("--levels", default=None, help="comma-separated levels (default: all)")
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(func=cmd_export)
+
+
+def load_or_bake(scene, cache, rate=None, quiet=False):
+    if cache is not None:
+        from bake.cachefile import load_brickmap
+
+        return load_brickmap(cache)
+    from bake.bakery import bake_scene
+    from bake.progress import Progress
+
+    return bake_scene(scene, rate=rate, progress=Progress(enabled=False if quiet else None)).brickmap
+
+
+def settings_from(args, mode):
+    from preview.viewer.modes import Settings
+
+    return Settings(mode=mode, level=args.level, radius=args.radius, cone=args.cone,
+                    samples=args.samples, kernel=args.kernel, exposure=args.exposure,
+                    channel=args.channel, probe=getattr(args, "probe", None),
+                    over=getattr(args, "over", "cache"), seed=args.seed).check()
+
+
+def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=None):
+    """Render one shot: (uint8 image, report dict, renderer). The one place `preview shot`
+    and the tests go through."""
+    from preview.reflect import Context
+    from preview.viewer.renderer import Renderer
+
+    r = renderer or Renderer(ctx, scene, brickmap)
+    report = {"mode": settings.mode, "size": list(size)}
+    if brickmap is not None:
+        report["brick_counts"] = brickmap.brick_counts()
+    if settings.level is not None and brickmap is not None and not (
+            0 <= settings.level <= brickmap.depth):
+        raise BakeError(f"--level {settings.level} outside 0..{brickmap.depth}")
+    if settings.mode in ("spheres", "side-by-side"):
+        reflect_ctx = reflect_ctx or Context.build(scene)
+    if settings.mode == "spheres":
+        from preview.viewer.probe import auto_probe, probe_pixel
+
+        pixel = settings.probe or auto_probe(reflect_ctx, size)
+        if pixel is None:
+            raise BakeError("no reflector pixel in view to probe")
+        try:
+            r.probe = probe_pixel(reflect_ctx, pixel, size, settings.samples, brickmap=brickmap,
+                                  cone_deg=settings.cone, kernel=settings.kernel,
+                                  seed=settings.seed)
+        except ValueError as e:
+            raise BakeError(str(e)) from None
+        if not r.probe.hit_surface:
+            raise BakeError(f"--probe {pixel[0]},{pixel[1]} does not see a reflector")
+        report["probe"] = {"pixel": list(pixel), "rays": r.probe.table()}
+    if settings.mode == "side-by-side":
+        from preview.viewer.sidebyside import compare
+
+        r.comparison = compare(reflect_ctx, brickmap, settings.samples, size,
+                               cone_deg=settings.cone, kernel=settings.kernel, seed=settings.seed)
+        report["comparison"] = r.comparison.summary()
+    image = r.shot(settings, size)
+    report["frame"] = [image.shape[1], image.shape[0]]
+    return image, report, r
+
+
+def write_png_bytes(path, image):
+    import os
+    import tempfile
+
+    from PIL import Image
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    try:
+        Image.fromarray(image).save(tmp, format="PNG")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def cmd_shot(args):
+    from bake.scene import load_scene
+    from preview.viewer.offscreen import create_context
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".png":
+        raise BakeError(f"{out}: a shot is written as .png")
+    ctx = create_context()
+    scene = load_scene(args.scene)
+    size = args.size or (scene.camera.width, scene.camera.height)
+    needs_cache = args.mode != "beauty"
+    bm = load_or_bake(scene, args.cache, args.rate, quiet=args.json) if needs_cache else None
+    try:
+        settings = settings_from(args, args.mode)
+    except ValueError as e:
+        raise BakeError(str(e)) from None
+    image, report, _ = make_shot(ctx, scene, bm, settings, size)
+    write_png_bytes(out, image)
+    report["image"] = str(out)
+    if args.json:
+        print(json.dumps(report))
+        return
+    print(f"{out}: {args.mode} {report['frame'][0]}x{report['frame'][1]}")
+    if "brick_counts" in report:
+        print("bricks per level: " + ", ".join(f"L{i} {n}" for i, n in
+                                               enumerate(report["brick_counts"])))
+    for row in report.get("probe", {}).get("rays", []):
+        print(f"  ray {row['ray']}: miss" if row.get("miss") else
+              f"  ray {row['ray']}: h {row['h']:.5g}  r {row['r']:.5g}  level {row['level']:.2f}")
+    if "comparison" in report:
+        c = report["comparison"]
+        print(f"cached {c['cached_seconds']:.3f} s | traced {c['traced_seconds']:.3f} s | "
+              f"RMSE {c['rmse']:.5f}")
+
+
+def cmd_view(args):
+    from bake.scene import load_scene
+    from preview.viewer.app import run
+
+    scene = load_scene(args.scene)
+    bm = load_or_bake(scene, args.cache, args.rate)
+    try:
+        settings = settings_from(args, args.mode)
+    except ValueError as e:
+        raise BakeError(str(e)) from None
+    run(scene, bm, settings, size=args.size)
+
+
+def cmd_export(args):
+    from bake.cachefile import load_brickmap
+    from preview.export import export_vtk
+
+    bm = load_brickmap(args.cache)
+    levels = None
+    if args.levels:
+        try:
+            levels = [int(x) for x in args.levels.split(",")]
+        except ValueError:
+            raise BakeError(f"--levels: expected integers, got {args.levels!r}") from None
+    report = export_vtk(bm, args.vtk, levels=levels)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"{report['path']}: {report['blocks']} bricks in {len(report['levels'])} levels")

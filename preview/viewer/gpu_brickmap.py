@@ -1,0 +1,153 @@
+"""A `bake.brickmap.Brickmap` on the GPU: a 3D texture atlas of its bricks and its hash index.
+
+The atlas holds every level's bricks back to back (global brick b at atlas brick
+``(b % ax, b // ax % ay, b // (ax * ay))``), RGBA = three weighted sums and the weight,
+exactly as stored (division happens in the shader, as on the CPU). The index is the CPU's
+own open-addressing tables (`BrickLevel.table_keys`/`table_index`), packed as
+``uvec4(key_lo, key_hi, global_brick, 0)``; ``shaders/brickmap.glsl`` reads both.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from preview.viewer import glsl
+
+MAX_LEVELS = 22  # BM_MAX_LEVELS in brickmap.glsl
+TABLE_WIDTH = 4096  # BM_TABLE_WIDTH in brickmap.glsl
+F32_LIMIT = 1 << 30  # atlas bytes above which the atlas is stored as half floats
+
+
+def atlas_shape(n_bricks: int, max_texels: int = 2048):
+    """Bricks per axis (ax, ay, az) of a near-cubic atlas within the texture size limit."""
+    per_axis = max(1, max_texels // 8)
+    if n_bricks > per_axis**3:
+        raise ValueError(f"{n_bricks} bricks do not fit a {max_texels}^3 atlas")
+    ax = min(per_axis, max(1, math.ceil(n_bricks ** (1 / 3))))
+    ay = min(per_axis, max(1, math.ceil(math.sqrt(n_bricks / ax))))
+    az = max(1, math.ceil(n_bricks / (ax * ay)))
+    return ax, ay, az
+
+
+def atlas_array(bm, shape):
+    """(az*8, ay*8, ax*8, 4) float32 texels of every brick, in global brick order."""
+    ax, ay, az = shape
+    data = np.concatenate([lv.data for lv in bm.levels])  # (nb, 8z, 8y, 8x, 4)
+    if data.shape[-1] != 4:
+        raise ValueError(f"the viewer shows 3-channel maps, this one has {data.shape[-1] - 1}")
+    pad = ax * ay * az - data.shape[0]
+    if pad:
+        data = np.concatenate([data, np.zeros((pad, 8, 8, 8, 4), np.float32)])
+    data = data.reshape(az, ay, ax, 8, 8, 8, 4).transpose(0, 3, 1, 4, 2, 5, 6)
+    return np.ascontiguousarray(data.reshape(az * 8, ay * 8, ax * 8, 4))
+
+
+def table_array(bm):
+    """The levels' hash tables as (slots, 4) uint32 and each level's table offset."""
+    rows, offsets, start, boff = [], [], 0, 0
+    for lv in bm.levels:
+        k = lv.table_keys.astype(np.int64)
+        t = np.zeros((k.shape[0], 4), np.uint32)
+        ku = k.view(np.uint64)
+        t[:, 0] = (ku & np.uint64(0xFFFFFFFF)).astype(np.uint32)
+        t[:, 1] = (ku >> np.uint64(32)).astype(np.uint32)
+        idx = lv.table_index.astype(np.int64)
+        t[:, 2] = np.where(idx >= 0, idx + boff, -1).astype(np.int64).astype(np.uint32)
+        rows.append(t)
+        offsets.append(start)
+        start += k.shape[0]
+        boff += lv.keys.shape[0]
+    return np.concatenate(rows), offsets
+
+
+def max_probe(table_keys, bits):
+    """The longest linear-probe walk in a table (hits and misses ending at an empty slot)."""
+    occupied = np.asarray(table_keys) != -1
+    if occupied.all():
+        return len(occupied)
+    # A walk ends at the first empty slot: the longest run of occupied slots (cyclic).
+    start = int(np.flatnonzero(~occupied)[0])
+    rolled = np.roll(occupied, -start)
+    edges = np.flatnonzero(np.diff(np.r_[0, rolled.astype(np.int8), 0]))
+    runs = edges[1::2] - edges[0::2]
+    return int(runs.max()) + 1 if len(runs) else 1
+
+
+class GpuBrickmap:
+    """Upload once; `bind(program)` before drawing with a program that includes brickmap.glsl."""
+
+    def __init__(self, ctx, bm, half=None):
+        if bm.depth + 1 > MAX_LEVELS:
+            raise ValueError(f"the viewer reads at most {MAX_LEVELS} levels")
+        self.ctx, self.bm = ctx, bm
+        max3d = int(ctx.info.get("GL_MAX_3D_TEXTURE_SIZE", 2048))
+        self.shape = atlas_shape(sum(bm.brick_counts()), max3d)
+        texels = atlas_array(bm, self.shape)
+        self.half = texels.nbytes > F32_LIMIT if half is None else half
+        ax, ay, az = self.shape
+        if self.half:
+            self.atlas = ctx.texture3d((ax * 8, ay * 8, az * 8), 4,
+                                       texels.astype(np.float16).tobytes(), dtype="f2")
+        else:
+            self.atlas = ctx.texture3d((ax * 8, ay * 8, az * 8), 4, texels.tobytes(), dtype="f4")
+        self.atlas.filter = (ctx.NEAREST, ctx.NEAREST)
+        self.atlas.repeat_x = self.atlas.repeat_y = self.atlas.repeat_z = False
+        table, self.toff = table_array(bm)
+        self.max_probe = max(max_probe(lv.table_keys, lv.table_bits) for lv in bm.levels)
+        rows = -(-len(table) // TABLE_WIDTH)
+        padded = np.full((rows * TABLE_WIDTH, 4), 0xFFFFFFFF, np.uint32)
+        padded[: len(table)] = table
+        self.table = ctx.texture((TABLE_WIDTH, rows), 4, padded.tobytes(), dtype="u4")
+        self.table.filter = (ctx.NEAREST, ctx.NEAREST)
+        self.tbits = [lv.table_bits for lv in bm.levels]
+        self.nbytes = texels.nbytes // (2 if self.half else 1) + table.nbytes
+        self._compute = None
+
+    def bind(self, prog, texture_unit=0):
+        """Set a program's brickmap uniforms; the atlas and table take units u and u+1."""
+        pad = MAX_LEVELS - len(self.toff)
+        self.atlas.use(texture_unit)
+        self.table.use(texture_unit + 1)
+        values = {"bm_atlas": texture_unit, "bm_table": texture_unit + 1,
+                  "bm_max_probe": self.max_probe, "bm_atlas_bricks": self.shape,
+                  "bm_origin": tuple(float(x) for x in self.bm.origin),
+                  "bm_size": float(self.bm.size), "bm_depth": self.bm.depth,
+                  "bm_toff": list(self.toff) + [0] * pad, "bm_tbits": self.tbits + [1] * pad}
+        for name, value in values.items():
+            if name in prog:
+                u = prog[name]
+                if isinstance(value, list):  # the compiler may trim an array's unused tail
+                    value = value[: u.array_length]
+                u.value = value
+
+    def lookup(self, P, r=0.0, level=None):
+        """GPU reads at points P (n,3): (rgb (n,3), coverage (n,)) like `bake.brickmap.lookup`
+        (level=None, filter radius r) or `lookup_level` (level given)."""
+        P = np.asarray(P, np.float64).reshape(-1, 3)
+        n = P.shape[0]
+        if self._compute is None:
+            self._compute = glsl.program(self.ctx, compute="lookup.comp.glsl")
+        pts = np.zeros((max(n, 1), 4), np.float32)
+        pts[:n, :3] = P
+        pts[:n, 3] = np.broadcast_to(np.asarray(r, np.float64), (n,))
+        src = self.ctx.buffer(pts.tobytes())
+        out = self.ctx.buffer(reserve=pts.nbytes)
+        cs = self._compute
+        self.bind(cs)
+        cs["count"].value = n
+        cs["fixed_level"].value = -1 if level is None else int(level)
+        src.bind_to_storage_buffer(1)
+        out.bind_to_storage_buffer(2)
+        cs.run(group_x=max(1, math.ceil(n / 64)))
+        res = np.frombuffer(out.read(), np.float32).reshape(-1, 4)[:n]
+        src.release()
+        out.release()
+        return res[:, :3].copy(), res[:, 3].copy()
+
+    def release(self):
+        self.atlas.release()
+        self.table.release()
+        if self._compute is not None:
+            self._compute.release()

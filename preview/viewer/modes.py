@@ -1,0 +1,54 @@
+"""What the viewer shows: the modes, the display channels and the settings both the window
+and `preview shot` draw from (the window edits them with imgui and keys)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+MODES = ("beauty", "cache", "bricks", "spheres", "side-by-side")
+CHANNELS = ("rgb", "r", "g", "b", "luminance", "coverage")
+KERNELS = ("footprint", "paper")
+
+# Keyboard shortcuts of the window (`h` prints and shows them).
+SHORTCUTS = {
+    "1..5": "mode: beauty, cache, bricks, spheres, side-by-side",
+    "[ / ]": "level down / up (bricks, cache); `a` all levels / radius read",
+    "- / =": "cone angle -1 / +1 degree",
+    ", / .": "samples / 2, * 2",
+    "k": "kernel: footprint <-> paper",
+    "e / E": "exposure -0.5 / +0.5 stop",
+    "c": "next channel (rgb, r, g, b, luminance, coverage)",
+    "b": "bricks: draw over beauty <-> over cache",
+    "r": "reset to the scene camera",
+    "left drag / right drag / wheel": "orbit / pan / zoom",
+    "click (spheres mode)": "probe that pixel",
+    "h": "this help",
+    "Esc": "quit",
+}
+
+
+@dataclass
+class Settings:
+    mode: str = "beauty"
+    level: int | None = None  # bricks: that level's outlines (None: all); cache: fixed level
+    radius: float | None = None  # cache read radius when level is None (None: finest level)
+    cone: float | None = None  # override every cone half-angle (deg)
+    samples: int = 16
+    kernel: str | None = None  # None: the scene's
+    exposure: float = 0.0
+    channel: str = "rgb"
+    probe: tuple | None = None  # (x, y) pixel for spheres
+    over: str = "cache"  # what the bricks/spheres modes draw under their overlay
+    hud: bool = True  # text labels in the frame (the window shows them in imgui instead)
+    seed: int = 0
+
+    def check(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.channel not in CHANNELS:
+            raise ValueError(f"channel must be one of {CHANNELS}, got {self.channel!r}")
+        if self.kernel is not None and self.kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {KERNELS}, got {self.kernel!r}")
+        if self.samples < 1:
+            raise ValueError(f"samples must be positive, got {self.samples}")
+        return self

@@ -1,0 +1,166 @@
+"""What is drawn over a mode's surfaces: brick outlines, probe rays with their filter
+spheres, placed images (panels) and text labels. Each draws into the bound framebuffer."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from preview.viewer import glsl
+
+# Level colours (linear RGB, alpha): outlines of level l use PALETTE[l % 8].
+PALETTE = [(1.0, 0.2, 0.2, 1.0), (1.0, 0.7, 0.1, 1.0), (0.3, 1.0, 0.2, 1.0),
+           (0.1, 0.9, 1.0, 1.0), (0.3, 0.4, 1.0, 1.0), (1.0, 0.3, 1.0, 1.0),
+           (1.0, 1.0, 1.0, 1.0), (0.6, 0.6, 0.6, 1.0)]
+RAY_COLOR = (1.0, 1.0, 0.0, 1.0)
+MISS_COLOR = (0.5, 0.5, 0.5, 1.0)
+HIT_COLOR = (1.0, 0.1, 0.1, 1.0)
+SPHERE_COLOR = (0.1, 0.6, 1.0, 0.45)
+
+
+def _cube_edges():
+    c = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], np.float32)
+    edges = [(a, b) for a in range(8) for b in range(a + 1, 8)
+             if np.sum(np.abs(c[a] - c[b])) == 1]
+    return c[np.array(edges).reshape(-1)]
+
+
+def brick_instances(bm, level):
+    """(nb, 4) float32 rows (bx, by, bz, level) of one level's bricks."""
+    k = bm.levels[level].keys
+    m = (1 << 21) - 1
+    return np.c_[k & m, (k >> 21) & m, k >> 42, np.full(len(k), level)].astype(np.float32)
+
+
+def _unit_sphere(n_lat=12, n_lon=24):
+    th = np.linspace(0, np.pi, n_lat + 1)
+    ph = np.linspace(0, 2 * np.pi, n_lon + 1)
+    T, Ph = np.meshgrid(th, ph, indexing="ij")
+    V = np.stack([np.sin(T) * np.cos(Ph), np.cos(T), np.sin(T) * np.sin(Ph)], -1).reshape(-1, 3)
+    idx = np.arange((n_lat + 1) * (n_lon + 1)).reshape(n_lat + 1, n_lon + 1)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
+    return V[F.reshape(-1)].astype(np.float32)
+
+
+class BrickOutlines:
+    """Edges of every brick, one instanced draw per level."""
+
+    def __init__(self, ctx, bm):
+        self.ctx, self.bm = ctx, bm
+        self.prog = glsl.program(ctx, "bricks.vert.glsl", "color.frag.glsl")
+        self.cube = ctx.buffer(_cube_edges().tobytes())
+        self.vaos = []
+        for lvl in range(bm.depth + 1):
+            inst = brick_instances(bm, lvl)
+            buf = ctx.buffer(inst.tobytes()) if len(inst) else None
+            vao = None if buf is None else ctx.vertex_array(
+                self.prog, [(self.cube, "3f", "in_corner"), (buf, "4f/i", "in_brick")])
+            self.vaos.append((vao, len(inst)))
+
+    def draw(self, view_projection, level=None):
+        """level None: all levels, coloured by level."""
+        self.prog["view_projection"].write(view_projection.T.astype("f4").tobytes())
+        self.prog["bm_origin"].value = tuple(float(x) for x in self.bm.origin)
+        self.prog["bm_size"].value = float(self.bm.size)
+        self.prog["palette"].value = PALETTE
+        levels = range(len(self.vaos)) if level is None else [level]
+        for lvl in levels:
+            vao, n = self.vaos[lvl]
+            if vao is not None:
+                vao.render(self.ctx.LINES, instances=n)
+
+
+class ProbeOverlay:
+    """A probe's reflection rays (primitive lines), hit points and filter spheres."""
+
+    def __init__(self, ctx):
+        self.ctx = ctx
+        self.lines = glsl.program(ctx, "colored.vert.glsl", "color.frag.glsl")
+        self.spheres = glsl.program(ctx, "sphere.vert.glsl", "color.frag.glsl")
+        self.sphere_mesh = ctx.buffer(_unit_sphere().tobytes())
+        self.n_sphere_vertices = self.sphere_mesh.size // 12
+
+    def draw(self, view_projection, probe, sphere_color=SPHERE_COLOR):
+        if probe is None or not probe.hit_surface:
+            return
+        vp = view_projection.T.astype("f4").tobytes()
+        ctx = self.ctx
+        ends = probe.hit_points_or_ends()
+        seg = np.empty((2 * len(ends), 3))
+        seg[0::2] = probe.origin
+        seg[1::2] = ends
+        col = np.where(probe.hit[:, None], RAY_COLOR, MISS_COLOR).repeat(2, axis=0)
+        self.lines["view_projection"].write(vp)
+        self.lines["point_size"].value = 5.0
+        rows = np.c_[seg, col].astype(np.float32)
+        buf = ctx.buffer(rows.tobytes())
+        vao = ctx.vertex_array(self.lines, [(buf, "3f 4f", "in_pos", "in_color")])
+        vao.render(ctx.LINES)
+        vao.release()
+        buf.release()
+        if probe.hit.any():
+            spheres = np.c_[probe.hit_point[probe.hit], probe.radius[probe.hit]].astype(np.float32)
+            sbuf = ctx.buffer(spheres.tobytes())
+            self.spheres["view_projection"].write(vp)
+            self.spheres["color"].value = sphere_color
+            svao = ctx.vertex_array(self.spheres, [(self.sphere_mesh, "3f", "in_pos"),
+                                                   (sbuf, "4f/i", "in_sphere")])
+            svao.render(ctx.TRIANGLES, instances=len(spheres))
+            svao.release()
+            sbuf.release()
+            pts = np.c_[probe.hit_point[probe.hit],
+                        np.tile(HIT_COLOR, (int(probe.hit.sum()), 1))].astype(np.float32)
+            pbuf = ctx.buffer(pts.tobytes())
+            pvao = ctx.vertex_array(self.lines, [(pbuf, "3f 4f", "in_pos", "in_color")])
+            ctx.enable(ctx.PROGRAM_POINT_SIZE)
+            pvao.render(ctx.POINTS)
+            pvao.release()
+            pbuf.release()
+
+
+class ImageLayer:
+    """Float images placed pixel for pixel at an offset of the target (panels, text)."""
+
+    def __init__(self, ctx):
+        self.ctx = ctx
+        self.prog = glsl.program(ctx, "present.vert.glsl", "image.frag.glsl")
+        self.vao = ctx.vertex_array(self.prog, [])
+
+    def texture(self, rgba_top_down):
+        """A float texture from an (h, w, 3|4) image with row 0 at the top."""
+        img = np.asarray(rgba_top_down, np.float32)
+        if img.shape[2] == 3:
+            img = np.concatenate([img, np.ones(img.shape[:2] + (1,), np.float32)], axis=2)
+        img = np.ascontiguousarray(img[::-1])
+        tex = self.ctx.texture((img.shape[1], img.shape[0]), 4, img.tobytes(), dtype="f4")
+        tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+        return tex
+
+    def draw(self, tex, x, y_bottom):
+        tex.use(0)
+        self.prog["image"].value = 0
+        self.prog["offset"].value = (int(x), int(y_bottom))
+        self.vao.render(self.ctx.TRIANGLES, vertices=3)
+
+
+def text_image(lines, width, height=None, size=14, color=(1.0, 1.0, 1.0), background=0.6):
+    """Linear RGBA float (h, w, 4) of text lines (row 0 at the top), via Pillow."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    try:
+        font = ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1
+        font = ImageFont.load_default()
+    height = height or (size + 4) * len(lines) + 4
+    im = Image.new("L", (max(1, int(width)), max(1, int(height))), 0)
+    draw = ImageDraw.Draw(im)
+    for i, line in enumerate(lines):
+        draw.text((4, 2 + i * (size + 4)), line, fill=255, font=font)
+    a = np.asarray(im, np.float32) / 255.0
+    out = np.empty(a.shape + (4,), np.float32)
+    # Straight alpha for SRC_ALPHA blending over a darkened (alpha `background`) box.
+    alpha = np.maximum(a, background)
+    out[..., :3] = np.asarray(color, np.float32) * (a / alpha)[..., None]
+    out[..., 3] = alpha
+    return out

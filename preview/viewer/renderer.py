@@ -1,0 +1,210 @@
+"""The frame: one `Renderer` draws any mode into a float framebuffer (linear radiance,
+alpha = coverage in cache mode) and presents it (exposure, channel, sRGB) into a target.
+The window presents into its screen; `shot` presents into an 8-bit framebuffer and reads
+it back, so a shot is the frame the window shows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from preview.viewer import glsl, mesh
+from preview.viewer.camera import OrbitCamera
+from preview.viewer.modes import CHANNELS, Settings
+from preview.viewer.overlays import BrickOutlines, ImageLayer, ProbeOverlay, text_image
+from preview.viewer.sidebyside import CAPTION_HEIGHT
+
+
+class Renderer:
+    def __init__(self, ctx, scene, brickmap=None):
+        from preview.viewer.gpu_brickmap import GpuBrickmap
+
+        self.ctx, self.scene, self.brickmap = ctx, scene, brickmap
+        self.camera = OrbitCamera.from_scene(scene)
+        rows, _ = mesh.scene_vertices(scene)
+        self.vbo = ctx.buffer(rows.tobytes())
+        self.n_vertices = len(rows)
+        self.beauty = glsl.program(ctx, "scene.vert.glsl", "beauty.frag.glsl")
+        for name, value in mesh.light_uniforms(scene).items():
+            self.beauty[name].value = value
+        self.beauty_vao = self._scene_vao(self.beauty)
+        self.gpu_bm = self.outlines = self.cache = self.cache_vao = None
+        if brickmap is not None:
+            self.gpu_bm = GpuBrickmap(ctx, brickmap)
+            self.cache = glsl.program(ctx, "scene.vert.glsl", "cache.frag.glsl")
+            self.cache_vao = self._scene_vao(self.cache)
+            self.depth_only = glsl.program(ctx, "scene.vert.glsl", "depth.frag.glsl")
+            self.depth_vao = self._scene_vao(self.depth_only)
+            self.outlines = BrickOutlines(ctx, brickmap)
+        self.probe_overlay = ProbeOverlay(ctx)
+        self.images = ImageLayer(ctx)
+        self.present_prog = glsl.program(ctx, "present.vert.glsl", "present.frag.glsl")
+        self.present_vao = ctx.vertex_array(self.present_prog, [])
+        self.probe = None  # preview.viewer.probe.Probe shown by the spheres mode
+        self.comparison = None  # sidebyside.Comparison shown by side-by-side
+        self._panels = None  # (comparison, textures) uploaded
+        self._fbo = None
+
+    def _scene_vao(self, prog):
+        present = [a for a in mesh.ATTRIBUTES if a in prog]
+        fmt = " ".join(f if a in present else f"{f[0]}x4" for f, a in
+                       zip(mesh.LAYOUT.split(), mesh.ATTRIBUTES, strict=True))
+        return self.ctx.vertex_array(prog, [(self.vbo, fmt, *present)])
+
+    # Frame ----------------------------------------------------------------------------
+    def frame_size(self, settings: Settings, size):
+        """Pixel size of the frame: side-by-side puts three panels of `size` and captions."""
+        if settings.mode == "side-by-side":
+            return 3 * size[0], size[1] + CAPTION_HEIGHT
+        return tuple(size)
+
+    def _target(self, size):
+        if self._fbo is None or self._fbo.size != tuple(size):
+            if self._fbo is not None:
+                self._fbo.release()
+                self._color.release()
+                self._depth.release()
+            self._color = self.ctx.texture(size, 4, dtype="f4")
+            self._color.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+            self._depth = self.ctx.depth_renderbuffer(size)
+            self._fbo = self.ctx.framebuffer([self._color], self._depth)
+        return self._fbo
+
+    def hud_lines(self, settings):
+        """The frame's text labels (also what the window's panel lists)."""
+        lines = [f"mode {settings.mode}"]
+        if self.brickmap is not None and settings.mode in ("bricks", "cache"):
+            counts = self.brickmap.brick_counts()
+            lines.append("bricks " + "  ".join(f"L{i}:{n}" for i, n in enumerate(counts)))
+            if settings.mode == "bricks":
+                lines.append("outlines: " + ("all levels" if settings.level is None
+                                             else f"level {settings.level}"))
+            else:
+                lines.append(f"read: level {settings.level}" if settings.level is not None
+                             else f"read: r = {self.cache_radius(settings):.4g}")
+        if settings.mode == "spheres" and self.probe is not None:
+            p = self.probe
+            lines.append(f"probe {p.pixel}: {int(p.hit.sum())}/{len(p.hit)} rays hit")
+            for row in p.table()[:6]:
+                lines.append("  miss" if row.get("miss") else
+                             f"  h={row['h']:.4g} r={row['r']:.4g} level={row['level']:.2f}")
+        return lines
+
+    def cache_radius(self, settings):
+        if settings.radius is not None:
+            return settings.radius
+        return self.brickmap.voxel_size(self.brickmap.depth)
+
+    def draw(self, settings: Settings, size):
+        """Draw the linear frame into the float framebuffer; returns its colour texture."""
+        settings.check()
+        ctx = self.ctx
+        fsize = self.frame_size(settings, size)
+        fbo = self._target(fsize)
+        fbo.use()
+        ctx.viewport = (0, 0, *fsize)
+        mode = settings.mode
+        if mode == "side-by-side":
+            fbo.clear(0.0, 0.0, 0.0, 1.0)
+            self._draw_panels(size)
+            return self._color
+        vp = self.camera.view_projection(*fsize)
+        base = "beauty" if mode == "beauty" or self.brickmap is None else (
+            "cache" if mode == "cache" else settings.over)
+        if base == "cache" and self.brickmap is None:
+            base = "beauty"
+        env = tuple(float(x) for x in self.scene.environment.color)
+        fbo.clear(*(env if base == "beauty" else (0.0, 0.0, 0.0)), 1.0 if base == "beauty" else 0.0,
+                  depth=1.0)
+        ctx.enable(ctx.DEPTH_TEST)
+        ctx.disable(ctx.CULL_FACE | ctx.BLEND)
+        if base == "beauty":
+            self.beauty["view_projection"].write(vp.T.astype("f4").tobytes())
+            self.beauty["eye"].value = tuple(float(x) for x in self.camera.position)
+            self.beauty_vao.render(ctx.TRIANGLES)
+        else:
+            vpb = vp.T.astype("f4").tobytes()
+            self.depth_only["view_projection"].write(vpb)
+            fbo.color_mask = (False, False, False, False)
+            self.depth_vao.render(ctx.TRIANGLES)
+            fbo.color_mask = (True, True, True, True)
+            ctx.depth_func = "<="
+            self.gpu_bm.bind(self.cache)
+            self.cache["view_projection"].write(vpb)
+            lvl = -1 if settings.level is None else int(np.clip(settings.level, 0,
+                                                                self.brickmap.depth))
+            self.cache["level"].value = lvl
+            self.cache["radius"].value = float(self.cache_radius(settings))
+            self.cache_vao.render(ctx.TRIANGLES)
+            ctx.depth_func = "<"
+        ctx.disable(ctx.DEPTH_TEST)
+        ctx.enable(ctx.BLEND)
+        # Overlays keep the frame's alpha (coverage) untouched.
+        ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA, ctx.ZERO, ctx.ONE
+        if mode == "bricks" and self.outlines is not None:
+            lvl = None if settings.level is None else int(np.clip(settings.level, 0,
+                                                                  self.brickmap.depth))
+            self.outlines.draw(vp, lvl)
+        if mode == "spheres":
+            self.probe_overlay.draw(vp, self.probe)
+        if settings.hud and mode != "beauty":
+            self._draw_text(self.hud_lines(settings), 0, fsize[1], fsize[0])
+        ctx.disable(ctx.BLEND)
+        return self._color
+
+    def _draw_text(self, lines, x, top, width):
+        img = text_image(lines, min(width, 560))
+        tex = self.images.texture(img)
+        self.images.draw(tex, x, top - img.shape[0])
+        tex.release()
+
+    def _draw_panels(self, size):
+        cmp = self.comparison
+        if cmp is None:
+            self._draw_text(["side-by-side: no comparison yet"], 0, size[1], size[0])
+            return
+        if self._panels is None or self._panels[0] is not cmp:
+            if self._panels is not None:
+                for t in self._panels[1]:
+                    t.release()
+            texs = [self.images.texture(a) for a in (cmp.cached.image, cmp.traced.image,
+                                                     cmp.diff)]
+            texs += [self.images.texture(text_image([c], size[0], CAPTION_HEIGHT, size=13,
+                                                    background=1.0)) for c in cmp.captions()]
+            self._panels = (cmp, texs)
+        texs = self._panels[1]
+        for i in range(3):
+            self.images.draw(texs[i], i * size[0], CAPTION_HEIGHT)
+            self.images.draw(texs[3 + i], i * size[0], 0)
+
+    def read_linear(self):
+        """The float frame last drawn, (h, w, 4) with row 0 at the top."""
+        w, h = self._color.size
+        data = np.frombuffer(self._color.read(), np.float32).reshape(h, w, 4)
+        return data[::-1].copy()
+
+    def present(self, target, settings: Settings, offset=(0, 0)):
+        """Encode the float frame into `target` (a framebuffer) at `offset`."""
+        ctx = self.ctx
+        target.use()
+        ctx.disable(ctx.DEPTH_TEST | ctx.BLEND)
+        self._color.use(0)
+        p = self.present_prog
+        p["frame"].value = 0
+        p["offset"].value = tuple(int(v) for v in offset)
+        p["exposure"].value = float(settings.exposure)
+        p["channel"].value = CHANNELS.index(settings.channel)
+        self.present_vao.render(ctx.TRIANGLES, vertices=3)
+
+    def shot(self, settings: Settings, size):
+        """The frame as the window would show it: (h, w, 3) uint8 sRGB, row 0 at the top."""
+        self.draw(settings, size)
+        fsize = self._color.size
+        color = self.ctx.texture(fsize, 4)
+        fbo = self.ctx.framebuffer([color])
+        self.ctx.viewport = (0, 0, *fsize)
+        self.present(fbo, settings)
+        data = np.frombuffer(fbo.read(components=3), np.uint8).reshape(fsize[1], fsize[0], 3)
+        fbo.release()
+        color.release()
+        return data[::-1].copy()
