@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bake.dice import dice_scene
+from bake.dice import dice_scene, object_rates
+from bake.errors import BakeError
 from bake.geometry import Geometry
 from bake.shade import shade, with_detail
 
@@ -18,6 +19,7 @@ SHADE_BATCH = 1 << 17  # micropolygons shaded per call: bounds the shadow-ray ar
 class BakeResult:
     brickmap: object
     points: int
+    need: object = None
     seconds: dict = field(default_factory=dict)
 
 
@@ -30,15 +32,26 @@ def radiance_camera_position(scene):
     return scene.camera.position
 
 
-def bake_scene(scene, rate=None, geometry=None, progress=None) -> BakeResult:
+def bake_scene(scene, rate=None, geometry=None, progress=None, need=None) -> BakeResult:
+    """Dice, shade and build. `need`: a `bake.need.Need` (dice only its objects, at its
+    rates) or "auto" (estimate it first; its time counts in the bake's total)."""
     from bake.brickmap import build_brickmap
 
     t0 = time.perf_counter()
     rate = rate or scene.rate
     stage = progress.stage if progress else (lambda label: None)
-    mp = dice_scene(scene, rate, progress=stage("dice"))
-    t1 = time.perf_counter()
     geometry = geometry or Geometry(scene)
+    if need == "auto":
+        from bake.need import estimate_need
+
+        need = estimate_need(scene, geometry)
+    if need is not None and not need.objects:
+        raise BakeError("the need estimate found no reflection reaching a reflected object: "
+                        "nothing to bake (is any object a reflector in view?)")
+    ids = need.objects if need is not None else None
+    rates = object_rates(scene, rate, ids, need.rates if need is not None else None)
+    mp = dice_scene(scene, rate, ids, rates, progress=stage("dice"))
+    t1 = time.perf_counter()
     eye = radiance_camera_position(scene)
     radiance = np.zeros((len(mp), 3), np.float32)
     rng = np.random.default_rng([scene.seed, 0xBA4E])
@@ -52,11 +65,13 @@ def bake_scene(scene, rate=None, geometry=None, progress=None) -> BakeResult:
         if update:
             update(sl.stop, len(mp))
     t2 = time.perf_counter()
-    finest = min([o.rate or rate for o in scene.objects if o.reflected] or [rate])
+    finest = min(float(np.min(r)) for r in rates.values())
     meta = {"scene": str(scene.path) if scene.path else None, "rate": rate,
-            "radiance_camera": [float(x) for x in eye], "points": len(mp)}
+            "radiance_camera": [float(x) for x in eye], "points": len(mp),
+            "rates": {scene.objects[i].name: float(np.min(r)) for i, r in rates.items()},
+            "need": need.summary(scene) if need is not None else None}
     bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta)
     t3 = time.perf_counter()
-    return BakeResult(brickmap=bm, points=len(mp),
+    return BakeResult(brickmap=bm, points=len(mp), need=need,
                       seconds={"dice": t1 - t0, "shade": t2 - t1, "build": t3 - t2,
                                "total": t3 - t0})

@@ -30,6 +30,8 @@ def main(argv=None):
     p.add_argument("-o", "--output", default=None, help="cache file (default: SCENE.rcache)")
     p.add_argument("--rate", type=_positive, default=None,
                    help="dicing rate: micropolygon edge length in world units")
+    p.add_argument("--need", choices=("all", "auto"), default="all",
+                   help="auto: a low-sample pre-trace picks the objects and rates to bake")
     p.add_argument("--json", action="store_true", help="print one JSON object, no progress")
     args = p.parse_args(argv)
     from bake.bakery import bake_scene
@@ -40,7 +42,7 @@ def main(argv=None):
     try:
         scene = load_scene(args.scene)
         out = Path(args.output) if args.output else default_cache_path(args.scene)
-        result = bake_scene(scene, rate=args.rate,
+        result = bake_scene(scene, rate=args.rate, need="auto" if args.need == "auto" else None,
                             progress=Progress(enabled=False if args.json else None))
         save_brickmap(out, result.brickmap)
     except BakeError as e:
@@ -50,6 +52,8 @@ def main(argv=None):
     report = {"points": result.points, "bricks": int(sum(bm.brick_counts())),
               "levels": bm.depth + 1, "bytes": int(out.stat().st_size),
               "seconds": result.seconds, "cache": str(out)}
+    if result.need is not None:
+        report["need"] = result.need.summary(scene)
     if args.json:
         print(json.dumps(report))
     else:

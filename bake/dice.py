@@ -56,6 +56,7 @@ def subdivisions(tri, rate):
 
 
 def dice_object(scene, index, rate) -> Micropolygons:
+    """Micropolygons of one object; `rate` is a number or one per triangle."""
     o = scene.objects[index]
     tri = o.vertices[o.faces]
     ns = subdivisions(tri, rate)
@@ -107,17 +108,25 @@ def _concat(parts):
         np.concatenate([p.area for p in parts]))
 
 
-def dice_scene(scene, rate=None, object_ids=None, progress=None) -> Micropolygons:
-    """Micropolygons of the `reflected` objects (or of `object_ids`), at each object's rate
-    (its own override, else `rate`, else the scene's)."""
+def object_rates(scene, rate=None, object_ids=None, rates=None) -> dict:
+    """The dicing rate of every object to dice (a number, or an array per triangle):
+    `rates` (a need estimate) first, then the object's own override, then `rate`, then the
+    scene's. Default objects: the reflected ones."""
     ids = [i for i, o in enumerate(scene.objects) if o.reflected] if object_ids is None \
         else list(object_ids)
+    rates = rates or {}
+    return {i: rates[i] if i in rates else (scene.objects[i].rate or rate or scene.rate)
+            for i in ids}
+
+
+def dice_scene(scene, rate=None, object_ids=None, rates=None, progress=None) -> Micropolygons:
+    """Micropolygons of the objects `object_rates` names, each at its rate."""
+    per_object = object_rates(scene, rate, object_ids, rates)
     parts = []
-    for k, i in enumerate(ids):
-        o = scene.objects[i]
-        parts.append(dice_object(scene, i, o.rate or rate or scene.rate))
+    for k, (i, r) in enumerate(per_object.items()):
+        parts.append(dice_object(scene, i, r))
         if progress:
-            progress(k + 1, len(ids))
+            progress(k + 1, len(per_object))
     if not parts:
         raise ValueError("no reflected objects to dice")
     return _concat(parts)

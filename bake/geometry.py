@@ -77,6 +77,15 @@ class Geometry:
         return self.surface_at(hits.prim[hits.hit], hits.u[hits.hit], hits.v[hits.hit])
 
 
+def reflection_geometry(scene, visible: Geometry, threads=None) -> Geometry:
+    """What reflection rays see: the `reflected` objects (the cache's content), sharing
+    `visible` (every object) when that is all of them."""
+    ids = [i for i, o in enumerate(scene.objects) if o.reflected]
+    if not ids or len(ids) == len(scene.objects):
+        return visible
+    return Geometry(scene, ids, threads=threads)
+
+
 def shading_normal(N, Ng):
     """Normalize interpolated normals, falling back to Ng where they are missing or creased."""
     length = np.linalg.norm(N, axis=1, keepdims=True)

@@ -1,0 +1,99 @@
+"""Reflection lobes: camera rays, lobe sampling and the cache read's filter radius.
+
+Shared by the bake's need estimate (`bake.need`) and the reflection passes
+(`preview.reflect`), so both ask the same questions of the same rays.
+
+Lobes. cone: uniform over the solid angle of the cone of half-angle theta around the
+mirror direction R of the (dented, scratched) shading normal. ggx: half vectors
+importance-sampled from D(h)(n.h); the lobe is the sampling density itself.
+
+Samples below the surface. Near grazing, a direction from the lobe can point under the
+geometric surface. Such a sample is mirrored through the geometric tangent plane
+(d - 2 (d.Ng) Ng): it keeps its weight and its angle to the surface, the sample count stays
+s, and nothing divides by a vanishing cosine, so no NaN. (Dropping such samples would darken
+grazing reflections; clamping to the plane would trace along the surface.)
+
+L_j, traced: shade the hit with `bake.shade` (one light and one AO sample per hit,
+stratified across the pixel's s samples). L_j, cached: read the brickmap at the hit with a
+filter radius r from the kernel (h = hit distance projected on R):
+    footprint: r = h tan(theta) / sqrt(s)      (a length: scale invariant; the default)
+    paper:     r = sqrt(h tan(theta) / s)      (the seed's formula, in sqrt(units))
+For ggx, tan(theta) is the per-sample equivalent cone of the solid angle the sample stands
+for, Omega = 1 / pdf(d), with pi tan^2 = Omega.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bake.geometry import Surface
+from bake.kernels import cone_directions, keep_above
+from bake.sampling import ggx_half_vector, ggx_reflect_pdf, reflect
+
+
+def _dot(a, b):
+    return np.einsum("ij,ij->i", a, b)
+
+
+def camera_rays(camera, width=None, height=None):
+    """Origins and unit directions through pixel centres, row-major from the top-left."""
+    w, h = width or camera.width, height or camera.height
+    right, up, back = camera.basis()
+    tan_half = np.tan(np.radians(camera.fov) / 2.0)
+    x = (2.0 * (np.arange(w) + 0.5) / w - 1.0) * tan_half * (w / h)
+    y = (1.0 - 2.0 * (np.arange(h) + 0.5) / h) * tan_half
+    X, Y = np.meshgrid(x, y)
+    d = X.reshape(-1, 1) * right + Y.reshape(-1, 1) * up - back
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.broadcast_to(camera.position, d.shape).copy(), d
+
+
+def face_forward(surf: Surface, wo) -> Surface:
+    """The surface with both normals flipped to the side `wo` leaves from (back faces)."""
+    flip = np.where(_dot(surf.Ng, wo) < 0, -1.0, 1.0)[:, None]
+    return Surface(surf.P, surf.Ng * flip, surf.N * flip, surf.uv, surf.obj)
+
+
+def reflection_lobe(scene, surf: Surface, wo, cone_deg=None):
+    """Per-point mirror direction R, lobe kind and width for reflector points."""
+    mats = [scene.objects[i].material for i in range(len(scene.objects))]
+    R = reflect(-wo, surf.N)
+    below = _dot(R, surf.Ng) <= 0
+    R[below] = reflect(R[below], surf.Ng[below])
+    R /= np.linalg.norm(R, axis=1, keepdims=True)
+    is_ggx = np.array([mats[i].lobe == "ggx" for i in surf.obj], bool)
+    theta = np.radians(np.array([mats[i].cone if cone_deg is None else cone_deg
+                                 for i in surf.obj], np.float64))
+    alpha = np.array([mats[i].roughness for i in surf.obj], np.float64)
+    reflectivity = np.array([mats[i].reflectivity for i in surf.obj], np.float64)
+    return R, is_ggx, theta, alpha, reflectivity
+
+
+def sample_lobe(surf, wo, R, is_ggx, theta, alpha, xi, rep):
+    """Directions d (n,3) for the samples of points rep (n,) with lattice points xi (n,2),
+    and tan of the per-sample equivalent cone half-angle (see the module docstring)."""
+    d = np.empty((len(rep), 3))
+    cone_directions(R, np.cos(theta), rep, xi, d)
+    tan_theta = np.tan(theta)[rep]
+    g = np.flatnonzero(is_ggx[rep])
+    if len(g):
+        pts = rep[g]
+        h = ggx_half_vector(surf.N[pts], alpha[pts], xi[g])
+        dg = reflect(-wo[pts], h)
+        d[g] = dg
+        # tan of the cone with the solid angle of the whole lobe, 1/pdf; the kernel divides
+        # by sqrt(s) (footprint) or s (paper) to share it among the samples.
+        pdf = ggx_reflect_pdf(surf.N[pts], wo[pts], dg, alpha[pts])
+        tan_theta[g] = np.sqrt(1.0 / (np.pi * np.maximum(pdf, 1e-12)))
+    keep_above(d, np.ascontiguousarray(surf.Ng), rep)
+    return d, tan_theta
+
+
+def filter_radius(kernel, h, tan_theta, s):
+    """The cache read's filter radius for hit distances h projected on the lobe axis."""
+    h = np.maximum(h, 0.0)
+    if kernel == "footprint":
+        return h * tan_theta / np.sqrt(s)
+    if kernel == "paper":
+        return np.sqrt(h * tan_theta / s)
+    raise ValueError(f"unknown kernel {kernel!r}")

@@ -1,0 +1,107 @@
+"""Need-driven bake: a cheap pre-trace tells which objects reflection rays reach and how
+fine a cache they will ask for there, so the bake models only what the view needs.
+
+From every `stride`-th pixel that sees a reflector, `samples` lobe samples are traced
+against the reflected objects (the rays the final pass will trace, thinned). Each hit asks
+for a filter radius r (the scene's kernel, for `target_samples` reflection samples: radii
+shrink as samples grow, so the bake is fine enough for renders up to that count).
+
+Where: the scene's bounding cube is cut into `grid`^3 cells, each keeping the smallest r
+asked for inside it. A triangle is diced at
+    rate = max(object's rate, min of r over the cells of its corners and centroid),
+a triangle in cells no sample reached (back sides, undersides) at the largest r the object
+was asked for, and an object no sample reached is not diced at all. The brickmap's finest
+level follows the finest rate: no level is finer than the smallest radius asked for.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bake.geometry import Geometry, reflection_geometry
+from bake.kernels import lattice_points
+from bake.lobes import camera_rays, face_forward, filter_radius, reflection_lobe, sample_lobe
+from bake.shade import with_detail
+
+
+@dataclass
+class Need:
+    objects: list[int]  # indices of the objects to dice
+    rates: dict[int, np.ndarray]  # object index -> dicing rate per triangle
+    hits: dict[int, int] = field(default_factory=dict)  # object index -> pre-trace hits
+    rays: int = 0
+    seconds: float = 0.0
+
+    def summary(self, scene):
+        """JSON-able: per object the finest and the median triangle rate."""
+        return {"objects": [scene.objects[i].name for i in self.objects],
+                "rates": {scene.objects[i].name: {"min": float(np.min(r)),
+                                                  "median": float(np.median(r))}
+                          for i, r in self.rates.items()},
+                "rays": self.rays, "seconds": self.seconds}
+
+
+def estimate_need(scene, visible: Geometry | None = None, *, samples=4, target_samples=16,
+                  stride=4, grid=32, seed=0) -> Need:
+    t0 = time.perf_counter()
+    visible = visible or Geometry(scene)
+    reflected = reflection_geometry(scene, visible)
+    rays0 = visible.tracer.rays + (reflected.tracer.rays if reflected is not visible else 0)
+    cam = scene.camera
+    w, h = max(1, cam.width // stride), max(1, cam.height // stride)
+    O, D = camera_rays(cam, w, h)
+    hits = visible.tracer.intersect(O, D)
+    surf = with_detail(scene, visible.hits_surface(hits))
+    wo = -D[hits.hit]
+    is_refl = np.array([o.reflector and o.material.reflectivity > 0
+                        for o in scene.objects])[surf.obj]
+    rates, counts = {}, {}
+    lo, hi = scene.bounds
+    cell = max(float(np.max(hi - lo)), 1e-300) / grid
+    if is_refl.any():
+        rwo = wo[is_refl]
+        rs = face_forward(surf.subset(is_refl), rwo)
+        R, is_ggx, theta, alpha, _ = reflection_lobe(scene, rs, rwo)
+        k = len(rs)
+        rep = np.repeat(np.arange(k), samples)
+        rng = np.random.default_rng([seed, 0x4EED])
+        xi = np.empty((k * samples, 2))
+        lattice_points(np.tile(np.arange(samples, dtype=np.float64), k),
+                       np.full(k * samples, float(samples)),
+                       np.repeat(rng.random((k, 2)), samples, axis=0), xi)
+        d, tan_theta = sample_lobe(rs, rwo, np.ascontiguousarray(R), is_ggx, theta, alpha, xi,
+                                   rep)
+        rh = reflected.tracer.intersect(rs.P, d, normals=rs.Ng, index=rep)
+        hit = np.flatnonzero(rh.hit)
+        obj = reflected.tri_obj[rh.prim[hit]]
+        hd = rh.t[hit] * np.einsum("ij,ij->i", d[hit], R[rep[hit]])
+        r = filter_radius(scene.kernel, hd, tan_theta[hit], target_samples)
+        P = reflected.hits_surface(rh).P
+        for i in np.unique(obj):
+            sel = obj == i
+            counts[int(i)] = int(sel.sum())
+            rates[int(i)] = _face_rates(scene, int(i), P[sel], r[sel], lo, cell, grid)
+    rays = visible.tracer.rays + (reflected.tracer.rays if reflected is not visible else 0)
+    return Need(objects=sorted(rates), rates=rates, hits=counts, rays=rays - rays0,
+                seconds=time.perf_counter() - t0)
+
+
+def _cells(P, lo, cell, grid):
+    c = np.clip(np.floor((P - lo) / cell).astype(np.int64), 0, grid - 1)
+    return (c[..., 0] * grid + c[..., 1]) * grid + c[..., 2]
+
+
+def _face_rates(scene, i, P, r, lo, cell, grid):
+    """Per-triangle rates of object i from the radii r asked for at hit points P."""
+    o = scene.objects[i]
+    floor = o.rate or scene.rate
+    asked = np.full(grid**3, np.inf)
+    np.minimum.at(asked, _cells(P, lo, cell, grid), r)
+    tri = o.vertices[o.faces]
+    pts = np.concatenate([tri, tri.mean(axis=1, keepdims=True)], axis=1)  # (m, 4, 3)
+    need = asked[_cells(pts, lo, cell, grid)].min(axis=1)
+    coarse = max(floor, float(np.max(r)))
+    return np.where(np.isfinite(need), np.maximum(floor, need), coarse)
