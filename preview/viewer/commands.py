@@ -67,7 +67,8 @@ def load_or_bake(scene, cache, rate=None, quiet=False):
     from bake.bakery import bake_scene
     from bake.progress import Progress
 
-    return bake_scene(scene, rate=rate, progress=Progress(enabled=False if quiet else None)).brickmap
+    progress = Progress(enabled=False if quiet else None)
+    return bake_scene(scene, rate=rate, progress=progress).brickmap
 
 
 def settings_from(args, mode):
