@@ -118,7 +118,8 @@ def test_cache_mode_pixels_are_reads_at_the_hit(potato, renderer):
         ref = np.zeros((SIZE[0] * SIZE[1], 3), np.float32)
         ref[hits.hit] = rgb
         ref = ref.reshape(SIZE[1], SIZE[0], 3)
-        where = dump("cache_mode", image=frame, reference=ref, difference=np.abs(frame[..., :3] - ref))
+        where = dump("cache_mode", image=frame, reference=ref,
+                     difference=np.abs(frame[..., :3] - ref))
         pytest.fail(f"cache pixels differ from CPU reads (median rel {np.median(rel):.3f}); "
                     f"see {where}")
 
