@@ -70,7 +70,7 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None) -> Bak
             "radiance_camera": [float(x) for x in eye], "points": len(mp),
             "rates": {scene.objects[i].name: float(np.min(r)) for i, r in rates.items()},
             "need": need.summary(scene) if need is not None else None}
-    bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta)
+    bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta, point_size=mp.size)
     t3 = time.perf_counter()
     return BakeResult(brickmap=bm, points=len(mp), need=need,
                       seconds={"dice": t1 - t0, "shade": t2 - t1, "build": t3 - t2,

@@ -177,12 +177,16 @@ def _level_keys(P, area, origin, size, lvl):
     return np.unique(K.level_candidates(P, area, origin, size, 8 << lvl))
 
 
-def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=None):
+def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=None,
+                   point_size=None):
     """Splat points (P (n,3), area (n,), radiance (n,C)) into a new `Brickmap`.
 
     depth = the deepest level whose voxel is still >= finest_voxel. With ``bounds=(lo, hi)``
     the root cube is the cube centred on that box (no padding) and points outside it are
-    ignored; otherwise it is the bounding cube of P padded by 2**-10.
+    ignored; otherwise it is the bounding cube of P padded by 2**-10. ``point_size`` (n,):
+    each point's own size (its dicing rate); a point goes only into the levels whose voxel is
+    at least that size (a coarsely diced region stops at a coarse level and its finer reads
+    fall back to it), so a need-driven bake also stores fewer bricks.
     """
     P = np.ascontiguousarray(P, dtype=np.float64)
     area = np.ascontiguousarray(area, dtype=np.float64)
@@ -202,19 +206,26 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
     if np.any(area < 0):
         raise ValueError("micropolygon areas must be >= 0")
     origin, size = _root_cube(P, finest_voxel, bounds)
+    depth = _depth_for(size, finest_voxel)
+    if point_size is None:
+        plevel = np.full(n, depth, dtype=np.int64)
+    else:
+        ps = np.maximum(np.asarray(point_size, dtype=np.float64), finest_voxel)
+        # deepest l with size / (8 * 2**l) >= ps, as _depth_for does for the whole map
+        plevel = np.clip(np.floor(np.log2(size / (8.0 * ps)) + 1e-9), 0, depth).astype(np.int64)
     if bounds is not None:
         inside = np.all((P >= origin) & (P <= origin + size), axis=1)
         if not inside.all():
-            P, area, rad = P[inside], area[inside], rad[inside]
-    depth = _depth_for(size, finest_voxel)
+            P, area, rad, plevel = P[inside], area[inside], rad[inside], plevel[inside]
     # Points sorted by finest brick make every level's splat walk memory in order.
     n_fine = 8 << depth
     cell = np.minimum(((P - origin) * (n_fine / size)).astype(np.int64), n_fine - 1) >> 3
     order = np.argsort(cell[:, 0] | (cell[:, 1] << 21) | (cell[:, 2] << 42), kind="stable")
-    P, area, rad = P[order], area[order], rad[order]
+    P, area, rad, plevel = P[order], area[order], rad[order], plevel[order]
     del cell, order
 
-    keys = [_level_keys(P, area, origin, size, lvl) for lvl in range(depth + 1)]
+    keys = [_level_keys(P, np.where(plevel >= lvl, area, 0.0), origin, size, lvl)
+            for lvl in range(depth + 1)]
     C1 = rad.shape[1] + 1
     nbs = np.array([k.shape[0] for k in keys], dtype=np.int64)
     flat = np.zeros((int(nbs.sum()), 8, 8, 8, C1), dtype=np.float32)
@@ -230,7 +241,7 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
     # Interleave coarse and fine levels so a static split of the loop balances threads.
     lv_order = np.array([x for pair in zip(range(depth + 1), range(depth, -1, -1), strict=True)
                          for x in pair][: depth + 1], dtype=np.int64)
-    K.splat_all(P, area, rad, origin, size, lv_order, bm._data, acc64, row64,
+    K.splat_all(P, area, plevel, rad, origin, size, lv_order, bm._data, acc64, row64,
                 bm._tk, bm._ti, bm._toff, bm._tbits, bm._boff)
     for lvl in np.flatnonzero(use64):
         a, b = boff[lvl] * 512, boff[lvl + 1] * 512

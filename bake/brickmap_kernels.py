@@ -153,14 +153,15 @@ def mark_bricks(P, area, o, size, n, grid):
 
 
 @njit(cache=True)
-def _splat_level(P, area, rad, o, size, lvl, tk, ti, toff, bits, base, target, bk):
-    """Tent-splat every point into one level; target rows are relative to brick `base`."""
+def _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff, bits, base, target, bk):
+    """Tent-splat every point whose finest level plevel[p] >= lvl into level lvl; target rows
+    are relative to brick `base`."""
     n = np.int64(8) << lvl
     scale = n / size
     C = rad.shape[1]
     for p in range(P.shape[0]):
         a = area[p]
-        if not a > 0.0:
+        if not a > 0.0 or plevel[p] < lvl:
             continue
         x0, x1, fx = _axis(P[p, 0], o[0], scale, n)
         y0, y1, fy = _axis(P[p, 1], o[1], scale, n)
@@ -193,7 +194,8 @@ def _splat_level(P, area, rad, o, size, lvl, tk, ti, toff, bits, base, target, b
 
 
 @njit(parallel=True, cache=True)
-def splat_all(P, area, rad, o, size, order, data, acc64, row64, tk, ti, toff, tbits, boff):
+def splat_all(P, area, plevel, rad, o, size, order, data, acc64, row64, tk, ti, toff, tbits,
+              boff):
     """Splat into every level, one level per parallel task (levels never share rows).
 
     Levels with row64[l] >= 0 accumulate in float64 (acc64, from row row64[l]): those are the
@@ -206,10 +208,12 @@ def splat_all(P, area, rad, o, size, order, data, acc64, row64, tk, ti, toff, tb
         if row64[lvl] >= 0:
             nrows = (boff[lvl + 1] - b0) * 512
             tgt = acc64[row64[lvl] : row64[lvl] + nrows]
-            _splat_level(P, area, rad, o, size, lvl, tk, ti, toff[lvl], tbits[lvl], b0, tgt, bk)
+            _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff[lvl], tbits[lvl], b0,
+                         tgt, bk)
         else:
             tgt32 = data[b0 * 512 : boff[lvl + 1] * 512]
-            _splat_level(P, area, rad, o, size, lvl, tk, ti, toff[lvl], tbits[lvl], b0, tgt32, bk)
+            _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff[lvl], tbits[lvl], b0,
+                         tgt32, bk)
 
 
 @njit(cache=True, inline="always")

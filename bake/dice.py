@@ -28,6 +28,7 @@ CHUNK_MICROPOLYGONS = 1 << 20
 class Micropolygons:
     surface: Surface
     area: np.ndarray  # (n,) float64
+    size: np.ndarray  # (n,) the dicing rate each was made at (the finest cache voxel it feeds)
 
     def __len__(self):
         return len(self.area)
@@ -60,13 +61,17 @@ def dice_object(scene, index, rate) -> Micropolygons:
     o = scene.objects[index]
     tri = o.vertices[o.faces]
     ns = subdivisions(tri, rate)
+    rate = np.broadcast_to(np.asarray(rate, np.float64), (len(tri),))
     parts = []
     for n in np.unique(ns):
         faces = np.flatnonzero(ns == n)
         per_chunk = max(1, CHUNK_MICROPOLYGONS // (n * n))
         template = _template(int(n))
         for s in range(0, len(faces), per_chunk):
-            parts.append(_dice_faces(o, index, faces[s:s + per_chunk], template))
+            chunk = faces[s:s + per_chunk]
+            mp = _dice_faces(o, index, chunk, template)
+            mp.size = np.repeat(rate[chunk], len(template))
+            parts.append(mp)
     return _concat(parts)
 
 
@@ -97,7 +102,7 @@ def _dice_faces(o, index, faces, template):
     uv = np.einsum("kv,kvx->kx", bary, o.uv[fv])
     surf = Surface(P=P.mean(axis=1), Ng=Ng, N=shading_normal(N, Ng), uv=uv,
                    obj=np.full(len(area), index, np.int32))
-    return Micropolygons(surf, area)
+    return Micropolygons(surf, area, np.empty(0))
 
 
 def _concat(parts):
@@ -105,7 +110,7 @@ def _concat(parts):
     return Micropolygons(
         Surface(*(np.concatenate([getattr(x, k) for x in s]) for k in ("P", "Ng", "N", "uv",
                                                                          "obj"))),
-        np.concatenate([p.area for p in parts]))
+        np.concatenate([p.area for p in parts]), np.concatenate([p.size for p in parts]))
 
 
 def object_rates(scene, rate=None, object_ids=None, rates=None) -> dict:

@@ -43,3 +43,26 @@ def test_need_driven_error_close_to_uniform(ball_scene_dict, mesh_dir):
         img = render(ctx, "cache", 16, brickmap=bm).image
         errs[name] = np.sqrt(np.mean((img[m] - ref.image[m]) ** 2))
     assert errs["need"] <= 1.25 * errs["uniform"] + 1e-4, errs
+
+
+def test_point_size_keeps_coarse_points_out_of_fine_levels():
+    from bake.brickmap import build_brickmap, lookup
+
+    rng = np.random.default_rng(0)
+    n = 20000
+    P = np.column_stack([rng.uniform(0, 1, n), np.zeros(n), rng.uniform(0, 1, n)])
+    area = np.full(n, 1.0 / n)
+    coarse = P[:, 0] > 0.5  # the right half was diced coarsely
+    size = np.where(coarse, 0.05, 0.005)
+    rad = np.where(coarse[:, None], [0.2, 0.4, 0.6], [0.9, 0.1, 0.3]).astype(np.float32)
+    bm = build_brickmap(P, area, rad, 0.005, point_size=size)
+    plain = build_brickmap(P, area, rad, 0.005)
+    assert sum(bm.brick_counts()) < sum(plain.brick_counts())
+    for lvl, level in enumerate(bm.levels):
+        in_level = ~coarse | (bm.voxel_size(lvl) >= 0.05 * (1 - 1e-9))
+        np.testing.assert_allclose(level.data[..., 3].sum(), area[in_level].sum(), rtol=1e-5)
+    # a fine read in the coarse half falls back to the coarse levels: still its exact colour
+    q = np.column_stack([rng.uniform(0.6, 0.95, 500), np.zeros(500), rng.uniform(0.05, 0.95, 500)])
+    rgb, cov = lookup(bm, q, np.full(500, 0.001))
+    np.testing.assert_allclose(rgb, np.broadcast_to([0.2, 0.4, 0.6], (500, 3)), rtol=1e-5)
+    assert np.all(cov > 0.99)
