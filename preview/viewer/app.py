@@ -1,0 +1,285 @@
+"""`preview view`: the moderngl-window application with an imgui-bundle panel.
+
+Each frame is `Renderer.draw` + `Renderer.present` into the window's framebuffer: the same
+code `preview shot` runs into an offscreen one. Side-by-side comparisons run in a worker
+thread (`sidebyside.Progressive`) and refine while the window keeps drawing.
+"""
+
+from __future__ import annotations
+
+import time
+
+import moderngl_window as mglw
+import numpy as np
+
+from preview.viewer.modes import CHANNELS, KERNELS, MODES, SHORTCUTS, Settings
+from preview.viewer.sidebyside import CAPTION_HEIGHT, Progressive
+
+
+class ViewerWindow(mglw.WindowConfig):
+    gl_version = (4, 3)
+    title = "preview view"
+    window_size = (1280, 720)
+    aspect_ratio = None
+    vsync = False
+    resizable = True
+    # Set by `run` before the window opens.
+    scene = None
+    brickmap = None
+    initial = None
+    smoke = None  # (screenshot path, frames) for the test: draw, screenshot, close
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        from imgui_bundle import imgui
+        from moderngl_window.integrations.imgui_bundle import ModernglWindowRenderer
+
+        from preview.reflect import Context
+        from preview.viewer.renderer import Renderer
+
+        self.imgui_mod = imgui
+        imgui.create_context()
+        self.imgui = ModernglWindowRenderer(self.wnd)
+        self.settings = self.initial or Settings()
+        self.settings.hud = False
+        self.renderer = Renderer(self.ctx, self.scene, self.brickmap)
+        self.reflect_ctx = Context.build(self.scene)
+        self.progressive = None
+        self.progressive_key = None
+        self.show_help = False
+        self.frames = 0
+        self.frame_ms = []
+        self.status = ""
+
+    # Side-by-side and probes ------------------------------------------------------------
+    def _panel_size(self):
+        w, h = self.wnd.buffer_size
+        return max(1, w // 3), max(1, h - CAPTION_HEIGHT)
+
+    def _update_comparison(self):
+        s = self.settings
+        key = (self._panel_size(), s.samples, s.cone, s.kernel, s.seed)
+        if key != self.progressive_key:
+            if self.progressive is not None:
+                self.progressive.cancel()
+            self.progressive = Progressive(self.reflect_ctx, self.brickmap, s.samples, key[0],
+                                           cone_deg=s.cone, kernel=s.kernel, seed=s.seed)
+            self.progressive_key = key
+        item = self.progressive.latest()
+        if isinstance(item, Exception):
+            self.status = f"side-by-side failed: {item}"
+        elif item is not None:
+            self.renderer.comparison = item
+
+    def probe_at(self, x, y):
+        from preview.viewer.probe import probe_pixel
+
+        w, h = self.wnd.buffer_size
+        s = self.settings
+        try:
+            p = probe_pixel(self.reflect_ctx, (int(x), int(y)), (w, h), s.samples,
+                            brickmap=self.brickmap, cone_deg=s.cone, kernel=s.kernel, seed=s.seed)
+        except ValueError as e:
+            self.status = str(e)
+            return
+        self.renderer.probe = p if p.hit_surface else None
+        self.settings.probe = (int(x), int(y))
+        self.status = "" if p.hit_surface else f"pixel {x},{y} is not a reflector"
+
+    # Frame ------------------------------------------------------------------------------
+    def on_render(self, time_s, frametime):
+        t0 = time.perf_counter()
+        s = self.settings
+        size = self.wnd.buffer_size
+        if s.mode == "side-by-side":
+            self._update_comparison()
+            self.renderer.draw(s, self._panel_size())
+        else:
+            if s.mode == "spheres" and self.renderer.probe is None and s.probe is not None:
+                self.probe_at(*s.probe)
+            self.renderer.draw(s, size)
+        self.ctx.viewport = (0, 0, *size)
+        self.renderer.present(self.wnd.fbo, s)
+        self._gui()
+        self.ctx.finish()
+        self.frame_ms.append(1e3 * (time.perf_counter() - t0))
+        self.frame_ms = self.frame_ms[-60:]
+        self.frames += 1
+        if self.smoke and self.frames >= self.smoke[1]:
+            self._screenshot(self.smoke[0])
+            self.wnd.close()
+
+    def _screenshot(self, path):
+        from preview.viewer.commands import write_png_bytes
+
+        w, h = self.wnd.buffer_size
+        data = np.frombuffer(self.wnd.fbo.read(components=3, viewport=(0, 0, w, h)), np.uint8)
+        write_png_bytes(path, data.reshape(h, w, 3)[::-1].copy())
+
+    def _gui(self):
+        imgui = self.imgui_mod
+        s = self.settings
+        imgui.new_frame()
+        imgui.set_next_window_pos((8, 8), imgui.Cond_.first_use_ever)
+        imgui.begin("preview")
+        _, m = imgui.combo("mode", MODES.index(s.mode), list(MODES))
+        s.mode = MODES[m]
+        bm = self.brickmap
+        if bm is not None:
+            all_levels = s.level is None
+            changed, all_levels = imgui.checkbox("all levels / radius read", all_levels)
+            if all_levels:
+                s.level = None
+            else:
+                _, lv = imgui.slider_int("level", s.level if s.level is not None else bm.depth,
+                                         0, bm.depth)
+                s.level = lv
+            counts = bm.brick_counts()
+            imgui.text("bricks: " + "  ".join(f"L{i}:{n}" for i, n in enumerate(counts)))
+        cone = s.cone if s.cone is not None else 0.0
+        changed, cone = imgui.slider_float("cone (0 = scene)", cone, 0.0, 45.0)
+        s.cone = cone if cone > 0 else None
+        _, s.samples = imgui.slider_int("samples", s.samples, 1, 256)
+        k = KERNELS.index(s.kernel or self.scene.kernel)
+        _, k = imgui.combo("kernel", k, list(KERNELS))
+        s.kernel = KERNELS[k]
+        _, s.exposure = imgui.slider_float("exposure", s.exposure, -6.0, 6.0)
+        _, c = imgui.combo("channel", CHANNELS.index(s.channel), list(CHANNELS))
+        s.channel = CHANNELS[c]
+        if self.frame_ms:
+            imgui.text(f"frame {np.median(self.frame_ms):.1f} ms")
+        if s.mode == "spheres":
+            for line in self.renderer.hud_lines(s)[1:]:
+                imgui.text(line)
+        if s.mode == "side-by-side" and self.renderer.comparison is not None:
+            c = self.renderer.comparison
+            imgui.text(f"{'final' if c.final else 'refining'}: s={c.samples}")
+            if self.progressive and self.progressive.first_seconds is not None:
+                imgui.text(f"first frame after {self.progressive.first_seconds:.2f} s")
+        if self.status:
+            imgui.text(self.status)
+        imgui.text("h: shortcuts")
+        imgui.end()
+        if self.show_help:
+            imgui.begin("shortcuts")
+            for key, what in SHORTCUTS.items():
+                imgui.text(f"{key:>32}  {what}")
+            imgui.end()
+        imgui.render()
+        self.imgui.render(imgui.get_draw_data())
+
+    # Input ------------------------------------------------------------------------------
+    def on_resize(self, width, height):
+        self.imgui.resize(width, height)
+
+    def _wants_mouse(self):
+        return self.imgui_mod.get_io().want_capture_mouse
+
+    def on_key_event(self, key, action, modifiers):
+        self.imgui.key_event(key, action, modifiers)
+        keys = self.wnd.keys
+        if action != keys.ACTION_PRESS or self.imgui_mod.get_io().want_capture_keyboard:
+            return
+        s = self.settings
+        depth = self.brickmap.depth if self.brickmap is not None else 0
+        shift = modifiers.shift
+        table = {keys.NUMBER_1: 0, keys.NUMBER_2: 1, keys.NUMBER_3: 2, keys.NUMBER_4: 3,
+                 keys.NUMBER_5: 4}
+        if key in table:
+            s.mode = MODES[table[key]]
+        elif key == keys.LEFT_BRACKET:
+            s.level = max(0, (depth if s.level is None else s.level) - 1)
+        elif key == keys.RIGHT_BRACKET:
+            s.level = min(depth, (0 if s.level is None else s.level + 1))
+        elif key == keys.A:
+            s.level = None
+        elif key == keys.MINUS:
+            s.cone = max(0.5, (s.cone or 10.0) - 1.0)
+        elif key == keys.EQUAL:
+            s.cone = min(45.0, (s.cone or 10.0) + 1.0)
+        elif key == keys.COMMA:
+            s.samples = max(1, s.samples // 2)
+        elif key == keys.PERIOD:
+            s.samples = min(1024, s.samples * 2)
+        elif key == keys.K:
+            s.kernel = "paper" if (s.kernel or self.scene.kernel) == "footprint" else "footprint"
+        elif key == keys.E:
+            s.exposure += 0.5 if shift else -0.5
+        elif key == keys.C:
+            s.channel = CHANNELS[(CHANNELS.index(s.channel) + 1) % len(CHANNELS)]
+        elif key == keys.B:
+            s.over = "beauty" if s.over == "cache" else "cache"
+        elif key == keys.R:
+            self.renderer.camera = self.renderer.camera.from_scene(self.scene)
+        elif key == keys.H:
+            self.show_help = not self.show_help
+            print("\n".join(f"{k:>32}  {v}" for k, v in SHORTCUTS.items()))
+        elif key == keys.ESCAPE:
+            self.wnd.close()
+
+    def on_mouse_position_event(self, x, y, dx, dy):
+        self.imgui.mouse_position_event(x, y, dx, dy)
+
+    def on_mouse_drag_event(self, x, y, dx, dy):
+        self.imgui.mouse_drag_event(x, y, dx, dy)
+        if self._wants_mouse():
+            return
+        cam = self.renderer.camera
+        h = max(1, self.wnd.size[1])
+        if self.wnd.mouse_states.left:
+            cam.orbit(dx * 0.3, dy * 0.3)
+        elif self.wnd.mouse_states.right or self.wnd.mouse_states.middle:
+            cam.pan(dx / h, dy / h)
+
+    def on_mouse_scroll_event(self, x_offset, y_offset):
+        self.imgui.mouse_scroll_event(x_offset, y_offset)
+        if not self._wants_mouse():
+            self.renderer.camera.zoom(y_offset)
+
+    def on_mouse_press_event(self, x, y, button):
+        self.imgui.mouse_press_event(x, y, button)
+        if not self._wants_mouse() and self.settings.mode == "spheres" and button == 1:
+            r = self.wnd.pixel_ratio
+            self.probe_at(x * r, y * r)
+
+    def on_mouse_release_event(self, x, y, button):
+        self.imgui.mouse_release_event(x, y, button)
+
+    def on_unicode_char_entered(self, char):
+        self.imgui.unicode_char_entered(char)
+
+    def on_close(self):
+        if self.progressive is not None:
+            self.progressive.cancel()
+
+
+def _window_class(scene, brickmap, settings, size, smoke=None):
+    attrs = {"scene": scene, "brickmap": brickmap, "initial": settings, "smoke": smoke}
+    if size is not None:
+        attrs["window_size"] = tuple(size)
+    return type("PreviewWindow", (ViewerWindow,), attrs)
+
+
+def run(scene, brickmap, settings=None, size=None, backend="pyglet"):
+    """Open the window (blocks until it closes)."""
+    from preview.viewer.offscreen import ViewerError
+
+    cls = _window_class(scene, brickmap, settings or Settings(), size)
+    try:
+        mglw.run_window_config(cls, args=["--window", backend])
+    except Exception as e:
+        if "display" in str(e).lower() or "DISPLAY" in str(e):
+            raise ViewerError(f"cannot open a window ({e}): set DISPLAY, or use `preview shot`"
+                              " for offscreen frames") from None
+        raise
+
+
+def smoke(scene_path, screenshot, frames=4, rate=0.02, mode="bricks", size=(640, 360)):
+    """Open the window, draw `frames` frames, write a screenshot, close (the Xvfb test)."""
+    from bake.bakery import bake_scene
+    from bake.scene import load_scene
+
+    scene = load_scene(scene_path)
+    bm = bake_scene(scene, rate=rate).brickmap
+    cls = _window_class(scene, bm, Settings(mode=mode), size, smoke=(str(screenshot), frames))
+    mglw.run_window_config(cls, args=["--window", "pyglet"])
