@@ -52,10 +52,17 @@ REPORT_FIELDS = ("scene", "scene_hash", "size", "seed", "samples", "repeats", "m
 ROW_FIELDS = ("method", "kernel", "samples", "seconds", "seconds_runs", "seconds_with_bake",
               "rays", "rmse", "flip", "reflector_pixels")
 
-# The code a reference depends on: hashed into the reference's key.
-_REFERENCE_SOURCES = ("bake/shade.py", "bake/trace.py", "bake/geometry.py", "bake/sampling.py",
-                      "bake/detail.py", "bake/textures.py", "bake/noise.py", "bake/meshes.py",
-                      "preview/reflect.py")
+# The code a traced reference depends on, hashed into its key: every module of `bake`
+# (shading, tracing, sampling, textures and the numba kernels they call) except those a
+# traced render never runs, and preview/reflect.py.
+_NOT_IN_A_TRACED_RENDER = ("bakery.py", "brickmap.py", "brickmap_kernels.py", "cachefile.py",
+                           "cli.py", "dice.py", "progress.py", "errors.py", "hair.py")
+
+
+def _reference_sources(root: Path):
+    files = sorted(p for p in (root / "bake").glob("*.py")
+                   if p.name not in _NOT_IN_A_TRACED_RENDER and not p.name.startswith("bench"))
+    return files + [root / "preview" / "reflect.py"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -119,10 +126,9 @@ def scene_hash(scene) -> str:
     h = hashlib.sha256()
     _feed(h, scene)
     root = Path(__file__).resolve().parents[1]
-    for rel in _REFERENCE_SOURCES:
-        p = root / rel
+    for p in _reference_sources(root):
         if p.exists():
-            h.update(rel.encode())
+            h.update(p.relative_to(root).as_posix().encode())
             h.update(p.read_bytes())
     return h.hexdigest()
 
@@ -453,6 +459,14 @@ def markdown(report) -> str:
         lines.append(f"| {metric.upper()}{' (extrapolated)' if s['extrapolated'] else ''} | "
                      f"{s['cache_error']:.4g} | {_f(s['traced_seconds_at_equal_error'])} | "
                      f"{_f(s['with_bake'])}x | {_f(s['bake_reused'])}x |")
+    traced = _curve(report["rows"], "traced", None)
+    stalls = [(a["samples"], b["samples"]) for a, b in zip(traced, traced[1:], strict=False)
+              if b["rmse"] >= a["rmse"]]
+    if stalls:
+        where = ", ".join(f"{a} -> {b}" for a, b in stalls)
+        lines += ["", f"Note: traced RMSE stops falling ({where} samples): the reference's own "
+                  "noise (a few bright outlier pixels) bounds it there; FLIP is the steadier "
+                  "measure, or raise --reference-samples."]
     at = sp["at_traced_samples"]
     lines += [
         "",
