@@ -327,8 +327,8 @@ def _environment(r: _Reader, base: Path) -> Environment:
 
         try:
             image = load_image(base / image_name)
-        except (OSError, ValueError) as e:
-            raise SceneError(f"cannot read environment image: {e}", r.file,
+        except SceneError as e:
+            raise SceneError(f"cannot read environment image: {e.problem}", r.file,
                              r.key("image")) from None
     return Environment(color=color, image=image)
 

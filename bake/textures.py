@@ -12,6 +12,7 @@ ray-traced reference expensive and what the radiance cache's filtered reads save
 """
 
 import copy
+import os
 from functools import lru_cache
 from pathlib import Path
 
@@ -161,6 +162,16 @@ def _load_image(path: str, mtime_ns: int, srgb: bool) -> np.ndarray:
     except Exception as e:
         raise SceneError(f"cannot read image: {e}", file=path) from e
     return (_srgb_to_linear(img) if srgb else img).astype(np.float32)
+
+
+def load_image(path, srgb=True) -> np.ndarray:
+    """An image file as (H, W, 3) float32 linear RGB (PNG/JPEG sRGB-decoded, EXR as is)."""
+    path = str(path)
+    try:
+        mtime = os.stat(path).st_mtime_ns
+    except OSError as e:
+        raise SceneError(f"cannot read image: {e}", file=path) from None
+    return _load_image(path, mtime, srgb)
 
 
 def image(uv, P, file="", scale=(1.0, 1.0), srgb=True, base_dir=None):

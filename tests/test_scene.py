@@ -141,3 +141,23 @@ def test_render_api_rejects_non_positive_samples(ball_scene):
 
     with pytest.raises(ValueError, match="samples must be positive"):
         render(Context.build(ball_scene), "traced", 0)
+
+
+def test_environment_image_lights_and_is_seen(ball_scene_dict, mesh_dir):
+    """A lat-long sky: half bright (upper), half black; a miss looking up sees the bright half."""
+    from PIL import Image
+
+    from bake.shade import environment_radiance
+
+    img = np.zeros((32, 64, 3), np.uint8)
+    img[:16] = 255
+    Image.fromarray(img).save(mesh_dir / "sky.png")
+    d = copy.deepcopy(ball_scene_dict)
+    d["environment"] = {"color": [1.0, 1.0, 1.0], "image": "sky.png"}
+    s = scene_from_dict(d, mesh_dir / "s.toml")
+    up, down = np.array([[0.0, 1.0, 0.0]]), np.array([[0.0, -1.0, 0.0]])
+    np.testing.assert_allclose(environment_radiance(s.environment, up), 1.0)
+    np.testing.assert_allclose(environment_radiance(s.environment, down), 0.0)
+    d["environment"]["image"] = "nosuch.png"
+    with pytest.raises(SceneError, match="environment.image"):
+        scene_from_dict(d, mesh_dir / "s.toml")
