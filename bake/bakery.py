@@ -45,6 +45,10 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None) -> Bak
         from bake.need import estimate_need
 
         need = estimate_need(scene, geometry)
+    if need is not None and any("bake" not in scene.objects[i].visibility for i in need.objects):
+        from bake.hair import need_for_bake  # reflection rays hit coarse grooms: bake full
+
+        need = need_for_bake(scene, need)
     if need is not None and not need.objects:
         raise BakeError("the need estimate found no reflection reaching a reflected object: "
                         "nothing to bake (is any object a reflector in view?)")

@@ -117,7 +117,8 @@ def object_rates(scene, rate=None, object_ids=None, rates=None) -> dict:
     """The dicing rate of every object to dice (a number, or an array per triangle):
     `rates` (a need estimate) first, then the object's own override, then `rate`, then the
     scene's. Default objects: the reflected ones."""
-    ids = [i for i, o in enumerate(scene.objects) if o.reflected] if object_ids is None \
+    ids = [i for i, o in enumerate(scene.objects) if o.reflected and "bake" in o.visibility] \
+        if object_ids is None \
         else list(object_ids)
     rates = rates or {}
     return {i: rates[i] if i in rates else (scene.objects[i].rate or rate or scene.rate)

@@ -37,7 +37,9 @@ class Geometry:
     """The triangles of a set of scene objects, concatenated, with a tracer over them."""
 
     def __init__(self, scene, object_ids=None, threads=None):
-        ids = range(len(scene.objects)) if object_ids is None else list(object_ids)
+        # Default: what camera rays see (and what shades as occluders); see SceneObject.
+        ids = [i for i, o in enumerate(scene.objects) if "camera" in o.visibility] \
+            if object_ids is None else list(object_ids)
         verts, faces, normals, uvs, tri_obj = [], [], [], [], []
         offset = 0
         for i in ids:
@@ -80,8 +82,9 @@ class Geometry:
 def reflection_geometry(scene, visible: Geometry, threads=None) -> Geometry:
     """What reflection rays see: the `reflected` objects (the cache's content), sharing
     `visible` (every object) when that is all of them."""
-    ids = [i for i, o in enumerate(scene.objects) if o.reflected]
-    if not ids or len(ids) == len(scene.objects):
+    ids = [i for i, o in enumerate(scene.objects)
+           if o.reflected and "reflection" in o.visibility]
+    if not ids or ids == list(visible.object_ids):
         return visible
     return Geometry(scene, ids, threads=threads)
 

@@ -104,6 +104,10 @@ class SceneObject:
     reflected: bool = True
     reflector: bool = False
     rate: float | None = None  # per-object dicing rate override
+    # Which passes see it: 'camera' (camera rays and shading occluders), 'reflection'
+    # (reflection rays), 'bake' (diced into the cache). Grooms split by granularity.
+    visibility: frozenset = frozenset({"camera", "reflection", "bake"})
+    hair: object = None  # bake.hair.Groom for a groom's objects
 
 
 @dataclass
@@ -276,6 +280,15 @@ def scene_from_dict(data: dict, path=None) -> Scene:
     objects = [_object(_Reader(t, file, f"objects[{i}]"), materials, base)
                for i, t in enumerate(objs_raw)]
     objects = [o for o in objects if o is not None]
+    grooms_raw = top.get("grooms", [])
+    if not isinstance(grooms_raw, list):
+        raise top.error("grooms", "must be an array of tables ([[grooms]])")
+    if grooms_raw:
+        from bake.hair import groom_objects
+
+        for i, t in enumerate(grooms_raw):
+            objects += groom_objects(_Reader(t, file, f"grooms[{i}]"), objects, materials,
+                                     base)
     top.finish()
     if not objects:
         raise SceneError("the scene has no objects with triangles", file, "objects")

@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from bake.geometry import Surface
+from bake.hair import HairPoints
 from bake.kernels import accumulate_light, cosine_directions_above, lattice_points
 from bake.kernels import light_samples as light_samples_kernel
 
@@ -56,6 +57,8 @@ def material_arrays(scene, surf: Surface):
             color = evaluate_texture(m.texture["kind"], params, surf.uv[sel], surf.P[sel])
         else:
             color = m.color
+        if getattr(scene.objects[i], "hair", None) is not None:  # a groom's colour ramp
+            color = scene.objects[i].hair.albedo(surf.uv[sel], color)
         albedo[sel] = np.asarray(color, np.float64) * m.diffuse
         emission[sel] = m.emission
         spec[sel], shin[sel] = m.specular, m.shininess
@@ -133,6 +136,9 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
     P = np.ascontiguousarray(surf.P, np.float64)
     albedo, emission, spec, shin = material_arrays(scene, surf)
     out += emission
+    fur = HairPoints.of(scene, surf)  # groom points: Kajiya-Kay (bake.hair), else None
+    if fur is not None:
+        N, Ng = fur.normals(N, Ng)
     tracer = geometry.tracer
     for light in scene.lights:
         single = light.type != "area" or strata is not None
@@ -141,13 +147,17 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
         idx = np.repeat(np.arange(k), count)
         n = len(idx)
         l, dist, g = np.empty((n, 3)), np.empty(n), np.empty(n)
-        light_samples_kernel(P, N, idx, xi, *_light_arrays(light), l, dist, g)
+        Nl = N if fur is None else fur.facing(N, P, light)
+        light_samples_kernel(P, Nl, idx, xi, *_light_arrays(light), l, dist, g)
         lit = np.flatnonzero(g > 0)
         blocked = np.zeros(n, bool)
         if len(lit):
             blocked[lit] = tracer.occluded(P, l[lit], dist[lit], normals=Ng, index=idx[lit])
-        accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count,
-                         np.asarray(light.intensity * light.color, np.float64))
+        radiance = np.asarray(light.intensity * light.color, np.float64)
+        if fur is not None:
+            g, g_hair = fur.split(g, Nl, l, idx)
+            fur.accumulate(out, albedo, spec, shin, wo, l, g_hair, blocked, count, radiance)
+        accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radiance)
     env = scene.environment
     if env.color.any() or env.image is not None:
         count = 1 if strata is not None else (ao_samples or scene.ao_samples)
