@@ -24,8 +24,9 @@ class BakeResult:
 
 
 def radiance_camera_position(scene):
-    """Where view-dependent terms are baked from. 'auto' is the scene camera until the
-    predominant-direction estimate exists."""
+    """Where view-dependent terms are baked from for 'explicit' and 'scene'. 'auto' shades
+    each point for the predominant direction reflection rays arrive from instead
+    (`bake.radiance_camera`); this position is its fallback where none arrives."""
     rc = scene.radiance_camera
     if rc.mode == "explicit":
         return rc.position
@@ -57,24 +58,29 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None) -> Bak
     mp = dice_scene(scene, rate, ids, rates, progress=stage("dice"))
     t1 = time.perf_counter()
     eye = radiance_camera_position(scene)
+    from bake.radiance_camera import estimate_arrivals, view_directions
+
+    arrivals = (estimate_arrivals(scene, geometry, seed=scene.seed)
+                if scene.radiance_camera.mode == "auto" else None)
     radiance = np.zeros((len(mp), 3), np.float32)
     rng = np.random.default_rng([scene.seed, 0xBA4E])
     update = stage("shade")
     for s in range(0, len(mp), SHADE_BATCH):
         sl = slice(s, min(s + SHADE_BATCH, len(mp)))
         surf = with_detail(scene, mp.surface.subset(sl))
-        wo = eye - surf.P
-        wo /= np.maximum(np.linalg.norm(wo, axis=1, keepdims=True), 1e-300)
+        wo = view_directions(scene, surf.P, surf.N, surf.obj, arrivals)
         radiance[sl] = shade(scene, geometry, surf, wo, rng, face_forward=False)
         if update:
             update(sl.stop, len(mp))
     t2 = time.perf_counter()
     finest = min(float(np.min(r)) for r in rates.values())
     meta = {"scene": str(scene.path) if scene.path else None, "rate": rate,
-            "radiance_camera": [float(x) for x in eye], "points": len(mp),
+            "radiance_camera": ("auto" if arrivals is not None else [float(x) for x in eye]),
+            "normal_bins": scene.normal_bins, "points": len(mp),
             "rates": {scene.objects[i].name: float(np.min(r)) for i, r in rates.items()},
             "need": need.summary(scene) if need is not None else None}
-    bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta, point_size=mp.size)
+    bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta, point_size=mp.size,
+                        normals=mp.surface.N, normal_bins=scene.normal_bins)
     t3 = time.perf_counter()
     return BakeResult(brickmap=bm, points=len(mp), need=need,
                       seconds={"dice": t1 - t0, "shade": t2 - t1, "build": t3 - t2,

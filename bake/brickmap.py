@@ -78,6 +78,8 @@ class Brickmap:
     size: float
     levels: list[BrickLevel]
     meta: dict = field(default_factory=dict)
+    # Normal-aware voxels (`bake.normal_bins`): six maps over the same cube, or None.
+    bins: list | None = None
 
     def __post_init__(self):
         self.origin = np.array(self.origin, dtype=np.float64).reshape(3)
@@ -137,7 +139,8 @@ class Brickmap:
     @property
     def nbytes(self) -> int:
         """Bytes of the stored arrays (keys and bricks, as saved; hash tables excluded)."""
-        return sum(x.keys.nbytes + x.data.nbytes for x in self.levels)
+        own = sum(x.keys.nbytes + x.data.nbytes for x in self.levels)
+        return own + sum(b.nbytes for b in self.bins or ())
 
 
 def _root_cube(P, finest_voxel, bounds):
@@ -178,7 +181,7 @@ def _level_keys(P, area, origin, size, lvl):
 
 
 def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=None,
-                   point_size=None):
+                   point_size=None, normals=None, normal_bins=0):
     """Splat points (P (n,3), area (n,), radiance (n,C)) into a new `Brickmap`.
 
     depth = the deepest level whose voxel is still >= finest_voxel. With ``bounds=(lo, hi)``
@@ -186,8 +189,19 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
     ignored; otherwise it is the bounding cube of P padded by 2**-10. ``point_size`` (n,):
     each point's own size (its dicing rate); a point goes only into the levels whose voxel is
     at least that size (a coarsely diced region stops at a coarse level and its finer reads
-    fall back to it), so a need-driven bake also stores fewer bricks.
+    fall back to it), so a need-driven bake also stores fewer bricks. ``normal_bins=6`` with
+    ``normals`` (n,3) also builds the normal-aware bins (`bake.normal_bins`).
     """
+    if normal_bins:
+        from bake.normal_bins import BIN_COUNTS, build_bins
+
+        if normal_bins not in BIN_COUNTS or normals is None:
+            raise ValueError(f"normal_bins must be one of {BIN_COUNTS} and needs normals")
+        bm = build_brickmap(P, area, radiance, finest_voxel, bounds=bounds, meta=meta,
+                            point_size=point_size)
+        bm.bins = build_bins(P, area, radiance, normals, finest_voxel, bm.origin, bm.size,
+                             point_size)
+        return bm
     P = np.ascontiguousarray(P, dtype=np.float64)
     area = np.ascontiguousarray(area, dtype=np.float64)
     rad = np.ascontiguousarray(radiance, dtype=np.float32)
@@ -265,12 +279,18 @@ def _read(bm, P, r, fixed):
     return rgb.reshape(*lead, bm.channels), cov.reshape(lead)
 
 
-def lookup(bm: Brickmap, P, r):
+def lookup(bm: Brickmap, P, r, N=None):
     """Filtered radiance at P (..., 3) with filter radius r (scalar or P's leading shape).
 
     Returns (rgb (..., C) float32, coverage (...) float32). r <= 0 or NaN reads the finest
-    level, r = inf the root; NaN or out-of-cube P gives rgb 0, coverage 0.
+    level, r = inf the root; NaN or out-of-cube P gives rgb 0, coverage 0. N (the hits'
+    normals, P's shape): a normal-weighted read of the map's normal bins where it has them
+    (`bake.normal_bins`); ignored by a map without bins.
     """
+    if N is not None and bm.bins:
+        from bake.normal_bins import lookup_bins
+
+        return lookup_bins(bm.bins, P, r, N, lambda m, p, rr: _read(m, p, rr, -1))
     return _read(bm, P, r, -1)
 
 

@@ -38,7 +38,8 @@ from bake.brickmap import BrickLevel, Brickmap
 from bake.errors import CacheError
 
 MAGIC = b"RCBRICK\0"
-VERSION = 1
+VERSION = 1  # the plain layout; a map without normal bins is still written as version 1
+VERSION_BINS = 2  # version 1 plus "bins": six normal-bin maps' levels (`bake.normal_bins`)
 _PREFIX = struct.Struct("<8sIQ")  # magic, version, header length
 _CRC = struct.Struct("<I")
 _ALIGN = 64
@@ -62,21 +63,31 @@ def _describe(arr: np.ndarray, offset: int) -> dict:
 
 def _encode(bm: Brickmap):
     """(prefix + header + crc bytes, arrays in file order, their offsets relative to D)."""
-    arrays, levels, offset = [], [], 0
-    for lv in bm.levels:
-        entry = {"nb": int(lv.keys.shape[0])}
-        for name, arr, dt in (("keys", lv.keys, "<i8"), ("data", lv.data, "<f4")):
-            arr = np.ascontiguousarray(arr, dtype=dt)
-            entry[name] = _describe(arr, offset)
-            arrays.append((offset, arr))
-            offset = _align(offset + arr.nbytes)
-        levels.append(entry)
+    arrays, offset = [], 0
+
+    def describe_levels(levels):
+        nonlocal offset
+        out = []
+        for lv in levels:
+            entry = {"nb": int(lv.keys.shape[0])}
+            for name, arr, dt in (("keys", lv.keys, "<i8"), ("data", lv.data, "<f4")):
+                arr = np.ascontiguousarray(arr, dtype=dt)
+                entry[name] = _describe(arr, offset)
+                arrays.append((offset, arr))
+                offset = _align(offset + arr.nbytes)
+            out.append(entry)
+        return out
+
+    levels = describe_levels(bm.levels)
     header = {"format": "brickmap radiance cache", "origin": [float(x) for x in bm.origin],
               "size": float(bm.size), "channels": bm.channels, "depth": bm.depth,
               "data_layout": _LAYOUT, "meta": bm.meta, "levels": levels}
+    if bm.bins:
+        header["bins"] = [{"depth": b.depth, "levels": describe_levels(b.levels)}
+                          for b in bm.bins]
     # allow_nan=False: NaN is not JSON; a bad meta fails here, before any file is touched.
     text = json.dumps(header, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
-    head = _PREFIX.pack(MAGIC, VERSION, len(text)) + text
+    head = _PREFIX.pack(MAGIC, VERSION_BINS if bm.bins else VERSION, len(text)) + text
     return head + _CRC.pack(zlib.crc32(head)), arrays
 
 
@@ -131,9 +142,10 @@ def _header(f, path, file_size):
     if len(first) < _PREFIX.size:
         raise CacheError("truncated: file ends inside the prefix", path)
     _, version, hlen = _PREFIX.unpack(first)
-    if version != VERSION:
-        newer = " (written by a newer version)" if version > VERSION else ""
-        raise CacheError(f"cache version {version}{newer}; this reads version {VERSION}", path)
+    if version not in (VERSION, VERSION_BINS):
+        newer = " (written by a newer version)" if version > VERSION_BINS else ""
+        raise CacheError(f"cache version {version}{newer}; this reads version {VERSION} and"
+                         f" {VERSION_BINS} (normal bins)", path)
     if hlen > _MAX_HEADER:
         raise CacheError(f"corrupted: header length {hlen}", path)
     if _PREFIX.size + hlen + _CRC.size > file_size:
@@ -146,6 +158,11 @@ def _header(f, path, file_size):
         header = json.loads(text)
     except ValueError as e:
         raise CacheError(f"corrupted: header is not JSON ({e})", path) from None
+    if not isinstance(header, dict):
+        raise CacheError("corrupted: header is not a JSON object", path)
+    if (version == VERSION_BINS) != ("bins" in header):
+        raise CacheError(f"inconsistent: a version {version} header"
+                         f" {'without' if version == VERSION_BINS else 'with'} normal bins", path)
     return header, _align(_PREFIX.size + hlen + _CRC.size)
 
 
@@ -174,11 +191,20 @@ def load_brickmap(path) -> Brickmap:
         header, base = _header(f, path, file_size)
         try:
             C, depth = int(header["channels"]), int(header["depth"])
-            entries = header["levels"]
-            if C < 1 or len(entries) != depth + 1:
-                raise CacheError(f"inconsistent: {len(entries)} levels for depth {depth},"
-                                 f" {C} channels", path)
+            groups = [(depth, header["levels"])]  # the map, then its normal bins (if any)
+            bins = header.get("bins")
+            if bins is not None:
+                if not isinstance(bins, list) or len(bins) != 6:
+                    raise CacheError("inconsistent: 'bins' must list 6 normal-bin maps", path)
+                groups += [(int(b["depth"]), b["levels"]) for b in bins]
+            for gdepth, entries in groups:
+                if C < 1 or not isinstance(entries, list) or len(entries) != gdepth + 1:
+                    raise CacheError(f"inconsistent: {len(entries)} levels for depth {gdepth},"
+                                     f" {C} channels", path)
+            entries = [e for _, g in groups for e in g]
             nbs = [int(e["nb"]) for e in entries]
+            if min(nbs) < 0:
+                raise CacheError("inconsistent: negative brick count", path)
             plan, end = [], 0
             for lvl, (e, nb) in enumerate(zip(entries, nbs, strict=True)):
                 for name, dt, shape in (("keys", "<i8", (nb,)),
@@ -208,6 +234,13 @@ def load_brickmap(path) -> Brickmap:
         levels = [BrickLevel(k.astype(np.int64, copy=False),
                              flat[starts[i] : starts[i + 1]].astype(np.float32, copy=False))
                   for i, k in enumerate(keys)]
-        return Brickmap(np.array(origin, dtype=np.float64), size, levels, meta)
+        maps, first = [], 0
+        for gdepth, _ in groups:  # each group's levels are views of `flat`, in file order
+            maps.append(Brickmap(np.array(origin, dtype=np.float64), size,
+                                 levels[first : first + gdepth + 1], meta))
+            first += gdepth + 1
+        bm = maps[0]
+        bm.bins = maps[1:] or None
+        return bm
     except (ValueError, TypeError) as e:
         raise CacheError(f"inconsistent: {e}", path) from None

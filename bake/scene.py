@@ -90,7 +90,9 @@ class Material:
     roughness: float = 0.2  # ggx alpha
     dents: dict | None = None
     scratches: dict | None = None
-    trace_below: float = 0.0  # cone half-angle (deg) under which reflections are traced, not cached
+    # Cone half-angle (deg) under which reflections are traced, not cached; the default is
+    # where tracing beats the cache at equal samples (preview.hard_cases.mirror_curve).
+    trace_below: float = 4.0
 
 
 @dataclass
@@ -124,6 +126,7 @@ class Scene:
     ao_samples: int = 16  # ambient occlusion rays per baked point
     ao_distance: float = math.inf
     seed: int = 0
+    normal_bins: int = 0  # normal-aware cache voxels: 0 (off) or 6 axis bins
 
     @property
     def bounds(self):
@@ -257,6 +260,9 @@ def scene_from_dict(data: dict, path=None) -> Scene:
     ao_samples = s.positive("ao_samples", 16, int)
     ao_distance = s.positive("ao_distance", math.inf)
     seed = s.get("seed", 0, int)
+    normal_bins = s.get("normal_bins", 0, int)
+    if normal_bins not in (0, 6):
+        raise s.error("normal_bins", f"must be 0 (off) or 6, got {normal_bins}")
     s.finish()
 
     camera = _camera(top.sub("camera"))
@@ -295,7 +301,8 @@ def scene_from_dict(data: dict, path=None) -> Scene:
     return Scene(path=Path(path) if path else None, camera=camera,
                  radiance_camera=radiance_camera, lights=lights, environment=environment,
                  objects=objects, materials=materials, rate=rate, kernel=kernel,
-                 ao_samples=ao_samples, ao_distance=ao_distance, seed=seed)
+                 ao_samples=ao_samples, ao_distance=ao_distance, seed=seed,
+                 normal_bins=normal_bins)
 
 
 def _camera(r: _Reader) -> Camera:
@@ -404,6 +411,8 @@ def _material(name: str, r: _Reader) -> Material:
     if not 0 <= m.roughness <= 1:
         raise r.error("roughness", f"must be in [0, 1], got {m.roughness}")
     m.trace_below = r.get("trace_below", m.trace_below, float)
+    if not 0 <= m.trace_below <= 90:
+        raise r.error("trace_below", f"must be in [0, 90] degrees, got {m.trace_below}")
     for k in ("dents", "scratches"):
         value = r.get(k)
         if value is not None:

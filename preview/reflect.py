@@ -156,8 +156,17 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
     else:
         from bake.brickmap import lookup
 
-        h = hits.t[hit] * np.einsum("ij,ij->i", d[hit], R[rep[hit]])
-        r = filter_radius(kernel, h, tan_theta[hit], s)
-        rgb, _coverage = lookup(brickmap, hs.P, r)
-        L[hit] = rgb
+        # Sharp lobes (narrower than the reflector's trace_below) are traced and shaded, as
+        # the traced method does (same strata, same rng draws); the rest read the cache.
+        below = np.array([o.material.trace_below for o in ctx.scene.objects])[surf.obj]
+        sharp = np.degrees(np.arctan(tan_theta[hit])) < below[rep[hit]]
+        if sharp.any():
+            hit_s = hit[sharp]
+            L[hit_s] = shade(ctx.scene, ctx.visible, hs.subset(sharp), -d[hit_s], rng,
+                             strata=(index[hit_s], s, shift[hit_s]))
+        soft = ~sharp
+        h = hits.t[hit[soft]] * np.einsum("ij,ij->i", d[hit[soft]], R[rep[hit[soft]]])
+        r = filter_radius(kernel, h, tan_theta[hit[soft]], s)
+        rgb, _coverage = lookup(brickmap, hs.P[soft], r, N=hs.N[soft])
+        L[hit[soft]] = rgb
     return L.reshape(k, s, 3).mean(axis=1)

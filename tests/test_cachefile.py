@@ -9,7 +9,7 @@ import pytest
 
 from bake import cachefile
 from bake.brickmap import build_brickmap, lookup
-from bake.cachefile import MAGIC, VERSION, load_brickmap, save_brickmap
+from bake.cachefile import MAGIC, VERSION, VERSION_BINS, load_brickmap, save_brickmap
 from bake.errors import CacheError
 
 
@@ -102,7 +102,7 @@ def test_missing_file_and_wrong_magic(tmp_path):
     expect_error(p, "not a brickmap cache")
 
 
-@pytest.mark.parametrize("version", [0, VERSION + 1, 2**32 - 1])
+@pytest.mark.parametrize("version", [0, VERSION_BINS + 1, 2**32 - 1])
 def test_other_versions_are_refused(bm, tmp_path, version):
     p = tmp_path / "v.rcb"
     save_brickmap(p, bm)
