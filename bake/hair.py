@@ -61,7 +61,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-
 ROLES = frozenset({"camera", "reflection", "bake"})
 WIDEN = ("coverage", "volume")
 MEAN_PROJECTED = 2.0 * math.sqrt(2.0) / math.pi  # crossed ribbons' mean projected width / w

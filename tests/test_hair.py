@@ -1,0 +1,282 @@
+"""Grooms (bake.hair): coverage of the widened coarse groom, nested strand selection, the bake
+covering every strand, the cached reflection of a coarse groom against the full one, hair
+shading and bad input."""
+
+from __future__ import annotations
+
+import copy
+import time
+
+import numpy as np
+import pytest
+
+from bake.bakery import bake_scene
+from bake.dice import dice_scene
+from bake.errors import SceneError
+from bake.geometry import Geometry
+from bake.hair import select, strand_of
+from bake.scene import scene_from_dict
+from bake.trace import Tracer
+from preview.metrics import rmse
+from preview.reflect import Context, render
+
+SLAB = {
+    "camera": {"position": [0.0, 1.0, 1.0], "look_at": [0.0, 0.0, 0.0]},
+    "materials": {"fur": {"color": [0.5, 0.4, 0.3]}},
+    "objects": [{"name": "patch", "generator": "plane",
+                 "params": {"width": 0.2, "depth": 0.2, "subdivisions": 4}}],
+    "grooms": [{"name": "fur", "on": "patch", "count": 10000, "length": 0.01,
+                "root_width": 0.0004, "tip_width": 0.0004, "curl": 0.3, "clump": 0.3,
+                "segments": 4, "seed": 1, "material": "fur"}],
+}
+
+
+def slab(g, **groom):
+    d = copy.deepcopy(SLAB)
+    d["grooms"][0].update(reflection_granularity=g, **groom)
+    return scene_from_dict(d, "slab.toml")
+
+
+def groom_object(scene, role):
+    return next(o for o in scene.objects if o.hair is not None and role in o.visibility)
+
+
+def _rays(n=20000):
+    """Targets on the patch's interior (3 cm from its edges: no ray leaves the fur sideways)
+    and three ray families: random directions 30-90 deg above the patch, one parallel
+    direction 40 deg above it, straight down."""
+    rng = np.random.default_rng(0)
+    targets = np.c_[rng.uniform(-0.07, 0.07, n), np.zeros(n), rng.uniform(-0.07, 0.07, n)]
+    el, az = np.radians(rng.uniform(30, 90, n)), rng.uniform(0, 2 * np.pi, n)
+    random = np.c_[np.cos(el) * np.cos(az), -np.sin(el), np.cos(el) * np.sin(az)]
+    e = np.radians(40.0)
+    parallel = np.broadcast_to([np.cos(e), -np.sin(e), 0.0], (n, 3)).copy()
+    down = np.broadcast_to([0.0, -1.0, 0.0], (n, 3)).copy()
+    return targets, (random, parallel, down)
+
+
+def blocked_fractions(scene):
+    """Fraction of rays through the fur (from 3 cm above it down to the patch) that hit a
+    strand, for each ray family."""
+    o = groom_object(scene, "reflection")
+    tracer = Tracer(o.vertices, o.faces)
+    targets, families = _rays()
+    out = []
+    for d in families:
+        dist = 0.03 / -d[:, 1]
+        h = tracer.intersect(targets - d * dist[:, None], d)
+        out.append(float((h.hit & (h.t < dist)).mean()))
+    return np.array(out)
+
+
+# Tolerance, absolute on the blocked fraction: the g = 0.1 groom has ~500 strands over the
+# targets' area, whose placement noise is ~0.015 (1 sigma); clumping adds a bias (full-groom
+# strands overlap more near the tips than the sparse coarse ones): measured +0.01..+0.03 at
+# g = 0.1 over two seeds. 0.05 covers both; the paper's 1/sqrt(g) ("volume") misses by ~0.25.
+COVERAGE_TOL = 0.05
+
+
+def test_widened_coarse_groom_blocks_the_same_fraction_of_rays():
+    full = blocked_fractions(slab(1.0))
+    assert np.all(full > 0.1) and np.all(full < 0.8)  # a thin, partly transparent slab
+    for g in (0.5, 0.2, 0.1):
+        coarse = blocked_fractions(slab(g))
+        assert np.all(np.abs(coarse - full) < COVERAGE_TOL), (g, coarse, full)
+
+
+def test_volume_widening_lets_light_through_a_thin_slab():
+    """Why the default widens by 1/g: 1/sqrt(g) keeps the volume, not the optical depth."""
+    full = blocked_fractions(slab(1.0))
+    volume = blocked_fractions(slab(0.1, widen="volume"))
+    assert np.all(volume < full - 2 * COVERAGE_TOL), (volume, full)
+
+
+def test_strand_selection_is_nested_and_the_right_size():
+    n, seed = 20000, 5
+    previous = None
+    for g in (0.05, 0.1, 0.2, 0.5, 1.0):
+        kept = set(select(n, g, seed).tolist())
+        assert abs(len(kept) - g * n) < 4 * np.sqrt(n * g * (1 - g)) + 1
+        if previous is not None:
+            assert previous <= kept
+        previous = kept
+    assert previous == set(range(n))
+    s = slab(0.1)
+    assert set(groom_object(s, "reflection").hair.kept) <= set(groom_object(s, "camera").hair.kept)
+    # Another seed picks other strands.
+    assert set(select(n, 0.1, seed + 1).tolist()) != set(select(n, 0.1, seed).tolist())
+
+
+def test_visibility_sets_and_the_bake_covers_every_strand():
+    d = copy.deepcopy(SLAB)
+    d["grooms"][0].update(count=300, reflection_granularity=0.2, camera_granularity=0.5)
+    d["scene"] = {"rate": 0.004}
+    scene = scene_from_dict(d, "slab.toml")
+    by_role = {r: groom_object(scene, r) for r in ("camera", "reflection", "bake")}
+    assert [by_role[r].hair.granularity for r in ("camera", "reflection", "bake")] == [
+        0.5, 0.2, 1.0]
+    ctx = Context.build(scene)
+    ids = {r: scene.objects.index(o) for r, o in by_role.items()}
+    assert ids["camera"] in ctx.visible.object_ids and ids["bake"] not in ctx.visible.object_ids
+    assert ctx.reflected.object_ids == [0, ids["reflection"]]
+    mp = dice_scene(scene)
+    assert set(np.unique(mp.surface.obj)) == {0, ids["bake"]}
+    on = mp.surface.obj == ids["bake"]
+    strand = strand_of(mp.surface.uv[on])
+    seg = np.clip(np.floor(mp.surface.uv[on, 1] * 4), 0, 3).astype(int)
+    covered = np.zeros((300, 4), bool)
+    covered[strand, seg] = True
+    assert covered.all()  # micropolygons along every segment of every strand
+
+
+def test_file_groom_round_trip(tmp_path):
+    n, k = 50, 5
+    s = np.linspace(0, 1, k)
+    roots = np.c_[np.linspace(-0.05, 0.05, n), np.zeros(n), np.zeros(n)]
+    pts = roots[:, None, :] + 0.01 * s[None, :, None] * np.array([0.0, 1.0, 0.0])
+    np.savez(tmp_path / "strands.npz", points=pts, widths=np.full(n, 0.001))
+    d = copy.deepcopy(SLAB)
+    d["grooms"] = [{"name": "brush", "file": "strands.npz", "reflection_granularity": 0.5}]
+    scene = scene_from_dict(d, tmp_path / "scene.toml")
+    full = groom_object(scene, "bake")
+    np.testing.assert_allclose(full.hair.strands.points, pts)
+    np.testing.assert_allclose(full.hair.tangent(np.array([[3.5, 0.5]])), [[0.0, 1.0, 0.0]])
+    assert len(full.faces) == n * (k - 1) * 4
+
+
+def test_hair_shading_is_view_independent_in_normal_and_follows_the_tangent():
+    """Kajiya-Kay: the bake (outward side) and the reference (side facing the ray) shade a
+    strand alike; a strand across the light is lit more than one along it."""
+    from bake.shade import shade
+
+    d = copy.deepcopy(SLAB)
+    d["lights"] = [{"type": "directional", "direction": [0.0, -1.0, 0.0], "intensity": 2.0}]
+    d["grooms"][0].update(count=200, curl=0.0, clump=0.0)
+    scene = scene_from_dict(d, "slab.toml")
+    i = scene.objects.index(groom_object(scene, "bake"))
+    geo = Geometry(scene, [i])
+    mp = dice_scene(scene, object_ids=[i])
+    surf = mp.surface
+    wo = np.broadcast_to([0.0, 0.6, 0.8], (len(surf), 3)).copy()
+    a = shade(scene, geo, surf, wo, np.random.default_rng(0), face_forward=False)
+    flipped = type(surf)(surf.P, -surf.Ng, -surf.N, surf.uv, surf.obj)
+    b = shade(scene, geo, flipped, wo, np.random.default_rng(0), face_forward=True)
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+    # Grown strands stand up (+Y, leaning at most ~17 deg): light from above is nearly along
+    # them, so they are lit far less than a Lambertian floor facing that light would be.
+    T = scene.objects[i].hair.tangent(surf.uv)
+    lit = a[:, 1] > 0
+    sin_tl = np.sqrt(1 - T[lit, 1] ** 2)
+    expect = 0.4 / np.pi * 2.0 * sin_tl  # albedo (green) / pi * E * sin(T, L)
+    np.testing.assert_allclose(a[lit, 1], expect, rtol=1e-3)
+
+
+FUR_BALL = {
+    "scene": {"rate": 0.004, "ao_samples": 4, "seed": 3},
+    "camera": {"position": [0.0, 0.1, 0.3], "look_at": [0.0, 0.02, 0.0], "fov": 40.0,
+               "resolution": [80, 48]},
+    "radiance_camera": {"mode": "scene"},
+    "environment": {"color": [0.1, 0.1, 0.1]},
+    "lights": [{"type": "area", "position": [-0.1, 0.4, -0.05], "u": [0.2, 0.0, 0.0],
+                "v": [0.0, 0.0, 0.15], "intensity": 12.0, "samples": 4}],
+    "materials": {"floor": {"color": [0.1, 0.1, 0.1], "reflectivity": 0.7, "cone": 8.0},
+                  "skin": {"color": [0.3, 0.2, 0.1]},
+                  "fur": {"color": [0.8, 0.6, 0.4], "specular": 0.2, "shininess": 20.0}},
+    "objects": [
+        {"name": "floor", "generator": "plane", "params": {"width": 0.6, "depth": 0.6},
+         "material": "floor"},
+        {"name": "ball", "generator": "sphere", "params": {"radius": 0.03, "subdivisions": 12},
+         "transform": {"translate": [0.0, 0.045, 0.0]}, "material": "skin"}],
+    "grooms": [{"name": "fur", "on": "ball", "count": 2000, "length": 0.015,
+                "root_width": 0.0006, "tip_width": 0.0002, "curl": 0.3, "clump": 0.3,
+                "segments": 4, "seed": 2, "material": "fur",
+                "root_color": [0.3, 0.15, 0.08], "tip_color": [0.9, 0.7, 0.45]}],
+}
+
+# Relative RMSE (over the reflector pixels whose reflection shows fur) of the cached
+# reflection traced against the g = 0.1 groom, against the same traced against g = 1: same
+# cache, same seed, 16 samples. Measured 0.075; for scale, the same g = 1 render with
+# another seed differs by 0.082 (the 16-sample noise) and removing the fur from the
+# reflection rays errs 0.18. (At 64 samples: 0.049 for g = 0.1, 0.033 for g = 0.5.)
+REFLECTION_TOL = 0.10
+
+
+def _ctx(g):
+    d = copy.deepcopy(FUR_BALL)
+    d["grooms"][0]["reflection_granularity"] = g
+    return Context.build(scene_from_dict(d, "fur_ball.toml"))
+
+
+def test_cached_reflection_of_a_coarse_groom_matches_the_full_one():
+    full = _ctx(1.0)
+    bm = bake_scene(full.scene, geometry=full.visible).brickmap
+    ref = render(full, "cache", 16, brickmap=bm)
+    coarse = _ctx(0.1)
+    assert len(coarse.reflected.F) < 0.2 * len(full.reflected.F)
+    t0 = time.perf_counter()
+    img = render(coarse, "cache", 16, brickmap=bm)
+    t_coarse = time.perf_counter() - t0
+    bare = Context(coarse.scene, coarse.visible, Geometry(coarse.scene, [0, 1]))  # no fur
+    no_fur = render(bare, "cache", 16, brickmap=bm).image
+    # The pixels whose reflection shows fur: where removing the fur changes them.
+    mask = ref.reflector & (np.abs(no_fur - ref.image).max(axis=2) > 1e-3)
+    assert mask.sum() > 50
+    scale = float(ref.image[mask].mean())
+    err = rmse(ref.image, img.image, mask) / scale
+    err_bare = rmse(ref.image, no_fur, mask) / scale
+    print(f"relative RMSE g=0.1 vs g=1 on {int(mask.sum())} fur pixels: {err:.4f} (no fur: "
+          f"{err_bare:.4f}); render {t_coarse:.2f} s vs {ref.seconds:.2f} s; trace (embree) "
+          f"{coarse.reflected.tracer.seconds:.3f} s vs {full.reflected.tracer.seconds:.3f} s")
+    err_seed = rmse(ref.image, render(full, "cache", 16, brickmap=bm, seed=1).image,
+                    mask) / scale
+    print(f"  16-sample noise (another seed, g=1): {err_seed:.4f}")
+    assert err < REFLECTION_TOL
+    assert err < 1.25 * err_seed  # coarse geometry costs no more than the sampling noise
+    assert err < 0.5 * err_bare
+
+
+def _groom_error(tmp_path, change, drop=()):
+    d = copy.deepcopy(SLAB)
+    g = d["grooms"][0]
+    for k in drop:
+        g.pop(k)
+    g.update(change)
+    path = tmp_path / "bad.toml"
+    with pytest.raises(SceneError) as e:
+        scene_from_dict(d, path)
+    assert str(path) in str(e.value)
+    return e.value.key
+
+
+@pytest.mark.parametrize("change, drop, key", [
+    ({"on": "nothing"}, (), "grooms[0].on"),
+    ({}, ("on",), "grooms[0].on"),
+    ({"count": 0}, (), "grooms[0].count"),
+    ({"count": 1.5}, (), "grooms[0].count"),
+    ({"length": -1.0}, (), "grooms[0].length"),
+    ({"reflection_granularity": 0.0}, (), "grooms[0].reflection_granularity"),
+    ({"camera_granularity": 1.5}, (), "grooms[0].camera_granularity"),
+    ({"clump": 2.0}, (), "grooms[0].clump"),
+    ({"widen": "area"}, (), "grooms[0].widen"),
+    ({"root_color": [1.0, 0.0, 0.0]}, (), "grooms[0].tip_color"),
+    ({"material": "nope"}, (), "grooms[0].material"),
+    ({"colour": 1}, (), "grooms[0].colour"),
+    ({"file": "missing.npz"}, ("on", "count", "length", "curl", "clump", "segments"),
+     "grooms[0].file"),
+    ({"file": "x.npz"}, (), "grooms[0].on"),
+])
+def test_bad_groom_input_names_file_and_key(tmp_path, change, drop, key):
+    assert _groom_error(tmp_path, change, drop) == key
+
+
+def test_bad_strand_file_names_file_and_key(tmp_path):
+    np.savez(tmp_path / "bad.npz", points=np.zeros((4, 3)))
+    d = copy.deepcopy(SLAB)
+    d["grooms"] = [{"name": "b", "file": "bad.npz"}]
+    with pytest.raises(SceneError) as e:
+        scene_from_dict(d, tmp_path / "s.toml")
+    assert e.value.key == "grooms[0].file" and "points" in e.value.problem
+    d["grooms"] = {"name": "b"}
+    with pytest.raises(SceneError) as e:
+        scene_from_dict(d, tmp_path / "s.toml")
+    assert e.value.key == "grooms"
