@@ -49,6 +49,24 @@ def synthetic_scene(n: int, rng):
     return P, area, radiance, h
 
 
+def _timed(f, repeats):
+    """Best wall time of `repeats` runs, and the process CPU time of that run.
+
+    CPU time (all threads) only counts while this process runs, so on a shared machine
+    n / cpu * 2 estimates the rate on 2 otherwise idle cores; wall time is what was seen.
+    """
+    best = (np.inf, np.inf)
+    for _ in range(repeats):
+        w, c = time.perf_counter(), time.process_time()
+        f()
+        best = min(best, (time.perf_counter() - w, time.process_time() - c))
+    return best
+
+
+def _per_2_cores(n, cpu):
+    return f"{2 * n / cpu / 1e6:.2f}" if cpu > 0 else "n/a"
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     n = int(float(argv[0])) if argv else 1_500_000
@@ -62,23 +80,22 @@ def main(argv=None):
     print(f"points: {P.shape[0]:,}, micropolygon edge {h:.4g}, finest_voxel = edge")
 
     build_brickmap(P[:1000], area[:1000], radiance[:1000], h)  # JIT / cache load
-    t = time.perf_counter()
+    wall, cpu = _timed(lambda: build_brickmap(P, area, radiance, h), 2)
     bm = build_brickmap(P, area, radiance, h)
-    t_build = time.perf_counter() - t
-    print(f"build: {t_build:.3f} s = {P.shape[0] / t_build / 1e6:.2f} M points/s;"
-          f" depth {bm.depth}, bricks per level {bm.brick_counts()}")
+    # Part of a build is serial numpy, so its CPU time is reported as is, not as a rate.
+    print(f"build: {wall:.3f} s = {P.shape[0] / wall / 1e6:.2f} M points/s wall"
+          f" (CPU time {cpu:.3f} s, all threads); depth {bm.depth},"
+          f" bricks per level {bm.brick_counts()}")
 
     nq = 1_000_000
     Q = P[rng.integers(0, P.shape[0], nq)] + rng.normal(0, h * 0.3, (nq, 3))
     r = np.exp(rng.uniform(np.log(bm.voxel_size(bm.depth)), np.log(bm.voxel_size(0)), nq))
     lookup(bm, Q[:100], r[:100])
-    best = np.inf
-    for _ in range(5):
-        t = time.perf_counter()
-        _, cov = lookup(bm, Q, r)
-        best = min(best, time.perf_counter() - t)
-    print(f"lookup (two levels blended, 1M surface points, log-uniform r): {best * 1e3:.1f} ms"
-          f" = {nq / best / 1e6:.2f} M lookups/s; mean coverage {cov.mean():.3f}")
+    wall, cpu = _timed(lambda: lookup(bm, Q, r), 7)
+    cov = lookup(bm, Q, r)[1]
+    print(f"lookup (two levels blended, 1M surface points, log-uniform r): {wall * 1e3:.1f} ms"
+          f" = {nq / wall / 1e6:.2f} M lookups/s wall ({_per_2_cores(nq, cpu)} M/s per 2 cores"
+          f" of CPU time); mean coverage {cov.mean():.3f}")
 
     voxels = sum(bm.brick_counts()) * 512
     filled = sum(int(np.count_nonzero(lv.data[..., -1])) for lv in bm.levels)

@@ -71,6 +71,9 @@ class BrickLevel:
         self.table_bits = max(1, int(2 * nb - 1).bit_length())
         self.table_keys, self.table_index = K.build_table(self.keys, self.table_bits)
 
+    def __repr__(self):  # the arrays are megabytes: summarize them
+        return f"BrickLevel({self.keys.shape[0]} bricks, {self.data.shape[4] - 1} channels)"
+
 
 @dataclass
 class Brickmap:
@@ -121,6 +124,11 @@ class Brickmap:
         sizes = [x.table_keys.shape[0] for x in lv]
         self._toff = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
         self._tbits = np.array([x.table_bits for x in lv], dtype=np.int64)
+
+    def __repr__(self):
+        return (f"Brickmap(origin={self.origin.tolist()}, size={self.size}, depth={self.depth},"
+                f" bricks={self.brick_counts()}, channels={self.channels},"
+                f" bins={len(self.bins) if self.bins else 0}, meta={self.meta!r})")
 
     @property
     def depth(self) -> int:

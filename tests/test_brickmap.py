@@ -435,3 +435,9 @@ def test_sorted_candidate_path_and_point_order_agree(monkeypatch):
     for a, b in zip(dense.levels, sorted_path.levels, strict=True):
         assert np.array_equal(a.keys, b.keys)
         np.testing.assert_allclose(a.data, b.data, rtol=1e-5, atol=1e-12)
+
+
+def test_repr_summarizes(ramp_plane):
+    text = repr(ramp_plane)
+    assert "bricks=[1, " in text and "depth=3" in text and len(text) < 300
+    assert repr(ramp_plane.levels[0]) == "BrickLevel(1 bricks, 3 channels)"
