@@ -168,6 +168,9 @@ def _header(f, path, file_size):
 
 def _check_array(desc, dtype, shape, end, where, path):
     """Validate one array description; returns its (offset, nbytes)."""
+    if not isinstance(desc, dict):
+        raise CacheError(f"inconsistent: {where} is described by {type(desc).__name__},"
+                         " not an object", path)
     if desc.get("dtype") != dtype or list(desc.get("shape", ())) != list(shape):
         raise CacheError(f"inconsistent: {where} is {desc.get('dtype')} {desc.get('shape')},"
                          f" expected {dtype} {list(shape)}", path)

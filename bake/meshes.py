@@ -48,7 +48,9 @@ def generate(name, params, file, key) -> trimesh.Trimesh:
 
 def transform_matrix(translate, rotate_deg, scale):
     """4x4 world matrix: scale, then rotate (X, then Y, then Z, degrees), then translate."""
-    if isinstance(scale, bool) or not isinstance(scale, (int, float, list)):
+    if isinstance(scale, bool) or not isinstance(scale, (int, float, list)) or (
+            isinstance(scale, list) and not all(isinstance(x, (int, float))
+                                                and not isinstance(x, bool) for x in scale)):
         return f"expected a number or [x, y, z], got {scale!r}"
     s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,)) if not isinstance(
         scale, list) or len(scale) == 3 else None

@@ -197,7 +197,7 @@ class _Reader:
         return value
 
     def required(self, k):
-        if k not in self.table:
+        if self.table.get(k) is None:  # None: only from a dict given to scene_from_dict
             raise self.error(k, "is required")
 
     def sub(self, k):
@@ -433,7 +433,7 @@ def _texture(tex, r: _Reader) -> dict:
     if not isinstance(tex, dict) or "kind" not in tex:
         raise SceneError("must be a table with a 'kind'", r.file, key)
     kind = tex["kind"]
-    if kind not in TEXTURES:
+    if not isinstance(kind, str) or kind not in TEXTURES:
         raise SceneError(f"unknown texture kind {kind!r} (known: {', '.join(TEXTURES)})",
                          r.file, f"{key}.kind")
     params = {k: v for k, v in tex.items() if k != "kind"}

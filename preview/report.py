@@ -299,7 +299,7 @@ def claim_and_speedup(rows, bake_seconds, kernel):
 
 def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
                reference_samples=DEFAULT_REFERENCE_SAMPLES, repeats=1, seed=0, progress=None,
-               bake=None, kernels=KERNELS) -> dict:
+               bake=None, kernels=KERNELS, hard_cases=False) -> dict:
     """Run the sweep and write report.md/json and the figures into out_dir; returns the dict.
 
     `scene` is a path or a loaded Scene; `bake` an existing BakeResult to reuse (its
@@ -372,10 +372,18 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
     plot_error_vs_time(report, out / "error_vs_time.png")
     side_by_side(images["cache"], images["traced"], ref, mask, out / "side_by_side.png",
                  kernel=kernel)
+    if hard_cases:  # the paper's known errors, before and after (preview.hard_cases)
+        from preview.hard_cases import run_hard_cases
+
+        report["hard_cases"] = run_hard_cases(size=(160, 90), progress=note)
     report["seconds"] = time.perf_counter() - t_start
     text = json.dumps(report, indent=1)
     _atomic_write(out / "report.json", lambda tmp: Path(tmp).write_text(text))
     md = markdown(report)
+    if report.get("hard_cases"):
+        from preview.hard_cases import markdown as hard_cases_markdown
+
+        md += "\n\n" + hard_cases_markdown(report["hard_cases"])
     _atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(md))
     return report
 
@@ -610,7 +618,7 @@ def cmd_report(args):
     progress = Progress(enabled=False if args.json else None)
     report = run_report(args.scene, args.output, size=args.size, samples=args.samples,
                         reference_samples=args.reference_samples, repeats=args.repeats,
-                        seed=args.seed, progress=progress)
+                        seed=args.seed, progress=progress, hard_cases=args.hard_cases)
     if args.json:
         print(json.dumps(report))
     else:
@@ -631,4 +639,6 @@ def register(sub):
     p.add_argument("--repeats", type=_positive_int, default=1,
                    help="runs per timing; the median is reported")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hard-cases", action="store_true",
+                   help="add the 'Hard cases' section (the paper's known errors, ~1 min)")
     p.set_defaults(func=cmd_report)

@@ -301,3 +301,15 @@ def test_hostile_meshes_render_finite(mesh_dir):
     d["camera"]["up"] = [0.0, 0.0, -1.0]
     c, t = cache_and_traced(d, mesh_dir, 4)
     assert finite(c.image, t.image)
+
+
+def test_hard_cases_markdown_section():
+    rows = [{"cone": 1.0, "cache": 3.0, "traced": 1.0}, {"cone": 8.0, "cache": 1.0, "traced": 2.0}]
+    hc = {"leak": {"bins0": {"leak": 0.04, "bytes": 10, "lookups_per_s": 5e6},
+                   "bins6": {"leak": 0.0, "bytes": 30, "lookups_per_s": 1e6}},
+          "view": {"rmse": {r: {"hand": 0.1, "scene": 0.2, "auto": 0.1} for r in
+                            ("table", "wall")}},
+          "mirror": {"samples": 16, "reference_samples": 256, "rows": rows,
+                     "threshold": hard_cases.crossing(rows)}}
+    md = hard_cases.markdown(hc)
+    assert md.startswith("## Hard cases") and "| 0.04 | 0 |" in md and "wall" in md
