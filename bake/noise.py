@@ -12,7 +12,10 @@ Ranges (guaranteed, not just typical):
   uniform random number in [0, 1) for the nearest feature point.
 """
 
+import math
+
 import numpy as np
+from numba import njit, prange
 
 _MASK = (1 << 64) - 1
 # Large odd constants: multiplying lattice coordinates by distinct ones before XOR-ing them
@@ -101,7 +104,79 @@ def _dfade(t):
 
 
 def _gradient_noise(p: np.ndarray, seed: int, want_grad: bool):
-    """Gradient noise of any dimension d <= 3 (loops over the 2^d corners, not points)."""
+    """Gradient noise of any dimension d <= 3: a numba loop over points (the shading hot
+    path: textures, dents and scratches evaluate it at every shaded point)."""
+    d = p.shape[1]
+    table = _G3 if d == 3 else _G2
+    val = np.empty(len(p))
+    grad = np.empty((len(p), d)) if want_grad else np.empty((0, d))
+    _gradient_kernel(np.ascontiguousarray(p, dtype=np.float64), np.uint64(_mix_py(int(seed))),
+                     table, np.array(_P, dtype=np.uint64), want_grad, val, grad)
+    scale = 2.0 / np.sqrt(d)
+    return (val * scale, grad * scale) if want_grad else (val * scale,)
+
+
+@njit(parallel=True, cache=True)
+def _gradient_kernel(p, s, table, primes, want_grad, val, grad):
+    n, d = p.shape
+    for i in prange(n):
+        cell = np.empty(3, np.int64)
+        f = np.empty(3)
+        u = np.empty(3)
+        du = np.empty(3)
+        for k in range(d):
+            b = math.floor(p[i, k])
+            cell[k] = np.int64(b)
+            f[k] = p[i, k] - b
+            t = f[k]
+            u[k] = t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+            du[k] = 30.0 * t * t * (t * (t - 2.0) + 1.0)
+        v = 0.0
+        g0 = 0.0
+        g1 = 0.0
+        g2 = 0.0
+        for corner in range(1 << d):
+            h = s
+            for k in range(d):
+                o = (corner >> k) & 1
+                h = h ^ (np.uint64(cell[k] + o) * primes[k])
+            h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            h = h ^ (h >> np.uint64(31))
+            gi = np.int64(h & np.uint64(255))
+            dot = 0.0
+            w = 1.0
+            for k in range(d):
+                o = (corner >> k) & 1
+                dot += table[gi, k] * (f[k] - o)
+                w *= u[k] if o else 1.0 - u[k]
+            v += w * dot
+            if want_grad:
+                for k in range(d):
+                    o = (corner >> k) & 1
+                    dw = du[k] if o else -du[k]
+                    for j in range(d):
+                        if j != k:
+                            oj = (corner >> j) & 1
+                            dw *= u[j] if oj else 1.0 - u[j]
+                    gk = table[gi, k] * w + dot * dw
+                    if k == 0:
+                        g0 += gk
+                    elif k == 1:
+                        g1 += gk
+                    else:
+                        g2 += gk
+        val[i] = v
+        if want_grad:
+            grad[i, 0] = g0
+            if d > 1:
+                grad[i, 1] = g1
+            if d > 2:
+                grad[i, 2] = g2
+
+
+def _gradient_noise_numpy(p: np.ndarray, seed: int, want_grad: bool):
+    """The numpy definition of `_gradient_noise` (the tests hold the kernel to it)."""
     d = p.shape[1]
     table = _G3 if d == 3 else _G2
     base = np.floor(p)

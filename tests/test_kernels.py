@@ -60,3 +60,15 @@ def test_keep_above_mirrors_and_normalizes():
     kernels.keep_above(tangent, Ng, np.arange(k))
     assert np.all(np.einsum("ij,ij->i", tangent, Ng) > 0)
     np.testing.assert_allclose(np.linalg.norm(tangent, axis=1), 1.0)
+
+
+def test_gradient_noise_kernel_equals_numpy_definition():
+    from bake import noise
+
+    for d in (2, 3):
+        p = RNG.normal(size=(20000, d)) * 40  # negative cells too
+        for want_grad in (False, True):
+            fast = noise._gradient_noise(p, 7, want_grad)
+            ref = noise._gradient_noise_numpy(p, 7, want_grad)
+            for a, b in zip(fast, ref, strict=True):
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
