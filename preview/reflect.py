@@ -108,6 +108,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     own_rng = np.random.default_rng([scene.seed, 0x5EED])
     image[pix] = shade(scene, ctx.visible, surf, wo, own_rng,
                        light_samples=OWN_LIGHT_SAMPLES, ao_samples=OWN_AO_SAMPLES)
+    primary_done = time.perf_counter()
     refl_obj = np.array([o.reflector and o.material.reflectivity > 0 for o in scene.objects])
     is_refl = refl_obj[surf.obj]
     rpix = pix[is_refl]
@@ -131,7 +132,11 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     return Render(image=image.reshape(h, w, 3).astype(np.float32), reflector=mask.reshape(h, w),
                   seconds=seconds, rays=ctx.rays() - rays0,
                   stats={"method": method, "samples": samples, "kernel": kernel,
-                         "reflector_pixels": int(len(rpix))})
+                         "reflector_pixels": int(len(rpix)),
+                         # the camera pass (primary rays and every pixel's own shading) is
+                         # the same work for both methods; the reflection pass is what differs
+                         "seconds_primary": primary_done - start,
+                         "seconds_reflect": time.perf_counter() - primary_done})
 
 
 def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
