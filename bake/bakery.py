@@ -9,7 +9,7 @@ import numpy as np
 
 from bake.dice import dice_scene, object_rates
 from bake.errors import BakeError
-from bake.geometry import Geometry
+from bake.geometry import Geometry, Surface
 from bake.shade import shade, with_detail
 
 SHADE_BATCH = 1 << 17  # micropolygons shaded per call: bounds the shadow-ray arrays
@@ -67,7 +67,9 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None) -> Bak
     update = stage("shade")
     for s in range(0, len(mp), SHADE_BATCH):
         sl = slice(s, min(s + SHADE_BATCH, len(mp)))
-        surf = with_detail(scene, mp.surface.subset(sl))
+        placed = mp.surface.subset(sl)
+        surf = with_detail(scene, Surface(mp.base[sl], placed.Ng, placed.N, placed.uv,
+                                          placed.obj))
         wo = view_directions(scene, surf.P, surf.N, surf.obj, arrivals)
         radiance[sl] = shade(scene, geometry, surf, wo, rng, face_forward=False)
         if update:

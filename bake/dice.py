@@ -29,6 +29,10 @@ class Micropolygons:
     surface: Surface
     area: np.ndarray  # (n,) float64
     size: np.ndarray  # (n,) the dicing rate each was made at (the finest cache voxel it feeds)
+    # (n,3) the undisplaced centroid: on the traced surface, where the point is shaded. Its
+    # displaced position (surface.P, dents) only places its splat: shading there would start
+    # shadow and AO rays under the traced surface and darken half the dented points.
+    base: np.ndarray | None = None
 
     def __len__(self):
         return len(self.area)
@@ -81,6 +85,7 @@ def _dice_faces(o, index, faces, template):
     P = np.einsum("scv,fvx->fscx", template, o.vertices[f])
     Nv = np.einsum("scv,fvx->fscx", template, o.normals[f])
     Nv /= np.maximum(np.linalg.norm(Nv, axis=-1, keepdims=True), 1e-300)
+    base = P.reshape(-1, 3, 3).mean(axis=1)
     m = o.material
     if m.dents is not None:
         from bake.detail import dent_height
@@ -102,7 +107,7 @@ def _dice_faces(o, index, faces, template):
     uv = np.einsum("kv,kvx->kx", bary, o.uv[fv])
     surf = Surface(P=P.mean(axis=1), Ng=Ng, N=shading_normal(N, Ng), uv=uv,
                    obj=np.full(len(area), index, np.int32))
-    return Micropolygons(surf, area, np.empty(0))
+    return Micropolygons(surf, area, np.empty(0), base)
 
 
 def _concat(parts):
@@ -110,7 +115,8 @@ def _concat(parts):
     return Micropolygons(
         Surface(*(np.concatenate([getattr(x, k) for x in s]) for k in ("P", "Ng", "N", "uv",
                                                                          "obj"))),
-        np.concatenate([p.area for p in parts]), np.concatenate([p.size for p in parts]))
+        np.concatenate([p.area for p in parts]), np.concatenate([p.size for p in parts]),
+        np.concatenate([p.base for p in parts]))
 
 
 def object_rates(scene, rate=None, object_ids=None, rates=None) -> dict:

@@ -171,3 +171,28 @@ def test_default_scenes_load():
     for name in ("kitchen.toml", "potato.toml"):
         s = load_scene(ASSETS / name)
         assert any(o.reflector for o in s.objects) and len(s.objects) >= 3
+
+
+def test_dented_surface_is_shaded_on_the_traced_surface(mesh_dir):
+    """Regression: dented micropolygons were shaded at their displaced positions, so the
+    half displaced below the (undisplaced) traced surface shadowed themselves: a dented
+    plane under a directional light baked at about half its radiance."""
+    write = (mesh_dir / "plane.obj").write_text
+    write("v -1 0 1\nv 1 0 1\nv 1 0 -1\nv -1 0 -1\nf 1 2 3\nf 1 3 4\n")
+    d = {"scene": {"rate": 0.02},
+         "camera": {"position": [0, 2, 2], "look_at": [0, 0, 0], "resolution": [16, 16]},
+         "lights": [{"type": "directional", "direction": [0.0, -1.0, 0.0], "intensity": 1.0}],
+         "materials": {"dented": {"color": [0.5, 0.5, 0.5],
+                                  "dents": {"amplitude": 0.01, "scale": 0.1}}},
+         "objects": [{"mesh": "plane.obj", "material": "dented"}]}
+    scene = scene_from_dict(d, mesh_dir / "s.toml")
+    bm = bake_scene(scene).brickmap
+    from bake.brickmap import lookup
+
+    rng = np.random.default_rng(0)
+    P = np.column_stack([rng.uniform(-0.8, 0.8, 2000), np.zeros(2000),
+                         rng.uniform(-0.8, 0.8, 2000)])
+    rgb, cov = lookup(bm, P, np.full(2000, 0.05))
+    # unshadowed: albedo / pi * E * cos, cos of the bumped normal is ~1 (mean over dents)
+    assert np.all(cov > 0.99)
+    np.testing.assert_allclose(rgb.mean(), 0.5 / np.pi, rtol=0.03)
