@@ -15,6 +15,7 @@ import trimesh
 from bake.errors import SceneError
 
 log = logging.getLogger(__name__)
+MAX_TESSELLATION = 1024  # generators' subdivisions / segments (the fuzz test's OOM)
 
 
 def load_mesh_file(path, file, key) -> trimesh.Trimesh:
@@ -40,8 +41,15 @@ def generate(name, params, file, key) -> trimesh.Trimesh:
     defaults = {k: p.default for k, p in inspect.signature(fn).parameters.items()
                 if p.default is not inspect.Parameter.empty}
     checked = _check_params(params, defaults, file, key.replace("generator", "params"))
+    for k in ("subdivisions", "segments"):  # a hostile count must not exhaust memory
+        if isinstance(checked.get(k), int) and not 0 <= checked[k] <= MAX_TESSELLATION:
+            raise SceneError(f"{k} must be in [0, {MAX_TESSELLATION}], got {checked[k]}",
+                             file, key.replace("generator", f"params.{k}"))
     try:
         return fn(**checked)
+    except MemoryError:
+        raise SceneError(f"generator {name!r}: its parameters need more memory than there is",
+                         file, key) from None
     except (ValueError, TypeError) as e:
         raise SceneError(f"generator {name!r} refused its parameters: {e}", file, key) from None
 

@@ -307,6 +307,8 @@ def _mutated_dict(path, value):
     (("camera", "position"), None),  # a required key set to None: was a TypeError
     (("objects", 1, "transform", "scale"), [None, None, []]),  # was a ValueError
     (("objects", 1, "transform", "scale"), [1, True, "x"]),
+    (("objects", 1, "params", "subdivisions"), 5000),  # was a 2 GB allocation (OOM kill)
+    (("objects", 0, "params", "subdivisions"), 10**12),
 ])
 def test_regression_scene_values_of_the_wrong_type(tmp_path, path, value):
     with pytest.raises(SceneError):
