@@ -148,14 +148,22 @@ def mirror_curve(cones=(0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0), size=(160, 90), sa
     scene = _load("potato.toml")
     ctx = Context.build(scene)
     bm = bake_scene(scene, geometry=ctx.visible).brickmap
+    plain = copy.deepcopy(scene)  # the cache everywhere: trace_below = 0
+    for o in plain.objects:
+        o.material.trace_below = 0.0
+    pctx = Context(plain, ctx.visible, ctx.reflected)
     rows = []
     for cone in cones:
         ref = render(ctx, "traced", reference_samples, cone_deg=cone, size=size, seed=seed + 1)
         mask = ref.reflector
-        cached = render(ctx, "cache", samples, brickmap=bm, cone_deg=cone, size=size, seed=seed)
+        cached = render(pctx, "cache", samples, brickmap=bm, cone_deg=cone, size=size,
+                        seed=seed)
+        default = render(ctx, "cache", samples, brickmap=bm, cone_deg=cone, size=size,
+                         seed=seed)
         traced = render(ctx, "traced", samples, cone_deg=cone, size=size, seed=seed)
         rows.append({"cone": cone, "cache": _rmse(cached.image, ref.image, mask),
                      "traced": _rmse(traced.image, ref.image, mask),
+                     "cache_default": _rmse(default.image, ref.image, mask),
                      "cache_seconds": cached.seconds, "traced_seconds": traced.seconds})
     return {"samples": samples, "reference_samples": reference_samples, "size": list(size),
             "rows": rows, "threshold": crossing(rows)}
@@ -209,13 +217,16 @@ def markdown(hc) -> str:
         lines.append(f"| view-dependent potato, {refl} | RMSE (scene camera -> auto; "
                      f"hand: {_f(e['hand'])}) | {_f(e['scene'])} | {_f(e['auto'])} |")
     small = mr["rows"][0]
-    lines.append(f"| sharp mirror, cone {small['cone']} deg | RMSE (cache -> traced below "
-                 f"threshold) | {_f(small['cache'])} | {_f(small['traced'])} |")
+    lines.append(f"| sharp mirror, cone {small['cone']} deg | RMSE (cache -> default "
+                 f"trace_below) | {_f(small['cache'])} |"
+                 f" {_f(small.get('cache_default', small['traced']))} |")
     lines += ["", f"Sharp mirrors: RMSE at {mr['samples']} samples against the cone half-angle "
               f"(reference {mr['reference_samples']} traced samples); tracing wins below "
-              f"**{_f(mr['threshold'])} deg**.", "", "| cone (deg) | cache | traced |",
-              "|---|---|---|"]
-    lines += [f"| {r['cone']} | {_f(r['cache'])} | {_f(r['traced'])} |" for r in mr["rows"]]
+              f"**{_f(mr['threshold'])} deg**.", "",
+              "| cone (deg) | cache | traced | cache, default trace_below |",
+              "|---|---|---|---|"]
+    lines += [f"| {r['cone']} | {_f(r['cache'])} | {_f(r['traced'])} |"
+              f" {_f(r.get('cache_default'))} |" for r in mr["rows"]]
     return "\n".join(lines) + "\n"
 
 
