@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from bake.geometry import Surface
-from bake.kernels import cone_directions, keep_above
+from bake.kernels import cone_directions, keep_above, lattice_points
 from bake.sampling import ggx_half_vector, ggx_reflect_pdf, reflect
 
 
@@ -97,3 +97,44 @@ def filter_radius(kernel, h, tan_theta, s):
     if kernel == "paper":
         return np.sqrt(h * tan_theta / s)
     raise ValueError(f"unknown kernel {kernel!r}")
+
+
+class PreTrace:
+    """A thinned copy of the reflection pass: from every `stride`-th pixel that sees a
+    reflector, `samples` lobe samples traced against the reflected objects. The need-driven
+    bake (which radii are asked for where) and the auto radiance camera (from where rays
+    arrive) both read it.
+
+    Fields: `d` (n,3) sample directions, `tan_theta` (n,), `axis` (n,3) the lobe axis of each
+    sample, `hits` (`bake.trace.Hits`), `surface` (the hit points, a `Surface`), and `rays`.
+    Empty (n = 0) when no pixel sees a reflector.
+    """
+
+    def __init__(self, scene, visible, reflected, *, samples, stride, seed):
+        rays0 = visible.tracer.rays + (reflected.tracer.rays if reflected is not visible else 0)
+        cam = scene.camera
+        O, D = camera_rays(cam, max(1, cam.width // stride), max(1, cam.height // stride))
+        hits = visible.tracer.intersect(O, D)
+        from bake.shade import with_detail  # shade imports this module's neighbours
+
+        surf = with_detail(scene, visible.hits_surface(hits))
+        wo = -D[hits.hit]
+        is_refl = np.array([o.reflector and o.material.reflectivity > 0
+                            for o in scene.objects])[surf.obj]
+        rwo = wo[is_refl]
+        rs = face_forward(surf.subset(is_refl), rwo)
+        R, is_ggx, theta, alpha, _ = reflection_lobe(scene, rs, rwo)
+        k = len(rs)
+        rep = np.repeat(np.arange(k), samples)
+        rng = np.random.default_rng(seed)
+        xi = np.empty((k * samples, 2))
+        lattice_points(np.tile(np.arange(samples, dtype=np.float64), k),
+                       np.full(k * samples, float(samples)),
+                       np.repeat(rng.random((k, 2)), samples, axis=0), xi)
+        self.d, self.tan_theta = sample_lobe(rs, rwo, np.ascontiguousarray(R), is_ggx, theta,
+                                             alpha, xi, rep)
+        self.axis = R[rep]
+        self.hits = reflected.tracer.intersect(rs.P, self.d, normals=rs.Ng, index=rep)
+        self.surface = reflected.hits_surface(self.hits)
+        self.rays = (visible.tracer.rays + (reflected.tracer.rays if reflected is not visible
+                                            else 0)) - rays0

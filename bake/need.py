@@ -22,9 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bake.geometry import Geometry, reflection_geometry
-from bake.kernels import lattice_points
-from bake.lobes import camera_rays, face_forward, filter_radius, reflection_lobe, sample_lobe
-from bake.shade import with_detail
+from bake.lobes import PreTrace, filter_radius
 
 
 @dataclass
@@ -49,43 +47,20 @@ def estimate_need(scene, visible: Geometry | None = None, *, samples=4, target_s
     t0 = time.perf_counter()
     visible = visible or Geometry(scene)
     reflected = reflection_geometry(scene, visible)
-    rays0 = visible.tracer.rays + (reflected.tracer.rays if reflected is not visible else 0)
-    cam = scene.camera
-    w, h = max(1, cam.width // stride), max(1, cam.height // stride)
-    O, D = camera_rays(cam, w, h)
-    hits = visible.tracer.intersect(O, D)
-    surf = with_detail(scene, visible.hits_surface(hits))
-    wo = -D[hits.hit]
-    is_refl = np.array([o.reflector and o.material.reflectivity > 0
-                        for o in scene.objects])[surf.obj]
+    pre = PreTrace(scene, visible, reflected, samples=samples, stride=stride,
+                   seed=[seed, 0x4EED])
     rates, counts = {}, {}
     lo, hi = scene.bounds
     cell = max(float(np.max(hi - lo)), 1e-300) / grid
-    if is_refl.any():
-        rwo = wo[is_refl]
-        rs = face_forward(surf.subset(is_refl), rwo)
-        R, is_ggx, theta, alpha, _ = reflection_lobe(scene, rs, rwo)
-        k = len(rs)
-        rep = np.repeat(np.arange(k), samples)
-        rng = np.random.default_rng([seed, 0x4EED])
-        xi = np.empty((k * samples, 2))
-        lattice_points(np.tile(np.arange(samples, dtype=np.float64), k),
-                       np.full(k * samples, float(samples)),
-                       np.repeat(rng.random((k, 2)), samples, axis=0), xi)
-        d, tan_theta = sample_lobe(rs, rwo, np.ascontiguousarray(R), is_ggx, theta, alpha, xi,
-                                   rep)
-        rh = reflected.tracer.intersect(rs.P, d, normals=rs.Ng, index=rep)
-        hit = np.flatnonzero(rh.hit)
-        obj = reflected.tri_obj[rh.prim[hit]]
-        hd = rh.t[hit] * np.einsum("ij,ij->i", d[hit], R[rep[hit]])
-        r = filter_radius(scene.kernel, hd, tan_theta[hit], target_samples)
-        P = reflected.hits_surface(rh).P
-        for i in np.unique(obj):
-            sel = obj == i
-            counts[int(i)] = int(sel.sum())
-            rates[int(i)] = _face_rates(scene, int(i), P[sel], r[sel], lo, cell, grid)
-    rays = visible.tracer.rays + (reflected.tracer.rays if reflected is not visible else 0)
-    return Need(objects=sorted(rates), rates=rates, hits=counts, rays=rays - rays0,
+    hit = np.flatnonzero(pre.hits.hit)
+    obj = pre.surface.obj
+    hd = pre.hits.t[hit] * np.einsum("ij,ij->i", pre.d[hit], pre.axis[hit])
+    r = filter_radius(scene.kernel, hd, pre.tan_theta[hit], target_samples)
+    for i in np.unique(obj):
+        sel = obj == i
+        counts[int(i)] = int(sel.sum())
+        rates[int(i)] = _face_rates(scene, int(i), pre.surface.P[sel], r[sel], lo, cell, grid)
+    return Need(objects=sorted(rates), rates=rates, hits=counts, rays=pre.rays,
                 seconds=time.perf_counter() - t0)
 
 

@@ -27,9 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bake.geometry import Geometry, reflection_geometry
-from bake.kernels import lattice_points
-from bake.lobes import camera_rays, face_forward, reflection_lobe, sample_lobe
-from bake.shade import with_detail
+from bake.lobes import PreTrace
 
 GRIDS = (64, 16)
 
@@ -89,32 +87,14 @@ def estimate_arrivals(scene, visible: Geometry | None = None, *, samples=8, stri
     lo, hi = scene.bounds
     extent = max(float(np.max(hi - lo)), 1e-300) * (1 + 1e-9)
     out = Arrivals(lo=np.asarray(lo, np.float64), extent=extent, grids=tuple(grids))
-    cam = scene.camera
-    w, h = max(1, cam.width // stride), max(1, cam.height // stride)
-    O, D = camera_rays(cam, w, h)
-    hits = visible.tracer.intersect(O, D)
-    surf = with_detail(scene, visible.hits_surface(hits))
-    wo = -D[hits.hit]
-    is_refl = np.array([o.reflector and o.material.reflectivity > 0
-                        for o in scene.objects])[surf.obj]
+    pre = PreTrace(scene, visible, reflected, samples=samples, stride=stride,
+                   seed=[seed, 0xCA3E])
     empty = [np.zeros(0, np.int64) for _ in grids], [np.zeros((0, 3)) for _ in grids]
     out.keys, out.dirs = empty
-    if not is_refl.any():
+    if not pre.hits.hit.any():
         return out
-    rwo = wo[is_refl]
-    rs = face_forward(surf.subset(is_refl), rwo)
-    R, is_ggx, theta, alpha, _ = reflection_lobe(scene, rs, rwo)
-    k = len(rs)
-    rep = np.repeat(np.arange(k), samples)
-    rng = np.random.default_rng([seed, 0xCA3E])
-    xi = np.empty((k * samples, 2))
-    lattice_points(np.tile(np.arange(samples, dtype=np.float64), k),
-                   np.full(k * samples, float(samples)),
-                   np.repeat(rng.random((k, 2)), samples, axis=0), xi)
-    d, _ = sample_lobe(rs, rwo, np.ascontiguousarray(R), is_ggx, theta, alpha, xi, rep)
-    rh = reflected.tracer.intersect(rs.P, d, normals=rs.Ng, index=rep)
-    hs = reflected.hits_surface(rh)
-    back = -d[rh.hit]
+    hs = pre.surface
+    back = -pre.d[pre.hits.hit]
     finite = np.all(np.isfinite(hs.P), axis=1) & np.all(np.isfinite(back), axis=1)
     P, N, obj, back = hs.P[finite], hs.N[finite], hs.obj[finite], back[finite]
     out.hits = int(len(P))

@@ -10,7 +10,6 @@ from pathlib import Path
 
 from bake.errors import BakeError
 
-
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # `func(args)` runs the command (raising BakeError for user mistakes).
 COMMAND_MODULES = ["preview.report", "preview.demo", "preview.viewer.commands"]

@@ -10,19 +10,10 @@ arriving along the j-th of `s` directions drawn from the lobe:
   itself (no Fresnel or masking), so the estimator is a plain mean as for the cone.
 Samples are a per-pixel rotated rank-1 lattice (stratified), seeded: same seed, same image.
 
-Samples below the surface. Near grazing, a direction from the lobe can point under the
-geometric surface. Such a sample is mirrored through the geometric tangent plane
-(d - 2 (d.Ng) Ng): it keeps its weight and its angle to the surface, the sample count stays
-s, and nothing divides by a vanishing cosine, so no NaN. (Dropping such samples would darken
-grazing reflections; clamping to the plane would trace along the surface.)
-
 L_j, traced: shade the hit with `bake.shade` (one light and one AO sample per hit,
-stratified across the pixel's s samples). L_j, cached: read the brickmap at the hit with a
-filter radius r from the kernel (h = hit distance projected on R):
-    footprint: r = h tan(theta) / sqrt(s)      (a length: scale invariant; the default)
-    paper:     r = sqrt(h tan(theta) / s)      (the seed's formula, in sqrt(units))
-For ggx, tan(theta) is the per-sample equivalent cone of the solid angle the sample stands
-for, Omega = 1 / pdf(d), with pi tan^2 = Omega.
+stratified across the pixel's s samples). L_j, cached: read the brickmap at the hit with the
+kernel's filter radius. How lobes are sampled (and samples under the surface mirrored) and
+the kernels are written once, in `bake.lobes`.
 Reflection rays see only `reflected` objects (what the cache holds); misses see the
 environment.
 """
