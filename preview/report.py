@@ -28,7 +28,6 @@ import hashlib
 import json
 import math
 import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -70,27 +69,15 @@ def _reference_sources(root: Path):
 
 
 def machine_info() -> dict:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count()
+    from bake.machine import machine_info as base
+
     try:
         from importlib.metadata import version
 
         flip_version = version("flip-evaluator")
     except Exception:  # noqa: BLE001 - only informative
         flip_version = None
-    return {"platform": platform.platform(), "cpu": cpu, "cores": os.cpu_count(),
-            "usable_cores": usable, "python": platform.python_version(),
-            "numpy": np.__version__, "flip_evaluator": flip_version}
+    return {**base(), "flip_evaluator": flip_version}
 
 
 def _feed(h, value):

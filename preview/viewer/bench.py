@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
@@ -21,18 +19,10 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def machine(ctx):
+    from bake.machine import machine_info
     from preview.viewer.offscreen import describe
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "gl": describe(ctx),
-            "python": platform.python_version()}
+    return {**machine_info(), "gl": describe(ctx)}
 
 
 def time_frames(ctx, renderer, settings, size, frames):
