@@ -48,7 +48,8 @@ CACHE_SAMPLES, TRACED_SAMPLES = 16, 64  # the paper's comparison (Fig. 1)
 # Every report (and report.json) has these keys; every row of report["rows"] has ROW_FIELDS.
 REPORT_FIELDS = ("scene", "scene_hash", "size", "seed", "samples", "repeats", "machine",
                  "reference", "bake", "rows", "kernels", "claim", "speedup", "files", "seconds")
-ROW_FIELDS = ("method", "kernel", "samples", "seconds", "seconds_runs", "seconds_with_bake",
+ROW_FIELDS = ("method", "kernel", "samples", "seconds", "seconds_runs", "seconds_reflect",
+              "seconds_with_bake",
               "rays", "rmse", "flip", "reflector_pixels")
 
 # The code a traced reference depends on, hashed into its key: every module of `bake`
@@ -143,13 +144,15 @@ def _timed(ctx, method, samples, repeats, **kw):
     """Render `repeats` times; the first render and the wall times of all runs."""
     from preview.reflect import render
 
-    first, runs = None, []
+    first, runs, reflect = None, [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
         r = render(ctx, method, samples, **kw)
         runs.append(time.perf_counter() - t0)
+        reflect.append(r.stats["seconds_reflect"])
         if first is None:
             first = r
+    first.stats["seconds_reflect_median"] = statistics.median(reflect)
     return first, runs
 
 
@@ -217,6 +220,9 @@ def _row(method, kernel, samples, r, runs, bake_seconds, ref, mask):
     sec = statistics.median(runs)
     return {"method": method, "kernel": kernel, "samples": samples, "seconds": sec,
             "seconds_runs": runs,
+            # the reflection pass alone: the camera pass (primary rays, every pixel's own
+            # shading) is the same work in both methods and not what the cache speeds up
+            "seconds_reflect": r.stats["seconds_reflect_median"],
             "seconds_with_bake": sec + bake_seconds if method == "cache" else sec,
             "rays": int(r.rays), "rmse": rmse(ref, r.image, mask),
             "flip": flip(ref, r.image, mask), "reflector_pixels": int(mask.sum())}
@@ -273,10 +279,12 @@ def claim_and_speedup(rows, bake_seconds, kernel):
     speedup = {"kernel": kernel, "cache_samples": CACHE_SAMPLES}
     for metric in ("rmse", "flip"):
         tt, extra = interpolate_time([(r["seconds"], r[metric]) for r in traced], c[metric])
+        tr, _ = interpolate_time([(r["seconds_reflect"], r[metric]) for r in traced], c[metric])
         speedup[metric] = {
             "cache_error": c[metric], "traced_seconds_at_equal_error": tt, "extrapolated": extra,
             "with_bake": tt / (c["seconds"] + bake_seconds) if tt else None,
-            "bake_reused": tt / c["seconds"] if tt else None}
+            "bake_reused": tt / c["seconds"] if tt else None,
+            "reflection_pass": tr / c["seconds_reflect"] if tr else None}
     speedup["with_bake"] = speedup["rmse"]["with_bake"]
     speedup["bake_reused"] = speedup["rmse"]["bake_reused"]
     speedup["at_traced_samples"] = {"with_bake": t["seconds"] / (c["seconds"] + bake_seconds),
@@ -392,12 +400,14 @@ def _f(x, digits=3):
 
 
 def markdown_table(report) -> str:
-    lines = ["| method | kernel | samples | time (s) | time + bake (s) | rays | RMSE | FLIP |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| method | kernel | samples | time (s) | reflection pass (s) | time + bake (s) "
+             "| rays | RMSE | FLIP |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in report["rows"]:
         with_bake = _f(r["seconds_with_bake"]) if r["method"] == "cache" else ""
         lines.append(f"| {r['method']} | {r['kernel'] or ''} | {r['samples']} | "
-                     f"{_f(r['seconds'])} | {with_bake} | {_f(r['rays'])} | "
+                     f"{_f(r['seconds'])} | {_f(r['seconds_reflect'])} | {with_bake} | "
+                     f"{_f(r['rays'])} | "
                      f"{r['rmse']:.4g} | {r['flip']:.4g} |")
     return "\n".join(lines)
 
@@ -446,14 +456,16 @@ def markdown(report) -> str:
         "Speedup at equal error (traced's time-error curve interpolated in log-log to the "
         f"cache@{c['cache_samples']} error):",
         "",
-        "| error | cache error | traced time at it (s) | with bake | bake reused |",
-        "|---|---:|---:|---:|---:|",
+        "| error | cache error | traced time at it (s) | with bake | bake reused "
+        "| reflection pass alone |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for metric in ("rmse", "flip"):
         s = sp[metric]
         lines.append(f"| {metric.upper()}{' (extrapolated)' if s['extrapolated'] else ''} | "
                      f"{s['cache_error']:.4g} | {_f(s['traced_seconds_at_equal_error'])} | "
-                     f"{_f(s['with_bake'])}x | {_f(s['bake_reused'])}x |")
+                     f"{_f(s['with_bake'])}x | {_f(s['bake_reused'])}x | "
+                     f"{_f(s['reflection_pass'])}x |")
     traced = _curve(report["rows"], "traced", None)
     stalls = [(a["samples"], b["samples"]) for a, b in zip(traced, traced[1:], strict=False)
               if b["rmse"] >= a["rmse"]]
