@@ -14,17 +14,20 @@ from numba import njit, prange
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
-@njit(parallel=True, cache=True)
-def spawn_local(P, n, d, index, center, scale, use_normals, out, out_bits):
-    """out[i] = float32 local-frame origin of ray i from P[index[i]], pushed off the surface
-    along +-n[index[i]] (the side d[i] leaves by) by int(256 n) float32 ULPs (Wächter and
-    Binder); coordinates near zero move by n/65536 instead. `out_bits` is `out` viewed as
-    int32: the ULP step is an integer add on the float's bits, as in the paper."""
-    for i in prange(out.shape[0]):
-        j = index[i]
+@njit(nogil=True, cache=True)
+def spawn_local(P, n, d, index, start, center, scale, use_normals, out, out_bits):
+    """out[i] = float32 local-frame origin of ray start + i, from P[index[start + i]], pushed
+    off the surface along +-n[index[...]] (the side its direction leaves by) by int(256 n)
+    float32 ULPs (Wächter and Binder); coordinates near zero move by n/65536 instead.
+    `out_bits` is `out` viewed as int32: the ULP step is an integer add on the float's bits,
+    as in the paper. Serial and GIL-free: the tracer runs it per chunk on its threads, next
+    to the embree calls."""
+    for i in range(out.shape[0]):
+        r = start + i
+        j = index[r]
         side = 1.0
         if use_normals:
-            dn = n[j, 0] * d[i, 0] + n[j, 1] * d[i, 1] + n[j, 2] * d[i, 2]
+            dn = n[j, 0] * d[r, 0] + n[j, 1] * d[r, 1] + n[j, 2] * d[r, 2]
             side = -1.0 if dn < 0 else 1.0
         for c in range(3):
             p = np.float32((P[j, c] - center[c]) / scale)

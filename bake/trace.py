@@ -83,28 +83,37 @@ class Tracer:
     def to_local(self, p: np.ndarray) -> np.ndarray:
         return ((np.asarray(p, dtype=np.float64) - self.center) / self.scale).astype(np.float32)
 
-    def _origins(self, origins, directions, normals, index=None):
-        """Local float32 origins of rays from origins[index] (all when index is None),
-        offset off the surfaces with `normals[index]` when given (kernels.spawn_local)."""
+    def _spawner(self, origins, directions, normals, index):
+        """A function (start, stop) -> local float32 origins of those rays (see
+        kernels.spawn_local), to be called per chunk on the tracer's threads."""
         from bake.kernels import spawn_local
 
         origins = np.ascontiguousarray(origins, dtype=np.float64)
-        index = np.arange(len(directions)) if index is None else np.asarray(index, np.int64)
+        d = np.ascontiguousarray(directions, dtype=np.float64)
+        index = np.arange(len(d)) if index is None else np.ascontiguousarray(index, np.int64)
         n = origins if normals is None else np.ascontiguousarray(normals, dtype=np.float64)
-        out = np.empty((len(directions), 3), np.float32)
-        spawn_local(origins, n, np.ascontiguousarray(directions, dtype=np.float64), index,
-                    self.center, self.scale, normals is not None, out, out.view(np.int32))
-        return out
+
+        def spawn(start, stop):
+            out = np.empty((stop - start, 3), np.float32)
+            spawn_local(origins, n, d, index, start, self.center, self.scale,
+                        normals is not None, out, out.view(np.int32))
+            return out
+
+        return spawn
+
+    def _origins(self, origins, directions, normals=None, index=None):
+        """All local float32 origins at once (benchmarks and tests)."""
+        return self._spawner(origins, directions, normals, index)(0, len(directions))
 
     def _map(self, fn, k):
         t0 = time.perf_counter()
         starts = range(0, k, CHUNK)
         if self._pool is None or k <= CHUNK:
-            out = [fn(s) for s in starts]
+            for s in starts:
+                fn(s)
         else:
-            out = list(self._pool.map(fn, starts))
+            list(self._pool.map(fn, starts))
         self.seconds += time.perf_counter() - t0
-        return out
 
     # -- queries ------------------------------------------------------------------------
     def intersect(self, origins, directions, normals=None, tmax=None, index=None) -> Hits:
@@ -113,21 +122,21 @@ class Tracer:
         k = len(directions)
         self.rays += k
         d = np.ascontiguousarray(directions, dtype=np.float32)
-        o = self._origins(origins, directions, normals, index)
+        spawn = self._spawner(origins, directions, normals, index)
         far = None if tmax is None else (np.broadcast_to(tmax, (k,)) / self.scale).astype(
             np.float32)
+        prim, t = np.empty(k, np.int32), np.empty(k, np.float64)
+        u, v = np.empty(k, np.float32), np.empty(k, np.float32)
 
         def run(s):
             e = min(s + CHUNK, k)
             dist = None if far is None else np.ascontiguousarray(far[s:e])
-            return self._scene.run(o[s:e], d[s:e], dists=dist, output=1)
+            res = self._scene.run(spawn(s, e), d[s:e], dists=dist, output=1)
+            prim[s:e], t[s:e], u[s:e], v[s:e] = res["primID"], res["tfar"], res["u"], res["v"]
 
-        parts = self._map(run, k)
-        cat = {key: np.concatenate([p[key] for p in parts]) if parts else np.empty(0)
-               for key in ("primID", "tfar", "u", "v")}
-        prim = cat["primID"].astype(np.int32)
-        return Hits(hit=prim >= 0, t=cat["tfar"].astype(np.float64) * self.scale, prim=prim,
-                    u=cat["u"].astype(np.float32), v=cat["v"].astype(np.float32))
+        self._map(run, k)
+        t *= self.scale
+        return Hits(hit=prim >= 0, t=t, prim=prim, u=u, v=v)
 
     def occluded(self, origins, directions, tmax, normals=None, index=None) -> np.ndarray:
         """True where something lies between each origin and `tmax` (world units) along its
@@ -135,15 +144,17 @@ class Tracer:
         k = len(directions)
         self.rays += k
         d = np.ascontiguousarray(directions, dtype=np.float32)
-        o = self._origins(origins, directions, normals, index)
+        spawn = self._spawner(origins, directions, normals, index)
         far = (np.broadcast_to(tmax, (k,)) / self.scale).astype(np.float32)
         # Stop just short of the target so a light sitting on a surface does not shadow itself.
         far = np.minimum(far, np.float32(np.finfo(np.float32).max)) * np.float32(1 - 1e-5)
+        blocked = np.empty(k, bool)
 
         def run(s):
             e = min(s + CHUNK, k)
-            return self._scene.run(o[s:e], d[s:e], dists=np.ascontiguousarray(far[s:e]),
-                                   query="OCCLUDED")
+            blocked[s:e] = self._scene.run(spawn(s, e), d[s:e],
+                                           dists=np.ascontiguousarray(far[s:e]),
+                                           query="OCCLUDED") >= 0
 
-        parts = self._map(run, k)
-        return np.concatenate(parts) >= 0 if parts else np.zeros(0, bool)
+        self._map(run, k)
+        return blocked

@@ -63,6 +63,11 @@ class Context:
         n = self.visible.tracer.rays
         return n + (self.reflected.tracer.rays if self.reflected is not self.visible else 0)
 
+    def embree_seconds(self):
+        """Wall seconds spent inside embree calls so far (both visibility sets)."""
+        t = self.visible.tracer.seconds
+        return t + (self.reflected.tracer.seconds if self.reflected is not self.visible else 0)
+
 
 @dataclass
 class Render:
@@ -87,7 +92,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     w, h = size or (scene.camera.width, scene.camera.height)
     if w < 1 or h < 1:
         raise ValueError(f"image size must be positive, got {w}x{h}")
-    start, rays0 = time.perf_counter(), ctx.rays()
+    start, rays0, embree0 = time.perf_counter(), ctx.rays(), ctx.embree_seconds()
     O, D = camera_rays(scene.camera, w, h)
     hits = ctx.visible.tracer.intersect(O, D)
     image = np.zeros((w * h, 3))
@@ -127,7 +132,8 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
                          # the camera pass (primary rays and every pixel's own shading) is
                          # the same work for both methods; the reflection pass is what differs
                          "seconds_primary": primary_done - start,
-                         "seconds_reflect": time.perf_counter() - primary_done})
+                         "seconds_reflect": time.perf_counter() - primary_done,
+                         "seconds_in_embree": ctx.embree_seconds() - embree0})
 
 
 def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):

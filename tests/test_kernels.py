@@ -19,7 +19,7 @@ def test_spawn_equals_wachter_binder_offset():
     n, d = unit(k), unit(k)
     center, scale = np.array([1.0, -2.0, 3.0]), 7.5
     out = np.empty((k, 3), np.float32)
-    kernels.spawn_local(P, n, d, np.arange(k), center, scale, True, out, out.view(np.int32))
+    kernels.spawn_local(P, n, d, np.arange(k), 0, center, scale, True, out, out.view(np.int32))
     side = np.where(np.einsum("ij,ij->i", n, d) < 0, -1.0, 1.0)[:, None]
     ref = offset_ray_origin(((P - center) / scale).astype(np.float32), n * side)
     assert np.array_equal(out, ref)
