@@ -12,8 +12,10 @@ import time
 import moderngl_window as mglw
 import numpy as np
 
-from preview.viewer.modes import CHANNELS, KERNELS, MODES, SHORTCUTS, Settings
+from preview.viewer.modes import AXES, CHANNELS, KERNELS, MODES, SHORTCUTS, VOXEL_COLORS, Settings
 from preview.viewer.sidebyside import CAPTION_HEIGHT, Progressive
+
+VOXEL_CHOICES = ("off",) + VOXEL_COLORS
 
 
 class ViewerWindow(mglw.WindowConfig):
@@ -136,6 +138,8 @@ class ViewerWindow(mglw.WindowConfig):
                 s.level = lv
             counts = bm.brick_counts()
             imgui.text("bricks: " + "  ".join(f"L{i}:{n}" for i, n in enumerate(counts)))
+            if s.mode == "bricks":
+                self._bricks_gui(imgui, s, bm)
         cone = s.cone if s.cone is not None else 0.0
         changed, cone = imgui.slider_float("cone (0 = scene)", cone, 0.0, 45.0)
         s.cone = cone if cone > 0 else None
@@ -167,6 +171,30 @@ class ViewerWindow(mglw.WindowConfig):
             imgui.end()
         imgui.render()
         self.imgui.render(imgui.get_draw_data())
+
+    def _bricks_gui(self, imgui, s, bm):
+        """Outlines, voxel points and the slice of the bricks mode."""
+        _, s.outlines = imgui.checkbox("outlines", s.outlines)
+        v = VOXEL_CHOICES.index(s.voxel_color or "off")
+        _, v = imgui.combo("voxels", v, list(VOXEL_CHOICES))
+        s.voxel_color = None if v == 0 else VOXEL_CHOICES[v]
+        if s.voxel_color is not None:
+            _, s.voxel_px = imgui.slider_float("voxel px", s.voxel_px, 1.0, 16.0)
+        changed, sliced = imgui.checkbox("slice", s.slice is not None)
+        if changed:
+            s.slice = default_slice(bm, 0) if sliced else None
+        if s.slice is not None:
+            axis, pos, thickness = s.slice
+            _, axis = imgui.combo("slice axis", axis, list(AXES))
+            lo = float(bm.origin[axis])
+            _, pos = imgui.slider_float("slice position", pos, lo, lo + bm.size, "%.4g")
+            _, thickness = imgui.slider_float("slice thickness", thickness,
+                                              bm.voxel_size(bm.depth), bm.size, "%.4g",
+                                              imgui.SliderFlags_.logarithmic)
+            s.slice = (axis, pos, max(thickness, bm.voxel_size(bm.depth) / 8))
+        for line in self.renderer.hud_lines(s):
+            if line.startswith(("voxels:", "slice:")):
+                imgui.text(line)
 
     # Input ------------------------------------------------------------------------------
     def on_resize(self, width, height):
@@ -209,6 +237,18 @@ class ViewerWindow(mglw.WindowConfig):
             s.channel = CHANNELS[(CHANNELS.index(s.channel) + 1) % len(CHANNELS)]
         elif key == keys.B:
             s.over = "beauty" if s.over == "cache" else "cache"
+        elif key == keys.V:
+            i = VOXEL_CHOICES.index(s.voxel_color or "off")
+            s.voxel_color = VOXEL_CHOICES[(i + 1) % len(VOXEL_CHOICES)]
+            s.voxel_color = None if s.voxel_color == "off" else s.voxel_color
+        elif key == keys.O:
+            s.outlines = not s.outlines
+        elif key == keys.S and self.brickmap is not None:
+            axis = -1 if s.slice is None else s.slice[0]
+            s.slice = None if axis == 2 else default_slice(self.brickmap, axis + 1, s.slice)
+        elif key in (keys.NUMBER_9, keys.NUMBER_0) and s.slice is not None:
+            axis, pos, thickness = s.slice
+            s.slice = (axis, pos + (0.5 if key == keys.NUMBER_0 else -0.5) * thickness, thickness)
         elif key == keys.R:
             self.renderer.camera = self.renderer.camera.from_scene(self.scene)
         elif key == keys.H:
@@ -251,6 +291,15 @@ class ViewerWindow(mglw.WindowConfig):
     def on_close(self):
         if self.progressive is not None:
             self.progressive.cancel()
+
+
+def default_slice(bm, axis, previous=None):
+    """A slab along `axis` through the root cube's middle, as thick as the previous slab (or
+    an eighth of the cube)."""
+    mid = float(bm.origin[axis]) + 0.5 * bm.size
+    if previous is not None:
+        return axis, mid, previous[2]
+    return axis, mid, bm.size / 8
 
 
 def _window_class(scene, brickmap, settings, size, smoke=None):

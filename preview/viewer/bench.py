@@ -2,8 +2,11 @@
 ``python -m preview.viewer.bench [--scene assets/kitchen.toml] [--cache C] [--size 1280x720]``.
 
 Each mode: median of `--frames` frames of `Renderer.draw` (+ glFinish), after one warm-up
-frame (shader compilation); side-by-side: the time to the first progressive frame and to
-the final one (both methods, `--samples`), in the worker thread as the window runs it.
+frame (shader compilation); bricks mode also with its voxel points (weight > 0; all levels,
+the finest level alone, and the finest level in a slab through the middle of the cache),
+after building them once (timed: `voxel_build_seconds`); side-by-side: the time to the
+first progressive frame and to the final one (both methods, `--samples`), in the worker
+thread as the window runs it.
 """
 
 from __future__ import annotations
@@ -75,6 +78,19 @@ def main(argv=None):
              "bricks over cache": Settings(mode="bricks"),
              "bricks over beauty": Settings(mode="bricks", over="beauty"),
              "spheres": Settings(mode="spheres", samples=args.samples)}
+    t = time.perf_counter()
+    voxels = renderer.voxel_points()
+    out["voxel_build_seconds"] = time.perf_counter() - t
+    out["voxels"] = voxels.counts
+    out["voxel_gpu_bytes"] = voxels.nbytes
+    mid = float(bm.origin[0] + bm.size / 2)
+    slab = (0, mid, bm.size / 16)
+    cases.update({
+        "bricks + voxels (all)": Settings(mode="bricks", voxel_color="radiance"),
+        "bricks + voxels (finest)": Settings(mode="bricks", voxel_color="radiance",
+                                             level=bm.depth),
+        "bricks + voxels in slab": Settings(mode="bricks", voxel_color="radiance",
+                                            level=bm.depth, slice=slab)})
     for name, s in cases.items():
         s.hud = False
         out["frame_seconds"][name] = time_frames(ctx, renderer, s, size, args.frames)
@@ -101,8 +117,12 @@ def main(argv=None):
     print(f"machine: {m['cpu']}, {m['cores']} cores; {m['gl']}")
     print(f"scene {args.scene} at {size[0]}x{size[1]}; bricks per level {out['bricks']}"
           f" ({out['gpu_bytes'] / 2**20:.1f} MiB on the GPU, uploaded in {upload:.2f} s)")
+    print(f"voxels (weight > 0) per level {out['voxels']} ({sum(out['voxels'])} in all, "
+          f"{out['voxel_gpu_bytes'] / 2**20:.1f} MiB more, built in "
+          f"{out['voxel_build_seconds']:.2f} s); slab: x in {mid - slab[2] / 2:.4g}.."
+          f"{mid + slab[2] / 2:.4g}")
     for name, sec in out["frame_seconds"].items():
-        print(f"  {name:22s} {1e3 * sec:8.1f} ms  {1 / sec:6.1f} fps")
+        print(f"  {name:24s} {1e3 * sec:8.1f} ms  {1 / sec:6.1f} fps")
     sb = out["side_by_side"]
     print(f"  side-by-side {panel[0]}x{panel[1]} panels, s={args.samples}: first progressive "
           f"frame {sb['first_frame_seconds']:.2f} s, final {sb['final_seconds']:.2f} s")

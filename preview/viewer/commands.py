@@ -6,7 +6,24 @@ import json
 from pathlib import Path
 
 from bake.errors import BakeError
-from preview.viewer.modes import CHANNELS, MODES
+from preview.viewer.modes import AXES, CHANNELS, MODES, VOXEL_COLORS
+
+
+def _parse_slice(text):
+    """AXIS,POS,THICKNESS (axis x|y|z or 0|1|2; world units) -> (axis, pos, thickness)."""
+    import argparse
+
+    try:
+        a, pos, thickness = text.split(",")
+        axis = AXES.index(a.strip().lower()) if a.strip().lower() in AXES else int(a)
+        pos, thickness = float(pos), float(thickness)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected AXIS,POS,THICKNESS (axis x, y or z), got "
+                                         f"{text!r}") from None
+    if axis not in (0, 1, 2) or not thickness > 0:
+        raise argparse.ArgumentTypeError(f"slice axis must be x, y or z and thickness > 0, "
+                                         f"got {text!r}")
+    return axis, pos, thickness
 
 
 def _parse_probe(text):
@@ -35,6 +52,13 @@ def _common(p):
     p.add_argument("--channel", choices=CHANNELS, default="rgb")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--size", type=_size, default=None, help="WxH (side-by-side: each panel)")
+    p.add_argument("--voxels", choices=VOXEL_COLORS, default=None,
+                   help="bricks: draw the voxel centres (weight > 0) coloured by this")
+    p.add_argument("--slice", type=_parse_slice, default=None, metavar="AXIS,POS,THICKNESS",
+                   help="bricks: only outlines and voxels in this slab (world units), "
+                        "e.g. x,0.5,0.1")
+    p.add_argument("--no-outlines", dest="outlines", action="store_false",
+                   help="bricks: leave out the brick outlines")
 
 
 def register(sub):
@@ -77,7 +101,8 @@ def settings_from(args, mode):
     return Settings(mode=mode, level=args.level, radius=args.radius, cone=args.cone,
                     samples=args.samples, kernel=args.kernel, exposure=args.exposure,
                     channel=args.channel, probe=getattr(args, "probe", None),
-                    over=getattr(args, "over", "cache"), seed=args.seed).check()
+                    over=getattr(args, "over", "cache"), seed=args.seed,
+                    voxel_color=args.voxels, slice=args.slice, outlines=args.outlines).check()
 
 
 def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=None):
@@ -117,6 +142,10 @@ def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=N
                                cone_deg=settings.cone, kernel=settings.kernel, seed=settings.seed)
         report["comparison"] = r.comparison.summary()
     image = r.shot(settings, size)
+    if settings.mode == "bricks" and settings.voxel_color is not None and brickmap is not None:
+        report["voxel_counts"] = r.voxel_points().counts  # weight > 0, per level
+    if settings.mode == "bricks" and settings.slice is not None:
+        report["slice"] = list(settings.slice)
     report["frame"] = [image.shape[1], image.shape[0]]
     return image, report, r
 
@@ -165,6 +194,9 @@ def cmd_shot(args):
     if "brick_counts" in report:
         print("bricks per level: " + ", ".join(f"L{i} {n}" for i, n in
                                                enumerate(report["brick_counts"])))
+    if "voxel_counts" in report:
+        print("voxels (weight > 0) per level: " + ", ".join(
+            f"L{i} {n}" for i, n in enumerate(report["voxel_counts"])))
     for row in report.get("probe", {}).get("rays", []):
         print(f"  ray {row['ray']}: miss" if row.get("miss") else
               f"  ray {row['ray']}: h {row['h']:.5g}  r {row['r']:.5g}  level {row['level']:.2f}")

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 MODES = ("beauty", "cache", "bricks", "spheres", "side-by-side")
 CHANNELS = ("rgb", "r", "g", "b", "luminance", "coverage")
 KERNELS = ("footprint", "paper")
+VOXEL_COLORS = ("radiance", "coverage", "level")  # bricks: what colours the voxel points
+AXES = "xyz"
 
 # Keyboard shortcuts of the window (`h` prints and shows them).
 SHORTCUTS = {
@@ -19,6 +21,10 @@ SHORTCUTS = {
     "e / E": "exposure -0.5 / +0.5 stop",
     "c": "next channel (rgb, r, g, b, luminance, coverage)",
     "b": "bricks: draw over beauty <-> over cache",
+    "v": "bricks: voxel points off, radiance, coverage, level",
+    "o": "bricks: brick outlines on / off",
+    "s": "bricks: slice off, along x, y, z",
+    "9 / 0": "bricks: move the slice by half its thickness",
     "r": "reset to the scene camera",
     "left drag / right drag / wheel": "orbit / pan / zoom",
     "click (spheres mode)": "probe that pixel",
@@ -40,6 +46,10 @@ class Settings:
     probe: tuple | None = None  # (x, y) pixel for spheres
     over: str = "cache"  # what the bricks/spheres modes draw under their overlay
     hud: bool = True  # text labels in the frame (the window shows them in imgui instead)
+    outlines: bool = True  # bricks: draw the brick outlines
+    voxel_color: str | None = None  # bricks: voxel centres coloured by VOXEL_COLORS (None: off)
+    voxel_px: float = 3.0  # bricks: voxel point size in pixels
+    slice: tuple | None = None  # bricks: (axis 0|1|2, position, thickness), world units
     seed: int = 0
 
     def check(self):
@@ -49,6 +59,14 @@ class Settings:
             raise ValueError(f"channel must be one of {CHANNELS}, got {self.channel!r}")
         if self.kernel is not None and self.kernel not in KERNELS:
             raise ValueError(f"kernel must be one of {KERNELS}, got {self.kernel!r}")
+        if self.voxel_color is not None and self.voxel_color not in VOXEL_COLORS:
+            raise ValueError(f"voxel colour must be one of {VOXEL_COLORS}, got "
+                             f"{self.voxel_color!r}")
+        if self.slice is not None:
+            axis, _, thickness = self.slice
+            if axis not in (0, 1, 2) or not thickness > 0:
+                raise ValueError(f"slice must be (axis 0|1|2, position, thickness > 0), got "
+                                 f"{self.slice!r}")
         if self.samples < 1:
             raise ValueError(f"samples must be positive, got {self.samples}")
         return self

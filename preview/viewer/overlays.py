@@ -1,5 +1,6 @@
-"""What is drawn over a mode's surfaces: brick outlines, probe rays with their filter
-spheres, placed images (panels) and text labels. Each draws into the bound framebuffer."""
+"""What is drawn over a mode's surfaces: brick outlines, voxel centres, probe rays with
+their filter spheres, placed images (panels) and text labels. Each draws into the bound
+framebuffer. Outlines and voxels can be limited to a slice (`Settings.slice`)."""
 
 from __future__ import annotations
 
@@ -31,6 +32,44 @@ def brick_instances(bm, level):
     return np.c_[k & m, (k >> 21) & m, k >> 42, np.full(len(k), level)].astype(np.float32)
 
 
+def brick_coords(bm):
+    """(total bricks, 4) uint32 rows (bx, by, bz, level) in global brick order (the atlas's)."""
+    m = (1 << 21) - 1
+    rows = [np.c_[k & m, (k >> 21) & m, k >> 42, np.full(len(k), lvl)]
+            for lvl, k in enumerate(lv.keys for lv in bm.levels)]
+    return np.concatenate(rows).astype(np.uint32)
+
+
+def voxel_entries(bm):
+    """Every stored voxel with weight > 0 as uint32 ``global_brick << 9 | iz << 6 | iy << 3 |
+    ix`` in global brick order, and each level's (first, count) in that array."""
+    if sum(bm.brick_counts()) >= 1 << 23:
+        raise ValueError("voxel points pack the brick index in 23 bits: too many bricks")
+    entries, ranges, boff, start = [], [], 0, 0
+    for lv in bm.levels:
+        nz = np.flatnonzero(lv.data[..., -1].reshape(-1) > 0)  # brick * 512 + voxel
+        entries.append((nz + boff * 512).astype(np.uint32))
+        ranges.append((start, len(nz)))
+        start += len(nz)
+        boff += lv.keys.shape[0]
+    return np.concatenate(entries), ranges
+
+
+def slab_range(slice_):
+    """(axis, lo, hi) of a `Settings.slice` (axis, position, thickness); axis -1: none."""
+    if slice_ is None:
+        return -1, 0.0, 0.0
+    axis, pos, thickness = slice_
+    return int(axis), float(pos) - 0.5 * float(thickness), float(pos) + 0.5 * float(thickness)
+
+
+def _set_slab(prog, slice_):
+    axis, lo, hi = slab_range(slice_)
+    prog["slab_axis"].value = axis
+    if "slab_range" in prog:
+        prog["slab_range"].value = (lo, hi)
+
+
 def _unit_sphere(n_lat=12, n_lon=24):
     th = np.linspace(0, np.pi, n_lat + 1)
     ph = np.linspace(0, 2 * np.pi, n_lon + 1)
@@ -48,7 +87,7 @@ class BrickOutlines:
 
     def __init__(self, ctx, bm):
         self.ctx, self.bm = ctx, bm
-        self.prog = glsl.program(ctx, "bricks.vert.glsl", "color.frag.glsl")
+        self.prog = glsl.program(ctx, "bricks.vert.glsl", "slab.frag.glsl")
         self.cube = ctx.buffer(_cube_edges().tobytes())
         self.vaos = []
         for lvl in range(bm.depth + 1):
@@ -58,9 +97,11 @@ class BrickOutlines:
                 self.prog, [(self.cube, "3f", "in_corner"), (buf, "4f/i", "in_brick")])
             self.vaos.append((vao, len(inst)))
 
-    def draw(self, view_projection, level=None):
-        """level None: all levels, coloured by level."""
+    def draw(self, view_projection, level=None, slice_=None):
+        """level None: all levels, coloured by level. slice_: only bricks that meet the slab,
+        their edges cut at its faces."""
         self.prog["view_projection"].write(view_projection.T.astype("f4").tobytes())
+        _set_slab(self.prog, slice_)
         self.prog["bm_origin"].value = tuple(float(x) for x in self.bm.origin)
         self.prog["bm_size"].value = float(self.bm.size)
         self.prog["palette"].value = PALETTE
@@ -69,6 +110,56 @@ class BrickOutlines:
             vao, n = self.vaos[lvl]
             if vao is not None:
                 vao.render(self.ctx.LINES, instances=n)
+
+
+class VoxelPoints:
+    """Centres of the stored voxels with weight > 0, drawn as square points (one draw per
+    level range of a single buffer of packed voxel indices); the vertex shader reads each
+    voxel's sums and weight from the GPU atlas (`GpuBrickmap`), so nothing is copied."""
+
+    def __init__(self, ctx, bm, gpu_bm):
+        from preview.viewer.gpu_brickmap import TABLE_WIDTH
+
+        self.ctx, self.bm, self.gpu_bm = ctx, bm, gpu_bm
+        self.prog = glsl.program(ctx, "voxels.vert.glsl", "slab.frag.glsl")
+        entries, self.ranges = voxel_entries(bm)
+        self.counts = [n for _, n in self.ranges]
+        coords = brick_coords(bm)
+        rows = max(1, -(-len(coords) // TABLE_WIDTH))
+        padded = np.zeros((rows * TABLE_WIDTH, 4), np.uint32)
+        padded[: len(coords)] = coords
+        self.bricks = ctx.texture((TABLE_WIDTH, rows), 4, padded.tobytes(), dtype="u4")
+        self.bricks.filter = (ctx.NEAREST, ctx.NEAREST)
+        self.buf = ctx.buffer(entries.tobytes() if len(entries) else b"\0\0\0\0")
+        self.vao = ctx.vertex_array(self.prog, [(self.buf, "u", "in_voxel")])
+        self.nbytes = entries.nbytes + padded.nbytes
+
+    def draw(self, view_projection, level=None, color_by="radiance", slice_=None,
+             point_size=3.0):
+        """level None: every level's voxels (coarse first, finer on top)."""
+        from preview.viewer.modes import VOXEL_COLORS
+
+        p = self.prog
+        p["view_projection"].write(view_projection.T.astype("f4").tobytes())
+        self.gpu_bm.bind(p, 0)
+        self.bricks.use(2)
+        p["bricks"].value = 2
+        p["color_by"].value = VOXEL_COLORS.index(color_by)
+        p["point_size"].value = float(point_size)
+        if "palette" in p:
+            p["palette"].value = PALETTE
+        _set_slab(p, slice_)
+        if level is None:
+            first, n = 0, sum(self.counts)
+        else:
+            first, n = self.ranges[level]
+        if n:
+            self.ctx.enable(self.ctx.PROGRAM_POINT_SIZE)
+            self.vao.render(self.ctx.POINTS, vertices=n, first=first)
+
+    def release(self):
+        for x in (self.vao, self.buf, self.bricks, self.prog):
+            x.release()
 
 
 class ProbeOverlay:

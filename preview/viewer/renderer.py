@@ -10,8 +10,15 @@ import numpy as np
 
 from preview.viewer import glsl, mesh
 from preview.viewer.camera import OrbitCamera
-from preview.viewer.modes import CHANNELS, Settings
-from preview.viewer.overlays import BrickOutlines, ImageLayer, ProbeOverlay, text_image
+from preview.viewer.modes import AXES, CHANNELS, Settings
+from preview.viewer.overlays import (
+    BrickOutlines,
+    ImageLayer,
+    ProbeOverlay,
+    VoxelPoints,
+    slab_range,
+    text_image,
+)
 from preview.viewer.sidebyside import CAPTION_HEIGHT
 
 
@@ -44,6 +51,13 @@ class Renderer:
         self.comparison = None  # sidebyside.Comparison shown by side-by-side
         self._panels = None  # (comparison, textures) uploaded
         self._fbo = None
+        self._voxels = None
+
+    def voxel_points(self):
+        """The voxel points (built on first use: a pass over every brick's weights)."""
+        if self._voxels is None and self.brickmap is not None:
+            self._voxels = VoxelPoints(self.ctx, self.brickmap, self.gpu_bm)
+        return self._voxels
 
     def _scene_vao(self, prog):
         present = [a for a in mesh.ATTRIBUTES if a in prog]
@@ -77,8 +91,18 @@ class Renderer:
             counts = self.brickmap.brick_counts()
             lines.append("bricks " + "  ".join(f"L{i}:{n}" for i, n in enumerate(counts)))
             if settings.mode == "bricks":
-                lines.append("outlines: " + ("all levels" if settings.level is None
-                                             else f"level {settings.level}"))
+                shown = "all levels" if settings.level is None else f"level {settings.level}"
+                if settings.outlines:
+                    lines.append(f"outlines: {shown}")
+                if settings.voxel_color is not None:
+                    counts = self.voxel_points().counts
+                    n = sum(counts) if settings.level is None else counts[
+                        min(max(settings.level, 0), len(counts) - 1)]
+                    lines.append(f"voxels: {shown}, {n} with weight > 0, "
+                                 f"by {settings.voxel_color}")
+                if settings.slice is not None:
+                    axis, lo, hi = slab_range(settings.slice)
+                    lines.append(f"slice: {lo:.4g} <= {AXES[axis]} <= {hi:.4g}")
             else:
                 lines.append(f"read: level {settings.level}" if settings.level is not None
                              else f"read: r = {self.cache_radius(settings):.4g}")
@@ -144,7 +168,11 @@ class Renderer:
         if mode == "bricks" and self.outlines is not None:
             lvl = None if settings.level is None else int(np.clip(settings.level, 0,
                                                                   self.brickmap.depth))
-            self.outlines.draw(vp, lvl)
+            if settings.outlines:
+                self.outlines.draw(vp, lvl, settings.slice)
+            if settings.voxel_color is not None:
+                self.voxel_points().draw(vp, lvl, settings.voxel_color, settings.slice,
+                                         settings.voxel_px)
         if mode == "spheres":
             self.probe_overlay.draw(vp, self.probe)
         if settings.hud and mode != "beauty":

@@ -1,0 +1,10 @@
+// Overlay colour, limited to the slice (brick outlines cut at the slab's faces).
+#include "slab.glsl"
+in vec4 v_color;
+in float v_slab;
+out vec4 frag;
+
+void main() {
+    if (!slab_contains(v_slab)) discard;
+    frag = v_color;
+}
