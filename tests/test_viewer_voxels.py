@@ -267,3 +267,14 @@ def test_shot_command_voxels_and_slice(gl, potato, tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["shot", str(POTATO), "--mode", "bricks", "--slice", "w,0,1", "-o", str(out)])
     assert "AXIS,POS,THICKNESS" in capsys.readouterr().err
+
+
+def test_window_shortcuts_and_default_slice(potato):
+    from preview.viewer.app import default_slice
+    from preview.viewer.modes import SHORTCUTS
+
+    _, bm = potato
+    assert {"v", "o", "s", "9 / 0"} <= set(SHORTCUTS)
+    axis, pos, thickness = default_slice(bm, 1)
+    assert axis == 1 and pos == bm.origin[1] + bm.size / 2 and thickness == bm.size / 8
+    assert default_slice(bm, 2, (1, 0.3, 0.02)) == (2, bm.origin[2] + bm.size / 2, 0.02)

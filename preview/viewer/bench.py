@@ -2,11 +2,11 @@
 ``python -m preview.viewer.bench [--scene assets/kitchen.toml] [--cache C] [--size 1280x720]``.
 
 Each mode: median of `--frames` frames of `Renderer.draw` (+ glFinish), after one warm-up
-frame (shader compilation); bricks mode also with its voxel points (weight > 0; all levels,
-the finest level alone, and the finest level in a slab through the middle of the cache),
-after building them once (timed: `voxel_build_seconds`); side-by-side: the time to the
-first progressive frame and to the final one (both methods, `--samples`), in the worker
-thread as the window runs it.
+frame (shader compilation); bricks mode also with its voxel points (weight > 0): all levels
+(with outlines over cache, and alone over beauty), the finest level, and the finest level in
+a slab through the middle of the cache, after building them once (`voxel_build_seconds`);
+side-by-side: the time to the first progressive frame and to the final one (both methods,
+`--samples`), in the worker thread as the window runs it.
 """
 
 from __future__ import annotations
@@ -87,6 +87,8 @@ def main(argv=None):
     slab = (0, mid, bm.size / 16)
     cases.update({
         "bricks + voxels (all)": Settings(mode="bricks", voxel_color="radiance"),
+        "voxels (all) over beauty": Settings(mode="bricks", voxel_color="radiance",
+                                             over="beauty", outlines=False),
         "bricks + voxels (finest)": Settings(mode="bricks", voxel_color="radiance",
                                              level=bm.depth),
         "bricks + voxels in slab": Settings(mode="bricks", voxel_color="radiance",
