@@ -191,3 +191,38 @@ def accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radia
             sp = spec[i] * (shin[i] + 8.0) / (8.0 * math.pi) * nh ** shin[i]
             for c in range(3):
                 out[i, c] += (albedo[i, c] / math.pi + sp) * radiance[c] * g[r] / count
+
+
+@njit(parallel=True, cache=True)
+def lobe_directions(R, cos_max, tan_cone, N, wo, alpha, is_ggx, index, xi, d, tan_theta):
+    """Sample i of point j = index[i]: uniform in the cone (R[j], acos(cos_max[j])), or for a
+    GGX point a half vector h ~ D(h)(n.h) around N[j] reflected: d = 2 (wo.h) h - wo, with
+    tan_theta = sqrt(1 / (pi pdf(d))), pdf = D (n.h') / (4 wo.h'), h' = normalize(wo + d).
+    The numpy definitions are `sampling.cone`, `ggx_half_vector` and `ggx_reflect_pdf`."""
+    for i in prange(d.shape[0]):
+        j = index[i]
+        if not is_ggx[j]:
+            cos_t = 1.0 - xi[i, 0] * (1.0 - cos_max[j])
+            x, y, z = _frame_dir(R[j, 0], R[j, 1], R[j, 2], cos_t, 2.0 * math.pi * xi[i, 1])
+            d[i, 0], d[i, 1], d[i, 2] = x, y, z
+            tan_theta[i] = tan_cone[j]
+            continue
+        a = max(alpha[j], 1e-4)
+        tan2 = a * a * xi[i, 0] / max(1.0 - xi[i, 0], 1e-12)
+        cos_t = 1.0 / math.sqrt(1.0 + tan2)
+        hx, hy, hz = _frame_dir(N[j, 0], N[j, 1], N[j, 2], cos_t, 2.0 * math.pi * xi[i, 1])
+        ox, oy, oz = wo[j, 0], wo[j, 1], wo[j, 2]
+        woh = ox * hx + oy * hy + oz * hz
+        x, y, z = 2.0 * woh * hx - ox, 2.0 * woh * hy - oy, 2.0 * woh * hz - oz
+        d[i, 0], d[i, 1], d[i, 2] = x, y, z
+        qx, qy, qz = ox + x, oy + y, oz + z
+        ql = math.sqrt(qx * qx + qy * qy + qz * qz)
+        pdf = 0.0
+        if ql > 0:
+            qx, qy, qz = qx / ql, qy / ql, qz / ql
+            cos_h = N[j, 0] * qx + N[j, 1] * qy + N[j, 2] * qz
+            wo_h = max(ox * qx + oy * qy + oz * qz, 1e-12)
+            a2 = a * a
+            den = cos_h * cos_h * (a2 - 1.0) + 1.0
+            pdf = a2 / (math.pi * den * den) * max(cos_h, 0.0) / (4.0 * wo_h)
+        tan_theta[i] = math.sqrt(1.0 / (math.pi * max(pdf, 1e-12)))

@@ -27,8 +27,8 @@ from __future__ import annotations
 import numpy as np
 
 from bake.geometry import Surface
-from bake.kernels import cone_directions, keep_above, lattice_points
-from bake.sampling import ggx_half_vector, ggx_reflect_pdf, reflect
+from bake.kernels import keep_above, lattice_points, lobe_directions
+from bake.sampling import reflect
 
 
 def _dot(a, b):
@@ -71,20 +71,15 @@ def reflection_lobe(scene, surf: Surface, wo, cone_deg=None):
 
 def sample_lobe(surf, wo, R, is_ggx, theta, alpha, xi, rep):
     """Directions d (n,3) for the samples of points rep (n,) with lattice points xi (n,2),
-    and tan of the per-sample equivalent cone half-angle (see the module docstring)."""
-    d = np.empty((len(rep), 3))
-    cone_directions(R, np.cos(theta), rep, xi, d)
-    tan_theta = np.tan(theta)[rep]
-    g = np.flatnonzero(is_ggx[rep])
-    if len(g):
-        pts = rep[g]
-        h = ggx_half_vector(surf.N[pts], alpha[pts], xi[g])
-        dg = reflect(-wo[pts], h)
-        d[g] = dg
-        # tan of the cone with the solid angle of the whole lobe, 1/pdf; the kernel divides
-        # by sqrt(s) (footprint) or s (paper) to share it among the samples.
-        pdf = ggx_reflect_pdf(surf.N[pts], wo[pts], dg, alpha[pts])
-        tan_theta[g] = np.sqrt(1.0 / (np.pi * np.maximum(pdf, 1e-12)))
+    and tan of the per-sample equivalent cone half-angle (see the module docstring): for a
+    GGX lobe that of the cone with the solid angle 1/pdf of the whole lobe; the kernel
+    divides by sqrt(s) (footprint) or s (paper) to share it among the samples."""
+    n = len(rep)
+    d, tan_theta = np.empty((n, 3)), np.empty(n)
+    lobe_directions(np.ascontiguousarray(R, np.float64), np.cos(theta), np.tan(theta),
+                    np.ascontiguousarray(surf.N, np.float64), np.ascontiguousarray(wo, np.float64),
+                    np.asarray(alpha, np.float64), np.asarray(is_ggx, np.bool_),
+                    np.asarray(rep, np.int64), xi, d, tan_theta)
     keep_above(d, np.ascontiguousarray(surf.Ng), rep)
     return d, tan_theta
 

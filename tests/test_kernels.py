@@ -72,3 +72,25 @@ def test_gradient_noise_kernel_equals_numpy_definition():
             ref = noise._gradient_noise_numpy(p, 7, want_grad)
             for a, b in zip(fast, ref, strict=True):
                 np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_lobe_directions_equal_numpy_cone_and_ggx():
+    k = 4000
+    N, R = unit(k), unit(k)
+    wo = N + 0.8 * unit(k)
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    theta, alpha = RNG.uniform(0, 1.2, k), RNG.uniform(0.02, 0.9, k)
+    is_ggx = RNG.random(k) < 0.5
+    xi = RNG.random((k, 2))
+    d, tan = np.empty((k, 3)), np.empty(k)
+    kernels.lobe_directions(R, np.cos(theta), np.tan(theta), N, wo, alpha, is_ggx,
+                            np.arange(k), xi, d, tan)
+    c = ~is_ggx
+    np.testing.assert_allclose(d[c], sampling.cone(R[c], theta[c], xi[c]), atol=1e-12)
+    np.testing.assert_allclose(tan[c], np.tan(theta[c]))
+    g = is_ggx
+    h = sampling.ggx_half_vector(N[g], alpha[g], xi[g])
+    dg = sampling.reflect(-wo[g], h)
+    np.testing.assert_allclose(d[g], dg, atol=1e-12)
+    pdf = sampling.ggx_reflect_pdf(N[g], wo[g], dg, alpha[g])
+    np.testing.assert_allclose(tan[g], np.sqrt(1 / (np.pi * np.maximum(pdf, 1e-12))), rtol=1e-9)
