@@ -286,7 +286,7 @@ def _load_file(path, r, root_width, tip_width):
 def groom_objects(r, objects, materials, base):
     """The scene objects of one [[grooms]] entry (a `bake.scene._Reader`): one per distinct
     granularity among camera, reflection and bake (g = 1), each with its visibility roles."""
-    from bake.scene import Material, SceneObject
+    from bake.scene import SceneObject, material_named
 
     name = r.get("name", r.prefix, str)
     file = r.get("file", None, str)
@@ -331,14 +331,7 @@ def groom_objects(r, objects, materials, base):
     if (root_color is None) != (tip_color is None):
         raise r.error("root_color" if root_color is None else "tip_color",
                       "give both root_color and tip_color (a ramp), or neither")
-    mat_name = r.get("material", None, str)
-    if mat_name is None:
-        material = Material(name=f"{name}.default")
-    elif mat_name not in materials:
-        raise r.error("material", f"no material named {mat_name!r} (known: "
-                                  f"{', '.join(materials) or 'none'})")
-    else:
-        material = materials[mat_name]
+    material = material_named(r, name, materials)
     reflected = r.get("reflected", True, bool)
     rate = r.positive("rate", None)
     r.finish()

@@ -447,6 +447,17 @@ def _texture(tex, r: _Reader) -> dict:
     return out
 
 
+def material_named(r: _Reader, owner: str, materials: dict) -> Material:
+    """The material an entry's `material` key names (a default one when absent)."""
+    mat_name = r.get("material", None, str)
+    if mat_name is None:
+        return Material(name=f"{owner}.default")
+    if mat_name not in materials:
+        raise r.error("material", f"no material named {mat_name!r} (known: "
+                                  f"{', '.join(materials) or 'none'})")
+    return materials[mat_name]
+
+
 def _object(r: _Reader, materials: dict, base: Path) -> SceneObject | None:
     from bake import meshes
 
@@ -463,14 +474,7 @@ def _object(r: _Reader, materials: dict, base: Path) -> SceneObject | None:
         mesh = meshes.load_mesh_file(base / mesh_file, r.file, r.key("mesh"))
     else:
         mesh = meshes.generate(generator, params, r.file, r.key("generator"))
-    mat_name = r.get("material", None, str)
-    if mat_name is None:
-        material = Material(name=f"{name}.default")
-    elif mat_name not in materials:
-        raise r.error("material", f"no material named {mat_name!r} (known: "
-                                  f"{', '.join(materials) or 'none'})")
-    else:
-        material = materials[mat_name]
+    material = material_named(r, name, materials)
     t = r.sub("transform")
     matrix = meshes.transform_matrix(t.vec("translate", [0, 0, 0]), t.vec("rotate", [0, 0, 0]),
                                      t.get("scale", 1.0))

@@ -83,3 +83,14 @@ def transformed(d, scale=1.0, offset=(0.0, 0.0, 0.0)):
         t["translate"] = pos(t.get("translate", [0.0, 0.0, 0.0]))
         t["scale"] = t.get("scale", 1.0) * scale
     return d
+
+
+@pytest.fixture(scope="module")
+def gl():
+    """An offscreen EGL OpenGL context (the viewer's tests), or a skip saying why not."""
+    from preview.viewer.offscreen import ViewerError, create_context
+
+    try:
+        return create_context()
+    except ViewerError as e:
+        pytest.skip(f"no EGL OpenGL 4.3 context: {e}")

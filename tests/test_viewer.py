@@ -41,16 +41,6 @@ def dump(name, **images):
 
 
 @pytest.fixture(scope="module")
-def gl():
-    from preview.viewer.offscreen import ViewerError, create_context
-
-    try:
-        return create_context()
-    except ViewerError as e:
-        pytest.skip(f"no EGL OpenGL 4.3 context: {e}")
-
-
-@pytest.fixture(scope="module")
 def potato():
     from bake.bakery import bake_scene
     from bake.scene import load_scene

@@ -20,16 +20,6 @@ LEVEL = 2
 
 
 @pytest.fixture(scope="module")
-def gl():
-    from preview.viewer.offscreen import ViewerError, create_context
-
-    try:
-        return create_context()
-    except ViewerError as e:
-        pytest.skip(f"no EGL OpenGL 4.3 context: {e}")
-
-
-@pytest.fixture(scope="module")
 def potato():
     from bake.bakery import bake_scene
     from bake.scene import load_scene
