@@ -330,6 +330,9 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
     note(f"reference: {'reused ' if ref_info['cached'] else ''}{ref_info['path']}")
 
     if bake is None:
+        # A coarse bake first, untimed: the first run on a machine compiles the numba
+        # kernels (tens of seconds), which is not the bake's cost.
+        bake_scene(scene_obj, rate=scene_obj.extent / 16)
         bake = bake_scene(scene_obj, progress=progress)
     bm = bake.brickmap
     bake_seconds = float(bake.seconds["total"])
