@@ -48,6 +48,9 @@ def main(argv=None):
     except BakeError as e:
         print(f"bake: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # an output the user named cannot be written (permissions, no space)
+        print(f"bake: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 2
     bm = result.brickmap
     report = {"points": result.points, "bricks": int(sum(bm.brick_counts())),
               "levels": bm.depth + 1, "bytes": int(out.stat().st_size),

@@ -113,6 +113,9 @@ def main(argv=None):
     except BakeError as e:
         print(f"preview: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # an output the user named cannot be written (permissions, no space)
+        print(f"preview: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -196,3 +196,20 @@ def test_dented_surface_is_shaded_on_the_traced_surface(mesh_dir):
     # unshadowed: albedo / pi * E * cos, cos of the bumped normal is ~1 (mean over dents)
     assert np.all(cov > 0.99)
     np.testing.assert_allclose(rgb.mean(), 0.5 / np.pi, rtol=0.03)
+
+
+def test_unwritable_outputs_are_clear_errors(mesh_dir, ball_scene_dict, tmp_path, capsys):
+    """Regression: `bake -o` into a path that cannot exist raised a FileNotFoundError
+    traceback; now one line naming the path, status 2, nothing written."""
+    scene_path = mesh_dir / "scene.toml"
+    scene_path.write_text(_toml(ball_scene_dict))
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    code = bake_main([str(scene_path), "-o", str(blocker / "x.rcache"), "--rate", "0.2"])
+    err = capsys.readouterr().err
+    assert code == 2 and "a_file" in err and "Traceback" not in err
+    code = preview_main(["render", str(scene_path), "--method", "traced", "--samples", "1",
+                         "--size", "8x8", "-o", str(blocker / "x.png")])
+    err = capsys.readouterr().err
+    assert code == 2 and "a_file" in err
+    assert blocker.read_text() == "not a folder"
