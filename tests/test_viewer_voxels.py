@@ -268,3 +268,14 @@ def test_window_shortcuts_and_default_slice(potato):
     axis, pos, thickness = default_slice(bm, 1)
     assert axis == 1 and pos == bm.origin[1] + bm.size / 2 and thickness == bm.size / 8
     assert default_slice(bm, 2, (1, 0.3, 0.02)) == (2, bm.origin[2] + bm.size / 2, 0.02)
+
+
+def test_view_without_a_display_is_a_clear_error(monkeypatch, capsys):
+    """Regression: `preview view` with no DISPLAY ended in pyglet's traceback."""
+    from preview.cli import main
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["view", str(POTATO)]) == 2
+    err = capsys.readouterr().err
+    assert "DISPLAY" in err and "preview shot" in err and "Traceback" not in err

@@ -317,10 +317,24 @@ def run(scene, brickmap, settings=None, size=None, backend="pyglet"):
     try:
         mglw.run_window_config(cls, args=["--window", backend])
     except Exception as e:
-        if "display" in str(e).lower() or "DISPLAY" in str(e):
+        if "display" in f"{type(e).__name__} {e}".lower():
             raise ViewerError(f"cannot open a window ({e}): set DISPLAY, or use `preview shot`"
                               " for offscreen frames") from None
         raise
+
+
+def check_display():
+    """A clear error before any work when no window system is reachable (Linux, X11)."""
+    import os
+    import sys
+
+    from preview.viewer.offscreen import ViewerError
+
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        raise ViewerError("no display to open a window on (DISPLAY is not set): run it in a "
+                          "desktop session or under Xvfb (Debian: xvfb), or render frames "
+                          "offscreen with `preview shot`")
 
 
 def smoke(scene_path, screenshot, frames=4, rate=0.02, mode="bricks", size=(640, 360)):

@@ -208,8 +208,9 @@ def cmd_shot(args):
 
 def cmd_view(args):
     from bake.scene import load_scene
-    from preview.viewer.app import run
+    from preview.viewer.app import check_display, run
 
+    check_display()
     scene = load_scene(args.scene)
     bm = load_or_bake(scene, args.cache, args.rate)
     try:
