@@ -267,6 +267,65 @@ def fbm3_grad(p, octaves: int = 5, lacunarity: float = 2.0, gain: float = 0.5, s
 
 
 def _worley(p: np.ndarray, seed: int, jitter: float):
+    """F1, F2 and the nearest feature's cell random: a numba loop over points and their
+    3^d neighbour cells (the potato-skin and tile textures evaluate it at every hit)."""
+    n = len(p)
+    f1, f2, rnd = np.empty(n), np.empty(n), np.empty(n)
+    _worley_kernel(np.ascontiguousarray(p, dtype=np.float64), np.uint64(_mix_py(int(seed))),
+                   np.array(_P, dtype=np.uint64), float(jitter), np.uint64(_mix_py(1)),
+                   f1, f2, rnd)
+    return f1, f2, rnd
+
+
+@njit(cache=True, inline="always")
+def _mix_nb(h):
+    h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return h ^ (h >> np.uint64(31))
+
+
+@njit(parallel=True, cache=True)
+def _worley_kernel(p, s, primes, jitter, channel1, f1, f2, rnd):
+    n, d = p.shape
+    cells = 3**d
+    for i in prange(n):
+        base = np.empty(3, np.int64)
+        f = np.empty(3)
+        for k in range(d):
+            b = math.floor(p[i, k])
+            base[k] = np.int64(b)
+            f[k] = p[i, k] - b
+        best, second = np.inf, np.inf
+        best_h = np.uint64(0)
+        for c in range(cells):  # offsets in meshgrid 'ij' order: axis 0 varies slowest
+            h = s
+            rem = c
+            offs = np.empty(3)
+            for k in range(d - 1, -1, -1):
+                o = rem % 3 - 1
+                rem //= 3
+                offs[k] = o
+                h = h ^ (np.uint64(base[k] + o) * primes[k])
+            h = _mix_nb(h)
+            dist2 = 0.0
+            for k in range(d):
+                jit = np.float64((h >> np.uint64(21 * k)) & np.uint64(0x1FFFFF)) / (1 << 21)
+                delta = (offs[k] + 0.5) + jitter * (jit - 0.5) - f[k]
+                dist2 += delta * delta
+            if dist2 < best:
+                second = best
+                best = dist2
+                best_h = h
+            elif dist2 < second:
+                second = dist2
+        f1[i] = math.sqrt(best)
+        f2[i] = math.sqrt(second)
+        hh = _mix_nb(best_h ^ channel1)
+        rnd[i] = np.float64(hh >> np.uint64(11)) * (1.0 / (1 << 53))
+
+
+def _worley_numpy(p: np.ndarray, seed: int, jitter: float):
+    """The numpy definition of `_worley` (the tests hold the kernel to it)."""
     n, d = p.shape
     base = np.floor(p)
     f = p - base

@@ -94,3 +94,15 @@ def test_lobe_directions_equal_numpy_cone_and_ggx():
     np.testing.assert_allclose(d[g], dg, atol=1e-12)
     pdf = sampling.ggx_reflect_pdf(N[g], wo[g], dg, alpha[g])
     np.testing.assert_allclose(tan[g], np.sqrt(1 / (np.pi * np.maximum(pdf, 1e-12))), rtol=1e-9)
+
+
+def test_worley_kernel_equals_numpy_definition():
+    from bake import noise
+
+    for d in (2, 3):
+        p = RNG.normal(size=(20000, d)) * 30
+        for jitter in (1.0, 0.5):
+            fast = noise._worley(p, 5, jitter)
+            ref = noise._worley_numpy(p, 5, jitter)
+            for a, b in zip(fast, ref, strict=True):
+                np.testing.assert_array_equal(a, b)
