@@ -15,7 +15,7 @@ from embreex.mesh_construction import TriangleMesh
 from bake.geometry import Geometry
 from bake.machine import describe
 from bake.scene import load_scene
-from bake.trace import CHUNK
+from bake.trace import CHUNK, Tracer
 
 DEFAULT = Path(__file__).resolve().parents[1] / "assets" / "kitchen.toml"
 
@@ -68,14 +68,19 @@ def main(argv=None):
     t_ours = median_time(lambda: tr.intersect(P, d, normals=Ng), args.repeats)
     t_plain_occ = median_time(plain_occluded, args.repeats)
     t_ours_occ = median_time(lambda: tr.occluded(P, d, np.inf, normals=Ng), args.repeats)
+    one = Tracer(geo.V, geo.F, threads=1)  # the same engine on one thread: its own scaling
+    one.intersect(P[:1000], d[:1000], normals=Ng[:1000])
+    t_one = median_time(lambda: one.intersect(P, d, normals=Ng), args.repeats)
+    t_one_occ = median_time(lambda: one.occluded(P, d, np.inf, normals=Ng), args.repeats)
     print(f"machine: {describe()}")
     print(f"scene: {args.scene}: {len(geo.F)} triangles; {args.rays} incoherent rays, "
           f"median of {args.repeats}")
     print(f"{'query':<10} {'plain 1-thread Mrays/s':>24} {'bake.trace Mrays/s':>20} "
-          f"{'speedup':>8}")
-    for name, a, b_ in (("intersect", t_plain, t_ours), ("occluded", t_plain_occ, t_ours_occ)):
+          f"{'speedup':>8} {'bake.trace 1-thread':>20} {'its scaling':>12}")
+    for name, a, b_, c in (("intersect", t_plain, t_ours, t_one),
+                           ("occluded", t_plain_occ, t_ours_occ, t_one_occ)):
         print(f"{name:<10} {args.rays / a / 1e6:>24.2f} {args.rays / b_ / 1e6:>20.2f} "
-              f"{a / b_:>7.2f}x")
+              f"{a / b_:>7.2f}x {args.rays / c / 1e6:>20.2f} {c / b_:>11.2f}x")
     print("(bake.trace times include spawning origins in the local frame and the hit records;"
           " the plain call gets its float32 rays ready-made)")
 
