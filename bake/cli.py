@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from bake.errors import BakeError
+from bake.errors import BakeError, user_error_message
 
 
 def _positive(text):
@@ -45,11 +45,8 @@ def main(argv=None):
         result = bake_scene(scene, rate=args.rate, need="auto" if args.need == "auto" else None,
                             progress=Progress(enabled=False if args.json else None))
         save_brickmap(out, result.brickmap)
-    except BakeError as e:
-        print(f"bake: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:  # an output the user named cannot be written (permissions, no space)
-        print(f"bake: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+    except (BakeError, OSError) as e:
+        print(f"bake: error: {user_error_message(e)}", file=sys.stderr)
         return 2
     bm = result.brickmap
     report = {"points": result.points, "bricks": int(sum(bm.brick_counts())),

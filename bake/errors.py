@@ -26,3 +26,15 @@ class CacheError(BakeError):
     def __init__(self, problem: str, file=None):
         self.file, self.problem = file, problem
         super().__init__(f"{file if file is not None else '<cache>'}: {problem}")
+
+
+def user_error_message(e: BaseException) -> str | None:
+    """The one-line message a command prints for a user's mistake, or None for a bug.
+
+    User mistakes are `BakeError`s (bad scene, damaged cache, bad argument) and `OSError`s
+    on files the user named (an output that cannot be written, a full disk)."""
+    if isinstance(e, BakeError):
+        return str(e)
+    if isinstance(e, OSError):
+        return f"{e.filename or ''}: {e.strerror or e}"
+    return None

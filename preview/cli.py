@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from bake.errors import BakeError
+from bake.errors import BakeError, user_error_message
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # `func(args)` runs the command (raising BakeError for user mistakes).
@@ -110,11 +110,8 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         args.func(args)
-    except BakeError as e:
-        print(f"preview: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:  # an output the user named cannot be written (permissions, no space)
-        print(f"preview: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+    except (BakeError, OSError) as e:
+        print(f"preview: error: {user_error_message(e)}", file=sys.stderr)
         return 2
     return 0
 
