@@ -153,8 +153,9 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
     hs = ctx.reflected.hits_surface(hits)
     hit = np.flatnonzero(hits.hit)
     if method == "traced":
-        L[hit] = shade(ctx.scene, ctx.visible, hs, -d[hit], rng, strata=(
-            index[hit], s, shift[hit]))
+        # shaded as the bake shades its micropolygons: dents and scratches included
+        L[hit] = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs), -d[hit], rng,
+                       strata=(index[hit], s, shift[hit]))
     else:
         from bake.brickmap import lookup
 
@@ -164,8 +165,8 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
         sharp = np.degrees(np.arctan(tan_theta[hit])) < below[rep[hit]]
         if sharp.any():
             hit_s = hit[sharp]
-            L[hit_s] = shade(ctx.scene, ctx.visible, hs.subset(sharp), -d[hit_s], rng,
-                             strata=(index[hit_s], s, shift[hit_s]))
+            L[hit_s] = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs.subset(sharp)),
+                             -d[hit_s], rng, strata=(index[hit_s], s, shift[hit_s]))
         soft = ~sharp
         h = hits.t[hit[soft]] * np.einsum("ij,ij->i", d[hit[soft]], R[rep[hit[soft]]])
         r = filter_radius(kernel, h, tan_theta[hit[soft]], s)

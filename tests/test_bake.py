@@ -213,3 +213,32 @@ def test_unwritable_outputs_are_clear_errors(mesh_dir, ball_scene_dict, tmp_path
     err = capsys.readouterr().err
     assert code == 2 and "a_file" in err
     assert blocker.read_text() == "not a folder"
+
+
+def test_traced_hits_are_shaded_with_the_bakes_surface_detail(mesh_dir):
+    """Regression: the reference shaded reflection hits without their material's dents and
+    scratches while the bake shaded micropolygons with them, so the two methods disagreed
+    on every bumped reflected object (a strongly scratched wall: ~10% in mean radiance)."""
+    from tests.test_reflect import write_quad_obj
+
+    write_quad_obj(mesh_dir / "floor.obj", [[-4, 0, 4], [4, 0, 4], [4, 0, -4], [-4, 0, -4]],
+                   [[0, 0], [1, 0], [1, 1], [0, 1]])
+    write_quad_obj(mesh_dir / "wall.obj", [[-2, 0, -2], [2, 0, -2], [2, 4, -2], [-2, 4, -2]],
+                   [[0, 0], [1, 0], [1, 1], [0, 1]])
+    d = {"scene": {"rate": 0.02},
+         "camera": {"position": [0, 1, 3], "look_at": [0, -0.3, 0], "fov": 50,
+                    "resolution": [48, 32]},
+         "lights": [{"type": "directional", "direction": [0, 0, -1], "intensity": 1.0}],
+         "materials": {"mirror": {"diffuse": 0.0, "reflectivity": 1.0, "cone": 0.0,
+                                  "trace_below": 0.0},
+                       "wall": {"color": [0.8, 0.8, 0.8],
+                                "scratches": {"depth": 1.0, "density": 60.0}}},
+         "objects": [{"mesh": "floor.obj", "material": "mirror", "reflected": False},
+                     {"mesh": "wall.obj", "material": "wall", "reflector": False}]}
+    scene = scene_from_dict(d, mesh_dir / "s.toml")
+    ctx = Context.build(scene)
+    traced = render(ctx, "traced", 4)
+    cached = render(ctx, "cache", 4, brickmap=bake_scene(scene).brickmap)
+    m = traced.reflector & (traced.image.sum(axis=2) > 0)
+    assert m.sum() > 200
+    np.testing.assert_allclose(cached.image[m].mean(), traced.image[m].mean(), rtol=0.03)
