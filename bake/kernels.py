@@ -197,8 +197,11 @@ def accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radia
 def lobe_directions(R, cos_max, tan_cone, N, wo, alpha, is_ggx, index, xi, d, tan_theta):
     """Sample i of point j = index[i]: uniform in the cone (R[j], acos(cos_max[j])), or for a
     GGX point a half vector h ~ D(h)(n.h) around N[j] reflected: d = 2 (wo.h) h - wo, with
-    tan_theta = sqrt(1 / (pi pdf(d))), pdf = D (n.h') / (4 wo.h'), h' = normalize(wo + d).
-    The numpy definitions are `sampling.cone`, `ggx_half_vector` and `ggx_reflect_pdf`."""
+    tan_theta = min(sqrt(1 / (pi pdf)), 4 alpha), pdf = D(h) (n.h) / (4 |wo.h|) of the
+    sampled h itself (a microfacet facing away from wo reflects under the surface; it is
+    mirrored back later and keeps its own pdf instead of the 0 that normalize(wo + d) would
+    give it). The cap keeps tail samples from reading the whole scene's average. The numpy
+    definitions are `sampling.cone`, `ggx_half_vector` and `ggx_sample_tan`."""
     for i in prange(d.shape[0]):
         j = index[i]
         if not is_ggx[j]:
@@ -213,16 +216,8 @@ def lobe_directions(R, cos_max, tan_cone, N, wo, alpha, is_ggx, index, xi, d, ta
         hx, hy, hz = _frame_dir(N[j, 0], N[j, 1], N[j, 2], cos_t, 2.0 * math.pi * xi[i, 1])
         ox, oy, oz = wo[j, 0], wo[j, 1], wo[j, 2]
         woh = ox * hx + oy * hy + oz * hz
-        x, y, z = 2.0 * woh * hx - ox, 2.0 * woh * hy - oy, 2.0 * woh * hz - oz
-        d[i, 0], d[i, 1], d[i, 2] = x, y, z
-        qx, qy, qz = ox + x, oy + y, oz + z
-        ql = math.sqrt(qx * qx + qy * qy + qz * qz)
-        pdf = 0.0
-        if ql > 0:
-            qx, qy, qz = qx / ql, qy / ql, qz / ql
-            cos_h = N[j, 0] * qx + N[j, 1] * qy + N[j, 2] * qz
-            wo_h = max(ox * qx + oy * qy + oz * qz, 1e-12)
-            a2 = a * a
-            den = cos_h * cos_h * (a2 - 1.0) + 1.0
-            pdf = a2 / (math.pi * den * den) * max(cos_h, 0.0) / (4.0 * wo_h)
-        tan_theta[i] = math.sqrt(1.0 / (math.pi * max(pdf, 1e-12)))
+        d[i, 0], d[i, 1], d[i, 2] = 2.0 * woh * hx - ox, 2.0 * woh * hy - oy, 2.0 * woh * hz - oz
+        a2 = a * a
+        den = cos_t * cos_t * (a2 - 1.0) + 1.0
+        pdf = a2 / (math.pi * den * den) * cos_t / (4.0 * max(abs(woh), 1e-12))
+        tan_theta[i] = min(math.sqrt(1.0 / (math.pi * max(pdf, 1e-12))), 4.0 * a)

@@ -76,6 +76,16 @@ def ggx_reflect_pdf(n, wo, d, alpha):
     return ggx_d(cos_h, alpha) * np.maximum(cos_h, 0.0) / (4.0 * wo_h)
 
 
+def ggx_sample_tan(n, wo, h, alpha):
+    """tan of the cone whose solid angle is 1/pdf of a GGX sample with half vector h:
+    pdf = D(h) (n.h) / (4 |wo.h|), capped at 4 alpha (see kernels.lobe_directions)."""
+    a = np.maximum(alpha, 1e-4)
+    cos_h = np.einsum("ij,ij->i", n, h)
+    pdf = ggx_d(cos_h, a) * cos_h / (4.0 * np.maximum(np.abs(np.einsum("ij,ij->i", wo, h)),
+                                                    1e-12))
+    return np.minimum(np.sqrt(1.0 / (np.pi * np.maximum(pdf, 1e-12))), 4.0 * a)
+
+
 def reflect(d, n):
     """Mirror d about the plane with unit normal n (d need not face n)."""
     return d - 2.0 * np.einsum("ij,ij->i", d, n)[:, None] * n

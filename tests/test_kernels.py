@@ -92,8 +92,24 @@ def test_lobe_directions_equal_numpy_cone_and_ggx():
     h = sampling.ggx_half_vector(N[g], alpha[g], xi[g])
     dg = sampling.reflect(-wo[g], h)
     np.testing.assert_allclose(d[g], dg, atol=1e-12)
-    pdf = sampling.ggx_reflect_pdf(N[g], wo[g], dg, alpha[g])
-    np.testing.assert_allclose(tan[g], np.sqrt(1 / (np.pi * np.maximum(pdf, 1e-12))), rtol=1e-9)
+    np.testing.assert_allclose(tan[g], sampling.ggx_sample_tan(N[g], wo[g], h, alpha[g]),
+                               rtol=1e-9)
+
+
+def test_ggx_radius_stays_bounded_at_grazing_views():
+    """Regression: a sampled microfacet facing away from wo got pdf 0 from normalize(wo + d)
+    and a filter radius 5.6e5 times the lobe's: reads of the whole scene's average."""
+    k = 20000
+    N = np.tile([0.0, 0.0, 1.0], (k, 1))
+    wo = np.tile([np.sin(np.radians(88)), 0.0, np.cos(np.radians(88))], (k, 1))
+    alpha = np.full(k, 0.5)
+    xi = RNG.random((k, 2))
+    d, tan = np.empty((k, 3)), np.empty(k)
+    kernels.lobe_directions(N, np.ones(k), np.zeros(k), N, wo, alpha, np.ones(k, bool),
+                            np.arange(k), xi, d, tan)
+    assert np.all(np.isfinite(tan)) and tan.max() <= 4 * 0.5 + 1e-12
+    # where the pdf is not tiny the radius is the plain 1/pdf one (no cap hit)
+    assert np.median(tan) < 2.0
 
 
 def test_worley_kernel_equals_numpy_definition():
