@@ -80,21 +80,27 @@ def with_detail(scene, surf: Surface) -> Surface:
 
 
 def _sample_points(k, count, rng, strata):
-    """(k*count, 2) stratified points: `count` lattice points per shaded point, or one point
-    per shaded point taken from stratum strata=(index, of, shift) of a per-pixel lattice."""
+    """(k*count, 2) stratified points: `count` lattice points per shaded point; or, with
+    strata=(index, of, pixel, pixels), one point per shaded point: stratum index[i] of `of`
+    of pixel[i]'s lattice (there are `pixels` pixels)."""
     if strata is not None:
-        index, of, shift = strata
-        index = np.asarray(index, np.float64)
-        of = np.broadcast_to(np.float64(of), index.shape)
-        # One Cranley-Patterson rotation per use keeps the pixel's strata and decorrelates
-        # the lights and the AO from each other.
-        shift = np.ascontiguousarray(shift + rng.random(2))
+        index, of, pixel, pixels = strata
+        pixel = np.asarray(pixel, np.int64)
+        # Padding (Kollig and Keller 2002): every use (each light, the AO) takes its own
+        # random permutation of the pixel's strata and its own rotation, so over a pixel's
+        # samples it stays stratified but is independent of the reflection direction (which
+        # uses the strata in order). Sharing the order would tie each light sample to its
+        # direction sample and bias the pixel's mean.
+        perm = np.argsort(rng.random((pixels, of)), axis=1)
+        index = perm[pixel, np.asarray(index, np.int64)].astype(np.float64)
+        shift = rng.random((pixels, 2))[pixel]
+        of = np.full(len(index), float(of))
     else:
         index = np.tile(np.arange(count, dtype=np.float64), k)
         of = np.full(k * count, float(count))
         shift = np.repeat(rng.random((k, 2)), count, axis=0)
     out = np.empty((len(index), 2))
-    lattice_points(index, np.ascontiguousarray(of), shift, out)
+    lattice_points(index, of, shift, out)
     return out
 
 
@@ -120,7 +126,7 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
 
     geometry: the occluders (a `Geometry`). light_samples: samples per area light (default:
     each light's own count); ao_samples: AO rays (default: the scene's). strata: (index, of,
-    shift) to stratify one sample per point across a pixel (the reference). face_forward:
+    pixel, pixels) to stratify one sample per point across a pixel (the reference). face_forward:
     shade the side facing `wo` (hits); the bake passes False and shades the outward side.
     """
     k = len(surf)

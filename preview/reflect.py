@@ -155,7 +155,7 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
     if method == "traced":
         # shaded as the bake shades its micropolygons: dents and scratches included
         L[hit] = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs), -d[hit], rng,
-                       strata=(index[hit], s, shift[hit]))
+                       strata=(index[hit], s, rep[hit], k))
     else:
         from bake.brickmap import lookup
 
@@ -166,7 +166,7 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
         if sharp.any():
             hit_s = hit[sharp]
             L[hit_s] = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs.subset(sharp)),
-                             -d[hit_s], rng, strata=(index[hit_s], s, shift[hit_s]))
+                             -d[hit_s], rng, strata=(index[hit_s], s, rep[hit_s], k))
         soft = ~sharp
         h = hits.t[hit[soft]] * np.einsum("ij,ij->i", d[hit[soft]], R[rep[hit[soft]]])
         r = filter_radius(kernel, h, tan_theta[hit[soft]], s)

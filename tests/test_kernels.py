@@ -122,3 +122,25 @@ def test_worley_kernel_equals_numpy_definition():
             ref = noise._worley_numpy(p, 5, jitter)
             for a, b in zip(fast, ref, strict=True):
                 np.testing.assert_array_equal(a, b)
+
+
+def test_reference_light_samples_are_independent_of_the_reflection_sample():
+    """Regression (found in review): the reference's light and AO samples reused the
+    reflection sample's lattice point plus one constant shift, so each light sample was a
+    function of its reflection direction and pixel means converged to a biased value
+    (a toy product integrand: 0.21 instead of 0.25 at s = 4096)."""
+    from bake.shade import _sample_points
+
+    pixels, s = 2000, 64
+    rng = np.random.default_rng(3)
+    pixel = np.repeat(np.arange(pixels), s)
+    index = np.tile(np.arange(s, dtype=float), pixels)
+    shift = np.repeat(rng.random((pixels, 2)), s, axis=0)
+    refl = sampling.lattice(index, s, shift)
+    light = _sample_points(len(index), 1, rng, (index, s, pixel, pixels))
+    for c in range(2):
+        assert abs(np.mean(refl[:, c] * light[:, c]) - 0.25) < 0.004
+        assert abs(np.mean(refl[:, c] * light[:, 1 - c]) - 0.25) < 0.004
+    # and each pixel's light samples are still stratified: one per 1/s slab in x
+    slabs = np.floor(light[:, 0] * s).astype(int).reshape(pixels, s)
+    assert np.all(np.sort(slabs, axis=1) == np.arange(s))
