@@ -68,7 +68,8 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None) -> Bak
     for s in range(0, len(mp), SHADE_BATCH):
         sl = slice(s, min(s + SHADE_BATCH, len(mp)))
         placed = mp.surface.subset(sl)
-        surf = with_detail(scene, Surface(mp.base[sl], placed.Ng, placed.N, placed.uv,
+        # shaded where the rays trace it: the undisplaced point and face normal
+        surf = with_detail(scene, Surface(mp.base[sl], mp.base_Ng[sl], placed.N, placed.uv,
                                           placed.obj))
         wo = view_directions(scene, surf.P, surf.N, surf.obj, arrivals)
         radiance[sl] = shade(scene, geometry, surf, wo, rng, face_forward=False)

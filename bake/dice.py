@@ -33,6 +33,7 @@ class Micropolygons:
     # displaced position (surface.P, dents) only places its splat: shading there would start
     # shadow and AO rays under the traced surface and darken half the dented points.
     base: np.ndarray | None = None
+    base_Ng: np.ndarray | None = None  # (n,3) the undisplaced (traced) face normal there
 
     def __len__(self):
         return len(self.area)
@@ -98,7 +99,7 @@ def _dice_faces(o, index, faces, template):
     area = 0.5 * length
     parent = np.repeat(np.cross(o.vertices[f[:, 1]] - o.vertices[f[:, 0]],
                                 o.vertices[f[:, 2]] - o.vertices[f[:, 0]]), len(template), axis=0)
-    parent /= np.linalg.norm(parent, axis=1, keepdims=True)
+    parent /= np.maximum(np.linalg.norm(parent, axis=1, keepdims=True), 1e-300)
     Ng = np.where(length[:, None] > 0, cross / np.where(length > 0, length, 1)[:, None], parent)
     centre = template.mean(axis=1)  # barycentric centroid of each sub-triangle
     bary = np.broadcast_to(centre, (len(f),) + centre.shape).reshape(-1, 3)
@@ -107,7 +108,7 @@ def _dice_faces(o, index, faces, template):
     uv = np.einsum("kv,kvx->kx", bary, o.uv[fv])
     surf = Surface(P=P.mean(axis=1), Ng=Ng, N=shading_normal(N, Ng), uv=uv,
                    obj=np.full(len(area), index, np.int32))
-    return Micropolygons(surf, area, np.empty(0), base)
+    return Micropolygons(surf, area, np.empty(0), base, parent)
 
 
 def _concat(parts):
@@ -116,7 +117,7 @@ def _concat(parts):
         Surface(*(np.concatenate([getattr(x, k) for x in s]) for k in ("P", "Ng", "N", "uv",
                                                                          "obj"))),
         np.concatenate([p.area for p in parts]), np.concatenate([p.size for p in parts]),
-        np.concatenate([p.base for p in parts]))
+        np.concatenate([p.base for p in parts]), np.concatenate([p.base_Ng for p in parts]))
 
 
 def object_rates(scene, rate=None, object_ids=None, rates=None) -> dict:

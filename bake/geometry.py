@@ -59,7 +59,9 @@ class Geometry:
         fn = np.cross(self.V[self.F[:, 1]] - self.V[self.F[:, 0]],
                       self.V[self.F[:, 2]] - self.V[self.F[:, 0]])
         self.face_area = 0.5 * np.linalg.norm(fn, axis=1)
-        self.FN = fn / (2.0 * self.face_area[:, None])
+        # the loader drops degenerate triangles; a zero-area one from elsewhere gets +Y, not NaN
+        safe = np.where(self.face_area > 0, 2.0 * self.face_area, 1.0)[:, None]
+        self.FN = np.where(self.face_area[:, None] > 0, fn / safe, [0.0, 1.0, 0.0])
         self.tracer = Tracer(self.V, self.F, threads=threads)
 
     def surface_at(self, prim, u, v) -> Surface:
