@@ -92,7 +92,7 @@ class Material:
     scratches: dict | None = None
     # Cone half-angle (deg) under which reflections are traced, not cached; the default is
     # where tracing beats the cache at equal samples (preview.hard_cases.mirror_curve).
-    trace_below: float = 4.0
+    trace_below: float = 3.0  # deg: where tracing wins on the measured curve (README)
 
 
 @dataclass
