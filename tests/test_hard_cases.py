@@ -135,9 +135,14 @@ def test_mirror_threshold_crossing():
 
 
 def test_default_trace_below_is_documented():
+    import re
+    from pathlib import Path
+
     from bake.scene import Material
 
-    assert Material("m").trace_below == 4.0
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    documented = float(re.search(r"trace_below = ([0-9.]+)", readme).group(1))
+    assert Material("m").trace_below == documented == 3.0
 
 
 # ---------------------------------------------------------------------------------------
