@@ -152,6 +152,18 @@ def mark_bricks(P, area, o, size, n, grid):
                     grid[(bz * nb + by) * nb + bx] = 1
 
 
+@njit(cache=True, inline="always")
+def _corner_bricks(tk, ti, off, bits, bx, by, bz, dx, dy, dz, base, bk):
+    """bk[sz*4 + sy*2 + sx] = index (minus `base`) of each distinct brick among a point's 8
+    trilinear corners: one hash probe per brick (usually one), -1 where it does not exist.
+    Inlined: a called helper taking arrays would serialize the threads on reference counts."""
+    for sz in range(dz + 1):
+        for sy in range(dy + 1):
+            for sx in range(dx + 1):
+                k = _find(tk, ti, off, bits, pack_key(bx + sx, by + sy, bz + sz))
+                bk[sz * 4 + sy * 2 + sx] = k - base if k >= 0 else -1
+
+
 @njit(cache=True)
 def _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff, bits, base, target, bk):
     """Tent-splat every point whose finest level plevel[p] >= lvl into level lvl; target rows
@@ -169,11 +181,7 @@ def _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff, bits, base, t
         bx, by, bz = x0 >> 3, y0 >> 3, z0 >> 3
         dx, dy, dz = (x1 >> 3) - bx, (y1 >> 3) - by, (z1 >> 3) - bz
         # A corner brick of zero weight may not exist (-1); its taps are skipped below.
-        for sz in range(dz + 1):
-            for sy in range(dy + 1):
-                for sx in range(dx + 1):
-                    bk[sz * 4 + sy * 2 + sx] = _find(tk, ti, toff, bits,
-                                                     pack_key(bx + sx, by + sy, bz + sz)) - base
+        _corner_bricks(tk, ti, toff, bits, bx, by, bz, dx, dy, dz, base, bk)
         for cz in range(2):
             iz = z0 if cz == 0 else z1
             wz = 1.0 - fz if cz == 0 else fz
@@ -229,11 +237,7 @@ def _read_level(px, py, pz, lvl, o, size, data, tk, ti, toff, tbits, bk, acc):
     dx, dy, dz = (x1 >> 3) - bx, (y1 >> 3) - by, (z1 >> 3) - bz
     # One hash probe per distinct brick among the 8 corners (usually just one).
     off, bits = toff[lvl], tbits[lvl]
-    for sz in range(dz + 1):
-        for sy in range(dy + 1):
-            for sx in range(dx + 1):
-                bk[sz * 4 + sy * 2 + sx] = _find(tk, ti, off, bits,
-                                                 pack_key(bx + sx, by + sy, bz + sz))
+    _corner_bricks(tk, ti, off, bits, bx, by, bz, dx, dy, dz, 0, bk)
     for c in range(C):
         acc[c] = 0.0
     wsum = 0.0
