@@ -57,6 +57,10 @@ class OrbitCamera:
     def projection(self, aspect):
         return perspective(self.fov, aspect, *self.clip())
 
+    def state(self):
+        """What the view depends on, as a comparable tuple (the window's motion test)."""
+        return (*self.position, *self.target, *self.up, self.fov)
+
     def view_projection(self, width, height):
         return self.projection(width / height) @ self.view()
 

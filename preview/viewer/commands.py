@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from bake.errors import BakeError
-from preview.viewer.modes import AXES, CHANNELS, MODES, VOXEL_COLORS
+from preview.viewer.modes import AXES, CACHE_READS, CHANNELS, MODES, VOXEL_COLORS
 
 
 def _parse_slice(text):
@@ -36,7 +36,7 @@ def _parse_probe(text):
     return x, y
 
 
-def _common(p):
+def _common(p, cache_read):
     from preview.cli import _cone, _positive_int, _size
 
     p.add_argument("scene")
@@ -59,11 +59,15 @@ def _common(p):
                         "e.g. x,0.5,0.1")
     p.add_argument("--no-outlines", dest="outlines", action="store_false",
                    help="bricks: leave out the brick outlines")
+    p.add_argument("--cache-read", choices=CACHE_READS, default=cache_read,
+                   help="cache surfaces: the GLSL read per fragment (exact), reads stored on a "
+                        "display lattice (lattice), or lattice while the camera moves and "
+                        f"exact when it stops (auto); default {cache_read}")
 
 
 def register(sub):
     s = sub.add_parser("shot", help="render a viewer mode offscreen (EGL) to a PNG")
-    _common(s)
+    _common(s, "exact")
     s.add_argument("--mode", choices=MODES, required=True)
     s.add_argument("--probe", type=_parse_probe, default=None, help="spheres: reflector pixel X,Y")
     s.add_argument("--over", choices=("cache", "beauty"), default="cache",
@@ -72,7 +76,7 @@ def register(sub):
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_shot)
     v = sub.add_parser("view", help="the interactive window")
-    _common(v)
+    _common(v, "auto")
     v.add_argument("--mode", choices=MODES, default="beauty")
     v.set_defaults(func=cmd_view)
     e = sub.add_parser("export", help="write a cache for ParaView (VTK)")
@@ -102,7 +106,8 @@ def settings_from(args, mode):
                     samples=args.samples, kernel=args.kernel, exposure=args.exposure,
                     channel=args.channel, probe=getattr(args, "probe", None),
                     over=getattr(args, "over", "cache"), seed=args.seed,
-                    voxel_color=args.voxels, slice=args.slice, outlines=args.outlines).check()
+                    voxel_color=args.voxels, slice=args.slice, outlines=args.outlines,
+                    cache_read=args.cache_read).check()
 
 
 def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=None):

@@ -9,6 +9,10 @@ MODES = ("beauty", "cache", "bricks", "spheres", "side-by-side")
 CHANNELS = ("rgb", "r", "g", "b", "luminance", "coverage")
 KERNELS = ("footprint", "paper")
 VOXEL_COLORS = ("radiance", "coverage", "level")  # bricks: what colours the voxel points
+# How cache-coloured surfaces are read: "exact" runs the GLSL brickmap read per fragment;
+# "lattice" interpolates reads stored on a display lattice (preview/viewer/lattice.py), the
+# window's choice while the camera moves; "auto" is lattice while moving, exact when still.
+CACHE_READS = ("auto", "exact", "lattice")
 AXES = "xyz"
 
 # Keyboard shortcuts of the window (`h` prints and shows them).
@@ -51,6 +55,7 @@ class Settings:
     voxel_px: float = 3.0  # bricks: voxel point size in pixels
     slice: tuple | None = None  # bricks: (axis 0|1|2, position, thickness), world units
     seed: int = 0
+    cache_read: str = "exact"  # CACHE_READS; `preview shot` draws the still (exact) frame
 
     def check(self):
         if self.mode not in MODES:
@@ -67,6 +72,8 @@ class Settings:
             if axis not in (0, 1, 2) or not thickness > 0:
                 raise ValueError(f"slice must be (axis 0|1|2, position, thickness > 0), got "
                                  f"{self.slice!r}")
+        if self.cache_read not in CACHE_READS:
+            raise ValueError(f"cache read must be one of {CACHE_READS}, got {self.cache_read!r}")
         if self.samples < 1:
             raise ValueError(f"samples must be positive, got {self.samples}")
         return self

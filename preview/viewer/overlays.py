@@ -18,13 +18,6 @@ HIT_COLOR = (1.0, 0.1, 0.1, 1.0)
 SPHERE_COLOR = (0.1, 0.6, 1.0, 0.45)
 
 
-def _cube_edges():
-    c = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], np.float32)
-    edges = [(a, b) for a in range(8) for b in range(a + 1, 8)
-             if np.sum(np.abs(c[a] - c[b])) == 1]
-    return c[np.array(edges).reshape(-1)]
-
-
 def brick_instances(bm, level):
     """(nb, 4) float32 rows (bx, by, bz, level) of one level's bricks."""
     k = bm.levels[level].keys
@@ -83,33 +76,50 @@ def _unit_sphere(n_lat=12, n_lon=24):
 
 
 class BrickOutlines:
-    """Edges of every brick, one instanced draw per level."""
+    """Edges of every level's bricks, merged into maximal grid-line segments
+    (`outline_segments.merged_edges`: the same pixels as 12 lines a brick, with ~12x fewer
+    line primitives on surface-like maps), one static buffer a level, built on first draw.
+    A slice is cut in the fragment shader only: an edge inside the slab belongs to a brick
+    that meets it, so culling whole bricks first would remove nothing more."""
 
     def __init__(self, ctx, bm):
         self.ctx, self.bm = ctx, bm
         self.prog = glsl.program(ctx, "bricks.vert.glsl", "slab.frag.glsl")
-        self.cube = ctx.buffer(_cube_edges().tobytes())
-        self.vaos = []
-        for lvl in range(bm.depth + 1):
-            inst = brick_instances(bm, lvl)
-            buf = ctx.buffer(inst.tobytes()) if len(inst) else None
-            vao = None if buf is None else ctx.vertex_array(
-                self.prog, [(self.cube, "3f", "in_corner"), (buf, "4f/i", "in_brick")])
-            self.vaos.append((vao, len(inst)))
+        self._levels = {}  # level -> (vao, buffer, segments)
+
+    def segments(self, level):
+        """(m, 2, 3) float32 world end points of a level's merged outline segments."""
+        from preview.viewer.outline_segments import brick_coordinates, merged_edges
+
+        seg = merged_edges(brick_coordinates(self.bm.levels[level].keys))
+        edge = self.bm.size / 2**level
+        return (self.bm.origin + seg * edge).astype(np.float32)
+
+    def _level(self, level):
+        if level not in self._levels:
+            seg = self.segments(level).reshape(-1, 3)
+            if len(seg):
+                buf = self.ctx.buffer(seg.tobytes())
+                vao = self.ctx.vertex_array(self.prog, [(buf, "3f", "in_pos")])
+            else:
+                buf = vao = None
+            self._levels[level] = (vao, buf, len(seg) // 2)
+        return self._levels[level]
+
+    def count(self, level):
+        """Line segments drawn for a level."""
+        return self._level(level)[2]
 
     def draw(self, view_projection, level=None, slice_=None):
-        """level None: all levels, coloured by level. slice_: only bricks that meet the slab,
-        their edges cut at its faces."""
+        """level None: all levels, coloured by level. slice_: only what lies in the slab."""
         self.prog["view_projection"].write(view_projection.T.astype("f4").tobytes())
         _set_slab(self.prog, slice_)
-        self.prog["bm_origin"].value = tuple(float(x) for x in self.bm.origin)
-        self.prog["bm_size"].value = float(self.bm.size)
-        self.prog["palette"].value = PALETTE
-        levels = range(len(self.vaos)) if level is None else [level]
+        levels = range(self.bm.depth + 1) if level is None else [level]
         for lvl in levels:
-            vao, n = self.vaos[lvl]
+            vao, _, n = self._level(lvl)
             if vao is not None:
-                vao.render(self.ctx.LINES, instances=n)
+                self.prog["color"].value = PALETTE[lvl % len(PALETTE)]
+                vao.render(self.ctx.LINES)
 
 
 class VoxelPoints:

@@ -10,6 +10,7 @@ import numpy as np
 
 from preview.viewer import glsl, mesh
 from preview.viewer.camera import OrbitCamera
+from preview.viewer.lattice import Lattice
 from preview.viewer.modes import AXES, CHANNELS, Settings
 from preview.viewer.overlays import (
     BrickOutlines,
@@ -35,7 +36,7 @@ class Renderer:
         for name, value in mesh.light_uniforms(scene).items():
             self.beauty[name].value = value
         self.beauty_vao = self._scene_vao(self.beauty)
-        self.gpu_bm = self.outlines = self.cache = self.cache_vao = None
+        self.gpu_bm = self.outlines = self.cache = self.cache_vao = self.lattice = None
         if brickmap is not None:
             self.gpu_bm = GpuBrickmap(ctx, brickmap)
             self.cache = glsl.program(ctx, "scene.vert.glsl", "cache.frag.glsl")
@@ -43,6 +44,10 @@ class Renderer:
             self.depth_only = glsl.program(ctx, "scene.vert.glsl", "depth.frag.glsl")
             self.depth_vao = self._scene_vao(self.depth_only)
             self.outlines = BrickOutlines(ctx, brickmap)
+            self.cache_lattice = glsl.program(ctx, "scene.vert.glsl", "cache_lattice.frag.glsl")
+            self.cache_lattice_vao = self._scene_vao(self.cache_lattice)
+            self.lattice = Lattice(ctx, brickmap, rows[:, :3])
+        self.moving = False  # the window sets it while the camera moves ("auto" cache read)
         self.probe_overlay = ProbeOverlay(ctx)
         self.images = ImageLayer(ctx)
         self.present_prog = glsl.program(ctx, "present.vert.glsl", "present.frag.glsl")
@@ -52,6 +57,7 @@ class Renderer:
         self._panels = None  # (comparison, textures) uploaded
         self._fbo = None
         self._voxels = None
+        self._drawn = None  # what the float frame holds: `frame_key` of the last draw
 
     def voxel_points(self):
         """The voxel points (built on first use: a pass over every brick's weights)."""
@@ -106,6 +112,10 @@ class Renderer:
             else:
                 lines.append(f"read: level {settings.level}" if settings.level is not None
                              else f"read: r = {self.cache_radius(settings):.4g}")
+            if self.uses_lattice(settings) and self.lattice.key is not None:
+                lat = self.lattice
+                lines.append(f"lattice: {lat.n_points} reads, spacing "
+                             f"{lat.spacing_voxels:.2g} voxel")
         if settings.mode == "spheres" and self.probe is not None:
             p = self.probe
             lines.append(f"probe {p.pixel}: {int(p.hit.sum())}/{len(p.hit)} rays hit")
@@ -119,9 +129,30 @@ class Renderer:
             return settings.radius
         return self.brickmap.voxel_size(self.brickmap.depth)
 
-    def draw(self, settings: Settings, size):
-        """Draw the linear frame into the float framebuffer; returns its colour texture."""
+    def cache_read_args(self, settings):
+        """(fixed level or None, filter radius) of the cache read."""
+        lvl = None if settings.level is None else int(np.clip(settings.level, 0,
+                                                              self.brickmap.depth))
+        return lvl, float(self.cache_radius(settings))
+
+    def uses_lattice(self, settings):
+        read = settings.cache_read
+        return read == "lattice" or (read == "auto" and self.moving)
+
+    def frame_key(self, settings: Settings, size):
+        """Everything a frame depends on: equal keys, equal frames."""
+        return (repr(settings), tuple(size), self.camera.state(), self.uses_lattice(settings),
+                id(self.probe), id(self.comparison))
+
+    def draw(self, settings: Settings, size, reuse=False):
+        """Draw the linear frame into the float framebuffer; returns its colour texture.
+        reuse: keep the frame already there if nothing it depends on changed (the window's
+        idle frames)."""
         settings.check()
+        key = self.frame_key(settings, size)
+        if reuse and key == self._drawn and self._fbo is not None:
+            return self._color
+        self._drawn = None
         ctx = self.ctx
         fsize = self.frame_size(settings, size)
         fbo = self._target(fsize)
@@ -131,6 +162,7 @@ class Renderer:
         if mode == "side-by-side":
             fbo.clear(0.0, 0.0, 0.0, 1.0)
             self._draw_panels(size)
+            self._drawn = key
             return self._color
         vp = self.camera.view_projection(*fsize)
         base = "beauty" if mode == "beauty" or self.brickmap is None else (
@@ -146,7 +178,14 @@ class Renderer:
             self.beauty["view_projection"].write(vp.T.astype("f4").tobytes())
             self.beauty["eye"].value = tuple(float(x) for x in self.camera.position)
             self.beauty_vao.render(ctx.TRIANGLES)
+        elif self.uses_lattice(settings):
+            lvl, radius = self.cache_read_args(settings)
+            self.lattice.update(lvl, radius)
+            self.lattice.bind(self.cache_lattice)
+            self.cache_lattice["view_projection"].write(vp.T.astype("f4").tobytes())
+            self.cache_lattice_vao.render(ctx.TRIANGLES)
         else:
+            # A depth pre-pass, so the expensive read runs once per pixel, not per layer.
             vpb = vp.T.astype("f4").tobytes()
             self.depth_only["view_projection"].write(vpb)
             fbo.color_mask = (False, False, False, False)
@@ -155,10 +194,9 @@ class Renderer:
             ctx.depth_func = "<="
             self.gpu_bm.bind(self.cache)
             self.cache["view_projection"].write(vpb)
-            lvl = -1 if settings.level is None else int(np.clip(settings.level, 0,
-                                                                self.brickmap.depth))
-            self.cache["level"].value = lvl
-            self.cache["radius"].value = float(self.cache_radius(settings))
+            lvl, radius = self.cache_read_args(settings)
+            self.cache["level"].value = -1 if lvl is None else lvl
+            self.cache["radius"].value = radius
             self.cache_vao.render(ctx.TRIANGLES)
             ctx.depth_func = "<"
         ctx.disable(ctx.DEPTH_TEST)
@@ -178,6 +216,7 @@ class Renderer:
         if settings.hud and mode != "beauty":
             self._draw_text(self.hud_lines(settings), 0, fsize[1], fsize[0])
         ctx.disable(ctx.BLEND)
+        self._drawn = key
         return self._color
 
     def _draw_text(self, lines, x, top, width):

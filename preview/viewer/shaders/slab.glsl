@@ -1,6 +1,6 @@
 // The slice: a slab along one world axis (slab_axis 0|1|2, -1 = none) between
-// slab_range.x and slab_range.y (world units). Bricks and voxel points outside it are
-// clipped away in their vertex shaders; outline fragments outside it are discarded.
+// slab_range.x and slab_range.y (world units). Voxel points outside it are clipped away in
+// their vertex shader; outline fragments outside it are discarded.
 uniform int slab_axis;
 uniform vec2 slab_range;
 

@@ -1,0 +1,152 @@
+"""Cache mode while the camera moves: the brickmap read once at the vertices of a display
+lattice on every scene triangle, then interpolated linearly inside each lattice cell by the
+fragment shader (``shaders/cache_lattice.frag.glsl``).
+
+The exact per-fragment read (``cache.frag.glsl``: hashed bricks, 8 taps per level, parent
+fallback) costs ~160 ms a 1280x720 frame on llvmpipe; reading a stored value costs three
+texel fetches a fragment, so orbiting stays interactive and a still frame shows the exact
+read (`preview.viewer.renderer`). The lattice changes only with the read (level, radius),
+never with the camera.
+
+Reyes-style: a triangle whose longest edge is e gets n = ceil(e / spacing) steps along its
+two edges (`bake.dice.subdivisions`), lattice point (i, j) = A + i/n (B - A) + j/n (C - A)
+for i + j <= n, stored row by row (row j holds n + 1 - j points). Spacing is half the voxel
+of the finer level read, so the linear interpolation stays under the trilinear read's own
+resolution, unless that would exceed `budget` points: then it is widened to fit the budget
+(`Lattice.spacing_voxels` says by how much). Values are `bake.brickmap.lookup` /
+`lookup_level`: the CPU read the GLSL one is tested against.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bake.dice import subdivisions
+
+WIDTH = 4096  # 1 << LAT_SHIFT in cache_lattice.frag.glsl: texels a row of both textures
+BUDGET = 6_000_000  # lattice points (8 bytes each on the GPU as RGBA16F)
+
+
+def lattice_counts(n):
+    """Points of an n-step triangle lattice: (n + 1)(n + 2) / 2."""
+    n = np.asarray(n, np.int64)
+    return (n + 1) * (n + 2) // 2
+
+
+def lattice_points(tri, n):
+    """(sum lattice_counts(n), 3) lattice points of triangles tri (k, 3, 3) with steps n (k,),
+    triangle by triangle, each row by row (j outer, i inner)."""
+    out = np.empty((int(lattice_counts(n).sum()), 3), np.float64)
+    offsets = np.r_[0, np.cumsum(lattice_counts(n))]
+    for m in np.unique(n):
+        faces = np.flatnonzero(n == m)
+        m = int(m)
+        j, i = np.divmod(np.arange((m + 1) ** 2), m + 1)
+        keep = i + j <= m
+        u, v = i[keep] / m, j[keep] / m  # (points,) in row order
+        A, B, C = tri[faces, 0], tri[faces, 1], tri[faces, 2]
+        P = (A[:, None] + u[None, :, None] * (B - A)[:, None]
+             + v[None, :, None] * (C - A)[:, None])
+        idx = offsets[faces][:, None] + np.arange(len(u))[None]
+        out[idx.ravel()] = P.reshape(-1, 3)
+    return out
+
+
+def read_level(bm, level, radius):
+    """The finer level a read touches: `level`, or the one radius r selects
+    (voxel_size(L) = r, as `bake.brickmap.lookup`)."""
+    if level is not None:
+        return int(level)
+    if not radius > 0:
+        return bm.depth
+    L = math.log2(bm.size / (8.0 * radius))
+    return int(min(bm.depth, max(0.0, math.ceil(L - 1e-9))))
+
+
+class Lattice:
+    """The scene's display lattice for one brickmap; `update(level, radius)` re-reads it."""
+
+    def __init__(self, ctx, bm, triangles, budget=BUDGET):
+        self.ctx, self.bm, self.budget = ctx, bm, budget
+        self.tri = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
+        self.key = None
+        self.header = self.values = None
+        self.n_points = 0
+        self.spacing = self.spacing_voxels = None
+
+    def steps(self, spacing):
+        """Per-triangle lattice steps n for a spacing."""
+        return subdivisions(self.tri, spacing)
+
+    def choose_spacing(self, voxel):
+        """Half a voxel, widened (by bisection on the point count) to fit the budget."""
+        spacing = 0.5 * voxel
+        if int(lattice_counts(self.steps(spacing)).sum()) <= self.budget:
+            return spacing
+        lo, hi = spacing, spacing
+        while int(lattice_counts(self.steps(hi)).sum()) > self.budget:
+            hi *= 2.0
+        for _ in range(12):
+            mid = 0.5 * (lo + hi)
+            if int(lattice_counts(self.steps(mid)).sum()) > self.budget:
+                lo = mid
+            else:
+                hi = mid
+        return hi
+
+    def update(self, level, radius):
+        """Read the lattice for a fixed level (or None) and radius; a no-op if unchanged."""
+        from bake.brickmap import lookup, lookup_level
+
+        key = (level, None if level is not None else float(radius))
+        if key == self.key:
+            return False
+        voxel = self.bm.voxel_size(read_level(self.bm, level, radius))
+        self.spacing = self.choose_spacing(voxel)
+        self.spacing_voxels = self.spacing / voxel
+        n = self.steps(self.spacing)
+        P = lattice_points(self.tri, n)
+        if level is None:
+            rgb, cov = lookup(self.bm, P, radius)
+        else:
+            rgb, cov = lookup_level(self.bm, P, level)
+        self.load(n, np.c_[rgb[:, :3], cov])
+        self.key = key
+        return True
+
+    def load(self, n, values):
+        """Upload the lattice of steps n (per triangle) with values (points, 4): rgb, coverage."""
+        offsets = np.r_[0, np.cumsum(lattice_counts(n))[:-1]]
+        self._upload(np.c_[offsets, n].astype(np.uint32), values)
+        self.n_points = len(values)
+
+    def _texture(self, rows, components, dtype, np_dtype):
+        h = max(1, -(-len(rows) // WIDTH))
+        data = np.zeros((h * WIDTH, components), np_dtype)
+        data[: len(rows)] = rows
+        tex = self.ctx.texture((WIDTH, h), components, data.tobytes(), dtype=dtype)
+        tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+        return tex
+
+    def _upload(self, header, values):
+        self.release()
+        self.header = self._texture(header, 2, "u4", np.uint32)
+        self.values = self._texture(values, 4, "f2", np.float16)
+
+    def bind(self, prog, unit=0):
+        self.header.use(unit)
+        self.values.use(unit + 1)
+        prog["lat_header"].value = unit
+        prog["lat_values"].value = unit + 1
+
+    @property
+    def nbytes(self):
+        return 0 if self.header is None else 8 * self.n_points + 8 * len(self.tri)
+
+    def release(self):
+        for t in (self.header, self.values):
+            if t is not None:
+                t.release()
+        self.header = self.values = None

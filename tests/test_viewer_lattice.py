@@ -1,0 +1,153 @@
+"""Cache mode's display lattice (preview/viewer/lattice.py), offscreen (EGL) on the potato
+scene: the lattice geometry is the triangle's own, the shader's cell interpolation is exact
+for a linear function of position (checked per pixel at the ray-traced hit), and the frame
+read through the lattice is the exact per-fragment read's within a tolerance. Failure images
+go to VIEWER_FAILURES (see test_viewer)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_viewer import POTATO, _settings, dump
+
+SIZE = (320, 180)
+
+
+@pytest.fixture(scope="module")
+def potato():
+    from bake.bakery import bake_scene
+    from bake.scene import load_scene
+    from preview.reflect import Context
+
+    scene = load_scene(POTATO)
+    return scene, bake_scene(scene, rate=0.01).brickmap, Context.build(scene)
+
+
+@pytest.fixture()
+def renderer(gl, potato):
+    from preview.viewer.renderer import Renderer
+
+    scene, bm, _ = potato
+    return Renderer(gl, scene, bm)
+
+
+def test_lattice_points_lie_on_the_triangle_at_their_barycentrics():
+    from preview.viewer.lattice import lattice_counts, lattice_points
+
+    rng = np.random.default_rng(3)
+    tri = rng.normal(size=(5, 3, 3))
+    n = np.array([1, 2, 3, 7, 2])
+    P = lattice_points(tri, n)
+    assert len(P) == lattice_counts(n).sum() == 3 + 6 + 10 + 36 + 6
+    first = np.r_[0, np.cumsum(lattice_counts(n))]
+    for t in range(len(tri)):
+        A, B, C = tri[t]
+        m, k = n[t], first[t]
+        for j in range(m + 1):
+            for i in range(m + 1 - j):
+                want = A + i / m * (B - A) + j / m * (C - A)
+                assert np.allclose(P[k], want, atol=1e-12), (t, i, j)
+                k += 1
+        assert k == first[t + 1]
+
+
+def test_lattice_spacing_is_half_a_voxel_within_budget_and_widened_beyond(gl, potato):
+    from preview.viewer import mesh
+    from preview.viewer.lattice import Lattice, lattice_counts
+
+    scene, bm, _ = potato
+    rows, _ = mesh.scene_vertices(scene)
+    lat = Lattice(gl, bm, rows[:, :3])
+    voxel = bm.voxel_size(bm.depth)
+    assert lat.choose_spacing(voxel) == 0.5 * voxel
+    full = int(lattice_counts(lat.steps(0.5 * voxel)).sum())
+    small = Lattice(gl, bm, rows[:, :3], budget=full // 4)
+    s = small.choose_spacing(voxel)
+    assert s > 0.5 * voxel
+    assert int(lattice_counts(small.steps(s)).sum()) <= full // 4
+    # ...and not wider than it needs to be: 10% finer would break the budget.
+    assert int(lattice_counts(small.steps(0.9 * s)).sum()) > full // 4
+
+
+def _hits(ctx, scene):
+    from preview.reflect import camera_rays
+
+    O, D = camera_rays(scene.camera, *SIZE)
+    hits = ctx.visible.tracer.intersect(O, D)
+    return hits.hit, O[hits.hit] + D[hits.hit] * hits.t[hits.hit, None]
+
+
+def test_lattice_interpolation_is_exact_for_a_linear_field(potato, renderer):
+    """Values f(P) = a linear function of position stored at the lattice points must come
+    back as f(hit) at every pixel: linear interpolation on a planar cell is exact, so any
+    indexing or barycentric mistake in the shader shows up here."""
+    from preview.viewer.lattice import lattice_points
+
+    scene, bm, ctx = potato
+    s = _settings(mode="cache", cache_read="lattice")
+    renderer.draw(s, SIZE)  # reads the lattice; then replace it:
+    lat = renderer.lattice
+    # Coarse cells, many pixels wide, so a wrong corner or weight is a visible error (at the
+    # display spacing a cell is about a pixel and the values across it barely differ).
+    n = lat.steps(bm.size / 12)
+    assert n.max() >= 3
+    P = lattice_points(lat.tri, n)
+    lo, span = bm.origin, bm.size
+
+    def field(X):
+        u = (X - lo) / span  # in [0, 1] over the cache cube: float16 keeps ~1e-3
+        return np.c_[u, 0.25 + 0.5 * u[:, 0] - 0.25 * u[:, 2]]
+
+    lat.load(n, field(P))
+    renderer.draw(s, SIZE)
+    frame = renderer.read_linear().reshape(-1, 4)
+    hit, X = _hits(ctx, scene)
+    # Pixel centres along silhouettes may see another triangle than the traced ray's centre.
+    err = np.abs(frame[hit] - field(X)).max(axis=1)
+    ok = np.median(err) < 2e-3 and np.mean(err < 5e-3) > 0.98
+    if not ok:
+        want = np.zeros((SIZE[0] * SIZE[1], 4), np.float32)
+        want[hit] = field(X)
+        where = dump("lattice_linear", image=frame.reshape(SIZE[1], SIZE[0], 4)[::1, :, :3],
+                     reference=want.reshape(SIZE[1], SIZE[0], 4)[..., :3],
+                     difference=np.abs(frame - want).reshape(SIZE[1], SIZE[0], 4)[..., :3] * 50)
+        pytest.fail(f"lattice interpolation of a linear field: median error "
+                    f"{np.median(err):.2e}, {np.mean(err >= 5e-3):.1%} pixels over 5e-3; "
+                    f"see {where}")
+
+
+@pytest.mark.parametrize("level", [None, 2])
+def test_lattice_frame_matches_the_exact_read(potato, renderer, level):
+    """The interactive (lattice) frame against the exact per-fragment GLSL read."""
+    _, bm, _ = potato
+    exact = renderer.draw(_settings(mode="cache", level=level), SIZE) and \
+        renderer.read_linear()
+    lattice = renderer.draw(_settings(mode="cache", level=level, cache_read="lattice"),
+                            SIZE) and renderer.read_linear()
+    m = exact[..., 3] > 0
+    assert m.mean() > 0.3
+    diff = np.abs(lattice[..., :3] - exact[..., :3])[m]
+    rel = np.sqrt((diff**2).mean()) / exact[..., :3][m].mean()
+    if rel > 0.02 or np.mean(diff.max(axis=1) > 0.1 * exact[..., :3][m].max()) > 0.01:
+        where = dump(f"lattice_vs_exact_{level}", image=lattice, reference=exact,
+                     difference=np.abs(lattice - exact)[..., :3] * 10)
+        pytest.fail(f"lattice frame is {rel:.2%} RMSE from the exact read; see {where}")
+
+
+def test_constant_cache_reads_back_exactly_through_the_lattice(gl):
+    """A constant-radiance cache must read back as that constant everywhere it covers."""
+    from bake.brickmap import build_brickmap
+    from bake.dice import dice_scene
+    from bake.scene import load_scene
+    from preview.viewer.renderer import Renderer
+
+    scene = load_scene(POTATO)
+    mp = dice_scene(scene, 0.02)
+    c = np.array([0.3, 0.55, 0.8])
+    bm = build_brickmap(mp.surface.P, mp.area, np.tile(c, (len(mp), 1)), 0.02)
+    r = Renderer(gl, scene, bm)
+    r.draw(_settings(mode="cache", level=bm.depth, cache_read="lattice"), SIZE)
+    frame = r.read_linear()
+    full = frame[..., 3] > 0.999  # fully covered: every tap on the surface
+    assert full.mean() > 0.2
+    assert np.abs(frame[full][:, :3] - c).max() < 1e-3  # float16 storage of the lattice
