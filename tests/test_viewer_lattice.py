@@ -151,3 +151,62 @@ def test_constant_cache_reads_back_exactly_through_the_lattice(gl):
     full = frame[..., 3] > 0.999  # fully covered: every tap on the surface
     assert full.mean() > 0.2
     assert np.abs(frame[full][:, :3] - c).max() < 1e-3  # float16 storage of the lattice
+
+
+def test_frames_are_reused_only_while_nothing_changes(potato, renderer):
+    s = _settings(mode="cache")
+    renderer.draw(s, SIZE, reuse=True)
+    n = renderer.frames_drawn
+    renderer.draw(s, SIZE, reuse=True)
+    assert renderer.frames_drawn == n  # same settings, camera, size: the frame is kept
+    renderer.camera.orbit(2.0, 0.0)
+    renderer.draw(s, SIZE, reuse=True)
+    assert renderer.frames_drawn == n + 1
+    renderer.draw(_settings(mode="cache", exposure=1.0), SIZE, reuse=True)
+    assert renderer.frames_drawn == n + 2
+    renderer.moving = True  # auto read switches to the lattice: a different frame
+    renderer.draw(_settings(mode="cache", exposure=1.0, cache_read="auto"), SIZE, reuse=True)
+    renderer.moving = False
+    renderer.draw(_settings(mode="cache", exposure=1.0, cache_read="auto"), SIZE, reuse=True)
+    assert renderer.frames_drawn == n + 4
+    renderer.draw(s, SIZE)  # without reuse: always drawn
+    renderer.draw(s, SIZE)
+    assert renderer.frames_drawn == n + 6
+
+
+def test_window_reads_the_lattice_only_while_the_camera_moves(potato, renderer):
+    from types import SimpleNamespace
+
+    from preview.viewer.app import STILL_AFTER, ViewerWindow
+
+    win = SimpleNamespace(renderer=renderer, last_view=renderer.camera.state(),
+                          last_motion=-STILL_AFTER)
+    ViewerWindow._track_motion(win, 10.0)
+    assert not renderer.moving
+    renderer.camera.orbit(1.0, 0.0)
+    ViewerWindow._track_motion(win, 10.1)
+    assert renderer.moving
+    ViewerWindow._track_motion(win, 10.1 + 0.5 * STILL_AFTER)
+    assert renderer.moving
+    ViewerWindow._track_motion(win, 10.1 + 1.5 * STILL_AFTER)
+    assert not renderer.moving
+    s = _settings(mode="cache", cache_read="auto")
+    assert not renderer.uses_lattice(s)
+    renderer.moving = True
+    assert renderer.uses_lattice(s) and not renderer.uses_lattice(_settings(mode="cache"))
+    renderer.moving = False
+
+
+def test_viewer_draws_only_what_the_camera_sees(potato):
+    """Regression: a reflection-only object (a coarse hair groom) was rasterized too."""
+    from dataclasses import replace
+
+    from preview.viewer import mesh
+
+    scene, _, _ = potato
+    rows, objs = mesh.scene_vertices(scene)
+    hidden = replace(scene.objects[0], visibility=frozenset({"reflection", "bake"}))
+    scene2 = replace(scene, objects=[hidden, *scene.objects[1:]])
+    rows2, objs2 = mesh.scene_vertices(scene2)
+    assert 0 not in objs2
+    assert len(rows2) == len(rows) - 3 * len(scene.objects[0].faces)

@@ -16,6 +16,8 @@ from preview.viewer.modes import AXES, CHANNELS, KERNELS, MODES, SHORTCUTS, VOXE
 from preview.viewer.sidebyside import CAPTION_HEIGHT, Progressive
 
 VOXEL_CHOICES = ("off",) + VOXEL_COLORS
+STILL_AFTER = 0.3  # seconds without camera motion before "auto" draws the exact cache read
+IDLE_SLEEP = 0.01  # seconds a frame that changed nothing yields (to the side-by-side worker)
 
 
 class ViewerWindow(mglw.WindowConfig):
@@ -45,6 +47,9 @@ class ViewerWindow(mglw.WindowConfig):
         self.settings = self.initial or Settings()
         self.settings.hud = False
         self.renderer = Renderer(self.ctx, self.scene, self.brickmap)
+        # Still at start: the first frame is the exact read; the lattice is read on first motion.
+        self.last_view = self.renderer.camera.state()
+        self.last_motion = -STILL_AFTER
         self.reflect_ctx = Context.build(self.scene)
         self.progressive = None
         self.progressive_key = None
@@ -89,17 +94,27 @@ class ViewerWindow(mglw.WindowConfig):
         self.status = "" if p.hit_surface else f"pixel {x},{y} is not a reflector"
 
     # Frame ------------------------------------------------------------------------------
+    def _track_motion(self, now):
+        """The renderer is `moving` while the camera changed in the last STILL_AFTER s."""
+        view = self.renderer.camera.state()
+        if view != self.last_view:
+            self.last_view, self.last_motion = view, now
+        self.renderer.moving = now - self.last_motion < STILL_AFTER
+
     def on_render(self, time_s, frametime):
         t0 = time.perf_counter()
+        self._track_motion(t0)
         s = self.settings
         size = self.wnd.buffer_size
+        r = self.renderer
+        before = r.frames_drawn
         if s.mode == "side-by-side":
             self._update_comparison()
-            self.renderer.draw(s, self._panel_size())
+            r.draw(s, self._panel_size(), reuse=True)
         else:
-            if s.mode == "spheres" and self.renderer.probe is None and s.probe is not None:
+            if s.mode == "spheres" and r.probe is None and s.probe is not None:
                 self.probe_at(*s.probe)
-            self.renderer.draw(s, size)
+            r.draw(s, size, reuse=True)
         self.ctx.viewport = (0, 0, *size)
         self.renderer.present(self.wnd.fbo, s)
         self._gui()
@@ -107,6 +122,8 @@ class ViewerWindow(mglw.WindowConfig):
         self.frame_ms.append(1e3 * (time.perf_counter() - t0))
         self.frame_ms = self.frame_ms[-60:]
         self.frames += 1
+        if r.frames_drawn == before:  # nothing changed: leave the CPU to the worker
+            time.sleep(IDLE_SLEEP)
         if self.smoke and self.frames >= self.smoke[1]:
             self._screenshot(self.smoke[0])
             self.wnd.close()

@@ -18,9 +18,12 @@ ATTRIBUTES = ("in_pos", "in_normal", "in_albedo", "in_emission", "in_spec")
 
 
 def scene_vertices(scene):
-    """(n*3, 14) float32 vertex rows of every object's triangles, and each row's object."""
+    """(n*3, 14) float32 vertex rows of the triangles of every object the camera sees (not,
+    say, a reflection-only coarse groom of `bake.hair`), and each row's object."""
     rows, objs = [], []
     for i, o in enumerate(scene.objects):
+        if "camera" not in o.visibility:
+            continue
         f = o.faces.reshape(-1)
         P = o.vertices[f]
         tri = P.reshape(-1, 3, 3)

@@ -44,7 +44,8 @@ class Renderer:
             self.depth_only = glsl.program(ctx, "scene.vert.glsl", "depth.frag.glsl")
             self.depth_vao = self._scene_vao(self.depth_only)
             self.outlines = BrickOutlines(ctx, brickmap)
-            self.cache_lattice = glsl.program(ctx, "scene.vert.glsl", "cache_lattice.frag.glsl")
+            self.cache_lattice = glsl.program(ctx, "cache_lattice.vert.glsl",
+                                              "cache_lattice.frag.glsl")
             self.cache_lattice_vao = self._scene_vao(self.cache_lattice)
             self.lattice = Lattice(ctx, brickmap, rows[:, :3])
         self.moving = False  # the window sets it while the camera moves ("auto" cache read)
@@ -58,6 +59,7 @@ class Renderer:
         self._fbo = None
         self._voxels = None
         self._drawn = None  # what the float frame holds: `frame_key` of the last draw
+        self.frames_drawn = 0  # draws that did not reuse the frame
 
     def voxel_points(self):
         """The voxel points (built on first use: a pass over every brick's weights)."""
@@ -153,6 +155,7 @@ class Renderer:
         if reuse and key == self._drawn and self._fbo is not None:
             return self._color
         self._drawn = None
+        self.frames_drawn += 1
         ctx = self.ctx
         fsize = self.frame_size(settings, size)
         fbo = self._target(fsize)

@@ -1,35 +1,34 @@
 // Cache mode while the camera moves: the brickmap read stored at the vertices of the
 // triangle's display lattice (preview/viewer/lattice.py), interpolated linearly in the
 // lattice cell holding the fragment. rgb = radiance, alpha = coverage, as cache.frag.glsl.
-// Texel k of a texture LAT_WIDTH = 2^LAT_SHIFT wide is (k & (LAT_WIDTH - 1), k >> LAT_SHIFT):
+// Texel k of the LAT_WIDTH = 2^LAT_SHIFT wide texture is (k & LAT_MASK, k >> LAT_SHIFT):
 // shifts, because llvmpipe runs integer division one lane at a time.
 #define LAT_SHIFT 12
 #define LAT_MASK 4095
-uniform usampler2D lat_header;  // per triangle: (first lattice point, steps n)
-uniform sampler2D lat_values;   // per lattice point: (rgb, coverage)
-flat in int v_tri;
+uniform sampler2D lat_values;  // per lattice point: (rgb, coverage)
+flat in int v_first;
+flat in int v_n;
 in vec2 v_bary;
 out vec4 frag;
 
-vec4 lat_value(int first, int n, int i, int j) {
-    int k = first + j * (n + 1) - ((j * (j - 1)) >> 1) + i;  // row j holds n + 1 - j points
+vec4 lat_value(int i, int j) {
+    int k = v_first + j * (v_n + 1) - ((j * (j - 1)) >> 1) + i;  // row j: n + 1 - j points
     return texelFetch(lat_values, ivec2(k & LAT_MASK, k >> LAT_SHIFT), 0);
 }
 
 void main() {
-    uvec2 h = texelFetch(lat_header, ivec2(v_tri & LAT_MASK, v_tri >> LAT_SHIFT), 0).xy;
-    int first = int(h.x), n = int(h.y);
+    int n = v_n;
     vec2 x = clamp(v_bary, 0.0, 1.0) * float(n);
     int i = min(int(x.x), n - 1);
     int j = min(int(x.y), n - 1 - i);
     vec2 f = x - vec2(i, j);
     if (f.x + f.y > 1.0 && i + j < n - 1) {  // the cell's upper triangle
-        frag = (f.x + f.y - 1.0) * lat_value(first, n, i + 1, j + 1)
-             + (1.0 - f.y) * lat_value(first, n, i + 1, j)
-             + (1.0 - f.x) * lat_value(first, n, i, j + 1);
+        frag = (f.x + f.y - 1.0) * lat_value(i + 1, j + 1)
+             + (1.0 - f.y) * lat_value(i + 1, j)
+             + (1.0 - f.x) * lat_value(i, j + 1);
     } else {
-        frag = (1.0 - f.x - f.y) * lat_value(first, n, i, j)
-             + f.x * lat_value(first, n, i + 1, j)
-             + f.y * lat_value(first, n, i, j + 1);
+        frag = (1.0 - f.x - f.y) * lat_value(i, j)
+             + f.x * lat_value(i + 1, j)
+             + f.y * lat_value(i, j + 1);
     }
 }
