@@ -210,3 +210,15 @@ def test_viewer_draws_only_what_the_camera_sees(potato):
     rows2, objs2 = mesh.scene_vertices(scene2)
     assert 0 not in objs2
     assert len(rows2) == len(rows) - 3 * len(scene.objects[0].faces)
+
+
+def test_atlas_shape_is_power_of_two_in_x_and_y_and_holds_every_brick():
+    from preview.viewer.gpu_brickmap import atlas_shape
+
+    for n in (1, 2, 7, 8, 9, 1000, 2185, 37714, 185815, 256**3 // 2):
+        ax, ay, az = atlas_shape(n)
+        assert ax & (ax - 1) == 0 and ay & (ay - 1) == 0, (n, ax, ay)
+        assert ax * ay * az >= n and max(ax, ay, az) * 8 <= 2048
+        assert ax * ay * (az - 1) < n  # no empty slab of bricks at the end
+    with pytest.raises(ValueError):
+        atlas_shape(256**3 + 1)

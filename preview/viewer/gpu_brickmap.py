@@ -21,13 +21,18 @@ F32_LIMIT = 1 << 30  # atlas bytes above which the atlas is stored as half float
 
 
 def atlas_shape(n_bricks: int, max_texels: int = 2048):
-    """Bricks per axis (ax, ay, az) of a near-cubic atlas within the texture size limit."""
+    """Bricks per axis (ax, ay, az) of a near-cubic atlas within the texture size limit; ax
+    and ay are powers of two, so the shader places brick b with shifts and masks (llvmpipe
+    runs integer division one lane at a time)."""
     per_axis = max(1, max_texels // 8)
     if n_bricks > per_axis**3:
         raise ValueError(f"{n_bricks} bricks do not fit a {max_texels}^3 atlas")
-    ax = min(per_axis, max(1, math.ceil(n_bricks ** (1 / 3))))
-    ay = min(per_axis, max(1, math.ceil(math.sqrt(n_bricks / ax))))
+    cap = 1 << (per_axis.bit_length() - 1)  # largest power of two <= per_axis
+    ax = min(cap, 1 << max(0, math.ceil(math.log2(max(1.0, n_bricks ** (1 / 3))))))
+    ay = min(cap, 1 << max(0, math.ceil(math.log2(max(1.0, math.sqrt(n_bricks / ax))))))
     az = max(1, math.ceil(n_bricks / (ax * ay)))
+    if az > per_axis:
+        raise ValueError(f"{n_bricks} bricks do not fit a {max_texels}^3 atlas")
     return ax, ay, az
 
 

@@ -13,6 +13,7 @@
 
 #define BM_MAX_LEVELS 22
 #define BM_TABLE_WIDTH 4096
+#define BM_TABLE_SHIFT 12  // log2(BM_TABLE_WIDTH): shifts, not division (per lane on llvmpipe)
 
 uniform usampler2D bm_table;
 uniform int bm_max_probe;
@@ -40,7 +41,7 @@ int bm_find(int lvl, int bx, int by, int bz) {
     int off = bm_toff[lvl];
     for (int probe = 0; probe <= bm_max_probe; ++probe) {
         int i = off + int(s);
-        uvec4 e = texelFetch(bm_table, ivec2(i % BM_TABLE_WIDTH, i / BM_TABLE_WIDTH), 0);
+        uvec4 e = texelFetch(bm_table, ivec2(i & (BM_TABLE_WIDTH - 1), i >> BM_TABLE_SHIFT), 0);
         if (e.x == lo && e.y == hi) return int(e.z);
         if (e.x == 0xFFFFFFFFu && e.y == 0xFFFFFFFFu) return -1;
         s = (s + 1u) & mask;
@@ -59,8 +60,9 @@ void bm_axis(float p, float o, float scale, int n, out int i0, out int i1, out f
 }
 
 vec4 bm_voxel(int b, int ix, int iy, int iz) {
-    int ax = bm_atlas_bricks.x, ay = bm_atlas_bricks.y;
-    ivec3 base = ivec3(b % ax, (b / ax) % ay, b / (ax * ay)) * 8;
+    int ax = bm_atlas_bricks.x, ay = bm_atlas_bricks.y;  // powers of two (atlas_shape)
+    int sx = findLSB(ax), sy = findLSB(ay);
+    ivec3 base = ivec3(b & (ax - 1), (b >> sx) & (ay - 1), b >> (sx + sy)) * 8;
     return texelFetch(bm_atlas, base + ivec3(ix & 7, iy & 7, iz & 7), 0);
 }
 

@@ -18,7 +18,7 @@ out float v_slab;
 void main() {
     int b = int(in_voxel >> 9u);
     int ix = int(in_voxel & 7u), iy = int((in_voxel >> 3u) & 7u), iz = int((in_voxel >> 6u) & 7u);
-    uvec4 br = texelFetch(bricks, ivec2(b % BM_TABLE_WIDTH, b / BM_TABLE_WIDTH), 0);
+    uvec4 br = texelFetch(bricks, ivec2(b & (BM_TABLE_WIDTH - 1), b >> BM_TABLE_SHIFT), 0);
     int lvl = int(br.w);
     float voxel = bm_size / float(8 << lvl);
     vec3 c = bm_origin + (vec3(br.xyz * 8u + uvec3(ix, iy, iz)) + 0.5) * voxel;
