@@ -108,6 +108,7 @@ def test_voxel_points_carry_the_cpu_radiance(potato, renderer):
     s = _settings(mode="bricks", level=LEVEL, over="beauty", outlines=False,
                   voxel_color="radiance")
     shot = renderer.shot(s, SIZE)
+    renderer.draw(s, SIZE)  # the float frame (the shot may be drawn encoded, directly)
     linear = renderer.read_linear()
     xy, _ = renderer.camera.project(centre, w, h)
     # Voxels whose pixel no other voxel's point square reaches: that pixel is theirs alone.

@@ -108,15 +108,19 @@ class ViewerWindow(mglw.WindowConfig):
         size = self.wnd.buffer_size
         r = self.renderer
         before = r.frames_drawn
-        if s.mode == "side-by-side":
-            self._update_comparison()
-            r.draw(s, self._panel_size(), reuse=True)
+        if s.mode == "spheres" and r.probe is None and s.probe is not None:
+            self.probe_at(*s.probe)
+        if r.direct(s):  # opaque content: drawn encoded, then copied to the screen
+            self.wnd.fbo.clear(0.0, 0.0, 0.0, 1.0)
+            self.ctx.copy_framebuffer(self.wnd.fbo, r.display(s, size, reuse=True))
         else:
-            if s.mode == "spheres" and r.probe is None and s.probe is not None:
-                self.probe_at(*s.probe)
-            r.draw(s, size, reuse=True)
-        self.ctx.viewport = (0, 0, *size)
-        self.renderer.present(self.wnd.fbo, s)
+            if s.mode == "side-by-side":
+                self._update_comparison()
+                r.draw(s, self._panel_size(), reuse=True)
+            else:
+                r.draw(s, size, reuse=True)
+            self.ctx.viewport = (0, 0, *size)
+            r.present(self.wnd.fbo, s)
         self._gui()
         self.ctx.finish()
         self.frame_ms.append(1e3 * (time.perf_counter() - t0))

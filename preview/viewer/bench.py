@@ -7,7 +7,8 @@ frame (shader compilation, lattice read, outline segments), the camera orbiting 
 frame so no frame is a reused one. "moving" rows are what the window draws while the camera
 moves (cache-coloured surfaces from the display lattice), "still" rows what it draws once
 the camera stops (the exact per-fragment read) and what `preview shot` writes. A frame is
-the window's: draw into its float frame, present into an 8-bit one.
+the window's: opaque modes drawn straight into the 8-bit display frame and copied to the
+target (`Renderer.direct`), the others drawn into the float frame and presented.
 Bricks mode also with its voxel points (weight > 0): all levels (with outlines over cache,
 and alone over beauty), the finest level, and the finest level in a slab through the middle
 of the cache, after building them once (`voxel_build_seconds`); side-by-side: the time to
@@ -38,24 +39,28 @@ def machine(ctx):
     return {**machine_info(), "gl": describe(ctx)}
 
 
-def time_frames(ctx, renderer, settings, size, frames, moving):
-    """Median seconds of the window's frame: draw, then present into an 8-bit target."""
-    renderer.moving = moving
-    start = renderer.camera.copy()
-    target = ctx.framebuffer([ctx.texture(renderer.frame_size(settings, size), 4)])
-
-    def frame():
+def window_frame(ctx, renderer, settings, size, target):
+    """What the window does each frame (`app.ViewerWindow.on_render`, without imgui)."""
+    if renderer.direct(settings):
+        ctx.copy_framebuffer(target, renderer.display(settings, size))
+    else:
         renderer.draw(settings, size)
         ctx.viewport = (0, 0, *target.size)
         renderer.present(target, settings)
-        ctx.finish()
+    ctx.finish()
 
-    frame()
+
+def time_frames(ctx, renderer, settings, size, frames, moving):
+    """Median seconds of the window's frame, the camera orbiting 1 degree a frame."""
+    renderer.moving = moving
+    start = renderer.camera.copy()
+    target = ctx.framebuffer([ctx.texture(renderer.frame_size(settings, size), 4)])
+    window_frame(ctx, renderer, settings, size, target)
     times = []
     for _ in range(frames):
         renderer.camera.orbit(1.0, 0.0)
         t = time.perf_counter()
-        frame()
+        window_frame(ctx, renderer, settings, size, target)
         times.append(time.perf_counter() - t)
     target.release()
     renderer.camera = start

@@ -30,3 +30,15 @@ def program(ctx, vertex=None, fragment=None, geometry=None, compute=None, define
     return ctx.program(vertex_shader=stage(vertex, defines),
                        fragment_shader=stage(fragment, defines) if fragment else None,
                        geometry_shader=stage(geometry, defines) if geometry else None)
+
+
+ENCODE = {"ENCODE": 1}  # compile a fragment stage to write encoded display values (encode.glsl)
+
+
+def set_encoding(prog, encoding):
+    """encoding: (exposure, channel index) for a program compiled with ENCODE, else None."""
+    if encoding is None:
+        return
+    for name, value in zip(("exposure", "channel"), encoding, strict=True):
+        if name in prog:
+            prog[name].value = value

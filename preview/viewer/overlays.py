@@ -84,8 +84,15 @@ class BrickOutlines:
 
     def __init__(self, ctx, bm):
         self.ctx, self.bm = ctx, bm
-        self.prog = glsl.program(ctx, "bricks.vert.glsl", "slab.frag.glsl")
-        self._levels = {}  # level -> (vao, buffer, segments)
+        self._progs = {}  # encoded -> program
+        self._buffers = {}  # level -> (buffer or None, segments)
+        self._vaos = {}  # (level, encoded) -> vertex array
+
+    def _prog(self, encoded):
+        if encoded not in self._progs:
+            self._progs[encoded] = glsl.program(self.ctx, "bricks.vert.glsl", "slab.frag.glsl",
+                                                defines=glsl.ENCODE if encoded else None)
+        return self._progs[encoded]
 
     def segments(self, level):
         """(m, 2, 3) float32 world end points of a level's merged outline segments."""
@@ -95,31 +102,34 @@ class BrickOutlines:
         edge = self.bm.size / 2**level
         return (self.bm.origin + seg * edge).astype(np.float32)
 
-    def _level(self, level):
-        if level not in self._levels:
+    def _buffer(self, level):
+        if level not in self._buffers:
             seg = self.segments(level).reshape(-1, 3)
-            if len(seg):
-                buf = self.ctx.buffer(seg.tobytes())
-                vao = self.ctx.vertex_array(self.prog, [(buf, "3f", "in_pos")])
-            else:
-                buf = vao = None
-            self._levels[level] = (vao, buf, len(seg) // 2)
-        return self._levels[level]
+            buf = self.ctx.buffer(seg.tobytes()) if len(seg) else None
+            self._buffers[level] = (buf, len(seg) // 2)
+        return self._buffers[level]
 
     def count(self, level):
         """Line segments drawn for a level."""
-        return self._level(level)[2]
+        return self._buffer(level)[1]
 
-    def draw(self, view_projection, level=None, slice_=None):
-        """level None: all levels, coloured by level. slice_: only what lies in the slab."""
-        self.prog["view_projection"].write(view_projection.T.astype("f4").tobytes())
-        _set_slab(self.prog, slice_)
+    def draw(self, view_projection, level=None, slice_=None, encoding=None):
+        """level None: all levels, coloured by level. slice_: only what lies in the slab.
+        encoding: (exposure, channel) to write display values (`glsl.set_encoding`)."""
+        prog = self._prog(encoding is not None)
+        prog["view_projection"].write(view_projection.T.astype("f4").tobytes())
+        _set_slab(prog, slice_)
+        glsl.set_encoding(prog, encoding)
         levels = range(self.bm.depth + 1) if level is None else [level]
         for lvl in levels:
-            vao, _, n = self._level(lvl)
-            if vao is not None:
-                self.prog["color"].value = PALETTE[lvl % len(PALETTE)]
-                vao.render(self.ctx.LINES)
+            buf, _ = self._buffer(lvl)
+            if buf is None:
+                continue
+            key = (lvl, encoding is not None)
+            if key not in self._vaos:
+                self._vaos[key] = self.ctx.vertex_array(prog, [(buf, "3f", "in_pos")])
+            prog["color"].value = PALETTE[lvl % len(PALETTE)]
+            self._vaos[key].render(self.ctx.LINES)
 
 
 class VoxelPoints:
@@ -131,7 +141,7 @@ class VoxelPoints:
         from preview.viewer.gpu_brickmap import TABLE_WIDTH
 
         self.ctx, self.bm, self.gpu_bm = ctx, bm, gpu_bm
-        self.prog = glsl.program(ctx, "voxels.vert.glsl", "slab.frag.glsl")
+        self._variants = {}  # encoded -> (program, vertex array)
         entries, self.ranges = voxel_entries(bm)
         self.counts = [n for _, n in self.ranges]
         coords = brick_coords(bm)
@@ -141,15 +151,24 @@ class VoxelPoints:
         self.bricks = ctx.texture((TABLE_WIDTH, rows), 4, padded.tobytes(), dtype="u4")
         self.bricks.filter = (ctx.NEAREST, ctx.NEAREST)
         self.buf = ctx.buffer(entries.tobytes() if len(entries) else b"\0\0\0\0")
-        self.vao = ctx.vertex_array(self.prog, [(self.buf, "u", "in_voxel")])
         self.nbytes = entries.nbytes + padded.nbytes
 
+    def _variant(self, encoded):
+        if encoded not in self._variants:
+            prog = glsl.program(self.ctx, "voxels.vert.glsl", "slab.frag.glsl",
+                                defines=glsl.ENCODE if encoded else None)
+            vao = self.ctx.vertex_array(prog, [(self.buf, "u", "in_voxel")])
+            self._variants[encoded] = (prog, vao)
+        return self._variants[encoded]
+
     def draw(self, view_projection, level=None, color_by="radiance", slice_=None,
-             point_size=3.0):
-        """level None: every level's voxels (coarse first, finer on top)."""
+             point_size=3.0, encoding=None):
+        """level None: every level's voxels (coarse first, finer on top). encoding: as
+        `BrickOutlines.draw`."""
         from preview.viewer.modes import VOXEL_COLORS
 
-        p = self.prog
+        p, vao = self._variant(encoding is not None)
+        glsl.set_encoding(p, encoding)
         p["view_projection"].write(view_projection.T.astype("f4").tobytes())
         self.gpu_bm.bind(p, 0)
         self.bricks.use(2)
@@ -165,11 +184,14 @@ class VoxelPoints:
             first, n = self.ranges[level]
         if n:
             self.ctx.enable(self.ctx.PROGRAM_POINT_SIZE)
-            self.vao.render(self.ctx.POINTS, vertices=n, first=first)
+            vao.render(self.ctx.POINTS, vertices=n, first=first)
 
     def release(self):
-        for x in (self.vao, self.buf, self.bricks, self.prog):
-            x.release()
+        for prog, vao in self._variants.values():
+            vao.release()
+            prog.release()
+        self.buf.release()
+        self.bricks.release()
 
 
 class ProbeOverlay:

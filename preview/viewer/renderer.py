@@ -22,6 +22,11 @@ from preview.viewer.overlays import (
 )
 from preview.viewer.sidebyside import CAPTION_HEIGHT
 
+SCENE_PROGRAMS = {"beauty": ("scene.vert.glsl", "beauty.frag.glsl"),
+                  "cache": ("scene.vert.glsl", "cache.frag.glsl"),
+                  "depth": ("scene.vert.glsl", "depth.frag.glsl"),
+                  "lattice": ("cache_lattice.vert.glsl", "cache_lattice.frag.glsl")}
+
 
 class Renderer:
     def __init__(self, ctx, scene, brickmap=None):
@@ -32,21 +37,11 @@ class Renderer:
         rows, _ = mesh.scene_vertices(scene)
         self.vbo = ctx.buffer(rows.tobytes())
         self.n_vertices = len(rows)
-        self.beauty = glsl.program(ctx, "scene.vert.glsl", "beauty.frag.glsl")
-        for name, value in mesh.light_uniforms(scene).items():
-            self.beauty[name].value = value
-        self.beauty_vao = self._scene_vao(self.beauty)
-        self.gpu_bm = self.outlines = self.cache = self.cache_vao = self.lattice = None
+        self._scene_programs = {}  # (name, encoded) -> (program, vertex array)
+        self.gpu_bm = self.outlines = self.lattice = None
         if brickmap is not None:
             self.gpu_bm = GpuBrickmap(ctx, brickmap)
-            self.cache = glsl.program(ctx, "scene.vert.glsl", "cache.frag.glsl")
-            self.cache_vao = self._scene_vao(self.cache)
-            self.depth_only = glsl.program(ctx, "scene.vert.glsl", "depth.frag.glsl")
-            self.depth_vao = self._scene_vao(self.depth_only)
             self.outlines = BrickOutlines(ctx, brickmap)
-            self.cache_lattice = glsl.program(ctx, "cache_lattice.vert.glsl",
-                                              "cache_lattice.frag.glsl")
-            self.cache_lattice_vao = self._scene_vao(self.cache_lattice)
             self.lattice = Lattice(ctx, brickmap, rows[:, :3])
         self.moving = False  # the window sets it while the camera moves ("auto" cache read)
         self.probe_overlay = ProbeOverlay(ctx)
@@ -57,8 +52,10 @@ class Renderer:
         self.comparison = None  # sidebyside.Comparison shown by side-by-side
         self._panels = None  # (comparison, textures) uploaded
         self._fbo = None
+        self._display_fbo = None
         self._voxels = None
         self._drawn = None  # what the float frame holds: `frame_key` of the last draw
+        self._displayed = None  # what the display frame holds
         self.frames_drawn = 0  # draws that did not reuse the frame
 
     def voxel_points(self):
@@ -66,6 +63,19 @@ class Renderer:
         if self._voxels is None and self.brickmap is not None:
             self._voxels = VoxelPoints(self.ctx, self.brickmap, self.gpu_bm)
         return self._voxels
+
+    def scene_program(self, name, encoded=False):
+        """(program, vertex array) drawing the scene's triangles with SCENE_PROGRAMS[name];
+        encoded: its fragments write display values (`glsl.ENCODE`), built on first use."""
+        key = (name, encoded)
+        if key not in self._scene_programs:
+            prog = glsl.program(self.ctx, *SCENE_PROGRAMS[name],
+                                defines=glsl.ENCODE if encoded else None)
+            if name == "beauty":
+                for uniform, value in mesh.light_uniforms(self.scene).items():
+                    prog[uniform].value = value
+            self._scene_programs[key] = (prog, self._scene_vao(prog))
+        return self._scene_programs[key]
 
     def _scene_vao(self, prog):
         present = [a for a in mesh.ATTRIBUTES if a in prog]
@@ -156,71 +166,138 @@ class Renderer:
             return self._color
         self._drawn = None
         self.frames_drawn += 1
-        ctx = self.ctx
         fsize = self.frame_size(settings, size)
-        fbo = self._target(fsize)
+        self._draw_frame(settings, size, self._target(fsize), fsize, None)
+        self._drawn = key
+        return self._color
+
+    def direct(self, settings: Settings):
+        """Whether the display frame is drawn encoded per fragment, skipping the float frame
+        and the present pass (a full-frame pass: ~9 ms at 1280x720 on llvmpipe): only for
+        opaque content, where blending in linear or display values cannot differ."""
+        return (settings.mode in ("beauty", "cache", "bricks") and not settings.hud
+                and settings.channel != "coverage")
+
+    def display(self, settings: Settings, size, reuse=False):
+        """The 8-bit display frame (sRGB): the window copies it to the screen and `shot`
+        reads it back. Drawn directly (`direct`) or as float frame + `present`."""
+        settings.check()
+        key = self.frame_key(settings, size)
+        fsize = self.frame_size(settings, size)
+        fbo = self._display_target(fsize)
+        if reuse and key == self._displayed:
+            return fbo
+        self._displayed = None
+        if self.direct(settings):
+            self.frames_drawn += 1
+            self._drawn = None  # the float frame is not updated
+            self._draw_frame(settings, size, fbo, fsize, self._encoding(settings))
+        else:
+            self.draw(settings, size, reuse=reuse)
+            self.ctx.viewport = (0, 0, *fsize)
+            self.present(fbo, settings)
+        self._displayed = key
+        return fbo
+
+    @staticmethod
+    def _encoding(settings):
+        return float(settings.exposure), CHANNELS.index(settings.channel)
+
+    def _display_target(self, size):
+        if self._display_fbo is None or self._display_fbo.size != tuple(size):
+            if self._display_fbo is not None:
+                for x in (self._display_fbo, *self._display_fbo.color_attachments,
+                          self._display_fbo.depth_attachment):
+                    x.release()
+            self._display_fbo = self.ctx.framebuffer([self.ctx.texture(size, 4)],
+                                                     self.ctx.depth_renderbuffer(size))
+        return self._display_fbo
+
+    def _clear(self, fbo, linear, encoding):
+        """Clear to a linear value, encoded for a display frame exactly as encode.glsl."""
+        if encoding is None:
+            fbo.clear(*linear, depth=1.0)
+            return
+        from preview.images import srgb_encode
+
+        v = np.asarray(linear, np.float32)
+        exposure, channel = encoding
+        c = {0: v[:3], 1: v[[0, 0, 0]], 2: v[[1, 1, 1]], 3: v[[2, 2, 2]],
+             4: np.repeat(np.float32(v[:3] @ np.float32([0.2126, 0.7152, 0.0722])), 3),
+             5: v[[3, 3, 3]]}[channel]
+        c = srgb_encode(np.nan_to_num(c, nan=0.0) * np.float32(2.0**exposure))
+        fbo.clear(*(float(x) for x in c), 1.0, depth=1.0)
+
+    def _draw_frame(self, settings, size, fbo, fsize, encoding):
+        """One frame into fbo: linear values (encoding None) or display values."""
+        ctx = self.ctx
+        encoded = encoding is not None
         fbo.use()
         ctx.viewport = (0, 0, *fsize)
         mode = settings.mode
         if mode == "side-by-side":
             fbo.clear(0.0, 0.0, 0.0, 1.0)
             self._draw_panels(size)
-            self._drawn = key
-            return self._color
+            return
         vp = self.camera.view_projection(*fsize)
+        vpb = vp.T.astype("f4").tobytes()
         base = "beauty" if mode == "beauty" or self.brickmap is None else (
             "cache" if mode == "cache" else settings.over)
         if base == "cache" and self.brickmap is None:
             base = "beauty"
         env = tuple(float(x) for x in self.scene.environment.color)
-        fbo.clear(*(env if base == "beauty" else (0.0, 0.0, 0.0)), 1.0 if base == "beauty" else 0.0,
-                  depth=1.0)
+        self._clear(fbo, (*env, 1.0) if base == "beauty" else (0.0, 0.0, 0.0, 0.0), encoding)
         ctx.enable(ctx.DEPTH_TEST)
         ctx.disable(ctx.CULL_FACE | ctx.BLEND)
         if base == "beauty":
-            self.beauty["view_projection"].write(vp.T.astype("f4").tobytes())
-            self.beauty["eye"].value = tuple(float(x) for x in self.camera.position)
-            self.beauty_vao.render(ctx.TRIANGLES)
+            prog, vao = self.scene_program("beauty", encoded)
+            prog["view_projection"].write(vpb)
+            prog["eye"].value = tuple(float(x) for x in self.camera.position)
+            glsl.set_encoding(prog, encoding)
+            vao.render(ctx.TRIANGLES)
         elif self.uses_lattice(settings):
             lvl, radius = self.cache_read_args(settings)
             self.lattice.update(lvl, radius)
-            self.lattice.bind(self.cache_lattice)
-            self.cache_lattice["view_projection"].write(vp.T.astype("f4").tobytes())
-            self.cache_lattice_vao.render(ctx.TRIANGLES)
+            prog, vao = self.scene_program("lattice", encoded)
+            self.lattice.bind(prog)
+            prog["view_projection"].write(vpb)
+            glsl.set_encoding(prog, encoding)
+            vao.render(ctx.TRIANGLES)
         else:
             # A depth pre-pass, so the expensive read runs once per pixel, not per layer.
-            vpb = vp.T.astype("f4").tobytes()
-            self.depth_only["view_projection"].write(vpb)
+            depth, depth_vao = self.scene_program("depth")
+            depth["view_projection"].write(vpb)
             fbo.color_mask = (False, False, False, False)
-            self.depth_vao.render(ctx.TRIANGLES)
+            depth_vao.render(ctx.TRIANGLES)
             fbo.color_mask = (True, True, True, True)
             ctx.depth_func = "<="
-            self.gpu_bm.bind(self.cache)
-            self.cache["view_projection"].write(vpb)
+            prog, vao = self.scene_program("cache", encoded)
+            self.gpu_bm.bind(prog)
+            prog["view_projection"].write(vpb)
             lvl, radius = self.cache_read_args(settings)
-            self.cache["level"].value = -1 if lvl is None else lvl
-            self.cache["radius"].value = radius
-            self.cache_vao.render(ctx.TRIANGLES)
+            prog["level"].value = -1 if lvl is None else lvl
+            prog["radius"].value = radius
+            glsl.set_encoding(prog, encoding)
+            vao.render(ctx.TRIANGLES)
             ctx.depth_func = "<"
         ctx.disable(ctx.DEPTH_TEST)
-        ctx.enable(ctx.BLEND)
-        # Overlays keep the frame's alpha (coverage) untouched.
-        ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA, ctx.ZERO, ctx.ONE
+        if not encoded:  # (display frames hold opaque overlays only: `direct`)
+            ctx.enable(ctx.BLEND)
+            # Overlays keep the frame's alpha (coverage) untouched.
+            ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA, ctx.ZERO, ctx.ONE
         if mode == "bricks" and self.outlines is not None:
             lvl = None if settings.level is None else int(np.clip(settings.level, 0,
                                                                   self.brickmap.depth))
             if settings.outlines:
-                self.outlines.draw(vp, lvl, settings.slice)
+                self.outlines.draw(vp, lvl, settings.slice, encoding)
             if settings.voxel_color is not None:
                 self.voxel_points().draw(vp, lvl, settings.voxel_color, settings.slice,
-                                         settings.voxel_px)
+                                         settings.voxel_px, encoding)
         if mode == "spheres":
             self.probe_overlay.draw(vp, self.probe)
         if settings.hud and mode != "beauty":
             self._draw_text(self.hud_lines(settings), 0, fsize[1], fsize[0])
         ctx.disable(ctx.BLEND)
-        self._drawn = key
-        return self._color
 
     def _draw_text(self, lines, x, top, width):
         img = text_image(lines, min(width, 560))
@@ -262,19 +339,12 @@ class Renderer:
         p = self.present_prog
         p["frame"].value = 0
         p["offset"].value = tuple(int(v) for v in offset)
-        p["exposure"].value = float(settings.exposure)
-        p["channel"].value = CHANNELS.index(settings.channel)
+        glsl.set_encoding(p, self._encoding(settings))
         self.present_vao.render(ctx.TRIANGLES, vertices=3)
 
     def shot(self, settings: Settings, size):
         """The frame as the window would show it: (h, w, 3) uint8 sRGB, row 0 at the top."""
-        self.draw(settings, size)
-        fsize = self._color.size
-        color = self.ctx.texture(fsize, 4)
-        fbo = self.ctx.framebuffer([color])
-        self.ctx.viewport = (0, 0, *fsize)
-        self.present(fbo, settings)
-        data = np.frombuffer(fbo.read(components=3), np.uint8).reshape(fsize[1], fsize[0], 3)
-        fbo.release()
-        color.release()
+        fbo = self.display(settings, size)
+        w, h = fbo.size
+        data = np.frombuffer(fbo.read(components=3), np.uint8).reshape(h, w, 3)
         return data[::-1].copy()

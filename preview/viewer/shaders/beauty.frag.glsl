@@ -1,5 +1,6 @@
 // Beauty: the bake.shade model without shadows or reflections: emission, Lambert +
 // normalized Blinn-Phong per light, and albedo * environment (unoccluded) for the sky.
+#include "encode.glsl"
 #define MAX_LIGHTS 8
 #define PI 3.141592653589793
 uniform vec3 eye;
@@ -47,5 +48,5 @@ void main() {
         float spec = v_spec.x * (v_spec.y + 8.0) / (8.0 * PI) * pow(max(dot(n, h), 0.0), v_spec.y);
         L += (v_albedo / PI + spec) * E;
     }
-    frag = vec4(L, 1.0);
+    frag = FRAME_OUT(vec4(L, 1.0));
 }

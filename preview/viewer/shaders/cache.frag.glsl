@@ -1,5 +1,6 @@
 // Cache: every surface coloured by the brickmap read at its own position. rgb = radiance,
 // alpha = coverage (the present pass can show it as the 'coverage' channel).
+#include "encode.glsl"
 #include "brickmap.glsl"
 uniform float radius;  // filter radius (world units); used when level < 0
 uniform int level;     // fixed level, or -1
@@ -11,5 +12,5 @@ in vec2 v_spec;
 out vec4 frag;
 
 void main() {
-    frag = bm_lookup(v_pos, radius, level);
+    frag = FRAME_OUT(bm_lookup(v_pos, radius, level));
 }

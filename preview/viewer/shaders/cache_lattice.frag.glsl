@@ -5,6 +5,7 @@
 // shifts, because llvmpipe runs integer division one lane at a time.
 #define LAT_SHIFT 12
 #define LAT_MASK 4095
+#include "encode.glsl"
 uniform sampler2D lat_values;  // per lattice point: (rgb, coverage)
 flat in int v_first;
 flat in int v_n;
@@ -22,13 +23,15 @@ void main() {
     int i = min(int(x.x), n - 1);
     int j = min(int(x.y), n - 1 - i);
     vec2 f = x - vec2(i, j);
+    vec4 v;
     if (f.x + f.y > 1.0 && i + j < n - 1) {  // the cell's upper triangle
-        frag = (f.x + f.y - 1.0) * lat_value(i + 1, j + 1)
+        v = (f.x + f.y - 1.0) * lat_value(i + 1, j + 1)
              + (1.0 - f.y) * lat_value(i + 1, j)
              + (1.0 - f.x) * lat_value(i, j + 1);
     } else {
-        frag = (1.0 - f.x - f.y) * lat_value(i, j)
+        v = (1.0 - f.x - f.y) * lat_value(i, j)
              + f.x * lat_value(i + 1, j)
              + f.y * lat_value(i, j + 1);
     }
+    frag = FRAME_OUT(v);
 }
