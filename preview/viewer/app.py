@@ -47,9 +47,12 @@ class ViewerWindow(mglw.WindowConfig):
         self.settings = self.initial or Settings()
         self.settings.hud = False
         self.renderer = Renderer(self.ctx, self.scene, self.brickmap)
-        # Still at start: the first frame is the exact read; the lattice is read on first motion.
+        # Still at start (the exact read); the lattice is read now, so the first drag is smooth
+        # (0.4 s for the kitchen; a level or radius change re-reads it when next moving).
         self.last_view = self.renderer.camera.state()
         self.last_motion = -STILL_AFTER
+        if self.brickmap is not None and self.settings.cache_read != "exact":
+            self.renderer.lattice.update(*self.renderer.cache_read_args(self.settings))
         self.reflect_ctx = Context.build(self.scene)
         self.progressive = None
         self.progressive_key = None

@@ -23,15 +23,12 @@ void main() {
     int i = min(int(x.x), n - 1);
     int j = min(int(x.y), n - 1 - i);
     vec2 f = x - vec2(i, j);
-    vec4 v;
-    if (f.x + f.y > 1.0 && i + j < n - 1) {  // the cell's upper triangle
-        v = (f.x + f.y - 1.0) * lat_value(i + 1, j + 1)
-             + (1.0 - f.y) * lat_value(i + 1, j)
-             + (1.0 - f.x) * lat_value(i, j + 1);
-    } else {
-        v = (1.0 - f.x - f.y) * lat_value(i, j)
-             + f.x * lat_value(i + 1, j)
-             + f.y * lat_value(i, j + 1);
-    }
+    // The cell's two triangles share corners (i+1, j) and (i, j+1); the third is (i, j) or,
+    // in the upper triangle, (i+1, j+1). Selected without a branch: llvmpipe would run both.
+    bool up = f.x + f.y > 1.0 && i + j < n - 1;
+    int u = up ? 1 : 0;
+    vec4 v = (up ? f.x + f.y - 1.0 : 1.0 - f.x - f.y) * lat_value(i + u, j + u)
+           + (up ? 1.0 - f.y : f.x) * lat_value(i + 1, j)
+           + (up ? 1.0 - f.x : f.y) * lat_value(i, j + 1);
     frag = FRAME_OUT(v);
 }
