@@ -56,11 +56,19 @@ def slab_range(slice_):
     return int(axis), float(pos) - 0.5 * float(thickness), float(pos) + 0.5 * float(thickness)
 
 
+GL_CLIP_DISTANCE = (0x3000, 0x3001)  # the slab's two clip planes (slab.glsl)
+
+
 def _set_slab(prog, slice_):
     axis, lo, hi = slab_range(slice_)
     prog["slab_axis"].value = axis
     if "slab_range" in prog:
         prog["slab_range"].value = (lo, hi)
+
+
+def _clip_planes(ctx, on):
+    for plane in GL_CLIP_DISTANCE:
+        (ctx.enable_direct if on else ctx.disable_direct)(plane)
 
 
 def _unit_sphere(n_lat=12, n_lon=24):
@@ -79,8 +87,9 @@ class BrickOutlines:
     """Edges of every level's bricks, merged into maximal grid-line segments
     (`outline_segments.merged_edges`: the same pixels as 12 lines a brick, with ~12x fewer
     line primitives on surface-like maps), one static buffer a level, built on first draw.
-    A slice is cut in the fragment shader only: an edge inside the slab belongs to a brick
-    that meets it, so culling whole bricks first would remove nothing more."""
+    A slice clips the segments at the slab's faces (two clip planes): an edge inside the
+    slab belongs to a brick that meets it, so culling whole bricks first removes nothing
+    more."""
 
     def __init__(self, ctx, bm):
         self.ctx, self.bm = ctx, bm
@@ -90,7 +99,7 @@ class BrickOutlines:
 
     def _prog(self, encoded):
         if encoded not in self._progs:
-            self._progs[encoded] = glsl.program(self.ctx, "bricks.vert.glsl", "slab.frag.glsl",
+            self._progs[encoded] = glsl.program(self.ctx, "bricks.vert.glsl", "color.frag.glsl",
                                                 defines=glsl.ENCODE if encoded else None)
         return self._progs[encoded]
 
@@ -121,6 +130,7 @@ class BrickOutlines:
         _set_slab(prog, slice_)
         glsl.set_encoding(prog, encoding)
         levels = range(self.bm.depth + 1) if level is None else [level]
+        _clip_planes(self.ctx, True)
         for lvl in levels:
             buf, _ = self._buffer(lvl)
             if buf is None:
@@ -130,6 +140,7 @@ class BrickOutlines:
                 self._vaos[key] = self.ctx.vertex_array(prog, [(buf, "3f", "in_pos")])
             prog["color"].value = PALETTE[lvl % len(PALETTE)]
             self._vaos[key].render(self.ctx.LINES)
+        _clip_planes(self.ctx, False)
 
 
 class VoxelPoints:
@@ -155,7 +166,7 @@ class VoxelPoints:
 
     def _variant(self, encoded):
         if encoded not in self._variants:
-            prog = glsl.program(self.ctx, "voxels.vert.glsl", "slab.frag.glsl",
+            prog = glsl.program(self.ctx, "voxels.vert.glsl", "color.frag.glsl",
                                 defines=glsl.ENCODE if encoded else None)
             vao = self.ctx.vertex_array(prog, [(self.buf, "u", "in_voxel")])
             self._variants[encoded] = (prog, vao)
@@ -184,7 +195,9 @@ class VoxelPoints:
             first, n = self.ranges[level]
         if n:
             self.ctx.enable(self.ctx.PROGRAM_POINT_SIZE)
+            _clip_planes(self.ctx, True)
             vao.render(self.ctx.POINTS, vertices=n, first=first)
+            _clip_planes(self.ctx, False)
 
     def release(self):
         for prog, vao in self._variants.values():

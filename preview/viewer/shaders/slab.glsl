@@ -1,16 +1,12 @@
 // The slice: a slab along one world axis (slab_axis 0|1|2, -1 = none) between
-// slab_range.x and slab_range.y (world units). Voxel points outside it are clipped away in
-// their vertex shader; outline fragments outside it are discarded.
+// slab_range.x and slab_range.y (world units). Outlines and voxel points are clipped to it by
+// two user clip planes (the renderer enables GL_CLIP_DISTANCE0 and 1): a line is cut exactly
+// at the slab's faces and a point outside it is dropped, with no per-fragment test.
 uniform int slab_axis;
 uniform vec2 slab_range;
+out float gl_ClipDistance[2];
 
-bool slab_contains(float x) {
-    return slab_axis < 0 || (x >= slab_range.x && x <= slab_range.y);
+void slab_clip(vec3 p) {
+    gl_ClipDistance[0] = slab_axis < 0 ? 1.0 : p[slab_axis] - slab_range.x;
+    gl_ClipDistance[1] = slab_axis < 0 ? 1.0 : slab_range.y - p[slab_axis];
 }
-
-float slab_coord(vec3 p) {
-    return slab_axis < 0 ? 0.0 : p[slab_axis];
-}
-
-// Outside the clip volume: the primitive is dropped before rasterization.
-const vec4 SLAB_CULLED = vec4(2.0, 2.0, 2.0, 1.0);

@@ -4,7 +4,9 @@
 // its sums and weight from the atlas (bm_voxel). Centre = origin + (8 b + i + 0.5) * voxel.
 // Colour: 0 radiance (sums / weight), 1 coverage (weight / voxel^2: the surface area in
 // the voxel in units of its face, clamped to 1, on a blue-to-yellow ramp), 2 level.
+// The colour is encoded here for a display frame (a point has one colour).
 #include "brickmap.glsl"
+#include "encode.glsl"
 #include "slab.glsl"
 uniform mat4 view_projection;
 uniform usampler2D bricks;
@@ -13,7 +15,6 @@ uniform float point_size;
 uniform vec4 palette[8];
 in uint in_voxel;
 out vec4 v_color;
-out float v_slab;
 
 void main() {
     int b = int(in_voxel >> 9u);
@@ -31,7 +32,8 @@ void main() {
     } else {
         v_color = palette[lvl % 8];
     }
-    v_slab = slab_coord(c);
+    v_color = FRAME_OUT(v_color);
+    slab_clip(c);
     gl_PointSize = point_size;
-    gl_Position = slab_contains(v_slab) ? view_projection * vec4(c, 1.0) : SLAB_CULLED;
+    gl_Position = view_projection * vec4(c, 1.0);
 }
