@@ -1,7 +1,9 @@
 """The frame: one `Renderer` draws any mode into a float framebuffer (linear radiance,
-alpha = coverage in cache mode) and presents it (exposure, channel, sRGB) into a target.
-The window presents into its screen; `shot` presents into an 8-bit framebuffer and reads
-it back, so a shot is the frame the window shows.
+alpha = coverage in cache mode) and presents it (exposure, channel, sRGB) into a target,
+or, for opaque content (`Renderer.direct`), draws it straight into the 8-bit display frame
+with each fragment encoded by the present pass's own code (shaders/encode.glsl). The window
+shows `display` (or presents the float frame into its screen); `shot` reads `display` back,
+so a shot is the frame the window shows.
 """
 
 from __future__ import annotations
