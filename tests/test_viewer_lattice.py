@@ -174,13 +174,15 @@ def test_frames_are_reused_only_while_nothing_changes(potato, renderer):
     assert renderer.frames_drawn == n + 6
 
 
-def test_window_reads_the_lattice_only_while_the_camera_moves(potato, renderer):
+def test_window_reads_the_lattice_only_while_the_view_changes(potato, renderer):
     from types import SimpleNamespace
 
     from preview.viewer.app import STILL_AFTER, ViewerWindow
 
-    win = SimpleNamespace(renderer=renderer, last_view=renderer.camera.state(),
+    win = SimpleNamespace(renderer=renderer, settings=_settings(mode="cache", cache_read="auto"),
                           last_motion=-STILL_AFTER)
+    win._view_key = lambda: ViewerWindow._view_key(win)
+    win.last_view = win._view_key()
     ViewerWindow._track_motion(win, 10.0)
     assert not renderer.moving
     renderer.camera.orbit(1.0, 0.0)
@@ -189,6 +191,14 @@ def test_window_reads_the_lattice_only_while_the_camera_moves(potato, renderer):
     ViewerWindow._track_motion(win, 10.1 + 0.5 * STILL_AFTER)
     assert renderer.moving
     ViewerWindow._track_motion(win, 10.1 + 1.5 * STILL_AFTER)
+    assert not renderer.moving
+    win.settings.exposure = 0.5  # an exposure drag redraws every frame too
+    ViewerWindow._track_motion(win, 20.0)
+    assert renderer.moving
+    ViewerWindow._track_motion(win, 20.0 + 1.5 * STILL_AFTER)
+    assert not renderer.moving
+    win.settings.level = 1  # a level change is read exactly (re-reading the lattice is slower)
+    ViewerWindow._track_motion(win, 30.0)
     assert not renderer.moving
     s = _settings(mode="cache", cache_read="auto")
     assert not renderer.uses_lattice(s)

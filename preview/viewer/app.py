@@ -49,7 +49,7 @@ class ViewerWindow(mglw.WindowConfig):
         self.renderer = Renderer(self.ctx, self.scene, self.brickmap)
         # Still at start (the exact read); the lattice is read now, so the first drag is smooth
         # (0.4 s for the kitchen; a level or radius change re-reads it when next moving).
-        self.last_view = self.renderer.camera.state()
+        self.last_view = self._view_key()
         self.last_motion = -STILL_AFTER
         if self.brickmap is not None and self.settings.cache_read != "exact":
             self.renderer.lattice.update(*self.renderer.cache_read_args(self.settings))
@@ -97,9 +97,16 @@ class ViewerWindow(mglw.WindowConfig):
         self.status = "" if p.hit_surface else f"pixel {x},{y} is not a reflector"
 
     # Frame ------------------------------------------------------------------------------
+    def _view_key(self):
+        """What a drag changes frame after frame: the camera, and the exposure and channel
+        (their sliders redraw a direct frame: `Renderer.direct`)."""
+        s = self.settings
+        return self.renderer.camera.state(), s.exposure, s.channel
+
     def _track_motion(self, now):
-        """The renderer is `moving` while the camera changed in the last STILL_AFTER s."""
-        view = self.renderer.camera.state()
+        """The renderer is `moving` while the view changed in the last STILL_AFTER s: the
+        cheap lattice read then, the exact read once it stops."""
+        view = self._view_key()
         if view != self.last_view:
             self.last_view, self.last_motion = view, now
         self.renderer.moving = now - self.last_motion < STILL_AFTER
