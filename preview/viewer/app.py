@@ -12,7 +12,16 @@ import time
 import moderngl_window as mglw
 import numpy as np
 
-from preview.viewer.modes import AXES, CHANNELS, KERNELS, MODES, SHORTCUTS, VOXEL_COLORS, Settings
+from preview.viewer.modes import (
+    AXES,
+    CACHE_READS,
+    CHANNELS,
+    KERNELS,
+    MODES,
+    SHORTCUTS,
+    VOXEL_COLORS,
+    Settings,
+)
 from preview.viewer.sidebyside import CAPTION_HEIGHT, Progressive
 
 VOXEL_CHOICES = ("off",) + VOXEL_COLORS
@@ -181,6 +190,14 @@ class ViewerWindow(mglw.WindowConfig):
         _, s.exposure = imgui.slider_float("exposure", s.exposure, -6.0, 6.0)
         _, c = imgui.combo("channel", CHANNELS.index(s.channel), list(CHANNELS))
         s.channel = CHANNELS[c]
+        if bm is not None:
+            _, c = imgui.combo("cache read", CACHE_READS.index(s.cache_read), list(CACHE_READS))
+            s.cache_read = CACHE_READS[c]
+            if s.mode in ("cache", "bricks", "spheres"):
+                lat = self.renderer.lattice
+                imgui.text(f"reading: lattice ({lat.n_points} points, {lat.spacing_voxels:.2g} "
+                           f"voxel apart)" if self.renderer.uses_lattice(s) and lat.key
+                           else "reading: exact (per fragment)")
         if self.frame_ms:
             imgui.text(f"frame {np.median(self.frame_ms):.1f} ms")
         if s.mode == "spheres":
@@ -264,6 +281,8 @@ class ViewerWindow(mglw.WindowConfig):
             s.kernel = "paper" if (s.kernel or self.scene.kernel) == "footprint" else "footprint"
         elif key == keys.E:
             s.exposure += 0.5 if shift else -0.5
+        elif key == keys.L:
+            s.cache_read = CACHE_READS[(CACHE_READS.index(s.cache_read) + 1) % len(CACHE_READS)]
         elif key == keys.C:
             s.channel = CHANNELS[(CHANNELS.index(s.channel) + 1) % len(CHANNELS)]
         elif key == keys.B:
@@ -375,5 +394,6 @@ def smoke(scene_path, screenshot, frames=4, rate=0.02, mode="bricks", size=(640,
 
     scene = load_scene(scene_path)
     bm = bake_scene(scene, rate=rate).brickmap
-    cls = _window_class(scene, bm, Settings(mode=mode), size, smoke=(str(screenshot), frames))
+    settings = Settings(mode=mode, cache_read="auto")  # as `preview view` starts
+    cls = _window_class(scene, bm, settings, size, smoke=(str(screenshot), frames))
     mglw.run_window_config(cls, args=["--window", "pyglet"])

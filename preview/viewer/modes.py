@@ -24,6 +24,7 @@ SHORTCUTS = {
     "k": "kernel: footprint <-> paper",
     "e / E": "exposure -0.5 / +0.5 stop",
     "c": "next channel (rgb, r, g, b, luminance, coverage)",
+    "l": "cache read: auto (lattice while moving), exact, lattice",
     "b": "bricks: draw over beauty <-> over cache",
     "v": "bricks: voxel points off, radiance, coverage, level",
     "o": "bricks: brick outlines on / off",
