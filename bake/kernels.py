@@ -221,3 +221,44 @@ def lobe_directions(R, cos_max, tan_cone, N, wo, alpha, is_ggx, index, xi, d, ta
         den = cos_t * cos_t * (a2 - 1.0) + 1.0
         pdf = a2 / (math.pi * den * den) * cos_t / (4.0 * max(abs(woh), 1e-12))
         tan_theta[i] = min(math.sqrt(1.0 / (math.pi * max(pdf, 1e-12))), 4.0 * a)
+
+
+@njit(cache=True, inline="always")
+def _find_sorted(keys, k):
+    """Index of k in sorted keys, or -1."""
+    lo, hi = 0, keys.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if keys[mid] < k:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < keys.shape[0] and keys[lo] == k else -1
+
+
+@njit(parallel=True, cache=True)
+def arrival_blend(P, group, lo, cell, grid, keys, sums, scale, acc):
+    """acc[i] += scale * sum over the 8 grid cells whose centres surround P[i] of the
+    trilinear weight times sums[cell of (group[i], that cell)] (cells absent from the sorted
+    `keys`, or outside the grid, add nothing): `bake.radiance_camera.Arrivals._blend`."""
+    g3 = grid * grid * grid
+    for i in prange(P.shape[0]):
+        c0 = np.empty(3, np.int64)
+        f = np.empty(3)
+        for a in range(3):
+            u = (P[i, a] - lo[a]) / cell - 0.5
+            fl = math.floor(u)
+            c0[a] = np.int64(fl)
+            f[a] = u - fl
+        for dz in range(2):
+            for dy in range(2):
+                for dx in range(2):
+                    cx, cy, cz = c0[0] + dx, c0[1] + dy, c0[2] + dz
+                    if cx < 0 or cy < 0 or cz < 0 or cx >= grid or cy >= grid or cz >= grid:
+                        continue
+                    w = ((f[0] if dx else 1.0 - f[0]) * (f[1] if dy else 1.0 - f[1])
+                         * (f[2] if dz else 1.0 - f[2]))
+                    j = _find_sorted(keys, group[i] * g3 + (cx * grid + cy) * grid + cz)
+                    if j >= 0 and w > 0:
+                        for a in range(3):
+                            acc[i, a] += scale * w * sums[j, a]

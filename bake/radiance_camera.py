@@ -11,9 +11,10 @@ direction. Modes ([radiance_camera] mode):
   pixel that sees a reflector, `samples` lobe samples) records, at each hit on a reflected
   object, -d (the direction back to the reflector). Hits are grouped by object, by the
   dominant axis of the hit's normal and by cell of a grid over the scene's bounds; a baked
-  point shades for the normalized mean -d of its group at the finest grid that has one
-  (``grids``, finest first), else of its object, else towards the scene camera (points no
-  reflection ray reaches: their value is never read).
+  point shades for the normalized sum of -d over the 8 groups whose cell centres surround
+  it, trilinearly weighted (continuous across cell borders), the finest grid's dominating
+  and the coarser ones' filling in where it has none (``grids``), else of its object, else
+  towards the scene camera (points no reflection ray reaches: their value is never read).
 
 The mean of unit directions is not the mean of the specular lobe over them, but it is what
 one radiance per point can do; per-region means keep the table's and the wall's views of the
@@ -27,9 +28,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bake.geometry import Geometry, reflection_geometry
+from bake.kernels import arrival_blend
 from bake.lobes import PreTrace
 
 GRIDS = (64, 16)
+COARSE_WEIGHT = 0.1  # a coarser grid's sums, per unit of cell volume, against the finest's
 
 
 def _unit(v):
@@ -50,29 +53,58 @@ class Arrivals:
     extent: float
     grids: tuple
     keys: list = field(default_factory=list)  # per grid: sorted int64 group keys
-    dirs: list = field(default_factory=list)  # per grid: (g, 3) mean directions (unit)
+    sums: list = field(default_factory=list)  # per grid: (g, 3) sums of arrival directions
     objects: dict = field(default_factory=dict)  # object index -> (3,) mean direction
     hits: int = 0
 
-    def _key(self, P, N, obj, grid):
-        c = np.clip(np.floor((P - self.lo) / (self.extent / grid)).astype(np.int64), 0,
-                    grid - 1)
-        cell = (c[:, 0] * grid + c[:, 1]) * grid + c[:, 2]
-        return (obj.astype(np.int64) * 6 + _axis_bin(N)) * grid**3 + cell
+    def _key(self, P, N, obj, grid, cell=None):
+        """Group keys of points: object, normal axis, and cell (P's own, or given (n,3))."""
+        if cell is None:
+            cell = np.floor((P - self.lo) / (self.extent / grid)).astype(np.int64)
+        c = np.clip(cell, 0, grid - 1)
+        flat = (c[:, 0] * grid + c[:, 1]) * grid + c[:, 2]
+        return (obj.astype(np.int64) * 6 + _axis_bin(N)) * grid**3 + flat
+
+    def _blend(self, P, N, obj, grid, keys, sums):
+        """(numpy definition of `bake.kernels.arrival_blend`, which `directions` runs.)
+        Sum of the 8 nearest cells' arrival sums (same object and normal axis), trilinear
+        weights on the cell centres: continuous in P, so the baked specular has no seams at
+        cell borders (the nearest cell's mean alone left cell-sized blocks on glossy
+        surfaces)."""
+        u = (P - self.lo) / (self.extent / grid) - 0.5
+        c0 = np.floor(u).astype(np.int64)
+        f = u - c0
+        acc = np.zeros((len(P), 3))
+        for d in np.ndindex(2, 2, 2):
+            c = c0 + np.array(d)
+            w = np.prod(np.where(np.array(d) == 1, f, 1.0 - f), axis=1)
+            inside = np.all((c >= 0) & (c < grid), axis=1)
+            k = self._key(P, N, obj, grid, cell=c)
+            i = np.clip(np.searchsorted(keys, k), 0, len(keys) - 1)
+            w = np.where(inside & (keys[i] == k), w, 0.0)
+            acc += w[:, None] * sums[i]
+        return acc
 
     def directions(self, P, N, obj, fallback):
         """Unit view directions wo (n,3) for points P with normals N of objects obj;
-        `fallback` (n,3) where no reflection ray arrived near them."""
+        `fallback` (n,3) where no reflection ray arrived near them.
+
+        The grids' blends are summed, a coarser grid's scaled by COARSE_WEIGHT times its
+        cell volume ratio: where the finest grid has data it decides, and where its data
+        ends the coarser grid takes over continuously instead of with a jump."""
         wo = np.array(fallback, dtype=np.float64, copy=True)
-        done = np.zeros(len(P), bool)
-        for grid, keys, dirs in zip(self.grids, self.keys, self.dirs, strict=True):
-            if not len(keys):
-                continue
-            k = self._key(P, N, obj, grid)
-            i = np.clip(np.searchsorted(keys, k), 0, len(keys) - 1)
-            found = ~done & (keys[i] == k)
-            wo[found] = dirs[i[found]]
-            done |= found
+        acc = np.zeros((len(P), 3))
+        finest = max(self.grids) if self.grids else 1
+        group = obj.astype(np.int64) * 6 + _axis_bin(N)
+        P = np.ascontiguousarray(P, np.float64)
+        for grid, keys, sums in zip(self.grids, self.keys, self.sums, strict=True):
+            if len(keys):
+                scale = 1.0 if grid == finest else COARSE_WEIGHT * (grid / finest) ** 3
+                arrival_blend(P, group, self.lo, self.extent / grid, grid, keys, sums,
+                              scale, acc)
+        norm = np.linalg.norm(acc, axis=1)
+        done = norm > 0
+        wo[done] = acc[done] / norm[done, None]
         for o, d in self.objects.items():
             sel = ~done & (obj == o)
             wo[sel] = d
@@ -90,7 +122,7 @@ def estimate_arrivals(scene, visible: Geometry | None = None, *, samples=8, stri
     pre = PreTrace(scene, visible, reflected, samples=samples, stride=stride,
                    seed=[seed, 0xCA3E])
     empty = [np.zeros(0, np.int64) for _ in grids], [np.zeros((0, 3)) for _ in grids]
-    out.keys, out.dirs = empty
+    out.keys, out.sums = empty
     if not pre.hits.hit.any():
         return out
     hs = pre.surface
@@ -98,15 +130,15 @@ def estimate_arrivals(scene, visible: Geometry | None = None, *, samples=8, stri
     finite = np.all(np.isfinite(hs.P), axis=1) & np.all(np.isfinite(back), axis=1)
     P, N, obj, back = hs.P[finite], hs.N[finite], hs.obj[finite], back[finite]
     out.hits = int(len(P))
-    keys, dirs = [], []
+    keys, sums = [], []
     for grid in grids:
         kk = out._key(P, N, obj, grid)
         u, inv = np.unique(kk, return_inverse=True)
         s = np.zeros((len(u), 3))
         np.add.at(s, inv.ravel(), back)
         keys.append(u)
-        dirs.append(_unit(s))
-    out.keys, out.dirs = keys, dirs
+        sums.append(s)
+    out.keys, out.sums = keys, sums
     for o in np.unique(obj):
         out.objects[int(o)] = _unit(back[obj == o].sum(axis=0))
     return out

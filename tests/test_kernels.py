@@ -144,3 +144,56 @@ def test_reference_light_samples_are_independent_of_the_reflection_sample():
     # and each pixel's light samples are still stratified: one per 1/s slab in x
     slabs = np.floor(light[:, 0] * s).astype(int).reshape(pixels, s)
     assert np.all(np.sort(slabs, axis=1) == np.arange(s))
+
+
+def _arrivals(rng, grids=(8, 2)):
+    """Arrivals of random hits on one object (directions biased per region)."""
+    from bake.radiance_camera import Arrivals, _unit
+
+    a = Arrivals(lo=np.zeros(3), extent=1.0, grids=grids)
+    P = rng.random((400, 3))
+    N = _unit(rng.normal(size=(400, 3)))
+    back = _unit(np.c_[P[:, 0] - 0.5, np.ones(400), P[:, 2]] + 0.3 * rng.normal(size=(400, 3)))
+    obj = np.zeros(400, np.int64)
+    for g in grids:
+        k = a._key(P, N, obj, g)
+        u, inv = np.unique(k, return_inverse=True)
+        s = np.zeros((len(u), 3))
+        np.add.at(s, inv.ravel(), back)
+        a.keys.append(u)
+        a.sums.append(s)
+    return a
+
+
+def test_arrival_blend_kernel_equals_numpy_definition():
+    from bake.kernels import arrival_blend
+    from bake.radiance_camera import _axis_bin, _unit
+
+    rng = np.random.default_rng(11)
+    a = _arrivals(rng)
+    Q = rng.random((3000, 3)) * 1.2 - 0.1  # some outside the grid
+    NQ = _unit(rng.normal(size=(3000, 3)))
+    oq = np.zeros(3000, np.int64)
+    for grid, keys, sums in zip(a.grids, a.keys, a.sums, strict=True):
+        want = 0.7 * a._blend(Q, NQ, oq, grid, keys, sums)
+        got = np.zeros((3000, 3))
+        arrival_blend(Q, oq * 6 + _axis_bin(NQ), a.lo, a.extent / grid, grid, keys, sums,
+                      0.7, got)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_auto_view_directions_are_continuous_across_cell_borders():
+    """Regression: a baked point took its own cell's mean arrival direction, so the baked
+    specular jumped at every cell border (cell-sized blocks on the kitchen's counter)."""
+    from bake.radiance_camera import _unit
+
+    rng = np.random.default_rng(5)
+    a = _arrivals(rng)
+    t = np.linspace(0.05, 0.95, 20001)  # along x through many cell borders, step 4.5e-5
+    P = np.c_[t, np.full_like(t, 0.43), np.full_like(t, 0.61)]
+    N = np.tile([0.0, 0.0, 1.0], (len(t), 1))
+    wo = a.directions(P, N, np.zeros(len(t), np.int64), _unit(np.ones((len(t), 3))))
+    assert np.allclose(np.linalg.norm(wo, axis=1), 1.0)
+    step = np.linalg.norm(np.diff(wo, axis=0), axis=1)
+    assert step.max() < 5e-3, f"direction jumps by {step.max():.3g} between neighbours"
+    assert np.linalg.norm(wo[0] - wo[-1]) > 0.1  # ...while still following the arrivals
