@@ -16,6 +16,7 @@ import numpy as np
 from preview.viewer import glsl
 
 MAX_LEVELS = 22  # BM_MAX_LEVELS in brickmap.glsl
+MAX_MAPS = 7  # BM_MAX_MAPS: the plain map and six normal bins
 TABLE_WIDTH = 4096  # BM_TABLE_WIDTH in brickmap.glsl
 F32_LIMIT = 1 << 30  # atlas bytes above which the atlas is stored as half floats
 
@@ -36,10 +37,19 @@ def atlas_shape(n_bricks: int, max_texels: int = 2048):
     return ax, ay, az
 
 
+def maps_of(bm):
+    """The maps uploaded: the plain map, then its normal bins if it has them."""
+    maps = [bm, *(bm.bins or ())]
+    for m in maps[1:]:
+        if m.depth != bm.depth or not np.allclose(m.origin, bm.origin) or m.size != bm.size:
+            raise ValueError("normal bins must share the plain map's root cube and depth")
+    return maps
+
+
 def atlas_array(bm, shape):
-    """(az*8, ay*8, ax*8, 4) float32 texels of every brick, in global brick order."""
+    """(az*8, ay*8, ax*8, 4) float32 texels of every brick (all maps), in global order."""
     ax, ay, az = shape
-    data = np.concatenate([lv.data for lv in bm.levels])  # (nb, 8z, 8y, 8x, 4)
+    data = np.concatenate([lv.data for m in maps_of(bm) for lv in m.levels])
     if data.shape[-1] != 4:
         raise ValueError(f"the viewer shows 3-channel maps, this one has {data.shape[-1] - 1}")
     pad = ax * ay * az - data.shape[0]
@@ -52,7 +62,7 @@ def atlas_array(bm, shape):
 def table_array(bm):
     """The levels' hash tables as (slots, 4) uint32 and each level's table offset."""
     rows, offsets, start, boff = [], [], 0, 0
-    for lv in bm.levels:
+    for lv in (lv for m in maps_of(bm) for lv in m.levels):
         k = lv.table_keys.astype(np.int64)
         t = np.zeros((k.shape[0], 4), np.uint32)
         ku = k.view(np.uint64)
@@ -88,7 +98,9 @@ class GpuBrickmap:
             raise ValueError(f"the viewer reads at most {MAX_LEVELS} levels")
         self.ctx, self.bm = ctx, bm
         max3d = int(ctx.info.get("GL_MAX_3D_TEXTURE_SIZE", 2048))
-        self.shape = atlas_shape(sum(bm.brick_counts()), max3d)
+        maps = maps_of(bm)
+        self.n_maps = len(maps)
+        self.shape = atlas_shape(sum(sum(m.brick_counts()) for m in maps), max3d)
         texels = atlas_array(bm, self.shape)
         self.half = texels.nbytes > F32_LIMIT if half is None else half
         ax, ay, az = self.shape
@@ -100,25 +112,27 @@ class GpuBrickmap:
         self.atlas.filter = (ctx.NEAREST, ctx.NEAREST)
         self.atlas.repeat_x = self.atlas.repeat_y = self.atlas.repeat_z = False
         table, self.toff = table_array(bm)
-        self.max_probe = max(max_probe(lv.table_keys, lv.table_bits) for lv in bm.levels)
+        self.max_probe = max(max_probe(lv.table_keys, lv.table_bits)
+                             for m in maps for lv in m.levels)
         rows = -(-len(table) // TABLE_WIDTH)
         padded = np.full((rows * TABLE_WIDTH, 4), 0xFFFFFFFF, np.uint32)
         padded[: len(table)] = table
         self.table = ctx.texture((TABLE_WIDTH, rows), 4, padded.tobytes(), dtype="u4")
         self.table.filter = (ctx.NEAREST, ctx.NEAREST)
-        self.tbits = [lv.table_bits for lv in bm.levels]
+        self.tbits = [lv.table_bits for m in maps for lv in m.levels]
         self.nbytes = texels.nbytes // (2 if self.half else 1) + table.nbytes
         self._compute = None
 
     def bind(self, prog, texture_unit=0):
         """Set a program's brickmap uniforms; the atlas and table take units u and u+1."""
-        pad = MAX_LEVELS - len(self.toff)
+        pad = MAX_LEVELS * MAX_MAPS - len(self.toff)
         self.atlas.use(texture_unit)
         self.table.use(texture_unit + 1)
         values = {"bm_atlas": texture_unit, "bm_table": texture_unit + 1,
                   "bm_max_probe": self.max_probe, "bm_atlas_bricks": self.shape,
                   "bm_origin": tuple(float(x) for x in self.bm.origin),
                   "bm_size": float(self.bm.size), "bm_depth": self.bm.depth,
+                  "bm_maps": self.n_maps,
                   "bm_toff": list(self.toff) + [0] * pad, "bm_tbits": self.tbits + [1] * pad}
         for name, value in values.items():
             if name in prog:
@@ -127,9 +141,10 @@ class GpuBrickmap:
                     value = value[: u.array_length]
                 u.value = value
 
-    def lookup(self, P, r=0.0, level=None):
+    def lookup(self, P, r=0.0, level=None, N=None):
         """GPU reads at points P (n,3): (rgb (n,3), coverage (n,)) like `bake.brickmap.lookup`
-        (level=None, filter radius r) or `lookup_level` (level given)."""
+        (level=None, filter radius r; with normals N, the normal bins' read) or
+        `lookup_level` (level given)."""
         P = np.asarray(P, np.float64).reshape(-1, 3)
         n = P.shape[0]
         if self._compute is None:
@@ -137,18 +152,23 @@ class GpuBrickmap:
         pts = np.zeros((max(n, 1), 4), np.float32)
         pts[:n, :3] = P
         pts[:n, 3] = np.broadcast_to(np.asarray(r, np.float64), (n,))
-        src = self.ctx.buffer(pts.tobytes())
+        nrm = np.zeros_like(pts)
+        if N is not None:
+            nrm[:n, :3] = np.broadcast_to(np.asarray(N, np.float64).reshape(-1, 3), (n, 3))
+        bufs = [self.ctx.buffer(a.tobytes()) for a in (pts, nrm)]
         out = self.ctx.buffer(reserve=pts.nbytes)
         cs = self._compute
         self.bind(cs)
         cs["count"].value = n
         cs["fixed_level"].value = -1 if level is None else int(level)
-        src.bind_to_storage_buffer(1)
+        cs["use_normals"].value = int(N is not None and level is None)
+        bufs[0].bind_to_storage_buffer(1)
         out.bind_to_storage_buffer(2)
+        bufs[1].bind_to_storage_buffer(3)
         cs.run(group_x=max(1, math.ceil(n / 64)))
         res = np.frombuffer(out.read(), np.float32).reshape(-1, 4)[:n]
-        src.release()
-        out.release()
+        for b in (*bufs, out):
+            b.release()
         return res[:, :3].copy(), res[:, 3].copy()
 
     def release(self):

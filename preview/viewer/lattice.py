@@ -14,7 +14,8 @@ for i + j <= n, stored row by row (row j holds n + 1 - j points). Spacing is hal
 of the finer level read, so the linear interpolation stays under the trilinear read's own
 resolution, unless that would exceed `budget` points: then it is widened to fit the budget
 (`Lattice.spacing_voxels` says by how much). Values are `bake.brickmap.lookup` /
-`lookup_level`: the CPU read the GLSL one is tested against.
+`lookup_level`: the CPU read the GLSL one is tested against (a radius read of a map with
+normal bins weighs them by the lattice point's interpolated normal, as cache.frag.glsl does).
 """
 
 from __future__ import annotations
@@ -68,9 +69,13 @@ def read_level(bm, level, radius):
 class Lattice:
     """The scene's display lattice for one brickmap; `update(level, radius)` re-reads it."""
 
-    def __init__(self, ctx, bm, triangles, budget=BUDGET):
+    def __init__(self, ctx, bm, triangles, normals=None, budget=BUDGET):
+        """triangles: corner positions (3k, 3); normals: their shading normals, which a
+        radius read of a map with normal bins weighs the bins by (as reflection reads do)."""
         self.ctx, self.bm, self.budget = ctx, bm, budget
         self.tri = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
+        self.tri_normals = (None if normals is None
+                            else np.asarray(normals, np.float64).reshape(-1, 3, 3))
         self.key = None
         self.header = self.values = None
         self.n_points = 0
@@ -109,7 +114,9 @@ class Lattice:
         n = self.steps(self.spacing)
         P = lattice_points(self.tri, n)
         if level is None:
-            rgb, cov = lookup(self.bm, P, radius)
+            binned = self.bm.bins and self.tri_normals is not None
+            N = lattice_points(self.tri_normals, n) if binned else None
+            rgb, cov = lookup(self.bm, P, radius, N=N)
         else:
             rgb, cov = lookup_level(self.bm, P, level)
         self.load(n, np.c_[rgb[:, :3], cov])

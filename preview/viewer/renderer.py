@@ -44,7 +44,7 @@ class Renderer:
         if brickmap is not None:
             self.gpu_bm = GpuBrickmap(ctx, brickmap)
             self.outlines = BrickOutlines(ctx, brickmap)
-            self.lattice = Lattice(ctx, brickmap, rows[:, :3])
+            self.lattice = Lattice(ctx, brickmap, rows[:, :3], rows[:, 3:6])
         self.moving = False  # the window sets it while the camera moves ("auto" cache read)
         self.probe_overlay = ProbeOverlay(ctx)
         self.images = ImageLayer(ctx)

@@ -10,8 +10,15 @@
 // the atlas (RGBA: C=3 sums, weight) is a sampler3D of bricks laid out
 // bm_atlas_bricks.x * .y * .z, 8^3 texels each. bm_max_probe bounds the linear probing
 // (the longest probe sequence in any table, measured when uploading).
+//
+// A map with normal bins (bake.normal_bins) is uploaded as bm_maps = 7 maps over the same
+// root cube and depth, the plain map first, then bins +X, -X, +Y, -Y, +Z, -Z, all in the one
+// atlas and table; map m's level l is table entry m * (bm_depth + 1) + l. bm_lookup_normal
+// reads the bins by a surface normal as bake.normal_bins.lookup_bins does.
 
 #define BM_MAX_LEVELS 22
+#define BM_MAX_MAPS 7
+#define BM_MAX_TABLES 154  // BM_MAX_LEVELS * BM_MAX_MAPS
 #define BM_TABLE_WIDTH 4096
 #define BM_TABLE_SHIFT 12  // log2(BM_TABLE_WIDTH): shifts, not division (per lane on llvmpipe)
 
@@ -22,23 +29,24 @@ uniform ivec3 bm_atlas_bricks;
 uniform vec3 bm_origin;
 uniform float bm_size;
 uniform int bm_depth;
-uniform int bm_toff[BM_MAX_LEVELS];
-uniform int bm_tbits[BM_MAX_LEVELS];
+uniform int bm_maps;
+uniform int bm_toff[BM_MAX_TABLES];
+uniform int bm_tbits[BM_MAX_TABLES];
 
 const uint BM_GOLDEN_LO = 0x7F4A7C15u;  // 0x9E3779B97F4A7C15
 const uint BM_GOLDEN_HI = 0x9E3779B9u;
 
-int bm_find(int lvl, int bx, int by, int bz) {
+int bm_find(int table, int bx, int by, int bz) {
     uint x = uint(bx), y = uint(by), z = uint(bz);
     uint lo = x | (y << 21);             // key = bx | by << 21 | bz << 42
     uint hi = (y >> 11) | (z << 10);
     uint msb, lsb;
     umulExtended(lo, BM_GOLDEN_LO, msb, lsb);
     uint top = msb + lo * BM_GOLDEN_HI + hi * BM_GOLDEN_LO;  // bits 32..63 of key * golden
-    int bits = bm_tbits[lvl];
+    int bits = bm_tbits[table];
     uint mask = (1u << uint(bits)) - 1u;
     uint s = top >> uint(32 - bits);
-    int off = bm_toff[lvl];
+    int off = bm_toff[table];
     for (int probe = 0; probe <= bm_max_probe; ++probe) {
         int i = off + int(s);
         uvec4 e = texelFetch(bm_table, ivec2(i & (BM_TABLE_WIDTH - 1), i >> BM_TABLE_SHIFT), 0);
@@ -66,8 +74,9 @@ vec4 bm_voxel(int b, int ix, int iy, int iz) {
     return texelFetch(bm_atlas, base + ivec3(ix & 7, iy & 7, iz & 7), 0);
 }
 
-// One level: rgb = sum t S, returns (sum t W, coverage) in .xy of the result's second part.
-vec3 bm_read_level(vec3 P, int lvl, out vec2 wsum_cov) {
+// One level of map `map`: rgb = sum t S, returns (sum t W, coverage) in wsum_cov.
+vec3 bm_read_level(vec3 P, int map, int lvl, out vec2 wsum_cov) {
+    int table = map * (bm_depth + 1) + lvl;
     int n = 8 << lvl;
     float scale = float(n) / bm_size;
     int x0, x1, y0, y1, z0, z1;
@@ -81,7 +90,7 @@ vec3 bm_read_level(vec3 P, int lvl, out vec2 wsum_cov) {
     for (int sz = 0; sz <= dz; ++sz)
         for (int sy = 0; sy <= dy; ++sy)
             for (int sx = 0; sx <= dx; ++sx)
-                bk[sz * 4 + sy * 2 + sx] = bm_find(lvl, bx + sx, by + sy, bz + sz);
+                bk[sz * 4 + sy * 2 + sx] = bm_find(table, bx + sx, by + sy, bz + sz);
     vec3 acc = vec3(0.0);
     float wsum = 0.0, cov = 0.0;
     for (int cz = 0; cz < 2; ++cz) {
@@ -109,8 +118,8 @@ vec3 bm_read_level(vec3 P, int lvl, out vec2 wsum_cov) {
     return acc;
 }
 
-// Filtered read: (rgb, coverage). fixed_level >= 0 reads only that level (no blend).
-vec4 bm_lookup(vec3 P, float r, int fixed_level) {
+// Filtered read of one map: (rgb, coverage). fixed_level >= 0 reads only that level.
+vec4 bm_lookup_map(int map, vec3 P, float r, int fixed_level) {
     vec3 hi = bm_origin + vec3(bm_size);
     if (!(all(greaterThanEqual(P, bm_origin)) && all(lessThanEqual(P, hi)))) return vec4(0.0);
     int l0;
@@ -131,7 +140,7 @@ vec4 bm_lookup(vec3 P, float r, int fixed_level) {
         if (blend <= 0.0) continue;
         for (int lvl = l0 + step; lvl >= 0; --lvl) {
             vec2 wc;
-            vec3 acc = bm_read_level(P, lvl, wc);
+            vec3 acc = bm_read_level(P, map, lvl, wc);
             if (wc.x > 0.0) {
                 result += blend * vec4(acc / wc.x, wc.y);
                 break;
@@ -139,4 +148,31 @@ vec4 bm_lookup(vec3 P, float r, int fixed_level) {
         }
     }
     return result;
+}
+
+// The plain map's filtered read (bake.brickmap.lookup without normals, lookup_level).
+vec4 bm_lookup(vec3 P, float r, int fixed_level) {
+    return bm_lookup_map(0, P, r, fixed_level);
+}
+
+// bake.brickmap.lookup with normals: the bins weighted by w_k(N) * coverage_k, where
+// w_k(N) = max(0, N . a_k)^2 / sum (1/6 each for a zero or NaN normal); the plain read for a
+// map without bins.
+vec4 bm_lookup_normal(vec3 P, vec3 N, float r) {
+    if (bm_maps < BM_MAX_MAPS) return bm_lookup_map(0, P, r, -1);
+    vec3 pos = max(N, vec3(0.0)), neg = max(-N, vec3(0.0));
+    float w[6] = float[6](pos.x * pos.x, neg.x * neg.x, pos.y * pos.y, neg.y * neg.y,
+                          pos.z * pos.z, neg.z * neg.z);
+    float total = w[0] + w[1] + w[2] + w[3] + w[4] + w[5];
+    bool good = total > 0.0 && !isnan(total) && !isinf(total);
+    vec3 num = vec3(0.0);
+    float den = 0.0;
+    for (int k = 0; k < 6; ++k) {
+        float wk = good ? w[k] / total : 1.0 / 6.0;
+        if (wk <= 0.0) continue;
+        vec4 v = bm_lookup_map(1 + k, P, r, -1);
+        num += wk * v.a * v.rgb;
+        den += wk * v.a;
+    }
+    return den > 0.0 ? vec4(num / den, min(den, 1.0)) : vec4(0.0);
 }

@@ -12,5 +12,7 @@ in vec2 v_spec;
 out vec4 frag;
 
 void main() {
-    frag = FRAME_OUT(bm_lookup(v_pos, radius, level));
+    // A radius read uses the normal bins where the map has them, as reflection reads do.
+    frag = FRAME_OUT(level >= 0 ? bm_lookup(v_pos, radius, level)
+                                : bm_lookup_normal(v_pos, v_normal, radius));
 }
