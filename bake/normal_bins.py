@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 AXES = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+BIN_NAMES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")  # AXES, in order
 BIN_COUNTS = (0, 6)  # 0: off (the plain map only)
 
 

@@ -5,7 +5,8 @@ A vtkMultiBlockDataSet (pyvista.MultiBlock, written as ``OUT.vtm`` plus a folder
 8x8x8 cells of the brick's voxels (origin at the brick corner, spacing = voxel size), with
 cell data ``radiance`` (sums / weight, 0 where the weight is 0), ``weight`` (coverage as
 stored), ``covered`` (weight > 0) and ``level``. Blocks are named ``level{l}`` and
-``brick{bx}_{by}_{bz}``.
+``brick{bx}_{by}_{bz}``; a map with normal bins adds a block ``normal_bins`` holding
+``bin+X`` ... ``bin-Z``, each laid out the same way (`bake.normal_bins`).
 """
 
 from __future__ import annotations
@@ -51,6 +52,27 @@ def export_vtk(bm, out, levels=None):
     for lvl in levels:
         if not 0 <= lvl <= bm.depth:
             raise BakeError(f"{out}: level {lvl} outside 0..{bm.depth}")
+    root, blocks = _levels_block(bm, levels)
+    if bm.bins:
+        from bake.normal_bins import BIN_NAMES
+
+        bins = pv.MultiBlock()
+        for name, m in zip(BIN_NAMES, bm.bins, strict=True):
+            block, n = _levels_block(m, levels)
+            bins.append(block, f"bin{name}")
+            blocks += n
+        root.append(bins, "normal_bins")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    root.save(str(out))
+    return {"path": str(out), "blocks": blocks, "levels": levels,
+            "brick_counts": [len(bm.levels[lv].keys) for lv in levels],
+            "bins": len(bm.bins or ())}
+
+
+def _levels_block(bm, levels):
+    """(MultiBlock of `level{l}` blocks of brick images, number of bricks) of one map."""
+    import pyvista as pv
+
     root = pv.MultiBlock()
     blocks = 0
     for lvl in levels:
@@ -61,7 +83,4 @@ def export_vtk(bm, out, levels=None):
             mb.append(brick_image(bm, lvl, b), f"brick{k & _MASK}_{(k >> 21) & _MASK}_{k >> 42}")
             blocks += 1
         root.append(mb, f"level{lvl}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    root.save(str(out))
-    return {"path": str(out), "blocks": blocks, "levels": levels,
-            "brick_counts": [len(bm.levels[lv].keys) for lv in levels]}
+    return root, blocks
