@@ -32,7 +32,7 @@ from bake.kernels import arrival_blend
 from bake.lobes import PreTrace
 
 GRIDS = (64, 16)
-COARSE_WEIGHT = 0.1  # a coarser grid's sums, per unit of cell volume, against the finest's
+COARSE_WEIGHT = 0.1  # a coarser grid's sums, per unit of cell area, against the finest's
 
 
 def _unit(v):
@@ -89,9 +89,10 @@ class Arrivals:
         """Unit view directions wo (n,3) for points P with normals N of objects obj;
         `fallback` (n,3) where no reflection ray arrived near them.
 
-        The grids' blends are summed, a coarser grid's scaled by COARSE_WEIGHT times its
-        cell volume ratio: where the finest grid has data it decides, and where its data
-        ends the coarser grid takes over continuously instead of with a jump."""
+        The grids' blends are summed, a coarser grid's scaled by COARSE_WEIGHT times the
+        ratio of cell areas (hits lie on surfaces, so a cell's count grows with its area):
+        where the finest grid has data it decides, and where its data ends the coarser grid
+        takes over continuously instead of with a jump."""
         wo = np.array(fallback, dtype=np.float64, copy=True)
         acc = np.zeros((len(P), 3))
         finest = max(self.grids) if self.grids else 1
@@ -99,7 +100,7 @@ class Arrivals:
         P = np.ascontiguousarray(P, np.float64)
         for grid, keys, sums in zip(self.grids, self.keys, self.sums, strict=True):
             if len(keys):
-                scale = 1.0 if grid == finest else COARSE_WEIGHT * (grid / finest) ** 3
+                scale = 1.0 if grid == finest else COARSE_WEIGHT * (grid / finest) ** 2
                 arrival_blend(P, group, self.lo, self.extent / grid, grid, keys, sums,
                               scale, acc)
         norm = np.linalg.norm(acc, axis=1)

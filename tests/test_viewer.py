@@ -310,12 +310,22 @@ def test_missing_egl_is_a_clear_error(monkeypatch):
 
 
 # The window, once, under Xvfb ---------------------------------------------------------------
-def test_window_under_xvfb(tmp_path):
+def _imgui_title_bar(img):
+    """Fraction of the panel's title bar strip (imgui's default blue) in a screenshot."""
+    strip = img[10:16, 20:150].astype(int)
+    return float(((strip[..., 2] - strip[..., 0]) > 40).mean())
+
+
+@pytest.mark.parametrize("orbit", [0.0, 2.0])
+def test_window_under_xvfb(tmp_path, orbit):
+    """Open, draw frames (still, or the camera dragged every frame), screenshot, close. The
+    panel must be on screen either way (regression: while the camera moved, imgui drew into
+    the renderer's framebuffer and the window showed no panel)."""
     xvfb = shutil.which("Xvfb")
     if xvfb is None:
         pytest.skip("Xvfb is not installed (Debian package `xvfb`): the windowed path is "
                     "untested here")
-    display = f":{90 + os.getpid() % 50}"
+    display = f":{90 + (os.getpid() + int(orbit)) % 50}"
     server = subprocess.Popen([xvfb, display, "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -323,7 +333,7 @@ def test_window_under_xvfb(tmp_path):
         shot = tmp_path / "window.png"
         env = dict(os.environ, DISPLAY=display)
         code = ("from preview.viewer.app import smoke; "
-                f"smoke({str(POTATO)!r}, {str(shot)!r}, frames=4)")
+                f"smoke({str(POTATO)!r}, {str(shot)!r}, frames=6, mode='cache', orbit={orbit})")
         run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                              text=True, timeout=120, cwd=ROOT)
         assert run.returncode == 0, run.stdout + run.stderr
@@ -331,8 +341,11 @@ def test_window_under_xvfb(tmp_path):
 
         img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
         assert img.shape[0] > 100 and img.shape[1] > 100
-        # The scene fills the frame centre (beauty, scene camera) and the imgui panel is drawn.
+        # The scene fills the frame centre (cache mode, scene camera) and the panel is drawn.
         assert img.std() > 5
+        if _imgui_title_bar(img) < 0.9:
+            where = dump(f"window_orbit{orbit}", image=img.astype(np.uint8))
+            pytest.fail(f"no imgui panel on screen (orbit {orbit} deg a frame); see {where}")
     finally:
         server.terminate()
         server.wait(timeout=10)

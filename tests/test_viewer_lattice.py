@@ -232,3 +232,53 @@ def test_atlas_shape_is_power_of_two_in_x_and_y_and_holds_every_brick():
         assert ax * ay * (az - 1) < n  # no empty slab of bricks at the end
     with pytest.raises(ValueError):
         atlas_shape(256**3 + 1)
+
+
+def test_lattice_budget_below_three_points_a_triangle_stops_at_one_step(gl, potato):
+    """Regression (review): the bisection doubled the spacing forever when 3 points a
+    triangle already exceeded the budget."""
+    from preview.viewer import mesh
+    from preview.viewer.lattice import Lattice, lattice_counts
+
+    scene, bm, _ = potato
+    rows, _ = mesh.scene_vertices(scene)
+    lat = Lattice(gl, bm, rows[:, :3], budget=len(rows) - 1)  # < 3 points a triangle
+    s = lat.choose_spacing(bm.voxel_size(bm.depth))
+    assert np.all(lat.steps(s) == 1)
+    assert int(lattice_counts(lat.steps(s)).sum()) == len(rows)
+
+
+def test_lattice_reads_an_infinite_radius_as_the_root(gl, potato, renderer):
+    """Regression (review): --radius inf (the root level, as `lookup` documents) crashed the
+    lattice's level choice."""
+    from preview.viewer.lattice import read_level
+
+    _, bm, _ = potato
+    assert read_level(bm, None, float("inf")) == 0
+    exact = renderer.draw(_settings(mode="cache", radius=float("inf")), SIZE) and \
+        renderer.read_linear()
+    lattice = renderer.draw(_settings(mode="cache", radius=float("inf"),
+                                      cache_read="lattice"), SIZE) and renderer.read_linear()
+    m = exact[..., 3] > 0
+    assert m.mean() > 0.3
+    diff = (lattice - exact)[..., :3][m]
+    assert np.sqrt((diff**2).mean()) < 0.02 * exact[..., :3][m].mean()
+
+
+def test_very_bright_cache_reads_finite_through_the_lattice(gl):
+    """Regression (review): radiance over float16's range became inf, and NaN (black) where
+    a cell weight was 0 or slightly negative."""
+    from bake.brickmap import build_brickmap
+    from bake.dice import dice_scene
+    from bake.scene import load_scene
+    from preview.viewer.renderer import Renderer
+
+    scene = load_scene(POTATO)
+    mp = dice_scene(scene, 0.02)
+    bm = build_brickmap(mp.surface.P, mp.area, np.tile([1e5, 3e4, 1.0], (len(mp), 1)), 0.02)
+    r = Renderer(gl, scene, bm)
+    r.draw(_settings(mode="cache", cache_read="lattice"), SIZE)
+    frame = r.read_linear()
+    covered = frame[..., 3] > 0.5
+    assert covered.mean() > 0.2 and np.isfinite(frame).all()
+    assert np.all(frame[covered][:, 0] > 6e4)  # clamped at 65504, not black

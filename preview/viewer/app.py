@@ -40,7 +40,7 @@ class ViewerWindow(mglw.WindowConfig):
     scene = None
     brickmap = None
     initial = None
-    smoke = None  # (screenshot path, frames) for the test: draw, screenshot, close
+    smoke = None  # (screenshot path, frames, orbit) for the test: draw, screenshot, close
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -121,6 +121,8 @@ class ViewerWindow(mglw.WindowConfig):
         self.renderer.moving = now - self.last_motion < STILL_AFTER
 
     def on_render(self, time_s, frametime):
+        if self.smoke and self.smoke[2]:
+            self.renderer.camera.orbit(self.smoke[2], 0.0)
         t0 = time.perf_counter()
         self._track_motion(t0)
         s = self.settings
@@ -132,6 +134,10 @@ class ViewerWindow(mglw.WindowConfig):
         if r.direct(s):  # opaque content: drawn encoded, then copied to the screen
             self.wnd.fbo.clear(0.0, 0.0, 0.0, 1.0)
             self.ctx.copy_framebuffer(self.wnd.fbo, r.display(s, size, reuse=True))
+            # Drawing and copying bound the renderer's framebuffer: imgui draws into the
+            # bound one, so the window's must be bound again (regression test under Xvfb).
+            self.wnd.use()
+            self.ctx.viewport = (0, 0, *size)
         else:
             if s.mode == "side-by-side":
                 self._update_comparison()
@@ -387,13 +393,15 @@ def check_display():
                           "offscreen with `preview shot`")
 
 
-def smoke(scene_path, screenshot, frames=4, rate=0.02, mode="bricks", size=(640, 360)):
-    """Open the window, draw `frames` frames, write a screenshot, close (the Xvfb test)."""
+def smoke(scene_path, screenshot, frames=4, rate=0.02, mode="bricks", size=(640, 360),
+          orbit=0.0):
+    """Open the window, draw `frames` frames, write a screenshot, close (the Xvfb test).
+    orbit: degrees the camera turns each frame (a drag: every frame is redrawn)."""
     from bake.bakery import bake_scene
     from bake.scene import load_scene
 
     scene = load_scene(scene_path)
     bm = bake_scene(scene, rate=rate).brickmap
     settings = Settings(mode=mode, cache_read="auto")  # as `preview view` starts
-    cls = _window_class(scene, bm, settings, size, smoke=(str(screenshot), frames))
+    cls = _window_class(scene, bm, settings, size, smoke=(str(screenshot), frames, orbit))
     mglw.run_window_config(cls, args=["--window", "pyglet"])

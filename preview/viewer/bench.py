@@ -89,6 +89,8 @@ def refined_cache(scene, bm, depth, seed=0):
         T = tri[t]
         P.append(T[:, 0] + u[:, None] * (T[:, 1] - T[:, 0]) + v[:, None] * (T[:, 2] - T[:, 0]))
         area.append(a[t] / np.maximum(n[t], 1))
+    if not P:
+        raise SystemExit("--refine-depth: the scene has no reflected object to resample")
     P, area = np.concatenate(P), np.concatenate(area)
     rgb, _ = lookup(bm, P, 0.0)
     bounds = (bm.origin, bm.origin + bm.size)

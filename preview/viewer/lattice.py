@@ -28,6 +28,7 @@ from bake.dice import subdivisions
 
 WIDTH = 4096  # 1 << LAT_SHIFT in cache_lattice.frag.glsl: texels a row of both textures
 BUDGET = 6_000_000  # lattice points (8 bytes each on the GPU as RGBA16F)
+F16_MAX = 65504.0
 
 
 def lattice_counts(n):
@@ -62,6 +63,8 @@ def read_level(bm, level, radius):
         return int(level)
     if not radius > 0:
         return bm.depth
+    if math.isinf(radius):
+        return 0
     L = math.log2(bm.size / (8.0 * radius))
     return int(min(bm.depth, max(0.0, math.ceil(L - 1e-9))))
 
@@ -86,12 +89,18 @@ class Lattice:
         return subdivisions(self.tri, spacing)
 
     def choose_spacing(self, voxel):
-        """Half a voxel, widened (by bisection on the point count) to fit the budget."""
+        """Half a voxel, widened (by bisection on the point count) to fit the budget. A
+        triangle has at least its 3 corners: with more than budget / 3 triangles the spacing
+        stops at the longest edge (every n = 1) and the lattice is 3 points a triangle."""
         spacing = 0.5 * voxel
         if int(lattice_counts(self.steps(spacing)).sum()) <= self.budget:
             return spacing
+        edges = np.linalg.norm(self.tri - np.roll(self.tri, -1, axis=1), axis=2)
+        coarsest = max(float(edges.max()), spacing)
+        if 3 * len(self.tri) >= self.budget:
+            return coarsest
         lo, hi = spacing, spacing
-        while int(lattice_counts(self.steps(hi)).sum()) > self.budget:
+        while int(lattice_counts(self.steps(hi)).sum()) > self.budget and hi < coarsest:
             hi *= 2.0
         for _ in range(12):
             mid = 0.5 * (lo + hi)
@@ -140,6 +149,9 @@ class Lattice:
     def _upload(self, header, values):
         self.release()
         self.header = self._texture(header, 2, "u4", np.uint32)
+        # float16 storage: clamp at its largest finite value, so a very bright emitter reads
+        # 65504 (far past white at any exposure the viewer offers) instead of inf and NaN.
+        values = np.clip(np.nan_to_num(values, nan=0.0), -F16_MAX, F16_MAX)
         self.values = self._texture(values, 4, "f2", np.float16)
 
     def bind(self, prog, unit=0):

@@ -181,14 +181,16 @@ class Renderer:
                 and settings.channel != "coverage")
 
     def display(self, settings: Settings, size, reuse=False):
-        """The 8-bit display frame (sRGB): the window copies it to the screen and `shot`
-        reads it back. Drawn directly (`direct`) or as float frame + `present`."""
+        """The 8-bit display frame (sRGB) as a colour-only framebuffer: the window copies it
+        to the screen (colour only: a depth blit between unlike depth formats is an error on
+        strict drivers) and `shot` reads it back. Drawn directly (`direct`) or as float
+        frame + `present`."""
         settings.check()
         key = self.frame_key(settings, size)
         fsize = self.frame_size(settings, size)
         fbo = self._display_target(fsize)
         if reuse and key == self._displayed:
-            return fbo
+            return self._display_color
         self._displayed = None
         if self.direct(settings):
             self.frames_drawn += 1
@@ -199,20 +201,24 @@ class Renderer:
             self.ctx.viewport = (0, 0, *fsize)
             self.present(fbo, settings)
         self._displayed = key
-        return fbo
+        return self._display_color
 
     @staticmethod
     def _encoding(settings):
         return float(settings.exposure), CHANNELS.index(settings.channel)
 
     def _display_target(self, size):
+        """The display frame's framebuffer with depth (drawn into); `_display_color` wraps
+        the same colour texture alone (copied and read)."""
         if self._display_fbo is None or self._display_fbo.size != tuple(size):
             if self._display_fbo is not None:
-                for x in (self._display_fbo, *self._display_fbo.color_attachments,
+                for x in (self._display_color, self._display_fbo,
+                          *self._display_fbo.color_attachments,
                           self._display_fbo.depth_attachment):
                     x.release()
-            self._display_fbo = self.ctx.framebuffer([self.ctx.texture(size, 4)],
-                                                     self.ctx.depth_renderbuffer(size))
+            color = self.ctx.texture(size, 4)
+            self._display_fbo = self.ctx.framebuffer([color], self.ctx.depth_renderbuffer(size))
+            self._display_color = self.ctx.framebuffer([color])
         return self._display_fbo
 
     def _clear(self, fbo, linear, encoding):
