@@ -123,6 +123,11 @@ class GpuBrickmap:
         self.nbytes = texels.nbytes // (2 if self.half else 1) + table.nbytes
         self._compute = None
 
+    @property
+    def defines(self):
+        """Compile-time defines of programs that read this map (brickmap.glsl)."""
+        return {"BM_BINS": 1} if self.n_maps == MAX_MAPS else {}
+
     def bind(self, prog, texture_unit=0):
         """Set a program's brickmap uniforms; the atlas and table take units u and u+1."""
         pad = MAX_LEVELS * MAX_MAPS - len(self.toff)
@@ -132,7 +137,6 @@ class GpuBrickmap:
                   "bm_max_probe": self.max_probe, "bm_atlas_bricks": self.shape,
                   "bm_origin": tuple(float(x) for x in self.bm.origin),
                   "bm_size": float(self.bm.size), "bm_depth": self.bm.depth,
-                  "bm_maps": self.n_maps,
                   "bm_toff": list(self.toff) + [0] * pad, "bm_tbits": self.tbits + [1] * pad}
         for name, value in values.items():
             if name in prog:
@@ -148,7 +152,8 @@ class GpuBrickmap:
         P = np.asarray(P, np.float64).reshape(-1, 3)
         n = P.shape[0]
         if self._compute is None:
-            self._compute = glsl.program(self.ctx, compute="lookup.comp.glsl")
+            self._compute = glsl.program(self.ctx, compute="lookup.comp.glsl",
+                                         defines=self.defines)
         pts = np.zeros((max(n, 1), 4), np.float32)
         pts[:n, :3] = P
         pts[:n, 3] = np.broadcast_to(np.asarray(r, np.float64), (n,))

@@ -71,8 +71,9 @@ class Renderer:
         encoded: its fragments write display values (`glsl.ENCODE`), built on first use."""
         key = (name, encoded)
         if key not in self._scene_programs:
-            prog = glsl.program(self.ctx, *SCENE_PROGRAMS[name],
-                                defines=glsl.ENCODE if encoded else None)
+            defines = {**(glsl.ENCODE if encoded else {}),
+                       **(self.gpu_bm.defines if self.gpu_bm is not None else {})}
+            prog = glsl.program(self.ctx, *SCENE_PROGRAMS[name], defines=defines)
             if name == "beauty":
                 for uniform, value in mesh.light_uniforms(self.scene).items():
                     prog[uniform].value = value

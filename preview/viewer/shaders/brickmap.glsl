@@ -11,10 +11,12 @@
 // bm_atlas_bricks.x * .y * .z, 8^3 texels each. bm_max_probe bounds the linear probing
 // (the longest probe sequence in any table, measured when uploading).
 //
-// A map with normal bins (bake.normal_bins) is uploaded as bm_maps = 7 maps over the same
-// root cube and depth, the plain map first, then bins +X, -X, +Y, -Y, +Z, -Z, all in the one
-// atlas and table; map m's level l is table entry m * (bm_depth + 1) + l. bm_lookup_normal
-// reads the bins by a surface normal as bake.normal_bins.lookup_bins does.
+// A map with normal bins (bake.normal_bins) is uploaded as 7 maps over the same root cube
+// and depth, the plain map first, then bins +X, -X, +Y, -Y, +Z, -Z, all in the one atlas and
+// table; map m's level l is table entry m * (bm_depth + 1) + l. Programs for such a map are
+// compiled with BM_BINS defined (GpuBrickmap.defines): bm_lookup_normal then reads the bins
+// by a surface normal as bake.normal_bins.lookup_bins does (compiled out otherwise: six
+// inlined reads made every plain-map frame ~30% slower on llvmpipe).
 
 #define BM_MAX_LEVELS 22
 #define BM_MAX_MAPS 7
@@ -29,7 +31,6 @@ uniform ivec3 bm_atlas_bricks;
 uniform vec3 bm_origin;
 uniform float bm_size;
 uniform int bm_depth;
-uniform int bm_maps;
 uniform int bm_toff[BM_MAX_TABLES];
 uniform int bm_tbits[BM_MAX_TABLES];
 
@@ -159,7 +160,9 @@ vec4 bm_lookup(vec3 P, float r, int fixed_level) {
 // w_k(N) = max(0, N . a_k)^2 / sum (1/6 each for a zero or NaN normal); the plain read for a
 // map without bins.
 vec4 bm_lookup_normal(vec3 P, vec3 N, float r) {
-    if (bm_maps < BM_MAX_MAPS) return bm_lookup_map(0, P, r, -1);
+#ifndef BM_BINS
+    return bm_lookup_map(0, P, r, -1);
+#else
     vec3 pos = max(N, vec3(0.0)), neg = max(-N, vec3(0.0));
     float w[6] = float[6](pos.x * pos.x, neg.x * neg.x, pos.y * pos.y, neg.y * neg.y,
                           pos.z * pos.z, neg.z * neg.z);
@@ -175,4 +178,5 @@ vec4 bm_lookup_normal(vec3 P, vec3 N, float r) {
         den += wk * v.a;
     }
     return den > 0.0 ? vec4(num / den, min(den, 1.0)) : vec4(0.0);
+#endif
 }
