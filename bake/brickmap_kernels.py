@@ -265,7 +265,7 @@ def _read_level(px, py, pz, lvl, o, size, data, tk, ti, toff, tbits, bk, acc):
     return wsum, cov
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, nogil=True, cache=True)  # nogil: the viewer reads in a worker thread
 def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, cover):
     """Filtered reads; r has length 1 (shared) or len(P). fixed >= 0 reads only that level.
 

@@ -164,6 +164,7 @@ def test_frames_are_reused_only_while_nothing_changes(potato, renderer):
     assert renderer.frames_drawn == n + 1
     renderer.draw(_settings(mode="cache", exposure=1.0), SIZE, reuse=True)
     assert renderer.frames_drawn == n + 2
+    renderer.lattice.update(*renderer.cache_read_args(s))  # loaded (else: exact meanwhile)
     renderer.moving = True  # auto read switches to the lattice: a different frame
     renderer.draw(_settings(mode="cache", exposure=1.0, cache_read="auto"), SIZE, reuse=True)
     renderer.moving = False
@@ -201,6 +202,7 @@ def test_window_reads_the_lattice_only_while_the_view_changes(potato, renderer):
     ViewerWindow._track_motion(win, 30.0)
     assert not renderer.moving
     s = _settings(mode="cache", cache_read="auto")
+    renderer.lattice.update(*renderer.cache_read_args(s))
     assert not renderer.uses_lattice(s)
     renderer.moving = True
     assert renderer.uses_lattice(s) and not renderer.uses_lattice(_settings(mode="cache"))
@@ -282,3 +284,33 @@ def test_very_bright_cache_reads_finite_through_the_lattice(gl):
     covered = frame[..., 3] > 0.5
     assert covered.mean() > 0.2 and np.isfinite(frame).all()
     assert np.all(frame[covered][:, 0] > 6e4)  # clamped at 65504, not black
+
+
+def test_auto_read_prefetches_the_lattice_and_draws_exact_until_it_is_ready(potato, renderer):
+    import time
+
+    _, bm, _ = potato
+    lat = renderer.lattice
+    s = _settings(mode="cache", cache_read="auto", level=1)  # a read not loaded yet
+    lvl, radius = renderer.cache_read_args(s)
+    assert not lat.ready(lvl, radius)
+    renderer.moving = True
+    try:
+        renderer.uses_lattice(s)  # starts the prefetch
+        t0 = time.perf_counter()
+        while not renderer.uses_lattice(s):
+            assert time.perf_counter() - t0 < 30, "the prefetch never finished"
+            time.sleep(0.01)
+        assert lat.key == lat.read_key(lvl, radius)
+        moving = renderer.draw(s, SIZE) and renderer.read_linear()
+    finally:
+        renderer.moving = False
+    # The prefetched lattice is the one a synchronous read gives.
+    lat.key = None
+    lat.update(lvl, radius)
+    again = renderer.draw(_settings(mode="cache", cache_read="lattice", level=1), SIZE) and \
+        renderer.read_linear()
+    np.testing.assert_array_equal(moving, again)
+    # update() waits for a prefetch of the same read rather than starting another.
+    lat.prefetch(2, radius)
+    assert lat.update(2, radius) and lat._pending is None and lat.key == (2, None)

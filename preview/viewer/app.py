@@ -56,12 +56,10 @@ class ViewerWindow(mglw.WindowConfig):
         self.settings = self.initial or Settings()
         self.settings.hud = False
         self.renderer = Renderer(self.ctx, self.scene, self.brickmap)
-        # Still at start (the exact read); the lattice is read now, so the first drag is smooth
-        # (0.4 s for the kitchen; a level or radius change re-reads it when next moving).
+        # Still at start (the exact read); each frame prefetches the lattice for the current
+        # read in a worker thread (`on_render`), so a drag finds it ready.
         self.last_view = self._view_key()
         self.last_motion = -STILL_AFTER
-        if self.brickmap is not None and self.settings.cache_read != "exact":
-            self.renderer.lattice.update(*self.renderer.cache_read_args(self.settings))
         self.reflect_ctx = Context.build(self.scene)
         self.progressive = None
         self.progressive_key = None
@@ -126,6 +124,9 @@ class ViewerWindow(mglw.WindowConfig):
         t0 = time.perf_counter()
         self._track_motion(t0)
         s = self.settings
+        if self.brickmap is not None and s.cache_read == "auto":
+            # Read the lattice for the current level/radius while still, for the next drag.
+            self.renderer.lattice.prefetch(*self.renderer.cache_read_args(s))
         size = self.wnd.buffer_size
         r = self.renderer
         before = r.frames_drawn

@@ -53,6 +53,8 @@ def window_frame(ctx, renderer, settings, size, target):
 def time_frames(ctx, renderer, settings, size, frames, moving):
     """Median seconds of the window's frame, the camera orbiting 1 degree a frame."""
     renderer.moving = moving
+    if moving and renderer.lattice is not None:  # read while still, as the window prefetches
+        renderer.lattice.update(*renderer.cache_read_args(settings))
     start = renderer.camera.copy()
     target = ctx.framebuffer([ctx.texture(renderer.frame_size(settings, size), 4)])
     window_frame(ctx, renderer, settings, size, target)

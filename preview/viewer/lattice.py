@@ -83,6 +83,8 @@ class Lattice:
         self.header = self.values = None
         self.n_points = 0
         self.spacing = self.spacing_voxels = None
+        self._pending = None  # (key, Future of `_read`) started by `prefetch`
+        self._pool = None
 
     def steps(self, spacing):
         """Per-triangle lattice steps n for a spacing."""
@@ -110,17 +112,17 @@ class Lattice:
                 hi = mid
         return hi
 
-    def update(self, level, radius):
-        """Read the lattice for a fixed level (or None) and radius; a no-op if unchanged."""
+    @staticmethod
+    def read_key(level, radius):
+        return (level, None if level is not None else float(radius))
+
+    def _read(self, level, radius):
+        """The CPU side of a read (no GL): (spacing, spacing in voxels, steps n, values)."""
         from bake.brickmap import lookup, lookup_level
 
-        key = (level, None if level is not None else float(radius))
-        if key == self.key:
-            return False
         voxel = self.bm.voxel_size(read_level(self.bm, level, radius))
-        self.spacing = self.choose_spacing(voxel)
-        self.spacing_voxels = self.spacing / voxel
-        n = self.steps(self.spacing)
+        spacing = self.choose_spacing(voxel)
+        n = self.steps(spacing)
         P = lattice_points(self.tri, n)
         if level is None:
             binned = self.bm.bins and self.tri_normals is not None
@@ -128,8 +130,50 @@ class Lattice:
             rgb, cov = lookup(self.bm, P, radius, N=N)
         else:
             rgb, cov = lookup_level(self.bm, P, level)
-        self.load(n, np.c_[rgb[:, :3], cov])
+        return spacing, spacing / voxel, n, np.c_[rgb[:, :3], cov]
+
+    def _install(self, key, result):
+        self.spacing, self.spacing_voxels, n, values = result
+        self.load(n, values)
         self.key = key
+
+    def prefetch(self, level, radius):
+        """Start reading the lattice for (level, radius) in a worker thread, unless it is the
+        one loaded or already on its way: the window asks while the camera is still, so a
+        drag after a level or radius change finds it ready (the lookup releases the GIL)."""
+        key = self.read_key(level, radius)
+        if key == self.key or (self._pending is not None and self._pending[0] == key):
+            return
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lattice")
+        self._pending = (key, self._pool.submit(self._read, level, radius))
+
+    def ready(self, level, radius):
+        """Whether the lattice for (level, radius) is loaded, uploading a finished prefetch
+        (on the calling, GL, thread) if there is one."""
+        key = self.read_key(level, radius)
+        if key == self.key:
+            return True
+        if self._pending is not None and self._pending[0] == key and self._pending[1].done():
+            self._install(key, self._pending[1].result())
+            self._pending = None
+            return True
+        return False
+
+    def update(self, level, radius):
+        """Read the lattice for a fixed level (or None) and radius now (waiting for a
+        prefetch of the same read if one runs); a no-op if unchanged."""
+        key = self.read_key(level, radius)
+        if key == self.key:
+            return False
+        if self._pending is not None and self._pending[0] == key:
+            result = self._pending[1].result()
+            self._pending = None
+        else:
+            result = self._read(level, radius)
+        self._install(key, result)
         return True
 
     def load(self, n, values):
@@ -165,6 +209,7 @@ class Lattice:
         return 0 if self.header is None else 8 * self.n_points + 8 * len(self.tri)
 
     def release(self):
+        """The GPU textures (a prefetch's thread, if any, finishes on its own)."""
         for t in (self.header, self.values):
             if t is not None:
                 t.release()

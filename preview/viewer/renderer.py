@@ -151,8 +151,16 @@ class Renderer:
         return lvl, float(self.cache_radius(settings))
 
     def uses_lattice(self, settings):
+        """"lattice", or "auto" while moving once the lattice for this read is loaded (a
+        prefetch still running: the exact read meanwhile, rather than a pause)."""
         read = settings.cache_read
-        return read == "lattice" or (read == "auto" and self.moving)
+        if read == "lattice":
+            return True
+        if read != "auto" or not self.moving or self.lattice is None:
+            return False
+        lvl, radius = self.cache_read_args(settings)
+        self.lattice.prefetch(lvl, radius)
+        return self.lattice.ready(lvl, radius)
 
     def frame_key(self, settings: Settings, size):
         """Everything a frame depends on: equal keys, equal frames."""
