@@ -314,3 +314,14 @@ def test_auto_read_prefetches_the_lattice_and_draws_exact_until_it_is_ready(pota
     # update() waits for a prefetch of the same read rather than starting another.
     lat.prefetch(2, radius)
     assert lat.update(2, radius) and lat._pending is None and lat.key == (2, None)
+
+
+def test_no_background_read_under_numbas_workqueue_layer(potato, renderer, monkeypatch):
+    """numba's workqueue layer aborts on parallel kernels from two threads: no prefetch."""
+    import numba
+
+    lat = renderer.lattice
+    monkeypatch.setattr(numba, "threading_layer", lambda: "workqueue")
+    lat.prefetch(0, 0.0)
+    assert lat._pending is None or lat._pending[0] != (0, None)
+    assert lat.update(0, 0.0) and lat.key == (0, None)  # read on the calling thread instead

@@ -69,6 +69,18 @@ def read_level(bm, level, radius):
     return int(min(bm.depth, max(0.0, math.ceil(L - 1e-9))))
 
 
+def concurrent_kernels_are_safe():
+    """Whether numba's threading layer takes parallel kernels from two threads at once (omp,
+    tbb; the workqueue fallback aborts the process). Unknown before the first parallel
+    kernel has run: then no."""
+    import numba
+
+    try:
+        return numba.threading_layer() != "workqueue"
+    except ValueError:
+        return False
+
+
 class Lattice:
     """The scene's display lattice for one brickmap; `update(level, radius)` re-reads it."""
 
@@ -144,6 +156,8 @@ class Lattice:
         key = self.read_key(level, radius)
         if key == self.key or (self._pending is not None and self._pending[0] == key):
             return
+        if not concurrent_kernels_are_safe():
+            return  # then `update` reads it when it is needed, on the GL thread
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
 
