@@ -189,7 +189,7 @@ def _level_keys(P, area, origin, size, lvl):
 
 
 def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=None,
-                   point_size=None, normals=None, normal_bins=0):
+                   point_size=None, normals=None, normal_bins=0, cube=None):
     """Splat points (P (n,3), area (n,), radiance (n,C)) into a new `Brickmap`.
 
     depth = the deepest level whose voxel is still >= finest_voxel. With ``bounds=(lo, hi)``
@@ -198,7 +198,9 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
     each point's own size (its dicing rate); a point goes only into the levels whose voxel is
     at least that size (a coarsely diced region stops at a coarse level and its finer reads
     fall back to it), so a need-driven bake also stores fewer bricks. ``normal_bins=6`` with
-    ``normals`` (n,3) also builds the normal-aware bins (`bake.normal_bins`).
+    ``normals`` (n,3) also builds the normal-aware bins (`bake.normal_bins`). ``cube=(origin,
+    size)``: exactly this root cube (as bounds, without recomputing it: the bins share their
+    plain map's cube to the bit, which the viewer's one atlas relies on).
     """
     if normal_bins:
         from bake.normal_bins import BIN_COUNTS, build_bins
@@ -227,7 +229,11 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
         raise ValueError("P, area and radiance must be finite")
     if np.any(area < 0):
         raise ValueError("micropolygon areas must be >= 0")
-    origin, size = _root_cube(P, finest_voxel, bounds)
+    if cube is not None:
+        origin, size = np.asarray(cube[0], np.float64).reshape(3).copy(), float(cube[1])
+        bounds = (origin, origin + size)  # (only selects the points inside, below)
+    else:
+        origin, size = _root_cube(P, finest_voxel, bounds)
     depth = _depth_for(size, finest_voxel)
     if point_size is None:
         plevel = np.full(n, depth, dtype=np.int64)

@@ -38,13 +38,13 @@ def build_bins(P, area, radiance, N, finest_voxel, origin, size, point_size=None
     from bake.brickmap import build_brickmap
 
     w = bin_weights(N)
-    bounds = (np.asarray(origin, np.float64), np.asarray(origin, np.float64) + size)
+    cube = (np.asarray(origin, np.float64), float(size))
     maps = []
     for k in range(len(AXES)):
         sel = np.flatnonzero(w[:, k] > 0)
         ps = None if point_size is None else np.asarray(point_size)[sel]
         maps.append(build_brickmap(np.asarray(P)[sel], np.asarray(area)[sel] * w[sel, k],
-                                   np.asarray(radiance)[sel], finest_voxel, bounds=bounds,
+                                   np.asarray(radiance)[sel], finest_voxel, cube=cube,
                                    point_size=ps))
     return maps
 

@@ -39,6 +39,12 @@ def test_glsl_binned_read_matches_cpu_lookup_with_normals(gl, slab):
     N = rng.normal(size=(n, 3))
     N[: n // 2, :2] *= 0.1  # half of them near +-Z: the wall's own normals
     N[:10] = 0.0  # a zero normal reads all bins equally
+    # ...as do normals with a NaN or inf component; a tiny one still picks its bins
+    # (regression, review: the GLSL weights differed from bin_weights for these).
+    N[10:20] = [np.nan, 0.0, 1.0]
+    N[20:30] = [np.inf, 0.0, 0.0]
+    N[30:40] = [0.0, 0.0, 1e-25]
+    N[40:50] = [1e-30, -2e-30, -1e-25]
     P = P.astype(np.float32).astype(np.float64)
     r = rng.uniform(0.001, 0.02, n)
     rgb, cov = lookup(bm, P, r, N=N)
@@ -78,3 +84,21 @@ def test_cache_mode_shows_each_side_of_the_wall_its_own_colour(gl, slab, cache_r
     # The same read without the bins does leak (so this check can fail).
     plain = r.gpu_bm.lookup(ctx.visible.hits_surface(hits).P[front[hits.hit]], radius)[0]
     assert plain[:, 1].sum() / plain[:, :2].sum() > 0.02
+
+
+def test_bins_share_the_plain_maps_root_cube_off_centre(gl):
+    """Regression (review): the bins recomputed their cube from (origin, origin + size) and
+    came out an ulp off for scenes away from the origin; the viewer then refused the map."""
+    from bake.brickmap import build_brickmap
+    from preview.viewer.gpu_brickmap import GpuBrickmap
+
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        P = rng.random((500, 3)) * rng.uniform(0.1, 3.0) + rng.uniform(-50, 50, 3)
+        N = rng.normal(size=(500, 3))
+        bm = build_brickmap(P, np.full(500, 1e-4), np.ones((500, 3)), 0.05, normals=N,
+                            normal_bins=6)
+        for m in bm.bins:
+            assert m.size == bm.size and np.array_equal(m.origin, bm.origin), seed
+            assert m.depth == bm.depth
+        GpuBrickmap(gl, bm).release()

@@ -130,7 +130,7 @@ class GpuBrickmap:
 
     def bind(self, prog, texture_unit=0):
         """Set a program's brickmap uniforms; the atlas and table take units u and u+1."""
-        pad = MAX_LEVELS * MAX_MAPS - len(self.toff)
+        pad = MAX_LEVELS * self.n_maps - len(self.toff)  # BM_MAX_TABLES
         self.atlas.use(texture_unit)
         self.table.use(texture_unit + 1)
         values = {"bm_atlas": texture_unit, "bm_table": texture_unit + 1,

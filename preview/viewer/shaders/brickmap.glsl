@@ -20,7 +20,11 @@
 
 #define BM_MAX_LEVELS 22
 #define BM_MAX_MAPS 7
+#ifdef BM_BINS
 #define BM_MAX_TABLES 154  // BM_MAX_LEVELS * BM_MAX_MAPS
+#else
+#define BM_MAX_TABLES BM_MAX_LEVELS  // (keeps plain-map programs within small uniform limits)
+#endif
 #define BM_TABLE_WIDTH 4096
 #define BM_TABLE_SHIFT 12  // log2(BM_TABLE_WIDTH): shifts, not division (per lane on llvmpipe)
 
@@ -163,11 +167,16 @@ vec4 bm_lookup_normal(vec3 P, vec3 N, float r) {
 #ifndef BM_BINS
     return bm_lookup_map(0, P, r, -1);
 #else
-    vec3 pos = max(N, vec3(0.0)), neg = max(-N, vec3(0.0));
+    // As bin_weights in float64: any NaN or inf component reads every bin equally, and the
+    // normal is scaled to its largest component first so squares do not underflow.
+    float big = max(max(abs(N.x), abs(N.y)), abs(N.z));
+    bool finite = !any(isnan(N)) && !any(isinf(N));
+    vec3 M = finite && big > 0.0 ? N / big : vec3(0.0);
+    vec3 pos = max(M, vec3(0.0)), neg = max(-M, vec3(0.0));
     float w[6] = float[6](pos.x * pos.x, neg.x * neg.x, pos.y * pos.y, neg.y * neg.y,
                           pos.z * pos.z, neg.z * neg.z);
     float total = w[0] + w[1] + w[2] + w[3] + w[4] + w[5];
-    bool good = total > 0.0 && !isnan(total) && !isinf(total);
+    bool good = finite && total > 0.0;
     vec3 num = vec3(0.0);
     float den = 0.0;
     for (int k = 0; k < 6; ++k) {
