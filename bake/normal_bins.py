@@ -25,9 +25,11 @@ BIN_COUNTS = (0, 6)  # 0: off (the plain map only)
 
 
 def bin_weights(N) -> np.ndarray:
-    """(n, 6) bin weights of normals N (n,3); rows sum to 1 (a zero or NaN normal: 1/6 each)."""
+    """(n, 6) bin weights of normals N (n,3); rows sum to 1 (a zero normal, or one with a NaN
+    or inf component: 1/6 each)."""
     N = np.asarray(N, dtype=np.float64).reshape(-1, 3)
-    w = np.maximum(N @ AXES.T, 0.0) ** 2
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN or inf components: 1/6 each
+        w = np.maximum(N @ AXES.T, 0.0) ** 2
     total = w.sum(axis=1, keepdims=True)
     good = np.isfinite(total) & (total > 0)
     return np.where(good, w / np.where(good, total, 1.0), 1.0 / 6.0)
