@@ -55,10 +55,16 @@ def _template(n):
     return np.concatenate([ups, dns])
 
 
-def subdivisions(tri, rate):
-    """Per-triangle n (k,) such that every sub-edge is at most `rate`."""
-    edges = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).max(axis=1)
-    return np.maximum(1, np.ceil(edges / rate - 1e-9)).astype(np.int64)
+def longest_edges(tri):
+    """(k,) longest edge of each triangle of tri (k, 3, 3)."""
+    return np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).max(axis=1)
+
+
+def subdivisions(tri, rate, longest=None):
+    """Per-triangle n (k,) such that every sub-edge is at most `rate`; `longest`: the
+    triangles' `longest_edges`, when the caller asks for many rates."""
+    longest = longest_edges(tri) if longest is None else longest
+    return np.maximum(1, np.ceil(longest / rate - 1e-9)).astype(np.int64)
 
 
 def dice_object(scene, index, rate) -> Micropolygons:

@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from bake.dice import subdivisions
+from bake.dice import longest_edges, subdivisions
 
 WIDTH = 4096  # 1 << LAT_SHIFT in cache_lattice.frag.glsl: texels a row of both textures
 BUDGET = 6_000_000  # lattice points (8 bytes each on the GPU as RGBA16F)
@@ -89,6 +89,7 @@ class Lattice:
         radius read of a map with normal bins weighs the bins by (as reflection reads do)."""
         self.ctx, self.bm, self.budget = ctx, bm, budget
         self.tri = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
+        self.longest = longest_edges(self.tri)  # once: the spacing bisection asks often
         self.tri_normals = (None if normals is None
                             else np.asarray(normals, np.float64).reshape(-1, 3, 3))
         self.key = None
@@ -100,7 +101,7 @@ class Lattice:
 
     def steps(self, spacing):
         """Per-triangle lattice steps n for a spacing."""
-        return subdivisions(self.tri, spacing)
+        return subdivisions(self.tri, spacing, self.longest)
 
     def choose_spacing(self, voxel):
         """Half a voxel, widened (by bisection on the point count) to fit the budget. A
@@ -109,8 +110,7 @@ class Lattice:
         spacing = 0.5 * voxel
         if int(lattice_counts(self.steps(spacing)).sum()) <= self.budget:
             return spacing
-        edges = np.linalg.norm(self.tri - np.roll(self.tri, -1, axis=1), axis=2)
-        coarsest = max(float(edges.max()), spacing)
+        coarsest = max(float(self.longest.max()), spacing)
         if 3 * len(self.tri) >= self.budget:
             return coarsest
         lo, hi = spacing, spacing
