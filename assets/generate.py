@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bake.assets import combine, lathe, rolled_rim, tube
+from bake.scene.generators import combine, lathe, rolled_rim, tube
 
 OUT = Path(__file__).resolve().parent / "meshes" / "spoon.glb"
 

@@ -34,10 +34,10 @@ def main(argv=None):
                    help="auto: a low-sample pre-trace picks the objects and rates to bake")
     p.add_argument("--json", action="store_true", help="print one JSON object, no progress")
     args = p.parse_args(argv)
-    from bake.bakery import bake_scene
-    from bake.cachefile import save_brickmap
+    from bake.cache.cachefile import save_brickmap
+    from bake.pipeline.bakery import bake_scene
     from bake.progress import Progress
-    from bake.scene import load_scene
+    from bake.scene.load import load_scene
 
     try:
         scene = load_scene(args.scene)

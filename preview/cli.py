@@ -9,45 +9,19 @@ import sys
 from pathlib import Path
 
 from bake.errors import BakeError, user_error_message
+from bake.scene.types import KERNELS
+from preview.args import cone, image_size, positive_int
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # `func(args)` runs the command (raising BakeError for user mistakes).
 COMMAND_MODULES = ["preview.report", "preview.demo", "preview.viewer.commands"]
 
 
-def _size(text):
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH, got {text!r}") from None
-    if w < 1 or h < 1:
-        raise argparse.ArgumentTypeError(f"image size must be positive, got {text!r}")
-    return w, h
-
-
-def _positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
-    return value
-
-
-def _cone(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected degrees, got {text!r}") from None
-    if not 0 <= value < 90:
-        raise argparse.ArgumentTypeError(f"cone half-angle must be in [0, 90), got {value}")
-    return value
-
-
 def cmd_render(args):
+    # The commands' modules load here, not at the top: `preview --help` and argument errors
+    # need neither numba's kernels nor embree.
     from bake.progress import Progress
-    from bake.scene import load_scene
+    from bake.scene.load import load_scene
     from preview.images import write_image
     from preview.reflect import Context, render
 
@@ -76,11 +50,11 @@ def cmd_render(args):
 
 
 def _cache_for(scene, cache_path, progress, ctx):
-    from bake.cachefile import load_brickmap
+    from bake.cache.cachefile import load_brickmap
 
     if cache_path is not None:
         return load_brickmap(cache_path)
-    from bake.bakery import bake_scene
+    from bake.pipeline.bakery import bake_scene
 
     progress.note("no --cache given: baking the scene first")
     return bake_scene(scene, progress=progress).brickmap
@@ -92,11 +66,11 @@ def build_parser():
     r = sub.add_parser("render", help="render reflections from the cache or ray-traced")
     r.add_argument("scene")
     r.add_argument("--method", choices=("cache", "traced"), required=True)
-    r.add_argument("--samples", type=_positive_int, required=True)
-    r.add_argument("--cone", type=_cone, default=None, help="override every cone half-angle (deg)")
-    r.add_argument("--kernel", choices=("footprint", "paper"), default=None)
+    r.add_argument("--samples", type=positive_int, required=True)
+    r.add_argument("--cone", type=cone, default=None, help="override every cone half-angle (deg)")
+    r.add_argument("--kernel", choices=KERNELS, default=None)
     r.add_argument("--cache", default=None)
-    r.add_argument("--size", type=_size, default=None)
+    r.add_argument("--size", type=image_size, default=None)
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("-o", "--output", required=True)
     r.add_argument("--json", action="store_true")

@@ -13,6 +13,10 @@ import json
 import time
 from pathlib import Path
 
+from bake.errors import BakeError
+from bake.progress import Progress
+from preview.report import print_summary, run_report
+
 DEMO_SIZE = (320, 180)
 DEMO_SAMPLES = (1, 4, 16, 64)
 DEMO_REFERENCE_SAMPLES = 256
@@ -23,16 +27,12 @@ def default_scene() -> Path:
 
 
 def run_demo(out_dir="out", progress=None, scene=None):
-    from preview.report import run_report
 
     return run_report(scene or default_scene(), out_dir, size=DEMO_SIZE, samples=DEMO_SAMPLES,
                       reference_samples=DEMO_REFERENCE_SAMPLES, repeats=1, progress=progress)
 
 
 def cmd_demo(args):
-    from bake.errors import BakeError
-    from bake.progress import Progress
-    from preview.report import print_summary
 
     scene = default_scene()
     if not scene.exists():

@@ -6,7 +6,7 @@ A vtkMultiBlockDataSet (pyvista.MultiBlock, written as ``OUT.vtm`` plus a folder
 cell data ``radiance`` (sums / weight, 0 where the weight is 0), ``weight`` (coverage as
 stored), ``covered`` (weight > 0) and ``level``. Blocks are named ``level{l}`` and
 ``brick{bx}_{by}_{bz}``; a map with normal bins adds a block ``normal_bins`` holding
-``bin+X`` ... ``bin-Z``, each laid out the same way (`bake.normal_bins`).
+``bin+X`` ... ``bin-Z``, each laid out the same way (`bake.cache.normal_bins`).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bake.cache.normal_bins import BIN_NAMES
 from bake.errors import BakeError
 
 _MASK = (1 << 21) - 1
@@ -54,7 +55,6 @@ def export_vtk(bm, out, levels=None):
             raise BakeError(f"{out}: level {lvl} outside 0..{bm.depth}")
     root, blocks = _levels_block(bm, levels)
     if bm.bins:
-        from bake.normal_bins import BIN_NAMES
 
         bins = pv.MultiBlock()
         for name, m in zip(BIN_NAMES, bm.bins, strict=True):

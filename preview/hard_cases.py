@@ -9,7 +9,7 @@
    a traced reference, on the table's and on the wall's pixels where the radiance camera
    changes the image, for (a) ``hand``: an explicit radiance camera at the scene camera
    mirrored in the table top (what a lighter would set up for the table), (b) ``scene``,
-   (c) ``auto`` (`bake.radiance_camera`).
+   (c) ``auto`` (`bake.pipeline.radiance_camera`).
 3. Sharp mirrors (`assets/potato.toml`): RMSE of cache and of tracing at equal samples
    against a traced reference as the cone half-angle shrinks; the default ``trace_below`` is
    the angle under which tracing wins (the curves cross).
@@ -23,18 +23,23 @@ from pathlib import Path
 
 import numpy as np
 
+from bake.cache.brickmap import lookup
+from bake.pipeline.bakery import bake_scene
+from bake.render.lobes import camera_rays
+from bake.scene.load import load_scene
+from bake.scene.types import RadianceCamera
+from preview.reflect import Context, render
+
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
 
 
 def _load(name):
-    from bake.scene import load_scene
 
     return load_scene(ASSETS / name)
 
 
 def object_ids(ctx, size):
     """(h, w) index of the object each pixel's primary ray hits, -1 for none."""
-    from bake.lobes import camera_rays
 
     w, h = size
     O, D = camera_rays(ctx.scene.camera, w, h)
@@ -51,7 +56,6 @@ def _rmse(a, b, mask):
 
 
 def _lookups_per_second(bm, P, r, N, repeats=3):
-    from bake.brickmap import lookup
 
     lookup(bm, P[:64], r[:64], N=None if N is None else N[:64])  # compiled before timing
     best = np.inf
@@ -64,8 +68,6 @@ def _lookups_per_second(bm, P, r, N, repeats=3):
 
 def leak_case(size=(160, 90), samples=16, seed=0):
     """The thin wall's leak with the plain lookup and with normal bins."""
-    from bake.bakery import bake_scene
-    from preview.reflect import Context, render
 
     scene = _load("slab.toml")
     ctx = Context.build(scene)
@@ -104,9 +106,6 @@ def mirrored_camera(scene, plane_y=0.0):
 
 def view_case(size=(160, 90), samples=16, reference_samples=256, seed=0, rate=None):
     """Cached error of a strongly view-dependent potato for three radiance cameras."""
-    from bake.bakery import bake_scene
-    from bake.scene import RadianceCamera
-    from preview.reflect import Context, render
 
     scene = _load("potato_specular.toml")
     if rate:
@@ -142,8 +141,6 @@ def view_case(size=(160, 90), samples=16, reference_samples=256, seed=0, rate=No
 def mirror_curve(cones=(0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0), size=(160, 90), samples=16,
                  reference_samples=256, seed=0):
     """Cache and traced RMSE at equal samples against the cone half-angle (degrees)."""
-    from bake.bakery import bake_scene
-    from preview.reflect import Context, render
 
     scene = _load("potato.toml")
     ctx = Context.build(scene)

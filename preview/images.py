@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from bake.files import atomic_write
 
 
 def srgb_encode(linear):
@@ -19,24 +19,15 @@ def to_png_bytes_array(linear, exposure=0.0):
     return np.round(srgb_encode(linear * 2.0**exposure) * 255).astype(np.uint8)
 
 
-def _atomic(path, write):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_png(path, linear, exposure=0.0):
+    write_png_bytes(path, to_png_bytes_array(np.asarray(linear, np.float64), exposure))
+
+
+def write_png_bytes(path, data):
+    """An 8-bit (h, w, 3) array as a PNG, as it is (already encoded)."""
     from PIL import Image
 
-    data = to_png_bytes_array(np.asarray(linear, np.float64), exposure)
-    _atomic(path, lambda tmp: Image.fromarray(data).save(tmp, format="PNG"))
+    atomic_write(path, lambda tmp: Image.fromarray(data).save(tmp, format="PNG"))
 
 
 def write_exr(path, linear):
@@ -49,7 +40,7 @@ def write_exr(path, linear):
                           {"RGB": rgb}) as f:
             f.write(tmp)
 
-    _atomic(path, write)
+    atomic_write(path, write)
 
 
 def read_exr(path):

@@ -2,7 +2,7 @@
 
 For every pixel whose primary hit is a reflector:
     L = L_own + reflectivity * (1/s) sum_j L_j,
-L_own shaded with `bake.shade` (identical in both methods: same seed), and L_j the radiance
+L_own shaded with `bake.render.shade` (identical in both methods: same seed), and L_j the radiance
 arriving along the j-th of `s` directions drawn from the lobe:
 - cone: uniform over the solid angle of the cone of half-angle theta around the mirror
   direction R of the (dented, scratched) shading normal;
@@ -10,10 +10,10 @@ arriving along the j-th of `s` directions drawn from the lobe:
   itself (no Fresnel or masking), so the estimator is a plain mean as for the cone.
 Samples are a per-pixel rotated rank-1 lattice (stratified), seeded: same seed, same image.
 
-L_j, traced: shade the hit with `bake.shade` (one light and one AO sample per hit,
+L_j, traced: shade the hit with `bake.render.shade` (one light and one AO sample per hit,
 stratified across the pixel's s samples). L_j, cached: read the brickmap at the hit with the
 kernel's filter radius. How lobes are sampled (and samples under the surface mirrored) and
-the kernels are written once, in `bake.lobes`.
+the kernels are written once, in `bake.render.lobes`.
 Reflection rays see only `reflected` objects (what the cache holds); misses see the
 environment.
 """
@@ -25,16 +25,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bake.geometry import Geometry, reflection_geometry
-from bake.kernels import lattice_points
-from bake.lobes import (  # noqa: F401  (camera_rays and face_forward are part of this API)
+from bake.cache.brickmap import lookup
+from bake.render.geometry import Geometry, reflection_geometry
+from bake.render.kernels import lattice_points
+from bake.render.lobes import (  # noqa: F401  (camera_rays and face_forward are part of this API)
     camera_rays,
     face_forward,
     filter_radius,
     reflection_lobe,
     sample_lobe,
 )
-from bake.shade import environment_radiance, shade, with_detail
+from bake.render.shade import environment_radiance, shade, with_detail
 
 RAYS_PER_BATCH = 1 << 18
 OWN_LIGHT_SAMPLES = 8  # samples for the reflectors' own (non-reflected) shading
@@ -157,7 +158,6 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
         L[hit] = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs), -d[hit], rng,
                        strata=(index[hit], s, rep[hit], k))
     else:
-        from bake.brickmap import lookup
 
         # Sharp lobes (narrower than the reflector's trace_below) are traced and shaded, as
         # the traced method does (same strata, same rng draws); the rest read the cache.

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from bake.scene import scene_from_dict
+from bake.scene.load import scene_from_dict
 
 BASE = {
     "scene": {"rate": 0.05, "ao_samples": 4, "seed": 1},

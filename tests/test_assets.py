@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from bake.assets import GENERATORS, box, lathe, plane, pot, potato, slab, sphere, tube
+from bake.scene.generators import GENERATORS, box, lathe, plane, pot, potato, slab, sphere, tube
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSED = ["box", "sphere", "potato", "lathe", "pot", "pan", "cup", "bottle", "slab", "tube"]

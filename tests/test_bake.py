@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from bake.bakery import bake_scene
 from bake.cli import main as bake_main
-from bake.scene import load_scene, scene_from_dict
+from bake.pipeline.bakery import bake_scene
+from bake.scene.load import load_scene, scene_from_dict
 from preview.cli import main as preview_main
 from preview.reflect import Context, render
 from tests.conftest import transformed
@@ -187,7 +187,7 @@ def test_dented_surface_is_shaded_on_the_traced_surface(mesh_dir):
          "objects": [{"mesh": "plane.obj", "material": "dented"}]}
     scene = scene_from_dict(d, mesh_dir / "s.toml")
     bm = bake_scene(scene).brickmap
-    from bake.brickmap import lookup
+    from bake.cache.brickmap import lookup
 
     rng = np.random.default_rng(0)
     P = np.column_stack([rng.uniform(-0.8, 0.8, 2000), np.zeros(2000),

@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from bake.brickmap import BrickLevel, Brickmap, build_brickmap, lookup, lookup_level
+from bake.cache.brickmap import BrickLevel, Brickmap, build_brickmap, lookup, lookup_level
 
 UNIT = (np.zeros(3), np.ones(3))  # bounds giving the root cube [0, 1]^3 exactly
 H = 1 / 256  # dicing step: divides every voxel size below, so dicing is symmetric per voxel
@@ -423,7 +423,7 @@ def test_level_data_share_one_array(ramp_plane):
 
 def test_sorted_candidate_path_and_point_order_agree(monkeypatch):
     # Deep levels find their bricks by sorting candidate keys instead of a dense grid.
-    from bake import brickmap
+    from bake.cache import brickmap
 
     rng = np.random.default_rng(10)
     P, area = sphere_points(3000)

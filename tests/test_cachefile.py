@@ -7,9 +7,9 @@ import zlib
 import numpy as np
 import pytest
 
-from bake import cachefile
-from bake.brickmap import build_brickmap, lookup
-from bake.cachefile import MAGIC, VERSION, VERSION_BINS, load_brickmap, save_brickmap
+from bake.cache import cachefile
+from bake.cache.brickmap import build_brickmap, lookup
+from bake.cache.cachefile import MAGIC, VERSION, VERSION_BINS, load_brickmap, save_brickmap
 from bake.errors import CacheError
 
 

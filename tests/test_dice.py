@@ -5,8 +5,8 @@ import copy
 import numpy as np
 import pytest
 
-from bake.dice import _template, dice_scene, subdivisions
-from bake.scene import scene_from_dict
+from bake.pipeline.dice import _template, dice_scene, subdivisions
+from bake.scene.load import scene_from_dict
 
 
 def mesh_area(o):

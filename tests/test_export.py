@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bake.brickmap import build_brickmap
+from bake.cache.brickmap import build_brickmap
 
 
 @pytest.fixture
@@ -52,7 +52,7 @@ def test_export_reads_back(small_map, tmp_path):
 def test_export_command(small_map, tmp_path, capsys):
     import json
 
-    from bake.cachefile import save_brickmap
+    from bake.cache.cachefile import save_brickmap
     from preview.cli import main
 
     save_brickmap(tmp_path / "m.rcache", small_map)
@@ -67,7 +67,7 @@ def test_export_command(small_map, tmp_path, capsys):
 def test_export_writes_the_normal_bins(tmp_path):
     import pyvista as pv
 
-    from bake.normal_bins import BIN_NAMES
+    from bake.cache.normal_bins import BIN_NAMES
     from preview.export import export_vtk
 
     rng = np.random.default_rng(4)

@@ -14,10 +14,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bake.brickmap import Brickmap, build_brickmap
-from bake.cachefile import load_brickmap, save_brickmap
+from bake.cache.brickmap import Brickmap, build_brickmap
+from bake.cache.cachefile import load_brickmap, save_brickmap
 from bake.errors import CacheError, SceneError
-from bake.scene import Scene, load_scene, scene_from_dict
+from bake.scene.load import load_scene, scene_from_dict
+from bake.scene.types import Scene
 
 try:
     import tomllib

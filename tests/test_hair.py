@@ -10,13 +10,14 @@ import time
 import numpy as np
 import pytest
 
-from bake.bakery import bake_scene
-from bake.dice import dice_scene
 from bake.errors import SceneError
-from bake.geometry import Geometry
-from bake.hair import select, strand_of
-from bake.scene import scene_from_dict
-from bake.trace import Tracer
+from bake.pipeline.bakery import bake_scene
+from bake.pipeline.dice import dice_scene
+from bake.render.geometry import Geometry
+from bake.render.kajiya_kay import strand_of
+from bake.render.trace import Tracer
+from bake.scene.groom import select
+from bake.scene.load import scene_from_dict
 from preview.metrics import rmse
 from preview.reflect import Context, render
 
@@ -147,7 +148,7 @@ def test_file_groom_round_trip(tmp_path):
 def test_hair_shading_is_view_independent_in_normal_and_follows_the_tangent():
     """Kajiya-Kay: the bake (outward side) and the reference (side facing the ray) shade a
     strand alike; a strand across the light is lit more than one along it."""
-    from bake.shade import shade
+    from bake.render.shade import shade
 
     d = copy.deepcopy(SLAB)
     d["lights"] = [{"type": "directional", "direction": [0.0, -1.0, 0.0], "intensity": 2.0}]

@@ -7,13 +7,14 @@ import copy
 import numpy as np
 import pytest
 
-from bake.bakery import bake_scene
-from bake.brickmap import build_brickmap, lookup, lookup_level
-from bake.cachefile import VERSION, VERSION_BINS, load_brickmap, save_brickmap
+from bake.cache.brickmap import build_brickmap, lookup, lookup_level
+from bake.cache.cachefile import VERSION, VERSION_BINS, load_brickmap, save_brickmap
+from bake.cache.normal_bins import bin_weights
 from bake.errors import CacheError
-from bake.lobes import filter_radius
-from bake.normal_bins import bin_weights
-from bake.scene import RadianceCamera, scene_from_dict
+from bake.pipeline.bakery import bake_scene
+from bake.render.lobes import filter_radius
+from bake.scene.load import scene_from_dict
+from bake.scene.types import RadianceCamera
 from preview import hard_cases
 from preview.reflect import Context, render
 from tests.conftest import ball_on_floor, transformed
@@ -138,7 +139,7 @@ def test_default_trace_below_is_documented():
     import re
     from pathlib import Path
 
-    from bake.scene import Material
+    from bake.scene.types import Material
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     documented = float(re.search(r"trace_below = ([0-9.]+)", readme).group(1))

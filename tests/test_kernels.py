@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from bake import kernels, sampling
-from bake.trace import offset_ray_origin
+from bake.render import kernels, sampling
+from bake.render.trace import offset_ray_origin
 
 RNG = np.random.default_rng(11)
 
@@ -63,7 +63,7 @@ def test_keep_above_mirrors_and_normalizes():
 
 
 def test_gradient_noise_kernel_equals_numpy_definition():
-    from bake import noise
+    from bake.scene import noise
 
     for d in (2, 3):
         p = RNG.normal(size=(20000, d)) * 40  # negative cells too
@@ -113,7 +113,7 @@ def test_ggx_radius_stays_bounded_at_grazing_views():
 
 
 def test_worley_kernel_equals_numpy_definition():
-    from bake import noise
+    from bake.scene import noise
 
     for d in (2, 3):
         p = RNG.normal(size=(20000, d)) * 30
@@ -129,7 +129,7 @@ def test_reference_light_samples_are_independent_of_the_reflection_sample():
     reflection sample's lattice point plus one constant shift, so each light sample was a
     function of its reflection direction and pixel means converged to a biased value
     (a toy product integrand: 0.21 instead of 0.25 at s = 4096)."""
-    from bake.shade import _sample_points
+    from bake.render.shade import _sample_points
 
     pixels, s = 2000, 64
     rng = np.random.default_rng(3)
@@ -148,7 +148,7 @@ def test_reference_light_samples_are_independent_of_the_reflection_sample():
 
 def _arrivals(rng, grids=(8, 2)):
     """Arrivals of random hits on one object (directions biased per region)."""
-    from bake.radiance_camera import Arrivals, _unit
+    from bake.pipeline.radiance_camera import Arrivals, _unit
 
     a = Arrivals(lo=np.zeros(3), extent=1.0, grids=grids)
     P = rng.random((400, 3))
@@ -166,8 +166,8 @@ def _arrivals(rng, grids=(8, 2)):
 
 
 def test_arrival_blend_kernel_equals_numpy_definition():
-    from bake.kernels import arrival_blend
-    from bake.radiance_camera import _axis_bin, _unit
+    from bake.pipeline.radiance_camera import _axis_bin, _unit
+    from bake.render.kernels import arrival_blend
 
     rng = np.random.default_rng(11)
     a = _arrivals(rng)
@@ -185,7 +185,7 @@ def test_arrival_blend_kernel_equals_numpy_definition():
 def test_auto_view_directions_are_continuous_across_cell_borders():
     """Regression: a baked point took its own cell's mean arrival direction, so the baked
     specular jumped at every cell border (cell-sized blocks on the kitchen's counter)."""
-    from bake.radiance_camera import _unit
+    from bake.pipeline.radiance_camera import _unit
 
     rng = np.random.default_rng(5)
     a = _arrivals(rng)

@@ -4,9 +4,9 @@ import copy
 
 import numpy as np
 
-from bake.bakery import bake_scene
-from bake.need import estimate_need
-from bake.scene import scene_from_dict
+from bake.pipeline.bakery import bake_scene
+from bake.pipeline.need import estimate_need
+from bake.scene.load import scene_from_dict
 from preview.reflect import Context, render
 
 
@@ -46,7 +46,7 @@ def test_need_driven_error_close_to_uniform(ball_scene_dict, mesh_dir):
 
 
 def test_point_size_keeps_coarse_points_out_of_fine_levels():
-    from bake.brickmap import build_brickmap, lookup
+    from bake.cache.brickmap import build_brickmap, lookup
 
     rng = np.random.default_rng(0)
     n = 20000

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from bake.scene import Camera
-from bake.trace import Tracer
+from bake.render.trace import Tracer
+from bake.scene.types import Camera
 from preview.reflect import camera_rays
 
 

@@ -5,8 +5,8 @@ import copy
 import numpy as np
 import pytest
 
-from bake.scene import scene_from_dict
-from bake.textures import evaluate_texture
+from bake.scene.load import scene_from_dict
+from bake.scene.textures import evaluate_texture
 from preview.reflect import Context, render
 from tests.conftest import ball_on_floor, transformed
 

@@ -20,7 +20,7 @@ def tiny(tmp_path_factory):
     """One report on the ball scene, shared by the tests (it bakes and renders)."""
     import trimesh
 
-    from bake.scene import scene_from_dict
+    from bake.scene.load import scene_from_dict
     from tests.conftest import ball_on_floor
 
     d = tmp_path_factory.mktemp("tiny")
@@ -120,7 +120,7 @@ def test_reference_is_cached_and_keyed(tiny, monkeypatch):
         calls.append((method, samples))
         return real(ctx, method, samples, **kw)
 
-    monkeypatch.setattr(reflect, "render", counting)
+    monkeypatch.setattr(R, "render", counting)
     ctx = reflect.Context.build(scene)
     digest = rep["scene_hash"]  # (not recomputed: the shading code may change under us)
     info, image, mask = R.reference_image(ctx, scene, SIZE, 16, 0, out, digest)
@@ -132,7 +132,7 @@ def test_reference_is_cached_and_keyed(tiny, monkeypatch):
 
 
 def test_scene_hash_follows_content(ball_scene_dict, mesh_dir):
-    from bake.scene import scene_from_dict
+    from bake.scene.load import scene_from_dict
 
     a = scene_from_dict(ball_scene_dict, mesh_dir / "scene.toml")
     b = scene_from_dict(ball_scene_dict, mesh_dir / "elsewhere.toml")

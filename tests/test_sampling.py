@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bake.sampling import (
+from bake.render.sampling import (
     cone,
     cosine_hemisphere,
     frame,

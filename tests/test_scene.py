@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bake.errors import SceneError
-from bake.scene import load_scene, scene_from_dict
+from bake.scene.load import load_scene, scene_from_dict
 from preview.cli import main as preview_main
 
 
@@ -147,7 +147,7 @@ def test_environment_image_lights_and_is_seen(ball_scene_dict, mesh_dir):
     """A lat-long sky: half bright (upper), half black; a miss looking up sees the bright half."""
     from PIL import Image
 
-    from bake.shade import environment_radiance
+    from bake.render.shade import environment_radiance
 
     img = np.zeros((32, 64, 3), np.uint8)
     img[:16] = 255

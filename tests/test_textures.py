@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bake import detail, noise
 from bake.errors import SceneError
-from bake.textures import TEXTURES, evaluate_texture, texture_defaults
+from bake.scene import detail, noise
+from bake.scene.textures import TEXTURES, evaluate_texture, texture_defaults
 
 RNG = np.random.default_rng(1234)
 P3 = RNG.uniform(-40, 40, (20000, 3))

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from bake.trace import Tracer, offset_ray_origin
+from bake.render.trace import Tracer, offset_ray_origin
 
 
 def plane(size=2.0, y=0.0):

@@ -42,8 +42,8 @@ def dump(name, **images):
 
 @pytest.fixture(scope="module")
 def potato():
-    from bake.bakery import bake_scene
-    from bake.scene import load_scene
+    from bake.pipeline.bakery import bake_scene
+    from bake.scene.load import load_scene
     from preview.reflect import Context
 
     scene = load_scene(POTATO)
@@ -68,7 +68,7 @@ def _settings(**kw):
 
 # The brickmap read ------------------------------------------------------------------------
 def test_glsl_read_matches_cpu_lookup(gl, potato, renderer):
-    from bake.brickmap import lookup, lookup_level
+    from bake.cache.brickmap import lookup, lookup_level
 
     scene, bm, _ = potato
     rng = np.random.default_rng(3)
@@ -91,7 +91,7 @@ def test_glsl_read_matches_cpu_lookup(gl, potato, renderer):
 
 def test_cache_mode_pixels_are_reads_at_the_hit(potato, renderer):
     """Each cache-mode pixel is the read at that pixel's surface point (the ray-traced hit)."""
-    from bake.brickmap import lookup_level
+    from bake.cache.brickmap import lookup_level
     from preview.reflect import camera_rays
 
     scene, bm, ctx = potato
@@ -279,7 +279,7 @@ def test_shot_command_writes_png_and_json(gl, potato, tmp_path, capsys):
 
     from PIL import Image
 
-    from bake.cachefile import save_brickmap
+    from bake.cache.cachefile import save_brickmap
     from preview.cli import main
 
     _, bm, _ = potato

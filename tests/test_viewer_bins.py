@@ -1,4 +1,4 @@
-"""The viewer's cache reads of a map with normal bins (bake.normal_bins), offscreen (EGL) on
+"""The viewer's cache reads of a map with normal bins (bake.cache.normal_bins), offscreen (EGL) on
 the thin-wall scene: the GLSL read by normal equals the CPU `lookup(..., N=...)`, the cache
 mode shows each side of the wall its own colour (no leak, as reflections read it), and the
 lattice read follows the same bins. Failure images go to VIEWER_FAILURES (see test_viewer)."""
@@ -17,8 +17,8 @@ SIZE = (160, 90)
 
 @pytest.fixture(scope="module")
 def slab():
-    from bake.bakery import bake_scene
-    from bake.scene import load_scene
+    from bake.pipeline.bakery import bake_scene
+    from bake.scene.load import load_scene
 
     scene = load_scene(SLAB)
     scene.normal_bins = 6
@@ -26,7 +26,7 @@ def slab():
 
 
 def test_glsl_binned_read_matches_cpu_lookup_with_normals(gl, slab):
-    from bake.brickmap import lookup
+    from bake.cache.brickmap import lookup
     from preview.viewer.gpu_brickmap import GpuBrickmap
 
     _, bm = slab
@@ -89,7 +89,7 @@ def test_cache_mode_shows_each_side_of_the_wall_its_own_colour(gl, slab, cache_r
 def test_bins_share_the_plain_maps_root_cube_off_centre(gl):
     """Regression (review): the bins recomputed their cube from (origin, origin + size) and
     came out an ulp off for scenes away from the origin; the viewer then refused the map."""
-    from bake.brickmap import build_brickmap
+    from bake.cache.brickmap import build_brickmap
     from preview.viewer.gpu_brickmap import GpuBrickmap
 
     for seed in range(12):

@@ -14,8 +14,8 @@ SIZE = (200, 112)
 
 @pytest.fixture(scope="module")
 def renderer(gl):
-    from bake.bakery import bake_scene
-    from bake.scene import load_scene
+    from bake.pipeline.bakery import bake_scene
+    from bake.scene.load import load_scene
     from preview.viewer.renderer import Renderer
 
     scene = load_scene(POTATO)

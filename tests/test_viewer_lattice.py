@@ -15,8 +15,8 @@ SIZE = (320, 180)
 
 @pytest.fixture(scope="module")
 def potato():
-    from bake.bakery import bake_scene
-    from bake.scene import load_scene
+    from bake.pipeline.bakery import bake_scene
+    from bake.scene.load import load_scene
     from preview.reflect import Context
 
     scene = load_scene(POTATO)
@@ -136,9 +136,9 @@ def test_lattice_frame_matches_the_exact_read(potato, renderer, level):
 
 def test_constant_cache_reads_back_exactly_through_the_lattice(gl):
     """A constant-radiance cache must read back as that constant everywhere it covers."""
-    from bake.brickmap import build_brickmap
-    from bake.dice import dice_scene
-    from bake.scene import load_scene
+    from bake.cache.brickmap import build_brickmap
+    from bake.pipeline.dice import dice_scene
+    from bake.scene.load import load_scene
     from preview.viewer.renderer import Renderer
 
     scene = load_scene(POTATO)
@@ -270,9 +270,9 @@ def test_lattice_reads_an_infinite_radius_as_the_root(gl, potato, renderer):
 def test_very_bright_cache_reads_finite_through_the_lattice(gl):
     """Regression (review): radiance over float16's range became inf, and NaN (black) where
     a cell weight was 0 or slightly negative."""
-    from bake.brickmap import build_brickmap
-    from bake.dice import dice_scene
-    from bake.scene import load_scene
+    from bake.cache.brickmap import build_brickmap
+    from bake.pipeline.dice import dice_scene
+    from bake.scene.load import load_scene
     from preview.viewer.renderer import Renderer
 
     scene = load_scene(POTATO)

@@ -21,8 +21,8 @@ LEVEL = 2
 
 @pytest.fixture(scope="module")
 def potato():
-    from bake.bakery import bake_scene
-    from bake.scene import load_scene
+    from bake.pipeline.bakery import bake_scene
+    from bake.scene.load import load_scene
 
     scene = load_scene(POTATO)
     return scene, bake_scene(scene, rate=0.01).brickmap
@@ -241,7 +241,7 @@ def test_shot_command_voxels_and_slice(gl, potato, tmp_path, capsys):
 
     from PIL import Image
 
-    from bake.cachefile import save_brickmap
+    from bake.cache.cachefile import save_brickmap
     from preview.cli import main
 
     _, bm = potato

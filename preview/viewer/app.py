@@ -12,6 +12,10 @@ import time
 import moderngl_window as mglw
 import numpy as np
 
+from bake.pipeline.bakery import bake_scene
+from bake.scene.load import load_scene
+from preview.images import write_png_bytes
+from preview.reflect import Context
 from preview.viewer.modes import (
     AXES,
     CACHE_READS,
@@ -22,6 +26,9 @@ from preview.viewer.modes import (
     VOXEL_COLORS,
     Settings,
 )
+from preview.viewer.offscreen import ViewerError
+from preview.viewer.probe import probe_pixel
+from preview.viewer.renderer import Renderer
 from preview.viewer.sidebyside import CAPTION_HEIGHT, Progressive
 
 VOXEL_CHOICES = ("off",) + VOXEL_COLORS
@@ -47,8 +54,6 @@ class ViewerWindow(mglw.WindowConfig):
         from imgui_bundle import imgui
         from moderngl_window.integrations.imgui_bundle import ModernglWindowRenderer
 
-        from preview.reflect import Context
-        from preview.viewer.renderer import Renderer
 
         self.imgui_mod = imgui
         imgui.create_context()
@@ -89,7 +94,6 @@ class ViewerWindow(mglw.WindowConfig):
             self.renderer.comparison = item
 
     def probe_at(self, x, y):
-        from preview.viewer.probe import probe_pixel
 
         w, h = self.wnd.buffer_size
         s = self.settings
@@ -159,7 +163,6 @@ class ViewerWindow(mglw.WindowConfig):
             self.wnd.close()
 
     def _screenshot(self, path):
-        from preview.viewer.commands import write_png_bytes
 
         w, h = self.wnd.buffer_size
         data = np.frombuffer(self.wnd.fbo.read(components=3, viewport=(0, 0, w, h)), np.uint8)
@@ -368,7 +371,6 @@ def _window_class(scene, brickmap, settings, size, smoke=None):
 
 def run(scene, brickmap, settings=None, size=None, backend="pyglet"):
     """Open the window (blocks until it closes)."""
-    from preview.viewer.offscreen import ViewerError
 
     cls = _window_class(scene, brickmap, settings or Settings(), size)
     try:
@@ -385,7 +387,6 @@ def check_display():
     import os
     import sys
 
-    from preview.viewer.offscreen import ViewerError
 
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
                                                  or os.environ.get("WAYLAND_DISPLAY")):
@@ -398,8 +399,6 @@ def smoke(scene_path, screenshot, frames=4, rate=0.02, mode="bricks", size=(640,
           orbit=0.0):
     """Open the window, draw `frames` frames, write a screenshot, close (the Xvfb test).
     orbit: degrees the camera turns each frame (a drag: every frame is redrawn)."""
-    from bake.bakery import bake_scene
-    from bake.scene import load_scene
 
     scene = load_scene(scene_path)
     bm = bake_scene(scene, rate=rate).brickmap

@@ -5,8 +5,21 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from bake.cache.cachefile import load_brickmap
 from bake.errors import BakeError
-from preview.viewer.modes import AXES, CACHE_READS, CHANNELS, MODES, VOXEL_COLORS
+from bake.pipeline.bakery import bake_scene
+from bake.progress import Progress
+from bake.scene.load import load_scene
+from preview.args import cone, image_size, positive_int
+from preview.export import export_vtk
+from preview.images import write_png_bytes
+from preview.reflect import Context
+from preview.viewer.app import check_display, run
+from preview.viewer.modes import AXES, CACHE_READS, CHANNELS, MODES, VOXEL_COLORS, Settings
+from preview.viewer.offscreen import create_context
+from preview.viewer.probe import auto_probe, probe_pixel
+from preview.viewer.renderer import Renderer
+from preview.viewer.sidebyside import compare
 
 
 def _parse_slice(text):
@@ -37,7 +50,6 @@ def _parse_probe(text):
 
 
 def _common(p, cache_read):
-    from preview.cli import _cone, _positive_int, _size
 
     p.add_argument("scene")
     p.add_argument("--cache", default=None, help="cache file (default: bake the scene first)")
@@ -45,13 +57,13 @@ def _common(p, cache_read):
     p.add_argument("--level", type=int, default=None,
                    help="bricks: that level's outlines; cache: read that level only")
     p.add_argument("--radius", type=float, default=None, help="cache: filter radius of the read")
-    p.add_argument("--samples", type=_positive_int, default=16)
-    p.add_argument("--cone", type=_cone, default=None)
+    p.add_argument("--samples", type=positive_int, default=16)
+    p.add_argument("--cone", type=cone, default=None)
     p.add_argument("--kernel", choices=("footprint", "paper"), default=None)
     p.add_argument("--exposure", type=float, default=0.0)
     p.add_argument("--channel", choices=CHANNELS, default="rgb")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--size", type=_size, default=None, help="WxH (side-by-side: each panel)")
+    p.add_argument("--size", type=image_size, default=None, help="WxH (side-by-side: each panel)")
     p.add_argument("--voxels", choices=VOXEL_COLORS, default=None,
                    help="bricks: draw the voxel centres (weight > 0) coloured by this")
     p.add_argument("--slice", type=_parse_slice, default=None, metavar="AXIS,POS,THICKNESS",
@@ -89,18 +101,14 @@ def register(sub):
 
 def load_or_bake(scene, cache, rate=None, quiet=False):
     if cache is not None:
-        from bake.cachefile import load_brickmap
 
         return load_brickmap(cache)
-    from bake.bakery import bake_scene
-    from bake.progress import Progress
 
     progress = Progress(enabled=False if quiet else None)
     return bake_scene(scene, rate=rate, progress=progress).brickmap
 
 
 def settings_from(args, mode):
-    from preview.viewer.modes import Settings
 
     return Settings(mode=mode, level=args.level, radius=args.radius, cone=args.cone,
                     samples=args.samples, kernel=args.kernel, exposure=args.exposure,
@@ -113,8 +121,6 @@ def settings_from(args, mode):
 def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=None):
     """Render one shot: (uint8 image, report dict, renderer). The one place `preview shot`
     and the tests go through."""
-    from preview.reflect import Context
-    from preview.viewer.renderer import Renderer
 
     r = renderer or Renderer(ctx, scene, brickmap)
     report = {"mode": settings.mode, "size": list(size)}
@@ -126,7 +132,6 @@ def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=N
     if settings.mode in ("spheres", "side-by-side"):
         reflect_ctx = reflect_ctx or Context.build(scene)
     if settings.mode == "spheres":
-        from preview.viewer.probe import auto_probe, probe_pixel
 
         pixel = settings.probe or auto_probe(reflect_ctx, size)
         if pixel is None:
@@ -141,7 +146,6 @@ def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=N
             raise BakeError(f"--probe {pixel[0]},{pixel[1]} does not see a reflector")
         report["probe"] = {"pixel": list(pixel), "rays": r.probe.table()}
     if settings.mode == "side-by-side":
-        from preview.viewer.sidebyside import compare
 
         r.comparison = compare(reflect_ctx, brickmap, settings.samples, size,
                                cone_deg=settings.cone, kernel=settings.kernel, seed=settings.seed)
@@ -155,27 +159,7 @@ def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=N
     return image, report, r
 
 
-def write_png_bytes(path, image):
-    import os
-    import tempfile
-
-    from PIL import Image
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
-        Image.fromarray(image).save(tmp, format="PNG")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def cmd_shot(args):
-    from bake.scene import load_scene
-    from preview.viewer.offscreen import create_context
 
     out = Path(args.output)
     if out.suffix.lower() != ".png":
@@ -212,8 +196,6 @@ def cmd_shot(args):
 
 
 def cmd_view(args):
-    from bake.scene import load_scene
-    from preview.viewer.app import check_display, run
 
     check_display()
     scene = load_scene(args.scene)
@@ -226,8 +208,6 @@ def cmd_view(args):
 
 
 def cmd_export(args):
-    from bake.cachefile import load_brickmap
-    from preview.export import export_vtk
 
     bm = load_brickmap(args.cache)
     levels = None

@@ -1,4 +1,4 @@
-"""A `bake.brickmap.Brickmap` on the GPU: a 3D texture atlas of its bricks and its hash index.
+"""A `bake.cache.brickmap.Brickmap` on the GPU: a 3D texture atlas of its bricks and its hash index.
 
 The atlas holds every level's bricks back to back (global brick b at atlas brick
 ``(b % ax, b // ax % ay, b // (ax * ay))``), RGBA = three weighted sums and the weight,
@@ -146,7 +146,7 @@ class GpuBrickmap:
                 u.value = value
 
     def lookup(self, P, r=0.0, level=None, N=None):
-        """GPU reads at points P (n,3): (rgb (n,3), coverage (n,)) like `bake.brickmap.lookup`
+        """GPU reads at points P (n,3): (rgb (n,3), coverage (n,)) like `bake.cache.brickmap.lookup`
         (level=None, filter radius r; with normals N, the normal bins' read) or
         `lookup_level` (level given)."""
         P = np.asarray(P, np.float64).reshape(-1, 3)

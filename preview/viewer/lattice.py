@@ -9,11 +9,11 @@ read (`preview.viewer.renderer`). The lattice changes only with the read (level,
 never with the camera.
 
 Reyes-style: a triangle whose longest edge is e gets n = ceil(e / spacing) steps along its
-two edges (`bake.dice.subdivisions`), lattice point (i, j) = A + i/n (B - A) + j/n (C - A)
+two edges (`bake.pipeline.dice.subdivisions`), lattice point (i, j) = A + i/n (B - A) + j/n (C - A)
 for i + j <= n, stored row by row (row j holds n + 1 - j points). Spacing is half the voxel
 of the finer level read, so the linear interpolation stays under the trilinear read's own
 resolution, unless that would exceed `budget` points: then it is widened to fit the budget
-(`Lattice.spacing_voxels` says by how much). Values are `bake.brickmap.lookup` /
+(`Lattice.spacing_voxels` says by how much). Values are `bake.cache.brickmap.lookup` /
 `lookup_level`: the CPU read the GLSL one is tested against (a radius read of a map with
 normal bins weighs them by the lattice point's interpolated normal, as cache.frag.glsl does).
 """
@@ -24,7 +24,8 @@ import math
 
 import numpy as np
 
-from bake.dice import longest_edges, subdivisions
+from bake.cache.brickmap import lookup, lookup_level
+from bake.pipeline.dice import longest_edges, subdivisions
 
 WIDTH = 4096  # 1 << LAT_SHIFT in cache_lattice.frag.glsl: texels a row of both textures
 BUDGET = 6_000_000  # lattice points (8 bytes each on the GPU as RGBA16F)
@@ -58,7 +59,7 @@ def lattice_points(tri, n):
 
 def read_level(bm, level, radius):
     """The finer level a read touches: `level`, or the one radius r selects
-    (voxel_size(L) = r, as `bake.brickmap.lookup`)."""
+    (voxel_size(L) = r, as `bake.cache.brickmap.lookup`)."""
     if level is not None:
         return int(level)
     if not radius > 0:
@@ -130,7 +131,6 @@ class Lattice:
 
     def _read(self, level, radius):
         """The CPU side of a read (no GL): (spacing, spacing in voxels, steps n, values)."""
-        from bake.brickmap import lookup, lookup_level
 
         voxel = self.bm.voxel_size(read_level(self.bm, level, radius))
         spacing = self.choose_spacing(voxel)

@@ -1,16 +1,16 @@
 """The scene's triangles as one vertex buffer for rasterizing, with material values baked
-per vertex (albedo from `bake.shade.material_arrays`, textures evaluated at the corners).
+per vertex (albedo from `bake.render.shade.material_arrays`, textures evaluated at the corners).
 
 Triangles are unshared (3 vertices each) so creased corners take the face normal, with the
-same 40-degree rule as `bake.geometry.shading_normal`.
+same 40-degree rule as `bake.render.geometry.shading_normal`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from bake.geometry import Surface, shading_normal
-from bake.shade import material_arrays
+from bake.render.geometry import Surface, shading_normal
+from bake.render.shade import material_arrays
 
 # per vertex: position 3, normal 3, albedo 3, emission 3, (specular, shininess) 2
 LAYOUT = "3f 3f 3f 3f 2f"

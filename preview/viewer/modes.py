@@ -5,9 +5,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from bake.scene.types import KERNELS
+
 MODES = ("beauty", "cache", "bricks", "spheres", "side-by-side")
 CHANNELS = ("rgb", "r", "g", "b", "luminance", "coverage")
-KERNELS = ("footprint", "paper")
 VOXEL_COLORS = ("radiance", "coverage", "level")  # bricks: what colours the voxel points
 # How cache-coloured surfaces are read: "exact" runs the GLSL brickmap read per fragment;
 # "lattice" interpolates reads stored on a display lattice (preview/viewer/lattice.py), the

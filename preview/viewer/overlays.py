@@ -7,6 +7,9 @@ from __future__ import annotations
 import numpy as np
 
 from preview.viewer import glsl
+from preview.viewer.gpu_brickmap import TABLE_WIDTH
+from preview.viewer.modes import VOXEL_COLORS
+from preview.viewer.outline_segments import brick_coordinates, merged_edges
 
 # Level colours (linear RGB, alpha): outlines of level l use PALETTE[l % 8].
 PALETTE = [(1.0, 0.2, 0.2, 1.0), (1.0, 0.7, 0.1, 1.0), (0.3, 1.0, 0.2, 1.0),
@@ -105,7 +108,6 @@ class BrickOutlines:
 
     def segments(self, level):
         """(m, 2, 3) float32 world end points of a level's merged outline segments."""
-        from preview.viewer.outline_segments import brick_coordinates, merged_edges
 
         seg = merged_edges(brick_coordinates(self.bm.levels[level].keys))
         edge = self.bm.size / 2**level
@@ -149,7 +151,6 @@ class VoxelPoints:
     voxel's sums and weight from the GPU atlas (`GpuBrickmap`), so nothing is copied."""
 
     def __init__(self, ctx, bm, gpu_bm):
-        from preview.viewer.gpu_brickmap import TABLE_WIDTH
 
         self.ctx, self.bm, self.gpu_bm = ctx, bm, gpu_bm
         self._variants = {}  # encoded -> (program, vertex array)
@@ -176,7 +177,6 @@ class VoxelPoints:
              point_size=3.0, encoding=None):
         """level None: every level's voxels (coarse first, finer on top). encoding: as
         `BrickOutlines.draw`."""
-        from preview.viewer.modes import VOXEL_COLORS
 
         p, vao = self._variant(encoding is not None)
         glsl.set_encoding(p, encoding)

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bake.sampling import lattice
-from bake.shade import with_detail
+from bake.render.sampling import lattice
+from bake.render.shade import with_detail
 from preview.reflect import camera_rays, filter_radius, reflection_lobe, sample_lobe
 
 
@@ -100,7 +100,6 @@ def probe_pixel(ctx, pixel, size, samples, *, brickmap=None, cone_deg=None, kern
 def auto_probe(ctx, size):
     """A reflector pixel to probe when none is given: the reflector pixel nearest the
     centroid of the reflector pixels (deterministic)."""
-    from preview.reflect import camera_rays
 
     w, h = size
     O, D = camera_rays(ctx.scene.camera, w, h)

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from preview.images import srgb_encode
 from preview.viewer import glsl, mesh
 from preview.viewer.camera import OrbitCamera
+from preview.viewer.gpu_brickmap import GpuBrickmap
 from preview.viewer.lattice import Lattice
 from preview.viewer.modes import AXES, CHANNELS, Settings
 from preview.viewer.overlays import (
@@ -32,7 +34,6 @@ SCENE_PROGRAMS = {"beauty": ("scene.vert.glsl", "beauty.frag.glsl"),
 
 class Renderer:
     def __init__(self, ctx, scene, brickmap=None):
-        from preview.viewer.gpu_brickmap import GpuBrickmap
 
         self.ctx, self.scene, self.brickmap = ctx, scene, brickmap
         self.camera = OrbitCamera.from_scene(scene)
@@ -235,7 +236,6 @@ class Renderer:
         if encoding is None:
             fbo.clear(*linear, depth=1.0)
             return
-        from preview.images import srgb_encode
 
         v = np.asarray(linear, np.float32)
         exposure, channel = encoding

@@ -1,4 +1,4 @@
-// Beauty: the bake.shade model without shadows or reflections: emission, Lambert +
+// Beauty: the bake.render.shade model without shadows or reflections: emission, Lambert +
 // normalized Blinn-Phong per light, and albedo * environment (unoccluded) for the sky.
 #include "encode.glsl"
 #define MAX_LIGHTS 8
@@ -20,7 +20,7 @@ out vec4 frag;
 void main() {
     vec3 wo = normalize(eye - v_pos);
     vec3 n = normalize(v_normal);
-    if (dot(n, wo) < 0.0) n = -n;  // shade the side facing the eye, as bake.shade does
+    if (dot(n, wo) < 0.0) n = -n;  // shade the side facing the eye, as bake.render.shade does
     vec3 L = v_emission + v_albedo * env_color;
     for (int i = 0; i < n_lights; ++i) {
         int kind = int(light_params[i].x);

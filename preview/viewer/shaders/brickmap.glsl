@@ -1,4 +1,4 @@
-// The brickmap read, mirroring bake.brickmap_kernels (_axis, _read_level, lookup_kernel):
+// The brickmap read, mirroring bake.cache.kernels (_axis, _read_level, lookup_kernel):
 // continuous level from voxel_size(L) = r, two levels blended by frac(L), trilinear taps
 // across brick borders (one hash probe per distinct brick), sums divided by weights at
 // read time, and an empty level deferring to its parent. The hash tables are the CPU's
@@ -11,11 +11,11 @@
 // bm_atlas_bricks.x * .y * .z, 8^3 texels each. bm_max_probe bounds the linear probing
 // (the longest probe sequence in any table, measured when uploading).
 //
-// A map with normal bins (bake.normal_bins) is uploaded as 7 maps over the same root cube
+// A map with normal bins (bake.cache.normal_bins) is uploaded as 7 maps over the same root cube
 // and depth, the plain map first, then bins +X, -X, +Y, -Y, +Z, -Z, all in the one atlas and
 // table; map m's level l is table entry m * (bm_depth + 1) + l. Programs for such a map are
 // compiled with BM_BINS defined (GpuBrickmap.defines): bm_lookup_normal then reads the bins
-// by a surface normal as bake.normal_bins.lookup_bins does (compiled out otherwise: six
+// by a surface normal as bake.cache.brickmap._lookup_bins does (compiled out otherwise: six
 // inlined reads made every plain-map frame ~30% slower on llvmpipe).
 
 #define BM_MAX_LEVELS 22
@@ -155,12 +155,12 @@ vec4 bm_lookup_map(int map, vec3 P, float r, int fixed_level) {
     return result;
 }
 
-// The plain map's filtered read (bake.brickmap.lookup without normals, lookup_level).
+// The plain map's filtered read (bake.cache.brickmap.lookup without normals, lookup_level).
 vec4 bm_lookup(vec3 P, float r, int fixed_level) {
     return bm_lookup_map(0, P, r, fixed_level);
 }
 
-// bake.brickmap.lookup with normals: the bins weighted by w_k(N) * coverage_k, where
+// bake.cache.brickmap.lookup with normals: the bins weighted by w_k(N) * coverage_k, where
 // w_k(N) = max(0, N . a_k)^2 / sum (1/6 each for a zero or NaN normal); the plain read for a
 // map without bins.
 vec4 bm_lookup_normal(vec3 P, vec3 N, float r) {

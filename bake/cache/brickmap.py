@@ -1,0 +1,356 @@
+"""Brickmap radiance cache: a sparse, MIP-mapped octree of 8x8x8-voxel bricks.
+
+After Christensen's brick maps, as used for Ratatouille's soft reflections (Shah et al.):
+micropolygons (points with an area and a radiance) are splatted into every level of the
+map; reflection rays read it back with a filter radius r.
+
+Geometry. The root cube (``origin``, ``size``) is level 0, one brick. Level ``l`` has
+``8 * 2**l`` voxels per axis of edge ``size / (8 * 2**l)``, grouped in bricks keyed by
+``bx | by << 21 | bz << 42``; only bricks that received weight are stored. Voxel values
+sit at voxel centres.
+
+Splat. Every point goes into every level with tent (trilinear) weights onto the 8 voxel
+centres around it: weight ``area * t``, sums ``area * t * radiance``. The weight is kept and
+division happens at read time, so coverage is never lost and a level's weights sum to the
+total area. Within half a voxel of the outer faces the missing outer centre is folded onto
+the border voxel (splat and read alike).
+
+Read. ``lookup`` picks the continuous level ``L = log2(size / (8 r))`` (voxel size = r),
+clamped to ``[0, depth]``, reads levels ``floor(L)`` and ``floor(L) + 1`` and blends them by
+``frac(L)``. A level read interpolates sums and weights trilinearly across brick borders and
+returns ``sum t S / sum t W``; coverage is ``sum t [W > 0]``. Where a level holds nothing
+around P, its parent answers (repeatedly). Outside the closed root cube: rgb 0, coverage 0.
+
+A `Brickmap` is treated as immutable once constructed: construction assembles the flat
+arrays the numba kernels read (`bake.cache.kernels`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bake.cache import kernels as K
+from bake.cache.normal_bins import AXES, BIN_COUNTS, bin_weights
+
+_MASK = (1 << K.KEY_BITS) - 1
+_PAD = 2.0**-10  # relative padding of an automatic root cube: no point on an outer face
+_F64_CONTRIBUTIONS = 16.0  # mean splats per voxel above which a level sums in float64
+_DENSE_MARK_LEVELS = 8  # up to here brick occupancy is found in a dense byte grid (16 MiB)
+
+
+@dataclass
+class BrickLevel:
+    """One MIP level: sorted brick keys and the bricks' voxels.
+
+    ``data[b, iz, iy, ix, :C]`` are the weighted radiance sums of a voxel and
+    ``data[b, iz, iy, ix, C]`` its weight. The hash table (``table_keys``, -1 = empty;
+    ``table_index``, local brick index; ``2**table_bits`` slots, load <= 1/2) is built here.
+    """
+
+    keys: np.ndarray
+    data: np.ndarray
+    table_keys: np.ndarray = field(init=False, repr=False)
+    table_index: np.ndarray = field(init=False, repr=False)
+    table_bits: int = field(init=False, repr=False)
+
+    def __post_init__(self):
+        if self.keys.dtype != np.int64 or self.keys.ndim != 1:
+            raise ValueError(f"brick keys must be 1-D int64, got {self.keys.dtype}"
+                             f" {self.keys.shape}")
+        nb = self.keys.shape[0]
+        d = self.data
+        if d.dtype != np.float32 or d.ndim != 5 or d.shape[:4] != (nb, 8, 8, 8) or d.shape[4] < 2:
+            raise ValueError(f"brick data must be float32 ({nb}, 8, 8, 8, C+1), got"
+                             f" {d.dtype} {d.shape}")
+        if nb > 1 and not np.all(self.keys[1:] > self.keys[:-1]):
+            raise ValueError("brick keys must be strictly increasing")
+        if nb and self.keys[0] < 0:
+            raise ValueError("brick keys must be non-negative")
+        self.table_bits = max(1, int(2 * nb - 1).bit_length())
+        self.table_keys, self.table_index = K.build_table(self.keys, self.table_bits)
+
+    def __repr__(self):  # the arrays are megabytes: summarize them
+        return f"BrickLevel({self.keys.shape[0]} bricks, {self.data.shape[4] - 1} channels)"
+
+
+@dataclass
+class Brickmap:
+    origin: np.ndarray
+    size: float
+    levels: list[BrickLevel]
+    meta: dict = field(default_factory=dict)
+    # Normal-aware voxels (`bake.cache.normal_bins`): six maps over the same cube, or None.
+    bins: list | None = None
+
+    def __post_init__(self):
+        self.origin = np.array(self.origin, dtype=np.float64).reshape(3)
+        self.size = float(self.size)
+        if not (np.all(np.isfinite(self.origin)) and math.isfinite(self.size) and self.size > 0):
+            raise ValueError(f"root cube must be finite with size > 0: {self.origin}, {self.size}")
+        if not 1 <= len(self.levels) <= K.MAX_DEPTH + 1:
+            raise ValueError(f"a brickmap has 1..{K.MAX_DEPTH + 1} levels, got {len(self.levels)}")
+        chans = {lv.data.shape[4] for lv in self.levels}
+        if len(chans) != 1:
+            raise ValueError(f"levels disagree on channel count: {sorted(chans)}")
+        for lvl, lv in enumerate(self.levels):
+            k = lv.keys
+            if k.size and max(int((k & _MASK).max()), int(((k >> 21) & _MASK).max()),
+                              int((k >> 42).max())) >= (1 << lvl):
+                raise ValueError(f"level {lvl} has a brick outside its 2**{lvl} grid")
+        self._pack()
+
+    def _pack(self):
+        """Flat arrays for the kernels; level data become views of one array (no copy)."""
+        lv = self.levels
+        nbs = [x.keys.shape[0] for x in lv]
+        self._boff = np.concatenate([[0], np.cumsum(nbs)]).astype(np.int64)
+        base = lv[0].data.base
+        stride = 512 * lv[0].data.shape[4] * 4
+        shared = (isinstance(base, np.ndarray) and base.dtype == np.float32 and base.ndim == 5
+                  and base.flags.c_contiguous and base.shape[0] == self._boff[-1]
+                  and all(x.data.base is base and x.data.flags.c_contiguous
+                          and x.data.ctypes.data == base.ctypes.data + int(b) * stride
+                          for x, b in zip(lv, self._boff[:-1], strict=True)))
+        flat = base if shared else np.concatenate([x.data for x in lv])
+        if not shared:
+            for x, a, b in zip(lv, self._boff[:-1], self._boff[1:], strict=True):
+                x.data = flat[a:b]
+        self._data = flat.reshape(-1, flat.shape[4])
+        self._tk = np.concatenate([x.table_keys for x in lv])
+        self._ti = np.concatenate([x.table_index + np.int32(b)
+                                   for x, b in zip(lv, self._boff[:-1], strict=True)])
+        sizes = [x.table_keys.shape[0] for x in lv]
+        self._toff = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        self._tbits = np.array([x.table_bits for x in lv], dtype=np.int64)
+
+    def __repr__(self):
+        return (f"Brickmap(origin={self.origin.tolist()}, size={self.size}, depth={self.depth},"
+                f" bricks={self.brick_counts()}, channels={self.channels},"
+                f" bins={len(self.bins) if self.bins else 0}, meta={self.meta!r})")
+
+    @property
+    def depth(self) -> int:
+        return len(self.levels) - 1
+
+    @property
+    def channels(self) -> int:
+        return self.levels[0].data.shape[4] - 1
+
+    def voxel_size(self, level) -> float:
+        return self.size / (8 * 2**level)
+
+    def brick_counts(self) -> list[int]:
+        return [int(x.keys.shape[0]) for x in self.levels]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the stored arrays (keys and bricks, as saved; hash tables excluded)."""
+        own = sum(x.keys.nbytes + x.data.nbytes for x in self.levels)
+        return own + sum(b.nbytes for b in self.bins or ())
+
+
+def _root_cube(P, finest_voxel, bounds):
+    if bounds is not None:
+        lo, hi = (np.asarray(b, dtype=np.float64).reshape(3) for b in bounds)
+        size = float(np.max(hi - lo))
+        if not (np.all(np.isfinite(lo)) and math.isfinite(size) and size > 0):
+            raise ValueError(f"bounds must be finite with hi > lo: {lo}, {hi}")
+        # Used as given (no padding) so callers can align voxels; the cube is closed.
+        return (lo + hi) / 2 - size / 2, size
+    if P.shape[0] == 0:
+        raise ValueError("cannot size a brickmap from zero points: pass bounds")
+    lo, hi = P.min(axis=0), P.max(axis=0)
+    centre = (lo + hi) / 2
+    ext = float(np.max(hi - lo))
+    size = ext * (1 + _PAD) if ext > 0 else 8.0 * finest_voxel
+    # Padding must survive rounding next to a large |centre|.
+    size = max(size, float(np.abs(centre).max()) * 1e-12, 1e-300)
+    return centre - size / 2, size
+
+
+def _depth_for(size, finest_voxel):
+    depth = 0
+    while depth < K.MAX_DEPTH and size / (8 * 2 ** (depth + 1)) >= finest_voxel:
+        depth += 1
+    return depth
+
+
+def _level_keys(P, area, origin, size, lvl):
+    """Sorted keys of the bricks that receive weight at level lvl."""
+    if lvl <= _DENSE_MARK_LEVELS:
+        nb = 1 << lvl
+        grid = np.zeros(nb**3, dtype=np.uint8)
+        K.mark_bricks(P, area, origin, size, 8 << lvl, grid)
+        idx = np.flatnonzero(grid)  # z-major order is packed-key order
+        return (idx % nb) | ((idx // nb % nb) << 21) | ((idx // (nb * nb)) << 42)
+    return np.unique(K.level_candidates(P, area, origin, size, 8 << lvl))
+
+
+def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=None,
+                   point_size=None, normals=None, normal_bins=0, cube=None):
+    """Splat points (P (n,3), area (n,), radiance (n,C)) into a new `Brickmap`.
+
+    depth = the deepest level whose voxel is still >= finest_voxel. With ``bounds=(lo, hi)``
+    the root cube is the cube centred on that box (no padding) and points outside it are
+    ignored; otherwise it is the bounding cube of P padded by 2**-10. ``point_size`` (n,):
+    each point's own size (its dicing rate); a point goes only into the levels whose voxel is
+    at least that size (a coarsely diced region stops at a coarse level and its finer reads
+    fall back to it), so a need-driven bake also stores fewer bricks. ``normal_bins=6`` with
+    ``normals`` (n,3) also builds the normal-aware bins (`bake.cache.normal_bins`). ``cube=(origin,
+    size)``: exactly this root cube (as bounds, without recomputing it: the bins share their
+    plain map's cube to the bit, which the viewer's one atlas relies on).
+    """
+    if normal_bins:
+
+        if normal_bins not in BIN_COUNTS or normals is None:
+            raise ValueError(f"normal_bins must be one of {BIN_COUNTS} and needs normals")
+        bm = build_brickmap(P, area, radiance, finest_voxel, bounds=bounds, meta=meta,
+                            point_size=point_size)
+        bm.bins = _build_bins(P, area, radiance, normals, finest_voxel, bm.origin, bm.size,
+                             point_size)
+        return bm
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    area = np.ascontiguousarray(area, dtype=np.float64)
+    rad = np.ascontiguousarray(radiance, dtype=np.float32)
+    if rad.ndim == 1:
+        rad = rad[:, None]
+    n = P.shape[0]
+    if P.ndim != 2 or P.shape[1] != 3 or area.shape != (n,) or rad.ndim != 2 or rad.shape[0] != n:
+        raise ValueError(f"shapes must be P (n,3), area (n,), radiance (n,C): got {P.shape},"
+                         f" {area.shape}, {rad.shape}")
+    if rad.shape[1] < 1:
+        raise ValueError("radiance needs at least one channel")
+    if not (math.isfinite(finest_voxel) and finest_voxel > 0):
+        raise ValueError(f"finest_voxel must be finite and > 0, got {finest_voxel}")
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(area)) and np.all(np.isfinite(rad))):
+        raise ValueError("P, area and radiance must be finite")
+    if np.any(area < 0):
+        raise ValueError("micropolygon areas must be >= 0")
+    if cube is not None:
+        origin, size = np.asarray(cube[0], np.float64).reshape(3).copy(), float(cube[1])
+        bounds = (origin, origin + size)  # (only selects the points inside, below)
+    else:
+        origin, size = _root_cube(P, finest_voxel, bounds)
+    depth = _depth_for(size, finest_voxel)
+    if point_size is None:
+        plevel = np.full(n, depth, dtype=np.int64)
+    else:
+        ps = np.maximum(np.asarray(point_size, dtype=np.float64), finest_voxel)
+        # deepest l with size / (8 * 2**l) >= ps, as _depth_for does for the whole map
+        plevel = np.clip(np.floor(np.log2(size / (8.0 * ps)) + 1e-9), 0, depth).astype(np.int64)
+    if bounds is not None:
+        inside = np.all((P >= origin) & (P <= origin + size), axis=1)
+        if not inside.all():
+            P, area, rad, plevel = P[inside], area[inside], rad[inside], plevel[inside]
+    # Points sorted by finest brick make every level's splat walk memory in order.
+    n_fine = 8 << depth
+    cell = np.minimum(((P - origin) * (n_fine / size)).astype(np.int64), n_fine - 1) >> 3
+    order = np.argsort(cell[:, 0] | (cell[:, 1] << 21) | (cell[:, 2] << 42), kind="stable")
+    P, area, rad, plevel = P[order], area[order], rad[order], plevel[order]
+    del cell, order
+
+    keys = [_level_keys(P, np.where(plevel >= lvl, area, 0.0), origin, size, lvl)
+            for lvl in range(depth + 1)]
+    C1 = rad.shape[1] + 1
+    nbs = np.array([k.shape[0] for k in keys], dtype=np.int64)
+    flat = np.zeros((int(nbs.sum()), 8, 8, 8, C1), dtype=np.float32)
+    boff = np.concatenate([[0], np.cumsum(nbs)])
+    levels = [BrickLevel(k, flat[a:b]) for k, a, b in zip(keys, boff[:-1], boff[1:], strict=True)]
+    bm = Brickmap(origin, size, levels, dict(meta or {}))
+
+    # Coarse levels get many splats per voxel: sum those in float64, then round once.
+    use64 = 8.0 * P.shape[0] > _F64_CONTRIBUTIONS * 512 * np.maximum(nbs, 1)
+    row64 = np.full(depth + 1, -1, dtype=np.int64)
+    row64[use64] = np.concatenate([[0], np.cumsum(nbs[use64] * 512)[:-1]])
+    acc64 = np.zeros((int(nbs[use64].sum()) * 512, C1), dtype=np.float64)
+    # Interleave coarse and fine levels so a static split of the loop balances threads.
+    lv_order = np.array([x for pair in zip(range(depth + 1), range(depth, -1, -1), strict=True)
+                         for x in pair][: depth + 1], dtype=np.int64)
+    K.splat_all(P, area, plevel, rad, origin, size, lv_order, bm._data, acc64, row64,
+                bm._tk, bm._ti, bm._toff, bm._tbits, bm._boff)
+    for lvl in np.flatnonzero(use64):
+        a, b = boff[lvl] * 512, boff[lvl + 1] * 512
+        bm._data[a:b] = acc64[row64[lvl] : row64[lvl] + (b - a)]
+    return bm
+
+
+def _read(bm, P, r, fixed):
+    # float64 only: one compiled specialization (the cast costs ~1% of a lookup).
+    P = np.asarray(P, dtype=np.float64)
+    if P.shape[-1:] != (3,):
+        raise ValueError(f"P must have shape (..., 3), got {P.shape}")
+    lead = P.shape[:-1]
+    flat = np.ascontiguousarray(P.reshape(-1, 3))
+    r = np.asarray(r, dtype=np.float64)
+    r = r.reshape(1) if r.size == 1 else np.ascontiguousarray(np.broadcast_to(r, lead)).ravel()
+    rgb = np.empty((flat.shape[0], bm.channels), dtype=np.float32)
+    cov = np.empty(flat.shape[0], dtype=np.float32)
+    K.lookup_kernel(flat, r, fixed, bm.origin, bm.size, bm.depth, bm._data, bm._tk, bm._ti,
+                    bm._toff, bm._tbits, rgb, cov)
+    return rgb.reshape(*lead, bm.channels), cov.reshape(lead)
+
+
+def lookup(bm: Brickmap, P, r, N=None):
+    """Filtered radiance at P (..., 3) with filter radius r (scalar or P's leading shape).
+
+    Returns (rgb (..., C) float32, coverage (...) float32). r <= 0 or NaN reads the finest
+    level, r = inf the root; NaN or out-of-cube P gives rgb 0, coverage 0. N (the hits'
+    normals, P's shape): a normal-weighted read of the map's normal bins where it has them
+    (`bake.cache.normal_bins`); ignored by a map without bins.
+    """
+    if N is not None and bm.bins:
+
+        return _lookup_bins(bm.bins, P, r, N, lambda m, p, rr: _read(m, p, rr, -1))
+    return _read(bm, P, r, -1)
+
+
+def lookup_level(bm: Brickmap, P, level: int):
+    """One level only (no blending), with parent fallback; for the viewer and tests."""
+    level = int(level)
+    if not 0 <= level <= bm.depth:
+        raise ValueError(f"level {level} outside 0..{bm.depth}")
+    return _read(bm, P, 0.0, level)
+
+
+# Normal bins (bake.cache.normal_bins): six plain maps over one root cube, read by normal.
+def _build_bins(P, area, radiance, N, finest_voxel, origin, size, point_size=None):
+    """Six brickmaps over the cube (origin, size), bin k splatted with area * w_k(N)."""
+
+    w = bin_weights(N)
+    cube = (np.asarray(origin, np.float64), float(size))
+    maps = []
+    for k in range(len(AXES)):
+        sel = np.flatnonzero(w[:, k] > 0)
+        ps = None if point_size is None else np.asarray(point_size)[sel]
+        maps.append(build_brickmap(np.asarray(P)[sel], np.asarray(area)[sel] * w[sel, k],
+                                   np.asarray(radiance)[sel], finest_voxel, cube=cube,
+                                   point_size=ps))
+    return maps
+
+
+def _lookup_bins(bins, P, r, N, read):
+    """Normal-weighted read of the bin maps; `read(map, P, r)` is the plain filtered read."""
+    P = np.asarray(P, dtype=np.float64)
+    lead = P.shape[:-1]
+    flat = P.reshape(-1, 3)
+    n = flat.shape[0]
+    r = np.asarray(r, dtype=np.float64)
+    r = np.broadcast_to(r.reshape(1) if r.size == 1 else r.reshape(-1), (n,))
+    w = bin_weights(np.broadcast_to(np.asarray(N, np.float64).reshape(-1, 3), (n, 3)))
+    C = bins[0].channels
+    num = np.zeros((n, C))
+    den = np.zeros(n)
+    for k, m in enumerate(bins):
+        sel = np.flatnonzero(w[:, k] > 0)
+        if not len(sel) or not any(m.brick_counts()):
+            continue
+        rgb, cov = read(m, flat[sel], np.ascontiguousarray(r[sel]))
+        wk = w[sel, k] * cov
+        num[sel] += wk[:, None] * rgb
+        den[sel] += wk
+    rgb = np.where(den[:, None] > 0, num / np.where(den > 0, den, 1.0)[:, None], 0.0)
+    return (rgb.astype(np.float32).reshape(*lead, C),
+            np.minimum(den, 1.0).astype(np.float32).reshape(lead))

@@ -1,0 +1,319 @@
+"""Numba kernels of the brickmap: brick hashing, tent splatting and trilinear reads.
+
+Kept apart from `bake.cache.brickmap` (the dataclasses and the Python API) so each module stays
+short. Every kernel works on the *flat* form of a map that `Brickmap` assembles once:
+
+- ``data``: ``(total_bricks * 512, C + 1)`` float32, all levels' bricks back to back; row
+  ``brick * 512 + iz * 64 + iy * 8 + ix`` holds one voxel's C weighted sums then its weight.
+- ``tk`` / ``ti``: all levels' open-addressing tables back to back (``toff[l]`` is where level
+  ``l``'s table starts, ``tbits[l]`` its log2 size); ``tk`` holds packed brick keys (-1 =
+  empty slot) and ``ti`` the *global* brick index of that key.
+
+Voxel centres of level ``l`` (``n = 8 * 2**l`` voxels per axis) sit at
+``origin + (i + 0.5) * size / n``. Splat and read share `_axis`, which clamps the two
+corner indices into ``[0, n - 1]``: near the outer faces the missing outer centre folds onto
+the border voxel, on both sides alike, so weight is conserved and constants still read back.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+KEY_BITS = 21  # per axis in a packed brick key: bx | by << 21 | bz << 42
+MAX_DEPTH = 21  # level l has 2**l bricks per axis, which must fit KEY_BITS
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing multiplier
+_CHUNK = 1024  # points per parallel work item: amortizes the per-item scratch arrays
+
+
+@njit(cache=True, inline="always")
+def pack_key(bx, by, bz):
+    return bx | (by << 21) | (bz << 42)
+
+
+@njit(cache=True, inline="always")
+def _slot(key, bits):
+    # Multiply-shift: the top `bits` bits of key * golden, so neighbouring keys scatter.
+    return np.int64((np.uint64(key) * _GOLDEN) >> np.uint64(64 - bits))
+
+
+@njit(cache=True)
+def build_table(keys, bits):
+    """Open-addressing (linear probing) table of `keys` -> local brick index."""
+    size = 1 << bits
+    tk = np.full(size, -1, np.int64)
+    ti = np.full(size, -1, np.int32)
+    mask = size - 1
+    for b in range(keys.shape[0]):
+        s = _slot(keys[b], bits)
+        while tk[s] != -1:
+            s = (s + 1) & mask
+        tk[s] = keys[b]
+        ti[s] = b
+    return tk, ti
+
+
+@njit(cache=True, inline="always")
+def _find(tk, ti, off, bits, key):
+    mask = (1 << bits) - 1
+    s = _slot(key, bits)
+    while True:
+        k = tk[off + s]
+        if k == key:
+            return np.int64(ti[off + s])
+        if k == -1:
+            return np.int64(-1)
+        s = (s + 1) & mask
+
+
+@njit(cache=True, inline="always")
+def _axis(p, o, scale, n):
+    """Lower/upper voxel-centre indices around p along one axis and the tent fraction."""
+    u = (p - o) * scale - 0.5
+    fl = np.floor(u)
+    f = u - fl
+    i0 = np.int64(fl)
+    i1 = i0 + 1
+    i0 = min(max(i0, 0), n - 1)
+    i1 = min(max(i1, 0), n - 1)
+    return i0, i1, f
+
+
+@njit(cache=True, inline="always")
+def _brick_range(i0, i1, f):
+    """Bricks along one axis that receive weight: [lo, hi], hi - lo <= 1."""
+    lo = i0 >> 3 if f < 1.0 else i1 >> 3
+    hi = i1 >> 3 if f > 0.0 else i0 >> 3
+    return lo, hi
+
+
+@njit(cache=True)
+def _point_bricks(px, py, pz, a, ox, oy, oz, size, n):
+    """Brick ranges (xl, xh, yl, yh, zl, zh) a point gives weight to; xl > xh if none.
+
+    Scalars only: arrays passed to a non-inlined function are reference counted
+    atomically, which serializes parallel callers.
+    """
+    if not a > 0.0:
+        return 1, 0, 0, 0, 0, 0
+    scale = n / size
+    x0, x1, fx = _axis(px, ox, scale, n)
+    y0, y1, fy = _axis(py, oy, scale, n)
+    z0, z1, fz = _axis(pz, oz, scale, n)
+    xl, xh = _brick_range(x0, x1, fx)
+    yl, yh = _brick_range(y0, y1, fy)
+    zl, zh = _brick_range(z0, z1, fz)
+    return xl, xh, yl, yh, zl, zh
+
+
+@njit(parallel=True, cache=True)
+def level_candidates(P, area, o, size, n):
+    """Brick keys (with duplicates) that receive weight at the level with n voxels/axis."""
+    m = P.shape[0]
+    ox, oy, oz = o[0], o[1], o[2]
+    counts = np.zeros(m, np.int64)
+    for p in prange(m):
+        xl, xh, yl, yh, zl, zh = _point_bricks(P[p, 0], P[p, 1], P[p, 2], area[p], ox, oy, oz,
+                                               size, n)
+        if xl <= xh:
+            counts[p] = (xh - xl + 1) * (yh - yl + 1) * (zh - zl + 1)
+    starts = np.empty(m + 1, np.int64)
+    starts[0] = 0
+    for p in range(m):
+        starts[p + 1] = starts[p] + counts[p]
+    out = np.empty(starts[m], np.int64)
+    for p in prange(m):
+        xl, xh, yl, yh, zl, zh = _point_bricks(P[p, 0], P[p, 1], P[p, 2], area[p], ox, oy, oz,
+                                               size, n)
+        k = starts[p]
+        for bz in range(zl, zh + 1):
+            for by in range(yl, yh + 1):
+                for bx in range(xl, xh + 1):
+                    out[k] = pack_key(bx, by, bz)
+                    k += 1
+    return out
+
+
+@njit(parallel=True, cache=True)
+def mark_bricks(P, area, o, size, n, grid):
+    """Dense occupancy (z-major, (n/8)**3 bytes) of the bricks that receive weight.
+
+    For coarse levels this beats sorting candidates. Threads may store the same 1 to the
+    same byte, which is harmless.
+    """
+    nb = n >> 3
+    ox, oy, oz = o[0], o[1], o[2]
+    for p in prange(P.shape[0]):
+        xl, xh, yl, yh, zl, zh = _point_bricks(P[p, 0], P[p, 1], P[p, 2], area[p], ox, oy, oz,
+                                               size, n)
+        for bz in range(zl, zh + 1):
+            for by in range(yl, yh + 1):
+                for bx in range(xl, xh + 1):
+                    grid[(bz * nb + by) * nb + bx] = 1
+
+
+@njit(cache=True, inline="always")
+def _corner_bricks(tk, ti, off, bits, bx, by, bz, dx, dy, dz, base, bk):
+    """bk[sz*4 + sy*2 + sx] = index (minus `base`) of each distinct brick among a point's 8
+    trilinear corners: one hash probe per brick (usually one), -1 where it does not exist.
+    Inlined: a called helper taking arrays would serialize the threads on reference counts."""
+    for sz in range(dz + 1):
+        for sy in range(dy + 1):
+            for sx in range(dx + 1):
+                k = _find(tk, ti, off, bits, pack_key(bx + sx, by + sy, bz + sz))
+                bk[sz * 4 + sy * 2 + sx] = k - base if k >= 0 else -1
+
+
+@njit(cache=True)
+def _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff, bits, base, target, bk):
+    """Tent-splat every point whose finest level plevel[p] >= lvl into level lvl; target rows
+    are relative to brick `base`."""
+    n = np.int64(8) << lvl
+    scale = n / size
+    C = rad.shape[1]
+    for p in range(P.shape[0]):
+        a = area[p]
+        if not a > 0.0 or plevel[p] < lvl:
+            continue
+        x0, x1, fx = _axis(P[p, 0], o[0], scale, n)
+        y0, y1, fy = _axis(P[p, 1], o[1], scale, n)
+        z0, z1, fz = _axis(P[p, 2], o[2], scale, n)
+        bx, by, bz = x0 >> 3, y0 >> 3, z0 >> 3
+        dx, dy, dz = (x1 >> 3) - bx, (y1 >> 3) - by, (z1 >> 3) - bz
+        # A corner brick of zero weight may not exist (-1); its taps are skipped below.
+        _corner_bricks(tk, ti, toff, bits, bx, by, bz, dx, dy, dz, base, bk)
+        for cz in range(2):
+            iz = z0 if cz == 0 else z1
+            wz = 1.0 - fz if cz == 0 else fz
+            for cy in range(2):
+                iy = y0 if cy == 0 else y1
+                wy = 1.0 - fy if cy == 0 else fy
+                for cx in range(2):
+                    ix = x0 if cx == 0 else x1
+                    wx = 1.0 - fx if cx == 0 else fx
+                    w = a * wz * wy * wx
+                    b = bk[(cz & dz) * 4 + (cy & dy) * 2 + (cx & dx)]
+                    if wz == 0.0 or wy == 0.0 or wx == 0.0 or b < 0:
+                        continue
+                    row = b * 512 + (iz & 7) * 64 + (iy & 7) * 8 + (ix & 7)
+                    for c in range(C):
+                        target[row, c] += w * rad[p, c]
+                    target[row, C] += w
+
+
+@njit(parallel=True, cache=True)
+def splat_all(P, area, plevel, rad, o, size, order, data, acc64, row64, tk, ti, toff, tbits,
+              boff):
+    """Splat into every level, one level per parallel task (levels never share rows).
+
+    Levels with row64[l] >= 0 accumulate in float64 (acc64, from row row64[l]): those are the
+    coarse levels where many points land in each voxel and float32 sums would drift.
+    """
+    for k in prange(order.shape[0]):
+        bk = np.empty(8, np.int64)
+        lvl = order[k]
+        b0 = boff[lvl]
+        if row64[lvl] >= 0:
+            nrows = (boff[lvl + 1] - b0) * 512
+            tgt = acc64[row64[lvl] : row64[lvl] + nrows]
+            _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff[lvl], tbits[lvl], b0,
+                         tgt, bk)
+        else:
+            tgt32 = data[b0 * 512 : boff[lvl + 1] * 512]
+            _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff[lvl], tbits[lvl], b0,
+                         tgt32, bk)
+
+
+@njit(cache=True, inline="always")
+def _read_level(px, py, pz, lvl, o, size, data, tk, ti, toff, tbits, bk, acc):
+    """Trilinear read of one level: fills acc with sum t*S, returns (sum t*W, coverage)."""
+    n = np.int64(8) << lvl
+    scale = n / size
+    C = data.shape[1] - 1
+    x0, x1, fx = _axis(px, o[0], scale, n)
+    y0, y1, fy = _axis(py, o[1], scale, n)
+    z0, z1, fz = _axis(pz, o[2], scale, n)
+    bx, by, bz = x0 >> 3, y0 >> 3, z0 >> 3
+    dx, dy, dz = (x1 >> 3) - bx, (y1 >> 3) - by, (z1 >> 3) - bz
+    # One hash probe per distinct brick among the 8 corners (usually just one).
+    off, bits = toff[lvl], tbits[lvl]
+    _corner_bricks(tk, ti, off, bits, bx, by, bz, dx, dy, dz, 0, bk)
+    for c in range(C):
+        acc[c] = 0.0
+    wsum = 0.0
+    cov = 0.0
+    for cz in range(2):
+        iz = z0 if cz == 0 else z1
+        tz = 1.0 - fz if cz == 0 else fz
+        for cy in range(2):
+            iy = y0 if cy == 0 else y1
+            ty = 1.0 - fy if cy == 0 else fy
+            for cx in range(2):
+                ix = x0 if cx == 0 else x1
+                tx = 1.0 - fx if cx == 0 else fx
+                b = bk[(cz & dz) * 4 + (cy & dy) * 2 + (cx & dx)]
+                t = tz * ty * tx
+                if b < 0 or t == 0.0:
+                    continue
+                row = b * 512 + (iz & 7) * 64 + (iy & 7) * 8 + (ix & 7)
+                w = np.float64(data[row, C])
+                if w > 0.0:
+                    cov += t
+                    wsum += t * w
+                    for c in range(C):
+                        acc[c] += t * data[row, c]
+    return wsum, cov
+
+
+@njit(parallel=True, nogil=True, cache=True)  # nogil: the viewer reads in a worker thread
+def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, cover):
+    """Filtered reads; r has length 1 (shared) or len(P). fixed >= 0 reads only that level.
+
+    _read_level is inlined at a single call site: numba passes arrays to a non-inlined
+    function with atomic reference counting, which serializes the threads.
+    """
+    n = P.shape[0]
+    C = data.shape[1] - 1
+    hi_x, hi_y, hi_z = o[0] + size, o[1] + size, o[2] + size
+    for chunk in prange((n + _CHUNK - 1) // _CHUNK):
+        bk = np.empty(8, np.int64)
+        acc = np.empty(C, np.float64)
+        for i in range(chunk * _CHUNK, min(n, (chunk + 1) * _CHUNK)):
+            for c in range(C):
+                rgb[i, c] = 0.0
+            cover[i] = 0.0
+            px, py, pz = np.float64(P[i, 0]), np.float64(P[i, 1]), np.float64(P[i, 2])
+            # Written so NaN fails every comparison and counts as outside.
+            if not (o[0] <= px <= hi_x and o[1] <= py <= hi_y and o[2] <= pz <= hi_z):
+                continue
+            if fixed >= 0:
+                l0, fr = fixed, 0.0
+            else:
+                ri = r[i] if r.shape[0] > 1 else r[0]
+                if ri > 0.0:
+                    L = np.log2(size / (8.0 * ri))  # voxel_size(L) == r
+                    L = min(max(L, 0.0), float(depth))  # also maps -inf (r = inf) to 0
+                else:
+                    L = float(depth)  # r <= 0 or NaN: the finest detail there is
+                l0 = np.int64(np.floor(L))
+                fr = L - l0
+                if l0 >= depth:
+                    l0, fr = depth, 0.0
+            # Level l0 weighs 1 - fr, level l0 + 1 weighs fr; an empty level defers to
+            # its nearest non-empty ancestor.
+            for step in range(2):
+                blend = 1.0 - fr if step == 0 else fr
+                if blend <= 0.0:
+                    continue
+                lvl = min(l0 + step, depth)  # fr > 0 implies l0 < depth; memory safety
+                while lvl >= 0:
+                    wsum, cov = _read_level(px, py, pz, lvl, o, size, data, tk, ti, toff,
+                                            tbits, bk, acc)
+                    if wsum > 0.0:
+                        for c in range(C):
+                            v = acc[c] / wsum
+                            if np.isfinite(v):
+                                rgb[i, c] += blend * v
+                        cover[i] += blend * cov
+                        break
+                    lvl -= 1

@@ -1,0 +1,89 @@
+"""The bake: dice the reflected objects, shade the micropolygons, build the brickmap."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bake.cache.brickmap import build_brickmap
+from bake.errors import BakeError
+from bake.pipeline.dice import dice_scene, object_rates
+from bake.pipeline.need import estimate_need, need_for_bake
+from bake.pipeline.radiance_camera import estimate_arrivals, view_directions
+from bake.render.geometry import Geometry, Surface
+from bake.render.shade import shade, with_detail
+
+SHADE_BATCH = 1 << 17  # micropolygons shaded per call: bounds the shadow-ray arrays
+
+
+@dataclass
+class BakeResult:
+    brickmap: object
+    points: int
+    need: object = None
+    seconds: dict = field(default_factory=dict)
+
+
+def radiance_camera_position(scene):
+    """Where view-dependent terms are baked from for 'explicit' and 'scene'. 'auto' shades
+    each point for the predominant direction reflection rays arrive from instead
+    (`bake.pipeline.radiance_camera`); this position is its fallback where none arrives."""
+    rc = scene.radiance_camera
+    if rc.mode == "explicit":
+        return rc.position
+    return scene.camera.position
+
+
+def bake_scene(scene, rate=None, geometry=None, progress=None, need=None) -> BakeResult:
+    """Dice, shade and build. `need`: a `bake.pipeline.need.Need` (dice only its objects, at its
+    rates) or "auto" (estimate it first; its time counts in the bake's total)."""
+
+    t0 = time.perf_counter()
+    rate = rate or scene.rate
+    stage = progress.stage if progress else (lambda label: None)
+    geometry = geometry or Geometry(scene)
+    if need == "auto":
+
+        need = estimate_need(scene, geometry)
+    if need is not None and any("bake" not in scene.objects[i].visibility for i in need.objects):
+
+        need = need_for_bake(scene, need)
+    if need is not None and not need.objects:
+        raise BakeError("the need estimate found no reflection reaching a reflected object: "
+                        "nothing to bake (is any object a reflector in view?)")
+    ids = need.objects if need is not None else None
+    rates = object_rates(scene, rate, ids, need.rates if need is not None else None)
+    mp = dice_scene(scene, rate, ids, rates, progress=stage("dice"))
+    t1 = time.perf_counter()
+    eye = radiance_camera_position(scene)
+
+    arrivals = (estimate_arrivals(scene, geometry, seed=scene.seed)
+                if scene.radiance_camera.mode == "auto" else None)
+    radiance = np.zeros((len(mp), 3), np.float32)
+    rng = np.random.default_rng([scene.seed, 0xBA4E])
+    update = stage("shade")
+    for s in range(0, len(mp), SHADE_BATCH):
+        sl = slice(s, min(s + SHADE_BATCH, len(mp)))
+        placed = mp.surface.subset(sl)
+        # shaded where the rays trace it: the undisplaced point and face normal
+        surf = with_detail(scene, Surface(mp.base[sl], mp.base_Ng[sl], placed.N, placed.uv,
+                                          placed.obj))
+        wo = view_directions(scene, surf.P, surf.N, surf.obj, arrivals)
+        radiance[sl] = shade(scene, geometry, surf, wo, rng, face_forward=False)
+        if update:
+            update(sl.stop, len(mp))
+    t2 = time.perf_counter()
+    finest = min(float(np.min(r)) for r in rates.values())
+    meta = {"scene": str(scene.path) if scene.path else None, "rate": rate,
+            "radiance_camera": ("auto" if arrivals is not None else [float(x) for x in eye]),
+            "normal_bins": scene.normal_bins, "points": len(mp),
+            "rates": {scene.objects[i].name: float(np.min(r)) for i, r in rates.items()},
+            "need": need.summary(scene) if need is not None else None}
+    bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta, point_size=mp.size,
+                        normals=mp.surface.N, normal_bins=scene.normal_bins)
+    t3 = time.perf_counter()
+    return BakeResult(brickmap=bm, points=len(mp), need=need,
+                      seconds={"dice": t1 - t0, "shade": t2 - t1, "build": t3 - t2,
+                               "total": t3 - t0})

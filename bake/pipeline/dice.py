@@ -1,0 +1,151 @@
+"""Reyes-style dicing: every triangle of every `reflected` object into micropolygons.
+
+A triangle whose longest edge is e is split uniformly into n*n sub-triangles with
+n = ceil(e / rate), so every micropolygon edge is at most `rate` before displacement
+(dents move corners along the normal by at most the dent amplitude, so an edge can grow by
+at most 2 * amplitude: the documented factor is 1 + 2 * amplitude / rate). Nothing is culled
+or hidden: back faces and faces no camera sees are diced like any other, because reflection
+rays can reach them.
+
+Each micropolygon carries its centroid P, shading normal N (interpolated, then dents and
+scratches), geometric normal Ng of the displaced sub-triangle, area, uv and object id: a
+`bake.render.geometry.Surface` plus an `area` array. Memory is linear in micropolygons: triangles
+are processed in groups of equal n, in chunks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bake.render.geometry import Surface, shading_normal
+from bake.scene.detail import dent_height
+
+CHUNK_MICROPOLYGONS = 1 << 20
+
+
+@dataclass
+class Micropolygons:
+    surface: Surface
+    area: np.ndarray  # (n,) float64
+    size: np.ndarray  # (n,) the dicing rate each was made at (the finest cache voxel it feeds)
+    # (n,3) the undisplaced centroid: on the traced surface, where the point is shaded. Its
+    # displaced position (surface.P, dents) only places its splat: shading there would start
+    # shadow and AO rays under the traced surface and darken half the dented points.
+    base: np.ndarray | None = None
+    base_Ng: np.ndarray | None = None  # (n,3) the undisplaced (traced) face normal there
+
+    def __len__(self):
+        return len(self.area)
+
+
+def _template(n):
+    """Barycentric weights (n*n, 3 corners, 3 vertices) of the uniform n-subdivision."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    up = (i + j) <= n - 1
+    dn = (i + j) <= n - 2
+    iu, ju, idn, jdn = i[up], j[up], i[dn], j[dn]
+
+    def bary(a, b):  # weights of vertices (v0, v1, v2) at grid point (a, b) / n
+        a, b = a / n, b / n
+        return np.stack([1 - a - b, a, b], axis=-1)
+
+    ups = np.stack([bary(iu, ju), bary(iu + 1, ju), bary(iu, ju + 1)], axis=1)
+    dns = np.stack([bary(idn + 1, jdn), bary(idn + 1, jdn + 1), bary(idn, jdn + 1)], axis=1)
+    return np.concatenate([ups, dns])
+
+
+def longest_edges(tri):
+    """(k,) longest edge of each triangle of tri (k, 3, 3)."""
+    return np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).max(axis=1)
+
+
+def subdivisions(tri, rate, longest=None):
+    """Per-triangle n (k,) such that every sub-edge is at most `rate`; `longest`: the
+    triangles' `longest_edges`, when the caller asks for many rates."""
+    longest = longest_edges(tri) if longest is None else longest
+    return np.maximum(1, np.ceil(longest / rate - 1e-9)).astype(np.int64)
+
+
+def dice_object(scene, index, rate) -> Micropolygons:
+    """Micropolygons of one object; `rate` is a number or one per triangle."""
+    o = scene.objects[index]
+    tri = o.vertices[o.faces]
+    ns = subdivisions(tri, rate)
+    rate = np.broadcast_to(np.asarray(rate, np.float64), (len(tri),))
+    parts = []
+    for n in np.unique(ns):
+        faces = np.flatnonzero(ns == n)
+        per_chunk = max(1, CHUNK_MICROPOLYGONS // (n * n))
+        template = _template(int(n))
+        for s in range(0, len(faces), per_chunk):
+            chunk = faces[s:s + per_chunk]
+            mp = _dice_faces(o, index, chunk, template)
+            mp.size = np.repeat(rate[chunk], len(template))
+            parts.append(mp)
+    return _concat(parts)
+
+
+def _dice_faces(o, index, faces, template):
+    f = o.faces[faces]
+    # corners: (faces, sub, 3 corners, xyz) from barycentric weights of the three vertices.
+    P = np.einsum("scv,fvx->fscx", template, o.vertices[f])
+    Nv = np.einsum("scv,fvx->fscx", template, o.normals[f])
+    Nv /= np.maximum(np.linalg.norm(Nv, axis=-1, keepdims=True), 1e-300)
+    base = P.reshape(-1, 3, 3).mean(axis=1)
+    m = o.material
+    if m.dents is not None:
+
+        h = dent_height(P.reshape(-1, 3), **m.dents).reshape(P.shape[:-1])
+        P = P + h[..., None] * Nv
+    P = P.reshape(-1, 3, 3)
+    cross = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    length = np.linalg.norm(cross, axis=1)
+    area = 0.5 * length
+    parent = np.repeat(np.cross(o.vertices[f[:, 1]] - o.vertices[f[:, 0]],
+                                o.vertices[f[:, 2]] - o.vertices[f[:, 0]]), len(template), axis=0)
+    parent /= np.maximum(np.linalg.norm(parent, axis=1, keepdims=True), 1e-300)
+    Ng = np.where(length[:, None] > 0, cross / np.where(length > 0, length, 1)[:, None], parent)
+    centre = template.mean(axis=1)  # barycentric centroid of each sub-triangle
+    bary = np.broadcast_to(centre, (len(f),) + centre.shape).reshape(-1, 3)
+    fv = np.repeat(f, len(template), axis=0)
+    N = np.einsum("kv,kvx->kx", bary, o.normals[fv])
+    uv = np.einsum("kv,kvx->kx", bary, o.uv[fv])
+    surf = Surface(P=P.mean(axis=1), Ng=Ng, N=shading_normal(N, Ng), uv=uv,
+                   obj=np.full(len(area), index, np.int32))
+    return Micropolygons(surf, area, np.empty(0), base, parent)
+
+
+def _concat(parts):
+    s = [p.surface for p in parts]
+    return Micropolygons(
+        Surface(*(np.concatenate([getattr(x, k) for x in s]) for k in ("P", "Ng", "N", "uv",
+                                                                         "obj"))),
+        np.concatenate([p.area for p in parts]), np.concatenate([p.size for p in parts]),
+        np.concatenate([p.base for p in parts]), np.concatenate([p.base_Ng for p in parts]))
+
+
+def object_rates(scene, rate=None, object_ids=None, rates=None) -> dict:
+    """The dicing rate of every object to dice (a number, or an array per triangle):
+    `rates` (a need estimate) first, then the object's own override, then `rate`, then the
+    scene's. Default objects: the reflected ones."""
+    ids = [i for i, o in enumerate(scene.objects) if o.reflected and "bake" in o.visibility] \
+        if object_ids is None \
+        else list(object_ids)
+    rates = rates or {}
+    return {i: rates[i] if i in rates else (scene.objects[i].rate or rate or scene.rate)
+            for i in ids}
+
+
+def dice_scene(scene, rate=None, object_ids=None, rates=None, progress=None) -> Micropolygons:
+    """Micropolygons of the objects `object_rates` names, each at its rate."""
+    per_object = object_rates(scene, rate, object_ids, rates)
+    parts = []
+    for k, (i, r) in enumerate(per_object.items()):
+        parts.append(dice_object(scene, i, r))
+        if progress:
+            progress(k + 1, len(per_object))
+    if not parts:
+        raise ValueError("no reflected objects to dice")
+    return _concat(parts)

@@ -1,0 +1,97 @@
+"""Kajiya-Kay hair shading, called from `bake.render.shade.shade` for groom points.
+
+Diffuse albedo/pi * sin(T, L), specular spec * (p + 2)/(2 pi) * max(0, sin(T,L) sin(T,V) -
+(T.L)(T.V))^p, with T the strand tangent; the normal a hair point uses for ambient occlusion
+and ray offsets is the skin normal at its root (view-independent, so bake and reference agree;
+ribbons' own normals mean nothing for a strand).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+
+class HairPoints:
+    """The hair points of a batch being shaded: their tangents and skin normals."""
+
+    def __init__(self, rows, T, skin):
+        self.rows, self.T, self.skin = rows, T, skin
+        self.mask = np.zeros(len(T), bool)
+        self.mask[rows] = True
+
+    @classmethod
+    def of(cls, scene, surf):
+        ids = [int(i) for i in np.unique(surf.obj)
+               if getattr(scene.objects[i], "hair", None) is not None]
+        if not ids:
+            return None
+        T = np.zeros((len(surf), 3))
+        skin = np.zeros((len(surf), 3))
+        for i in ids:
+            sel = np.flatnonzero(surf.obj == i)
+            groom = scene.objects[i].hair
+            T[sel] = groom.tangent(surf.uv[sel])
+            skin[sel] = groom.skin_normal(surf.uv[sel])
+        rows = np.flatnonzero(np.isin(surf.obj, ids))
+        return cls(rows, T, skin)
+
+    def normals(self, N, Ng):
+        """Hair rows take the skin normal as both normals (AO hemisphere, ray offsets)."""
+        N, Ng = N.copy(), Ng.copy()
+        N[self.rows] = self.skin[self.rows]
+        Ng[self.rows] = self.skin[self.rows]
+        return np.ascontiguousarray(N), np.ascontiguousarray(Ng)
+
+    def facing(self, N, P, light):
+        """Normals for light sampling: hair rows face the light (so the sampler's cosine is
+        positive and can be divided out: Kajiya-Kay has no normal cosine)."""
+        N = N.copy()
+        if light.type == "directional":
+            d = np.broadcast_to(-np.asarray(light.direction, float), (len(self.rows), 3))
+        else:
+            centre = np.asarray(light.position, float)
+            if light.type == "area":
+                centre = centre + 0.5 * (light.u + light.v)
+            d = centre - P[self.rows]
+        ln = np.linalg.norm(d, axis=1, keepdims=True)
+        N[self.rows] = np.where(ln > 0, d / np.maximum(ln, 1e-300), N[self.rows])
+        return np.ascontiguousarray(N)
+
+    def split(self, g, Nl, l, idx):
+        """(g for the surface rows with hair zeroed, g for the hair rows without cosine)."""
+        hair = self.mask[idx]
+        cos = np.einsum("ij,ij->i", Nl[idx], l)
+        g_hair = np.where(hair & (cos > 1e-6), g / np.maximum(cos, 1e-6), 0.0)
+        return np.where(hair, 0.0, g), g_hair
+
+    def accumulate(self, out, albedo, spec, shin, wo, l, g, blocked, count, radiance):
+        _kajiya_kay(out, self.rows, albedo, spec, shin, self.T, wo, l, g, blocked, count,
+                    radiance)
+
+
+@njit(parallel=True, cache=True)
+def _kajiya_kay(out, rows, albedo, spec, shin, T, wo, l, g, blocked, count, radiance):
+    """out[i] += mean over samples of (albedo/pi sin(T,L) + spec (p+2)/(2pi)
+    max(0, sin(T,L) sin(T,V) - (T.L)(T.V))^p) * radiance * g, for hair rows i."""
+    for q in prange(rows.shape[0]):
+        i = rows[q]
+        tv = T[i, 0] * wo[i, 0] + T[i, 1] * wo[i, 1] + T[i, 2] * wo[i, 2]
+        sv = math.sqrt(max(0.0, 1.0 - tv * tv))
+        for s in range(count):
+            r = i * count + s
+            if blocked[r] or g[r] <= 0:
+                continue
+            tl = T[i, 0] * l[r, 0] + T[i, 1] * l[r, 1] + T[i, 2] * l[r, 2]
+            sl = math.sqrt(max(0.0, 1.0 - tl * tl))
+            c = max(sl * sv - tl * tv, 0.0)
+            sp = spec[i] * (shin[i] + 2.0) / (2.0 * math.pi) * c ** shin[i]
+            for ch in range(3):
+                out[i, ch] += (albedo[i, ch] / math.pi * sl + sp) * radiance[ch] * g[r] / count
+
+
+def strand_of(uv):
+    """Strand ids of points on groom triangles (floor of u)."""
+    return np.floor(np.asarray(uv)[:, 0]).astype(np.int64)

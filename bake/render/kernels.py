@@ -1,0 +1,265 @@
+"""numba kernels for the per-ray plumbing that numpy cannot fuse: ray spawning, direction
+sampling, surface interpolation and light accumulation. Each is a loop over rays or points
+with no temporaries, parallel over the machine's cores; `bake.render.sampling`,
+`bake.render.geometry` and `bake.render.shade` keep the numpy definitions they implement (and
+the tests hold them equal).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+@njit(nogil=True, cache=True)
+def spawn_local(P, n, d, index, start, center, scale, use_normals, out, out_bits):
+    """out[i] = float32 local-frame origin of ray start + i, from P[index[start + i]], pushed
+    off the surface along +-n[index[...]] (the side its direction leaves by) by int(256 n)
+    float32 ULPs (Wächter and Binder); coordinates near zero move by n/65536 instead.
+    `out_bits` is `out` viewed as int32: the ULP step is an integer add on the float's bits,
+    as in the paper. Serial and GIL-free: the tracer runs it per chunk on its threads, next
+    to the embree calls."""
+    for i in range(out.shape[0]):
+        r = start + i
+        j = index[r]
+        side = 1.0
+        if use_normals:
+            dn = n[j, 0] * d[r, 0] + n[j, 1] * d[r, 1] + n[j, 2] * d[r, 2]
+            side = -1.0 if dn < 0 else 1.0
+        for c in range(3):
+            p = np.float32((P[j, c] - center[c]) / scale)
+            out[i, c] = p
+            if use_normals:
+                nc = side * n[j, c]
+                if abs(p) < 1.0 / 32.0:
+                    out[i, c] = np.float32(p + np.float32(nc) * np.float32(1.0 / 65536.0))
+                else:
+                    of_i = np.int32(np.float32(256.0) * np.float32(nc))
+                    b = out_bits[i, c]
+                    out_bits[i, c] = b - of_i if p < 0 else b + of_i
+
+
+@njit(parallel=True, cache=True)
+def keep_above(d, Ng, index):
+    """Mirror directions under the geometric surface Ng[index[i]] through its plane, tilt
+    exactly tangent ones off it, and normalize (reflection samples near grazing)."""
+    for i in prange(d.shape[0]):
+        j = index[i]
+        dg = d[i, 0] * Ng[j, 0] + d[i, 1] * Ng[j, 1] + d[i, 2] * Ng[j, 2]
+        if dg < 0:
+            for c in range(3):
+                d[i, c] -= 2.0 * dg * Ng[j, c]
+            dg = -dg
+        if dg <= 1e-9:
+            for c in range(3):
+                d[i, c] += 1e-6 * Ng[j, c]
+        length = math.sqrt(d[i, 0] ** 2 + d[i, 1] ** 2 + d[i, 2] ** 2)
+        for c in range(3):
+            d[i, c] /= length
+
+
+@njit(cache=True, inline="always")
+def _frame_dir(nx, ny, nz, cos_t, phi):
+    sign = 1.0 if nz >= 0 else -1.0
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    tx, ty, tz = 1.0 + sign * nx * nx * a, sign * b, -sign * nx
+    bx, by, bz = b, sign + ny * ny * a, -ny
+    sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
+    cp, sp = math.cos(phi) * sin_t, math.sin(phi) * sin_t
+    return (cp * tx + sp * bx + cos_t * nx, cp * ty + sp * by + cos_t * ny,
+            cp * tz + sp * bz + cos_t * nz)
+
+
+@njit(parallel=True, cache=True)
+def lattice_points(index, count, shift, out):
+    """Rank-1 lattice point index[i] of count[i] points, rotated by shift[i] (see sampling)."""
+    for i in prange(out.shape[0]):
+        x = (index[i] + 0.5) / count[i] + shift[i, 0]
+        y = index[i] * _GOLDEN + shift[i, 1]
+        out[i, 0] = x - math.floor(x)
+        out[i, 1] = y - math.floor(y)
+
+
+@njit(parallel=True, cache=True)
+def cosine_directions_above(N, Ng, index, xi, out):
+    """Cosine-weighted directions around N[index[i]]; those under Ng are mirrored above it."""
+    for i in prange(out.shape[0]):
+        j = index[i]
+        cos_t = math.sqrt(max(0.0, 1.0 - xi[i, 0]))
+        x, y, z = _frame_dir(N[j, 0], N[j, 1], N[j, 2], cos_t, 2.0 * math.pi * xi[i, 1])
+        dg = x * Ng[j, 0] + y * Ng[j, 1] + z * Ng[j, 2]
+        if dg < 0:
+            x, y, z = x - 2 * dg * Ng[j, 0], y - 2 * dg * Ng[j, 1], z - 2 * dg * Ng[j, 2]
+        out[i, 0], out[i, 1], out[i, 2] = x, y, z
+
+
+@njit(parallel=True, cache=True)
+def cone_directions(axis, cos_max, index, xi, out):
+    """Directions uniform over the cones of half-angle acos(cos_max[index]) around axis[index]."""
+    for i in prange(out.shape[0]):
+        j = index[i]
+        cos_t = 1.0 - xi[i, 0] * (1.0 - cos_max[j])
+        x, y, z = _frame_dir(axis[j, 0], axis[j, 1], axis[j, 2], cos_t, 2.0 * math.pi * xi[i, 1])
+        out[i, 0], out[i, 1], out[i, 2] = x, y, z
+
+
+@njit(parallel=True, cache=True)
+def interpolate_surface(V, F, VN, UV, FN, prim, u, v, smooth_cos, P, Ng, N, uv):
+    """Barycentric interpolation of positions, normals and uvs at (prim, u, v); shading
+    normals that are missing or further than acos(smooth_cos) from the face normal take it."""
+    for i in prange(prim.shape[0]):
+        f = prim[i]
+        a, b, c = F[f, 0], F[f, 1], F[f, 2]
+        wu, wv = float(u[i]), float(v[i])
+        w = 1.0 - wu - wv
+        for x in range(3):
+            P[i, x] = w * V[a, x] + wu * V[b, x] + wv * V[c, x]
+            Ng[i, x] = FN[f, x]
+            N[i, x] = w * VN[a, x] + wu * VN[b, x] + wv * VN[c, x]
+        for x in range(2):
+            uv[i, x] = w * UV[a, x] + wu * UV[b, x] + wv * UV[c, x]
+        length = math.sqrt(N[i, 0] ** 2 + N[i, 1] ** 2 + N[i, 2] ** 2)
+        cos = 0.0
+        if length > 0:
+            for x in range(3):
+                N[i, x] /= length
+            cos = N[i, 0] * Ng[i, 0] + N[i, 1] * Ng[i, 1] + N[i, 2] * Ng[i, 2]
+        if cos < smooth_cos:
+            for x in range(3):
+                N[i, x] = Ng[i, x]
+
+
+@njit(parallel=True, cache=True)
+def light_samples(P, N, index, xi, kind, pos, eu, ev, direction, cos_outer, cos_inner,
+                  out_l, out_dist, out_g):
+    """One sample of a light per ray: unit direction to it, distance, and the geometric
+    factor g (irradiance = intensity * color * g). kind: 0 point, 1 spot, 2 directional,
+    3 area (pos = corner, eu/ev = edges; one-sided along eu x ev)."""
+    nlx = eu[1] * ev[2] - eu[2] * ev[1]
+    nly = eu[2] * ev[0] - eu[0] * ev[2]
+    nlz = eu[0] * ev[1] - eu[1] * ev[0]
+    area = math.sqrt(nlx * nlx + nly * nly + nlz * nlz)
+    if area > 0:
+        nlx, nly, nlz = nlx / area, nly / area, nlz / area
+    for i in prange(out_l.shape[0]):
+        j = index[i]
+        if kind == 2:
+            lx, ly, lz = -direction[0], -direction[1], -direction[2]
+            cos_r = max(N[j, 0] * lx + N[j, 1] * ly + N[j, 2] * lz, 0.0)
+            out_l[i, 0], out_l[i, 1], out_l[i, 2] = lx, ly, lz
+            out_dist[i] = np.inf
+            out_g[i] = cos_r
+            continue
+        yx, yy, yz = pos[0], pos[1], pos[2]
+        if kind == 3:
+            yx += xi[i, 0] * eu[0] + xi[i, 1] * ev[0]
+            yy += xi[i, 0] * eu[1] + xi[i, 1] * ev[1]
+            yz += xi[i, 0] * eu[2] + xi[i, 1] * ev[2]
+        lx, ly, lz = yx - P[j, 0], yy - P[j, 1], yz - P[j, 2]
+        dist = max(math.sqrt(lx * lx + ly * ly + lz * lz), 1e-300)
+        lx, ly, lz = lx / dist, ly / dist, lz / dist
+        cos_r = max(N[j, 0] * lx + N[j, 1] * ly + N[j, 2] * lz, 0.0)
+        if kind == 3:
+            g = cos_r * max(-(lx * nlx + ly * nly + lz * nlz), 0.0) * area / (dist * dist)
+        else:
+            g = cos_r / (dist * dist)
+            if kind == 1:
+                c = -(lx * direction[0] + ly * direction[1] + lz * direction[2])
+                t = min(max((c - cos_outer) / max(cos_inner - cos_outer, 1e-9), 0.0), 1.0)
+                g *= t * t * (3.0 - 2.0 * t)
+        out_l[i, 0], out_l[i, 1], out_l[i, 2] = lx, ly, lz
+        out_dist[i] = dist
+        out_g[i] = g
+
+
+@njit(parallel=True, cache=True)
+def accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radiance):
+    """out[i] += mean over the point's `count` consecutive samples of
+    (albedo/pi + spec (n+8)/(8pi) (N.h)^n) * radiance * g  for unblocked samples."""
+    for i in prange(out.shape[0]):
+        for s in range(count):
+            r = i * count + s
+            if blocked[r] or g[r] <= 0:
+                continue
+            hx, hy, hz = l[r, 0] + wo[i, 0], l[r, 1] + wo[i, 1], l[r, 2] + wo[i, 2]
+            hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
+            nh = max((N[i, 0] * hx + N[i, 1] * hy + N[i, 2] * hz) / hl, 0.0)
+            sp = spec[i] * (shin[i] + 8.0) / (8.0 * math.pi) * nh ** shin[i]
+            for c in range(3):
+                out[i, c] += (albedo[i, c] / math.pi + sp) * radiance[c] * g[r] / count
+
+
+@njit(parallel=True, cache=True)
+def lobe_directions(R, cos_max, tan_cone, N, wo, alpha, is_ggx, index, xi, d, tan_theta):
+    """Sample i of point j = index[i]: uniform in the cone (R[j], acos(cos_max[j])), or for a
+    GGX point a half vector h ~ D(h)(n.h) around N[j] reflected: d = 2 (wo.h) h - wo, with
+    tan_theta = min(sqrt(1 / (pi pdf)), 4 alpha), pdf = D(h) (n.h) / (4 |wo.h|) of the
+    sampled h itself (a microfacet facing away from wo reflects under the surface; it is
+    mirrored back later and keeps its own pdf instead of the 0 that normalize(wo + d) would
+    give it). The cap keeps tail samples from reading the whole scene's average. The numpy
+    definitions are `sampling.cone`, `ggx_half_vector` and `ggx_sample_tan`."""
+    for i in prange(d.shape[0]):
+        j = index[i]
+        if not is_ggx[j]:
+            cos_t = 1.0 - xi[i, 0] * (1.0 - cos_max[j])
+            x, y, z = _frame_dir(R[j, 0], R[j, 1], R[j, 2], cos_t, 2.0 * math.pi * xi[i, 1])
+            d[i, 0], d[i, 1], d[i, 2] = x, y, z
+            tan_theta[i] = tan_cone[j]
+            continue
+        a = max(alpha[j], 1e-4)
+        tan2 = a * a * xi[i, 0] / max(1.0 - xi[i, 0], 1e-12)
+        cos_t = 1.0 / math.sqrt(1.0 + tan2)
+        hx, hy, hz = _frame_dir(N[j, 0], N[j, 1], N[j, 2], cos_t, 2.0 * math.pi * xi[i, 1])
+        ox, oy, oz = wo[j, 0], wo[j, 1], wo[j, 2]
+        woh = ox * hx + oy * hy + oz * hz
+        d[i, 0], d[i, 1], d[i, 2] = 2.0 * woh * hx - ox, 2.0 * woh * hy - oy, 2.0 * woh * hz - oz
+        a2 = a * a
+        den = cos_t * cos_t * (a2 - 1.0) + 1.0
+        pdf = a2 / (math.pi * den * den) * cos_t / (4.0 * max(abs(woh), 1e-12))
+        tan_theta[i] = min(math.sqrt(1.0 / (math.pi * max(pdf, 1e-12))), 4.0 * a)
+
+
+@njit(cache=True, inline="always")
+def _find_sorted(keys, k):
+    """Index of k in sorted keys, or -1."""
+    lo, hi = 0, keys.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if keys[mid] < k:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < keys.shape[0] and keys[lo] == k else -1
+
+
+@njit(parallel=True, cache=True)
+def arrival_blend(P, group, lo, cell, grid, keys, sums, scale, acc):
+    """acc[i] += scale * sum over the 8 grid cells whose centres surround P[i] of the
+    trilinear weight times sums[cell of (group[i], that cell)] (cells absent from the sorted
+    `keys`, or outside the grid, add nothing): `bake.pipeline.radiance_camera.Arrivals._blend`."""
+    g3 = grid * grid * grid
+    for i in prange(P.shape[0]):
+        c0 = np.empty(3, np.int64)
+        f = np.empty(3)
+        for a in range(3):
+            u = (P[i, a] - lo[a]) / cell - 0.5
+            fl = math.floor(u)
+            c0[a] = np.int64(fl)
+            f[a] = u - fl
+        for dz in range(2):
+            for dy in range(2):
+                for dx in range(2):
+                    cx, cy, cz = c0[0] + dx, c0[1] + dy, c0[2] + dz
+                    if cx < 0 or cy < 0 or cz < 0 or cx >= grid or cy >= grid or cz >= grid:
+                        continue
+                    w = ((f[0] if dx else 1.0 - f[0]) * (f[1] if dy else 1.0 - f[1])
+                         * (f[2] if dz else 1.0 - f[2]))
+                    j = _find_sorted(keys, group[i] * g3 + (cx * grid + cy) * grid + cz)
+                    if j >= 0 and w > 0:
+                        for a in range(3):
+                            acc[i, a] += scale * w * sums[j, a]

@@ -1,0 +1,183 @@
+"""The one shading function. The bake shades micropolygons with it and the ray-traced
+reference shades reflection hits with it, so the only difference between the cached and the
+traced images is what the cache itself does.
+
+Model (linear RGB, radiance leaving the surface towards `wo`):
+    L = emission
+      + sum_lights  (albedo / pi + specular * (n + 8) / (8 pi) * (N.h)^n) * E_light   (shadowed)
+      + albedo * <environment * visibility>_cosine                                      (AO)
+E_light is the irradiance from the light at the point (cos at the receiver included); the
+environment term is the cosine-weighted mean of the environment over unoccluded directions,
+which is exact single-bounce diffuse lighting from the environment. The specular lobe is the
+only view-dependent term (the one the seed paper's radiance camera gets wrong).
+
+Sample counts: the bake asks for many light and AO samples per point (a noise-free cache);
+the reference asks for one of each per reflection sample and stratifies them across the
+pixel's samples (`strata`), so its average over s reflection rays converges to the same value.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bake.render.geometry import Surface
+from bake.render.kajiya_kay import HairPoints
+from bake.render.kernels import accumulate_light, cosine_directions_above, lattice_points
+from bake.render.kernels import light_samples as light_samples_kernel
+from bake.scene.detail import perturb_normal
+from bake.scene.textures import evaluate_texture
+
+
+def _dot(a, b):
+    return np.einsum("ij,ij->i", a, b)
+
+
+def environment_radiance(env, d):
+    """Radiance of the environment seen along unit directions d (k,3)."""
+    if env.image is None:
+        return np.broadcast_to(env.color, d.shape).astype(np.float64)
+    h, w = env.image.shape[:2]
+    u = 0.5 + np.arctan2(d[:, 0], -d[:, 2]) / (2 * np.pi)
+    v = np.arccos(np.clip(d[:, 1], -1, 1)) / np.pi
+    x = np.clip((u * w).astype(np.int64), 0, w - 1)
+    y = np.clip((v * h).astype(np.int64), 0, h - 1)
+    return env.image[y, x, :3].astype(np.float64) * env.color
+
+
+def material_arrays(scene, surf: Surface):
+    """Per-point albedo, emission, specular weight and shininess, textures evaluated."""
+    n = len(surf)
+    albedo, emission = np.zeros((n, 3)), np.zeros((n, 3))  # float64, C-contiguous
+    spec, shin = np.zeros(n), np.ones(n)
+    for i in np.unique(surf.obj):
+        m = scene.objects[i].material
+        sel = surf.obj == i
+        if m.texture is not None:
+
+            params = {k: v for k, v in m.texture.items() if k != "kind"}
+            color = evaluate_texture(m.texture["kind"], params, surf.uv[sel], surf.P[sel])
+        else:
+            color = m.color
+        if getattr(scene.objects[i], "hair", None) is not None:  # a groom's colour ramp
+            color = scene.objects[i].hair.albedo(surf.uv[sel], color)
+        albedo[sel] = np.asarray(color, np.float64) * m.diffuse
+        emission[sel] = m.emission
+        spec[sel], shin[sel] = m.specular, m.shininess
+    return albedo, emission, spec, shin
+
+
+def with_detail(scene, surf: Surface) -> Surface:
+    """The surface with each material's dents and scratches applied to its shading normal."""
+    N = surf.N.copy()
+    for i in np.unique(surf.obj):
+        m = scene.objects[i].material
+        if m.dents is None and m.scratches is None:
+            continue
+
+        sel = surf.obj == i
+        N[sel] = perturb_normal(surf.P[sel], surf.N[sel], m.dents, m.scratches)
+    return Surface(surf.P, surf.Ng, N, surf.uv, surf.obj)
+
+
+def _sample_points(k, count, rng, strata):
+    """(k*count, 2) stratified points: `count` lattice points per shaded point; or, with
+    strata=(index, of, pixel, pixels), one point per shaded point: stratum index[i] of `of`
+    of pixel[i]'s lattice (there are `pixels` pixels)."""
+    if strata is not None:
+        index, of, pixel, pixels = strata
+        pixel = np.asarray(pixel, np.int64)
+        # Padding (Kollig and Keller 2002): every use (each light, the AO) takes its own
+        # random permutation of the pixel's strata and its own rotation, so over a pixel's
+        # samples it stays stratified but is independent of the reflection direction (which
+        # uses the strata in order). Sharing the order would tie each light sample to its
+        # direction sample and bias the pixel's mean.
+        perm = np.argsort(rng.random((pixels, of)), axis=1)
+        index = perm[pixel, np.asarray(index, np.int64)].astype(np.float64)
+        shift = rng.random((pixels, 2))[pixel]
+        of = np.full(len(index), float(of))
+    else:
+        index = np.tile(np.arange(count, dtype=np.float64), k)
+        of = np.full(k * count, float(count))
+        shift = np.repeat(rng.random((k, 2)), count, axis=0)
+    out = np.empty((len(index), 2))
+    lattice_points(index, of, shift, out)
+    return out
+
+
+_LIGHT_KIND = {"point": 0, "spot": 1, "directional": 2, "area": 3}
+
+
+def _light_arrays(light):
+    zero = np.zeros(3)
+    pos = light.position if light.position is not None else zero
+    direction = light.direction if light.direction is not None else zero
+    eu = light.u if light.u is not None else zero
+    ev = light.v if light.v is not None else zero
+    cos_outer = np.cos(np.radians(light.cone + light.penumbra))
+    cos_inner = np.cos(np.radians(light.cone))
+    return (_LIGHT_KIND[light.type], np.asarray(pos, np.float64), np.asarray(eu, np.float64),
+            np.asarray(ev, np.float64), np.asarray(direction, np.float64), float(cos_outer),
+            float(cos_inner))
+
+
+def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_samples=None,
+          strata=None, face_forward=True):
+    """Radiance (k,3) float32 leaving `surf` towards unit directions `wo` (k,3).
+
+    geometry: the occluders (a `Geometry`). light_samples: samples per area light (default:
+    each light's own count); ao_samples: AO rays (default: the scene's). strata: (index, of,
+    pixel, pixels) to stratify one sample per point across a pixel (the reference). face_forward:
+    shade the side facing `wo` (hits); the bake passes False and shades the outward side.
+    """
+    k = len(surf)
+    out = np.zeros((k, 3))
+    if k == 0:
+        return out.astype(np.float32)
+    N, Ng = surf.N, surf.Ng
+    wo = np.ascontiguousarray(wo, dtype=np.float64)
+    if face_forward:
+        flip = np.where(_dot(Ng, wo) < 0, -1.0, 1.0)[:, None]
+        N, Ng = N * flip, Ng * flip
+    N, Ng = np.ascontiguousarray(N, np.float64), np.ascontiguousarray(Ng, np.float64)
+    P = np.ascontiguousarray(surf.P, np.float64)
+    albedo, emission, spec, shin = material_arrays(scene, surf)
+    out += emission
+    fur = HairPoints.of(scene, surf)  # groom points: Kajiya-Kay (bake.hair), else None
+    if fur is not None:
+        N, Ng = fur.normals(N, Ng)
+    tracer = geometry.tracer
+    for light in scene.lights:
+        single = light.type != "area" or strata is not None
+        count = 1 if single else (light_samples or light.samples)
+        xi = _sample_points(k, count, rng, strata)
+        idx = np.repeat(np.arange(k), count)
+        n = len(idx)
+        l, dist, g = np.empty((n, 3)), np.empty(n), np.empty(n)
+        Nl = N if fur is None else fur.facing(N, P, light)
+        light_samples_kernel(P, Nl, idx, xi, *_light_arrays(light), l, dist, g)
+        lit = np.flatnonzero(g > 0)
+        blocked = np.zeros(n, bool)
+        if len(lit):
+            blocked[lit] = tracer.occluded(P, l[lit], dist[lit], normals=Ng, index=idx[lit])
+        radiance = np.asarray(light.intensity * light.color, np.float64)
+        if fur is not None:
+            g, g_hair = fur.split(g, Nl, l, idx)
+            fur.accumulate(out, albedo, spec, shin, wo, l, g_hair, blocked, count, radiance)
+        accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radiance)
+    env = scene.environment
+    if env.color.any() or env.image is not None:
+        count = 1 if strata is not None else (ao_samples or scene.ao_samples)
+        xi = _sample_points(k, count, rng, strata)
+        idx = np.repeat(np.arange(k), count)
+        # Directions around the shading normal that fall under the geometric surface are
+        # mirrored above it (as reflection samples are), so an unoccluded smooth-shaded
+        # surface sees the whole sky (the furnace test holds exactly).
+        d = np.empty((len(idx), 3))
+        cosine_directions_above(N, Ng, idx, xi, d)
+        visible = ~tracer.occluded(P, d, scene.ao_distance, normals=Ng, index=idx)
+        if env.image is None:
+            out += albedo * env.color * visible.reshape(k, count).mean(axis=1)[:, None]
+        else:
+            seen = environment_radiance(env, d) * visible[:, None]
+            out += albedo * seen.reshape(k, count, 3).mean(axis=1)
+    return np.nan_to_num(out, nan=0.0, posinf=0.0).astype(np.float32)
