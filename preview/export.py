@@ -15,10 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bake.cache.grid import unpack_keys
 from bake.cache.normal_bins import BIN_NAMES
 from bake.errors import BakeError
-
-_MASK = (1 << 21) - 1
 
 
 def brick_image(bm, level, b):
@@ -27,7 +26,7 @@ def brick_image(bm, level, b):
 
     lv = bm.levels[level]
     key = int(lv.keys[b])
-    idx = np.array([key & _MASK, (key >> 21) & _MASK, key >> 42])
+    idx = unpack_keys(key)[0]
     v = bm.voxel_size(level)
     img = pv.ImageData(dimensions=(9, 9, 9), spacing=(v, v, v),
                        origin=tuple(bm.origin + idx * 8 * v))
@@ -80,7 +79,7 @@ def _levels_block(bm, levels):
         keys = bm.levels[lvl].keys
         for b in range(len(keys)):
             k = int(keys[b])
-            mb.append(brick_image(bm, lvl, b), f"brick{k & _MASK}_{(k >> 21) & _MASK}_{k >> 42}")
+            mb.append(brick_image(bm, lvl, b), "brick{}_{}_{}".format(*unpack_keys(k)[0]))
             blocks += 1
         root.append(mb, f"level{lvl}")
     return root, blocks

@@ -27,13 +27,13 @@ import numpy as np
 
 from bake.cache.brickmap import lookup
 from bake.render.geometry import Geometry, reflection_geometry
-from bake.render.kernels import lattice_points
-from bake.render.lobes import (  # noqa: F401  (camera_rays and face_forward are part of this API)
+from bake.render.lobes import (
+    Lobe,
     camera_rays,
     face_forward,
     filter_radius,
     reflection_lobe,
-    sample_lobe,
+    trace_lobe,
 )
 from bake.render.shade import environment_radiance, shade, with_detail
 
@@ -106,8 +106,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     image[pix] = shade(scene, ctx.visible, surf, wo, own_rng,
                        light_samples=OWN_LIGHT_SAMPLES, ao_samples=OWN_AO_SAMPLES)
     primary_done = time.perf_counter()
-    refl_obj = np.array([o.reflector and o.material.reflectivity > 0 for o in scene.objects])
-    is_refl = refl_obj[surf.obj]
+    is_refl = scene.reflector_mask()[surf.obj]
     rpix = pix[is_refl]
     rwo = wo[is_refl]
     rs = face_forward(surf.subset(is_refl), rwo)
@@ -119,10 +118,10 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
         sl = slice(first, min(first + per_batch, len(rpix)))
         rng = np.random.default_rng([seed, b])
         reflected[sl] = _reflect_batch(ctx, method, samples, brickmap, kernel, rs.subset(sl),
-                                       rwo[sl], [x[sl] for x in lobe], rng)
+                                       rwo[sl], lobe.subset(sl), rng)
         if progress:
             progress(b + 1, len(batches))
-    image[rpix] += lobe[4][:, None] * reflected
+    image[rpix] += lobe.reflectivity[:, None] * reflected
     mask = np.zeros(w * h, bool)
     mask[rpix] = True
     seconds = time.perf_counter() - start
@@ -137,17 +136,11 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
                          "seconds_in_embree": ctx.embree_seconds() - embree0})
 
 
-def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
+def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng):
     """Mean incoming radiance over s lobe samples for each point of a batch."""
-    R, is_ggx, theta, alpha, _ = lobe
     k = len(surf)
-    rep = np.repeat(np.arange(k), s)
-    index = np.tile(np.arange(s, dtype=np.float64), k)
-    shift = np.repeat(rng.random((k, 2)), s, axis=0)
-    xi = np.empty((k * s, 2))
-    lattice_points(index, np.full(k * s, float(s)), shift, xi)
-    d, tan_theta = sample_lobe(surf, wo, np.ascontiguousarray(R), is_ggx, theta, alpha, xi, rep)
-    hits = ctx.reflected.tracer.intersect(surf.P, d, normals=surf.Ng, index=rep)
+    ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((k, 2)))
+    rep, index, d, tan_theta, hits = ls.rep, ls.index, ls.d, ls.tan_theta, ls.hits
     L = np.zeros((k * s, 3))
     miss = ~hits.hit
     L[miss] = environment_radiance(ctx.scene.environment, d[miss])
@@ -168,7 +161,7 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng):
             L[hit_s] = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs.subset(sharp)),
                              -d[hit_s], rng, strata=(index[hit_s], s, rep[hit_s], k))
         soft = ~sharp
-        h = hits.t[hit[soft]] * np.einsum("ij,ij->i", d[hit[soft]], R[rep[hit[soft]]])
+        h = hits.t[hit[soft]] * np.einsum("ij,ij->i", d[hit[soft]], lobe.R[rep[hit[soft]]])
         r = filter_radius(kernel, h, tan_theta[hit[soft]], s)
         rgb, _coverage = lookup(brickmap, hs.P[soft], r, N=hs.N[soft])
         L[hit[soft]] = rgb

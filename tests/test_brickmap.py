@@ -441,3 +441,31 @@ def test_repr_summarizes(ramp_plane):
     text = repr(ramp_plane)
     assert "bricks=[1, " in text and "depth=3" in text and len(text) < 300
     assert repr(ramp_plane.levels[0]) == "BrickLevel(1 bricks, 3 channels)"
+
+
+def test_grid_keys_and_levels_are_one_definition():
+    """bake.cache.grid: keys round-trip at the 21-bit limits, in z-major order, the same in
+    numpy and compiled into the kernels; read_level inverts voxel_size and clamps as documented."""
+    from numba import njit
+
+    from bake.cache import grid
+
+    top = (1 << grid.KEY_BITS) - 1
+    c = np.array([[0, 0, 0], [1, 2, 3], [top, 5, top], [top, top, top]], np.int64)
+    keys = grid.pack_keys(c[:, 0], c[:, 1], c[:, 2])
+    assert np.array_equal(grid.unpack_keys(keys), c)
+    assert np.array_equal(keys, c[:, 0] + c[:, 1] * 2**21 + c[:, 2] * 2**42)  # independent
+    compiled = njit(lambda a, b, d: grid.pack_keys(a, b, d))
+    assert [compiled(*row) for row in c] == list(keys)
+    # z-major: sorting keys sorts by (z, y, x)
+    rng = np.random.default_rng(0)
+    cc = rng.integers(0, 64, (500, 3))
+    order = np.argsort(grid.pack_keys(cc[:, 0], cc[:, 1], cc[:, 2]), kind="stable")
+    assert np.array_equal(order, np.lexsort((cc[:, 0], cc[:, 1], cc[:, 2])))
+    bm = build_brickmap(rng.random((2000, 3)), np.full(2000, 1e-4), np.ones((2000, 3)), 0.01)
+    for lvl in range(bm.depth + 1):
+        assert grid.read_level(bm.size, bm.depth, bm.voxel_size(lvl)) == pytest.approx(lvl)
+    assert grid.read_level(bm.size, bm.depth, 0.0) == bm.depth
+    assert grid.read_level(bm.size, bm.depth, float("nan")) == bm.depth
+    assert grid.read_level(bm.size, bm.depth, float("inf")) == 0.0
+    assert grid.read_level(bm.size, bm.depth, 1e-9) == bm.depth

@@ -4,7 +4,8 @@ import itertools
 
 import numpy as np
 
-from preview.viewer.outline_segments import brick_coordinates, merged_edges
+from bake.cache.grid import unpack_keys
+from preview.viewer.outline_segments import merged_edges
 
 
 def naive_unit_edges(coords):
@@ -92,7 +93,7 @@ def test_random_sparse_set():
 def test_empty():
     segs = merged_edges(np.zeros((0, 3), np.int64))
     assert segs.shape == (0, 2, 3) and segs.dtype == np.int64
-    assert brick_coordinates(np.zeros(0, np.int64)).shape == (0, 3)
+    assert unpack_keys(np.zeros(0, np.int64)).shape == (0, 3)
 
 
 def test_large_coordinates():
@@ -112,5 +113,5 @@ def test_brick_coordinates_unpacks_keys():
     top = (1 << 21) - 1
     c = np.array([[0, 0, 0], [1, 2, 3], [top, 5, top], [top, top, top]], np.int64)
     keys = c[:, 0] | c[:, 1] << 21 | c[:, 2] << 42
-    got = brick_coordinates(keys)
+    got = unpack_keys(keys)
     assert got.dtype == np.int64 and np.array_equal(got, c)

@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bake.cache import kernels as K
+from bake.cache.grid import MAX_DEPTH, continuous_level, pack_keys, unpack_keys
 from bake.cache.normal_bins import AXES, BIN_COUNTS, bin_weights
 
-_MASK = (1 << K.KEY_BITS) - 1
 _PAD = 2.0**-10  # relative padding of an automatic root cube: no point on an outer face
 _F64_CONTRIBUTIONS = 16.0  # mean splats per voxel above which a level sums in float64
 _DENSE_MARK_LEVELS = 8  # up to here brick occupancy is found in a dense byte grid (16 MiB)
@@ -90,15 +90,14 @@ class Brickmap:
         self.size = float(self.size)
         if not (np.all(np.isfinite(self.origin)) and math.isfinite(self.size) and self.size > 0):
             raise ValueError(f"root cube must be finite with size > 0: {self.origin}, {self.size}")
-        if not 1 <= len(self.levels) <= K.MAX_DEPTH + 1:
-            raise ValueError(f"a brickmap has 1..{K.MAX_DEPTH + 1} levels, got {len(self.levels)}")
+        if not 1 <= len(self.levels) <= MAX_DEPTH + 1:
+            raise ValueError(f"a brickmap has 1..{MAX_DEPTH + 1} levels, got {len(self.levels)}")
         chans = {lv.data.shape[4] for lv in self.levels}
         if len(chans) != 1:
             raise ValueError(f"levels disagree on channel count: {sorted(chans)}")
         for lvl, lv in enumerate(self.levels):
             k = lv.keys
-            if k.size and max(int((k & _MASK).max()), int(((k >> 21) & _MASK).max()),
-                              int((k >> 42).max())) >= (1 << lvl):
+            if k.size and int(unpack_keys(k).max()) >= (1 << lvl):
                 raise ValueError(f"level {lvl} has a brick outside its 2**{lvl} grid")
         self._pack()
 
@@ -173,7 +172,7 @@ def _root_cube(P, finest_voxel, bounds):
 
 def _depth_for(size, finest_voxel):
     depth = 0
-    while depth < K.MAX_DEPTH and size / (8 * 2 ** (depth + 1)) >= finest_voxel:
+    while depth < MAX_DEPTH and size / (8 * 2 ** (depth + 1)) >= finest_voxel:
         depth += 1
     return depth
 
@@ -185,7 +184,7 @@ def _level_keys(P, area, origin, size, lvl):
         grid = np.zeros(nb**3, dtype=np.uint8)
         K.mark_bricks(P, area, origin, size, 8 << lvl, grid)
         idx = np.flatnonzero(grid)  # z-major order is packed-key order
-        return (idx % nb) | ((idx // nb % nb) << 21) | ((idx // (nb * nb)) << 42)
+        return pack_keys(idx % nb, idx // nb % nb, idx // (nb * nb))
     return np.unique(K.level_candidates(P, area, origin, size, 8 << lvl))
 
 
@@ -240,7 +239,7 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
     else:
         ps = np.maximum(np.asarray(point_size, dtype=np.float64), finest_voxel)
         # deepest l with size / (8 * 2**l) >= ps, as _depth_for does for the whole map
-        plevel = np.clip(np.floor(np.log2(size / (8.0 * ps)) + 1e-9), 0, depth).astype(np.int64)
+        plevel = np.clip(np.floor(continuous_level(size, ps) + 1e-9), 0, depth).astype(np.int64)
     if bounds is not None:
         inside = np.all((P >= origin) & (P <= origin + size), axis=1)
         if not inside.all():
@@ -248,7 +247,7 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
     # Points sorted by finest brick make every level's splat walk memory in order.
     n_fine = 8 << depth
     cell = np.minimum(((P - origin) * (n_fine / size)).astype(np.int64), n_fine - 1) >> 3
-    order = np.argsort(cell[:, 0] | (cell[:, 1] << 21) | (cell[:, 2] << 42), kind="stable")
+    order = np.argsort(pack_keys(cell[:, 0], cell[:, 1], cell[:, 2]), kind="stable")
     P, area, rad, plevel = P[order], area[order], rad[order], plevel[order]
     del cell, order
 

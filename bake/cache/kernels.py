@@ -20,15 +20,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-KEY_BITS = 21  # per axis in a packed brick key: bx | by << 21 | bz << 42
-MAX_DEPTH = 21  # level l has 2**l bricks per axis, which must fit KEY_BITS
+from bake.cache.grid import pack_keys, read_level
+
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing multiplier
 _CHUNK = 1024  # points per parallel work item: amortizes the per-item scratch arrays
 
 
-@njit(cache=True, inline="always")
-def pack_key(bx, by, bz):
-    return bx | (by << 21) | (bz << 42)
 
 
 @njit(cache=True, inline="always")
@@ -129,7 +126,7 @@ def level_candidates(P, area, o, size, n):
         for bz in range(zl, zh + 1):
             for by in range(yl, yh + 1):
                 for bx in range(xl, xh + 1):
-                    out[k] = pack_key(bx, by, bz)
+                    out[k] = pack_keys(bx, by, bz)
                     k += 1
     return out
 
@@ -160,7 +157,7 @@ def _corner_bricks(tk, ti, off, bits, bx, by, bz, dx, dy, dz, base, bk):
     for sz in range(dz + 1):
         for sy in range(dy + 1):
             for sx in range(dx + 1):
-                k = _find(tk, ti, off, bits, pack_key(bx + sx, by + sy, bz + sz))
+                k = _find(tk, ti, off, bits, pack_keys(bx + sx, by + sy, bz + sz))
                 bk[sz * 4 + sy * 2 + sx] = k - base if k >= 0 else -1
 
 
@@ -289,12 +286,7 @@ def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, c
             if fixed >= 0:
                 l0, fr = fixed, 0.0
             else:
-                ri = r[i] if r.shape[0] > 1 else r[0]
-                if ri > 0.0:
-                    L = np.log2(size / (8.0 * ri))  # voxel_size(L) == r
-                    L = min(max(L, 0.0), float(depth))  # also maps -inf (r = inf) to 0
-                else:
-                    L = float(depth)  # r <= 0 or NaN: the finest detail there is
+                L = read_level(size, depth, r[i] if r.shape[0] > 1 else r[0])
                 l0 = np.int64(np.floor(L))
                 fr = L - l0
                 if l0 >= depth:

@@ -24,12 +24,15 @@ for, Omega = 1 / pdf(d), with pi tan^2 = Omega.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from bake.render.geometry import Surface
 from bake.render.kernels import keep_above, lattice_points, lobe_directions
 from bake.render.sampling import reflect
 from bake.render.shade import with_detail
+from bake.render.trace import Hits
 
 
 def _dot(a, b):
@@ -55,9 +58,24 @@ def face_forward(surf: Surface, wo) -> Surface:
     return Surface(surf.P, surf.Ng * flip, surf.N * flip, surf.uv, surf.obj)
 
 
-def reflection_lobe(scene, surf: Surface, wo, cone_deg=None):
-    """Per-point mirror direction R, lobe kind and width for reflector points."""
-    mats = [scene.objects[i].material for i in range(len(scene.objects))]
+@dataclass(frozen=True)
+class Lobe:
+    """The reflection lobe of each of n reflector points."""
+
+    R: np.ndarray  # (n,3) unit mirror direction (kept above the geometric surface)
+    is_ggx: np.ndarray  # (n,) bool: GGX lobe, else a uniform cone
+    theta: np.ndarray  # (n,) cone half-angle, radians
+    alpha: np.ndarray  # (n,) GGX roughness
+    reflectivity: np.ndarray  # (n,)
+
+    def subset(self, idx) -> Lobe:
+        return Lobe(self.R[idx], self.is_ggx[idx], self.theta[idx], self.alpha[idx],
+                    self.reflectivity[idx])
+
+
+def reflection_lobe(scene, surf: Surface, wo, cone_deg=None) -> Lobe:
+    """The lobe of each reflector point (`cone_deg` overrides every cone half-angle)."""
+    mats = [o.material for o in scene.objects]
     R = reflect(-wo, surf.N)
     below = _dot(R, surf.Ng) <= 0
     R[below] = reflect(R[below], surf.Ng[below])
@@ -67,22 +85,50 @@ def reflection_lobe(scene, surf: Surface, wo, cone_deg=None):
                                  for i in surf.obj], np.float64))
     alpha = np.array([mats[i].roughness for i in surf.obj], np.float64)
     reflectivity = np.array([mats[i].reflectivity for i in surf.obj], np.float64)
-    return R, is_ggx, theta, alpha, reflectivity
+    return Lobe(np.ascontiguousarray(R), is_ggx, theta, alpha, reflectivity)
 
 
-def sample_lobe(surf, wo, R, is_ggx, theta, alpha, xi, rep):
+def sample_lobe(surf, wo, lobe: Lobe, xi, rep):
     """Directions d (n,3) for the samples of points rep (n,) with lattice points xi (n,2),
     and tan of the per-sample equivalent cone half-angle (see the module docstring): for a
     GGX lobe that of the cone with the solid angle 1/pdf of the whole lobe; the kernel
     divides by sqrt(s) (footprint) or s (paper) to share it among the samples."""
     n = len(rep)
     d, tan_theta = np.empty((n, 3)), np.empty(n)
-    lobe_directions(np.ascontiguousarray(R, np.float64), np.cos(theta), np.tan(theta),
-                    np.ascontiguousarray(surf.N, np.float64), np.ascontiguousarray(wo, np.float64),
-                    np.asarray(alpha, np.float64), np.asarray(is_ggx, np.bool_),
-                    np.asarray(rep, np.int64), xi, d, tan_theta)
+    lobe_directions(np.ascontiguousarray(lobe.R, np.float64), np.cos(lobe.theta),
+                    np.tan(lobe.theta), np.ascontiguousarray(surf.N, np.float64),
+                    np.ascontiguousarray(wo, np.float64), np.asarray(lobe.alpha, np.float64),
+                    np.asarray(lobe.is_ggx, np.bool_), np.asarray(rep, np.int64), xi, d,
+                    tan_theta)
     keep_above(d, np.ascontiguousarray(surf.Ng), rep)
     return d, tan_theta
+
+
+@dataclass
+class LobeSamples:
+    """s lobe samples of each of k points, traced against the reflected geometry."""
+
+    samples: int  # s
+    rep: np.ndarray  # (k*s,) the point each sample belongs to
+    index: np.ndarray  # (k*s,) float: its index in the point's lattice (for strata)
+    d: np.ndarray  # (k*s, 3) directions
+    tan_theta: np.ndarray  # (k*s,) per-sample equivalent cone (see sample_lobe)
+    hits: Hits  # the traced rays
+
+
+def trace_lobe(reflected, surf: Surface, wo, lobe: Lobe, samples: int, shifts) -> LobeSamples:
+    """The reflection samples of k points: a rank-1 lattice of `samples` points per point,
+    rotated by that point's `shifts` row (k,2) in [0,1)^2, mapped onto its lobe and traced
+    from the surface against `reflected` (a `Geometry`). The reflection pass, the pre-trace
+    and the viewer's probe all draw their samples here."""
+    k, s = len(surf), int(samples)
+    rep = np.repeat(np.arange(k), s)
+    index = np.tile(np.arange(s, dtype=np.float64), k)
+    xi = np.empty((k * s, 2))
+    lattice_points(index, np.full(k * s, float(s)), np.repeat(shifts, s, axis=0), xi)
+    d, tan_theta = sample_lobe(surf, wo, lobe, xi, rep)
+    hits = reflected.tracer.intersect(surf.P, d, normals=surf.Ng, index=rep)
+    return LobeSamples(s, rep, index, d, tan_theta, hits)
 
 
 def filter_radius(kernel, h, tan_theta, s):
@@ -114,22 +160,14 @@ class PreTrace:
 
         surf = with_detail(scene, visible.hits_surface(hits))
         wo = -D[hits.hit]
-        is_refl = np.array([o.reflector and o.material.reflectivity > 0
-                            for o in scene.objects])[surf.obj]
+        is_refl = scene.reflector_mask()[surf.obj]
         rwo = wo[is_refl]
         rs = face_forward(surf.subset(is_refl), rwo)
-        R, is_ggx, theta, alpha, _ = reflection_lobe(scene, rs, rwo)
-        k = len(rs)
-        rep = np.repeat(np.arange(k), samples)
+        lobe = reflection_lobe(scene, rs, rwo)
         rng = np.random.default_rng(seed)
-        xi = np.empty((k * samples, 2))
-        lattice_points(np.tile(np.arange(samples, dtype=np.float64), k),
-                       np.full(k * samples, float(samples)),
-                       np.repeat(rng.random((k, 2)), samples, axis=0), xi)
-        self.d, self.tan_theta = sample_lobe(rs, rwo, np.ascontiguousarray(R), is_ggx, theta,
-                                             alpha, xi, rep)
-        self.axis = R[rep]
-        self.hits = reflected.tracer.intersect(rs.P, self.d, normals=rs.Ng, index=rep)
+        ls = trace_lobe(reflected, rs, rwo, lobe, samples, rng.random((len(rs), 2)))
+        self.d, self.tan_theta, self.hits = ls.d, ls.tan_theta, ls.hits
+        self.axis = lobe.R[ls.rep]
         self.surface = reflected.hits_surface(self.hits)
         self.rays = (visible.tracer.rays + (reflected.tracer.rays if reflected is not visible
                                             else 0)) - rays0

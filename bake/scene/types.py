@@ -105,6 +105,12 @@ class SceneObject:
     visibility: frozenset = frozenset({"camera", "reflection", "bake"})
     hair: Groom | None = None  # a groom's objects: its strands (bake.scene.groom)
 
+    @property
+    def shows_reflections(self) -> bool:
+        """Whether its pixels get a reflection pass: marked a reflector (the default when its
+        material reflects) and its material's reflectivity is above 0."""
+        return self.reflector and self.material.reflectivity > 0
+
 
 @dataclass
 class Scene:
@@ -121,6 +127,10 @@ class Scene:
     ao_distance: float = math.inf
     seed: int = 0
     normal_bins: int = 0  # normal-aware cache voxels: 0 (off) or 6 axis bins
+
+    def reflector_mask(self) -> np.ndarray:
+        """(objects,) bool: which objects show reflections (`SceneObject.shows_reflections`)."""
+        return np.array([o.shows_reflections for o in self.objects], bool)
 
     @property
     def bounds(self):

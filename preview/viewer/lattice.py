@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from bake.cache.brickmap import lookup, lookup_level
+from bake.cache.grid import continuous_level
 from bake.pipeline.dice import longest_edges, subdivisions
 
 WIDTH = 4096  # 1 << LAT_SHIFT in cache_lattice.frag.glsl: texels a row of both textures
@@ -66,7 +67,7 @@ def read_level(bm, level, radius):
         return bm.depth
     if math.isinf(radius):
         return 0
-    L = math.log2(bm.size / (8.0 * radius))
+    L = continuous_level(bm.size, radius)
     return int(min(bm.depth, max(0.0, math.ceil(L - 1e-9))))
 
 

@@ -12,14 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-_MASK = (1 << 21) - 1
 _OFFSETS = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], np.int64)
-
-
-def brick_coordinates(keys):
-    """(n, 3) int64 brick grid coordinates of packed keys (key = bx | by << 21 | bz << 42)."""
-    k = np.asarray(keys, np.int64)
-    return np.stack([k & _MASK, (k >> 21) & _MASK, (k >> 42) & _MASK], axis=1)
 
 
 def _unique_sorted(u, v, s):

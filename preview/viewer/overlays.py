@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from bake.cache.grid import unpack_keys
 from preview.viewer import glsl
 from preview.viewer.gpu_brickmap import TABLE_WIDTH
 from preview.viewer.modes import VOXEL_COLORS
-from preview.viewer.outline_segments import brick_coordinates, merged_edges
+from preview.viewer.outline_segments import merged_edges
 
 # Level colours (linear RGB, alpha): outlines of level l use PALETTE[l % 8].
 PALETTE = [(1.0, 0.2, 0.2, 1.0), (1.0, 0.7, 0.1, 1.0), (0.3, 1.0, 0.2, 1.0),
@@ -24,14 +25,12 @@ SPHERE_COLOR = (0.1, 0.6, 1.0, 0.45)
 def brick_instances(bm, level):
     """(nb, 4) float32 rows (bx, by, bz, level) of one level's bricks."""
     k = bm.levels[level].keys
-    m = (1 << 21) - 1
-    return np.c_[k & m, (k >> 21) & m, k >> 42, np.full(len(k), level)].astype(np.float32)
+    return np.c_[unpack_keys(k), np.full(len(k), level)].astype(np.float32)
 
 
 def brick_coords(bm):
     """(total bricks, 4) uint32 rows (bx, by, bz, level) in global brick order (the atlas's)."""
-    m = (1 << 21) - 1
-    rows = [np.c_[k & m, (k >> 21) & m, k >> 42, np.full(len(k), lvl)]
+    rows = [np.c_[unpack_keys(k), np.full(len(k), lvl)]
             for lvl, k in enumerate(lv.keys for lv in bm.levels)]
     return np.concatenate(rows).astype(np.uint32)
 
@@ -109,7 +108,7 @@ class BrickOutlines:
     def segments(self, level):
         """(m, 2, 3) float32 world end points of a level's merged outline segments."""
 
-        seg = merged_edges(brick_coordinates(self.bm.levels[level].keys))
+        seg = merged_edges(unpack_keys(self.bm.levels[level].keys))
         edge = self.bm.size / 2**level
         return (self.bm.origin + seg * edge).astype(np.float32)
 

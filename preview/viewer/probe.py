@@ -4,14 +4,13 @@ functions (same camera rays, lobe, sampler, kernel) for the spheres mode."""
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass
 
 import numpy as np
 
-from bake.render.sampling import lattice
+from bake.cache.grid import read_level
+from bake.render.lobes import camera_rays, filter_radius, reflection_lobe, trace_lobe
 from bake.render.shade import with_detail
-from preview.reflect import camera_rays, filter_radius, reflection_lobe, sample_lobe
 
 
 @dataclass
@@ -68,30 +67,23 @@ def probe_pixel(ctx, pixel, size, samples, *, brickmap=None, cone_deg=None, kern
         return none
     surf = with_detail(scene, ctx.visible.hits_surface(hits))
     o = scene.objects[int(surf.obj[0])]
-    if not (o.reflector and o.material.reflectivity > 0):
+    if not o.shows_reflections:
         none.origin = surf.P[0]
         return none
     wo = -D[None]
-    R, is_ggx, theta, alpha, _ = reflection_lobe(scene, surf, wo, cone_deg)
+    lobe = reflection_lobe(scene, surf, wo, cone_deg)
     s = int(samples)
-    rep = np.zeros(s, np.int64)
     rng = np.random.default_rng([seed, int(y) * w + int(x)])
-    xi = lattice(np.arange(s), s, np.repeat(rng.random((1, 2)), s, axis=0))
-    rs = surf.subset(rep)
-    if "rep" in inspect.signature(sample_lobe).parameters:
-        d, tan_theta = sample_lobe(surf, wo, np.ascontiguousarray(R), is_ggx, theta, alpha,
-                                   np.ascontiguousarray(xi), rep)
-    else:  # the earlier signature: per-sample arrays
-        d, tan_theta = sample_lobe(rs, wo[rep], R[rep], is_ggx[rep], theta[rep], alpha[rep], xi)
-    rh = ctx.reflected.tracer.intersect(rs.P, d, normals=rs.Ng)
+    ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((1, 2)))
+    d, rh = ls.d, ls.hits
     hp = np.full((s, 3), np.nan)
     hp[rh.hit] = ctx.reflected.hits_surface(rh).P
-    hdist = np.where(rh.hit, rh.t * (d @ R[0]), np.nan)
-    r = filter_radius(kernel or scene.kernel, np.nan_to_num(hdist), tan_theta, s)
+    hdist = np.where(rh.hit, rh.t * (d @ lobe.R[0]), np.nan)
+    r = filter_radius(kernel or scene.kernel, np.nan_to_num(hdist), ls.tan_theta, s)
     r = np.where(rh.hit, r, np.nan)
-    if brickmap is not None:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lev = np.clip(np.log2(brickmap.size / (8.0 * r)), 0, brickmap.depth)
+    if brickmap is not None:  # the level each read selects (NaN where the ray missed)
+        lev = np.array([read_level(brickmap.size, brickmap.depth, x) for x in r])
+        lev[~rh.hit] = np.nan
     else:
         lev = np.full(s, np.nan)
     return Probe(tuple(pixel), True, surf.P[0], d, rh.hit.copy(), hp, hdist, r, lev)
@@ -104,7 +96,7 @@ def auto_probe(ctx, size):
     w, h = size
     O, D = camera_rays(ctx.scene.camera, w, h)
     hits = ctx.visible.tracer.intersect(O, D)
-    refl = np.array([o.reflector and o.material.reflectivity > 0 for o in ctx.scene.objects])
+    refl = ctx.scene.reflector_mask()
     mask = np.zeros(w * h, bool)
     obj = ctx.visible.tri_obj[hits.prim[hits.hit]]
     mask[np.flatnonzero(hits.hit)[refl[obj]]] = True
