@@ -60,6 +60,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bake.scene.noise import splitmix64
+
 ROLES = frozenset({"camera", "reflection", "bake"})
 WIDEN = ("coverage", "volume")
 MEAN_PROJECTED = 2.0 * math.sqrt(2.0) / math.pi  # crossed ribbons' mean projected width / w
@@ -124,10 +126,8 @@ def strand_hash(ids, seed, salt=0):
     """Uniform [0, 1) per strand id: splitmix64 of (seed, salt, id). Stable across runs."""
     key = np.uint64((seed * 0x9E3779B1 + salt * 0x85EBCA77 + 1) & 0xFFFFFFFFFFFFFFFF)
     with np.errstate(over="ignore"):
-        x = (np.asarray(ids, np.uint64) + key) * np.uint64(0x9E3779B97F4A7C15)
-        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        x = x ^ (x >> np.uint64(31))
+        x = splitmix64((np.asarray(ids, np.uint64).reshape(-1) + key)
+                       * np.uint64(0x9E3779B97F4A7C15))
     return (x >> np.uint64(11)).astype(np.float64) / float(1 << 53)
 
 

@@ -16,12 +16,12 @@ import math
 
 import numpy as np
 from numba import njit, prange
+from numba.extending import register_jitable
 
 _MASK = (1 << 64) - 1
 # Large odd constants: multiplying lattice coordinates by distinct ones before XOR-ing them
 # keeps neighbouring cells from sharing hash inputs; splitmix64's finalizer then avalanches.
 _P = (np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9))
-_M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 _CHUNK = 1 << 17  # points per batch: bounds temporary memory (Worley makes (n, 27, 3) arrays)
 
 # Fixed gradient tables (unit vectors), indexed by the low hash bits. Unit length gives the
@@ -35,12 +35,18 @@ _G2 = np.stack([np.cos(_a), np.sin(_a)], axis=1)
 del _rng, _a
 
 
+@register_jitable
+def splitmix64(h):
+    """splitmix64's finalizer (Steele, Lea, Flood 2014): avalanches uint64 bits. The one
+    definition: numpy uint64 arrays from Python, uint64 scalars inside numba kernels."""
+    h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return h ^ (h >> np.uint64(31))
+
+
 def _mix_py(x: int) -> int:
-    """splitmix64 finalizer on Python ints (for seeds: avoids numpy scalar overflow warnings)."""
-    x &= _MASK
-    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
-    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _MASK
-    return x ^ (x >> 31)
+    """splitmix64 of a Python int (for seeds; an array, so uint64 wrap-around does not warn)."""
+    return int(splitmix64(np.array([int(x) & _MASK], np.uint64))[0])
 
 
 def sub_seed(seed: int, k: int) -> int:
@@ -49,9 +55,7 @@ def sub_seed(seed: int, k: int) -> int:
 
 
 def _mix(h: np.ndarray) -> np.ndarray:
-    h = (h ^ (h >> np.uint64(30))) * _M1
-    h = (h ^ (h >> np.uint64(27))) * _M2
-    return h ^ (h >> np.uint64(31))
+    return splitmix64(np.asarray(h, np.uint64))
 
 
 def _u(c: np.ndarray) -> np.ndarray:
@@ -140,9 +144,7 @@ def _gradient_kernel(p, s, table, primes, want_grad, val, grad):
             for k in range(d):
                 o = (corner >> k) & 1
                 h = h ^ (np.uint64(cell[k] + o) * primes[k])
-            h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            h = h ^ (h >> np.uint64(31))
+            h = splitmix64(h)
             gi = np.int64(h & np.uint64(255))
             dot = 0.0
             w = 1.0
@@ -277,13 +279,6 @@ def _worley(p: np.ndarray, seed: int, jitter: float):
     return f1, f2, rnd
 
 
-@njit(cache=True, inline="always")
-def _mix_nb(h):
-    h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return h ^ (h >> np.uint64(31))
-
-
 @njit(parallel=True, cache=True)
 def _worley_kernel(p, s, primes, jitter, channel1, f1, f2, rnd):
     n, d = p.shape
@@ -306,7 +301,7 @@ def _worley_kernel(p, s, primes, jitter, channel1, f1, f2, rnd):
                 rem //= 3
                 offs[k] = o
                 h = h ^ (np.uint64(base[k] + o) * primes[k])
-            h = _mix_nb(h)
+            h = splitmix64(h)
             dist2 = 0.0
             for k in range(d):
                 jit = np.float64((h >> np.uint64(21 * k)) & np.uint64(0x1FFFFF)) / (1 << 21)
@@ -320,7 +315,7 @@ def _worley_kernel(p, s, primes, jitter, channel1, f1, f2, rnd):
                 second = dist2
         f1[i] = math.sqrt(best)
         f2[i] = math.sqrt(second)
-        hh = _mix_nb(best_h ^ channel1)
+        hh = splitmix64(best_h ^ channel1)
         rnd[i] = np.float64(hh >> np.uint64(11)) * (1.0 / (1 << 53))
 
 
