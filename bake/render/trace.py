@@ -102,8 +102,9 @@ class Tracer:
 
         return spawn
 
-    def _origins(self, origins, directions, normals=None, index=None):
-        """All local float32 origins at once (benchmarks and tests)."""
+    def local_origins(self, origins, directions, normals=None, index=None):
+        """All local float32 origins at once, offset as `intersect` and `occluded` spawn them
+        (for a plain embree call over the same rays, as `preview.bench.trace` makes)."""
         return self._spawner(origins, directions, normals, index)(0, len(directions))
 
     def _map(self, fn, k):

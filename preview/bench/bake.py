@@ -23,7 +23,7 @@ from bake.scene.load import load_scene
 from preview.metrics import rmse
 from preview.reflect import Context, render
 
-DEFAULT = Path(__file__).resolve().parents[1] / "assets" / "kitchen.toml"
+DEFAULT = Path(__file__).resolve().parents[2] / "assets" / "kitchen.toml"
 
 
 def _size(text):

@@ -1,4 +1,4 @@
-"""Brickmap benchmark: ``python -m preview.bench.brickmap [n_points]``. Not a test.
+"""Brickmap benchmark: ``python -m preview.bench.brickmap [n_points] [--lookups N]``. Not a test.
 
 A synthetic scene (a sphere in a corner of floor and two walls, diced in parameter order
 as a Reyes dicer would emit micropolygons) is baked and read back; prints the machine,
@@ -7,15 +7,15 @@ build and lookup rates and the memory per voxel against a dense grid.
 
 from __future__ import annotations
 
+import argparse
 import os
-import platform
-import sys
 import time
 
 import numba
 import numpy as np
 
 from bake.cache.brickmap import build_brickmap, lookup
+from bake.machine import describe
 
 
 def synthetic_scene(n: int, rng):
@@ -68,13 +68,17 @@ def _per_2_cores(n, cpu):
 
 
 def main(argv=None):
-    argv = sys.argv[1:] if argv is None else argv
-    n = int(float(argv[0])) if argv else 1_500_000
+    p = argparse.ArgumentParser(prog="python -m preview.bench.brickmap",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("n_points", nargs="?", type=lambda s: int(float(s)), default=1_500_000,
+                   help="micropolygons in the synthetic scene (1.5e6 is read as 1500000)")
+    p.add_argument("--lookups", type=lambda s: int(float(s)), default=1_000_000,
+                   help="query points per lookup timing")
+    args = p.parse_args(argv)
     rng = np.random.default_rng(1)
-    P, area, radiance, h = synthetic_scene(n, rng)
-    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()},"
-          f" {os.cpu_count()} cpus, numba {numba.__version__} with {numba.get_num_threads()}"
-          f" threads, python {platform.python_version()}")
+    P, area, radiance, h = synthetic_scene(args.n_points, rng)
+    print(f"machine: {describe()}, numba {numba.__version__} with {numba.get_num_threads()}"
+          f" threads")
     # Other work on the machine skews every figure below: say how busy it was.
     print("load average (1, 5, 15 min) before: {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     print(f"points: {P.shape[0]:,}, micropolygon edge {h:.4g}, finest_voxel = edge")
@@ -87,13 +91,13 @@ def main(argv=None):
           f" (CPU time {cpu:.3f} s, all threads); depth {bm.depth},"
           f" bricks per level {bm.brick_counts()}")
 
-    nq = 1_000_000
+    nq = args.lookups
     Q = P[rng.integers(0, P.shape[0], nq)] + rng.normal(0, h * 0.3, (nq, 3))
     r = np.exp(rng.uniform(np.log(bm.voxel_size(bm.depth)), np.log(bm.voxel_size(0)), nq))
     lookup(bm, Q[:100], r[:100])
     wall, cpu = _timed(lambda: lookup(bm, Q, r), 7)
     cov = lookup(bm, Q, r)[1]
-    print(f"lookup (two levels blended, 1M surface points, log-uniform r): {wall * 1e3:.1f} ms"
+    print(f"lookup (two levels blended, {nq:,} surface points, log-uniform r): {wall * 1e3:.1f} ms"
           f" = {nq / wall / 1e6:.2f} M lookups/s wall ({_per_2_cores(nq, cpu)} M/s per 2 cores"
           f" of CPU time); mean coverage {cov.mean():.3f}")
 

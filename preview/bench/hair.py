@@ -28,7 +28,7 @@ from bake.scene.load import load_scene, scene_from_dict, tomllib
 from preview.metrics import rmse
 from preview.reflect import Context, render
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _scene(data, path, g):

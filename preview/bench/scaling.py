@@ -13,6 +13,8 @@ Each series is fitted with a power law, y = a x^k, by least squares in log-log; 
 exponents k are printed and written. Expected: bake time and bytes linear in micropolygons
 (k ~ 1), time per lookup flat in cache size (k ~ 0), render time linear in pixels (k ~ 1).
 Writes DIR/scaling.json, DIR/scaling.md and DIR/scaling.png (DIR defaults to out/scaling).
+--spheres, --rate, --rates, --sizes and --lookups replace the series' steps (smoke tests run
+them tiny); a fit over fewer than two distinct x is none ("-").
 """
 
 from __future__ import annotations
@@ -28,10 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from bake.cache.brickmap import lookup
+from bake.machine import machine_info
 from bake.pipeline.bakery import bake_scene
 from bake.scene.load import scene_from_dict
+from preview.args import image_size, positive_int
 from preview.reflect import Context, render
-from preview.report import machine_info
 
 LOOKUPS = 400_000
 
@@ -94,12 +97,12 @@ def time_lookup(bm, P, rng, repeats=3):
     return statistics.median(runs) / len(P)
 
 
-def bake_point(spheres, rate, rng):
+def bake_point(spheres, rate, rng, lookups=LOOKUPS):
 
     scene = make_scene(spheres, rate)
     b = bake_scene(scene)
     bm = b.brickmap
-    per_lookup = time_lookup(bm, query_points(LOOKUPS, spheres, rng), rng)
+    per_lookup = time_lookup(bm, query_points(lookups, spheres, rng), rng)
     return {"spheres": spheres, "rate": rate, "micropolygons": int(b.points),
             "bake_seconds": float(b.seconds["total"]),
             "seconds": {k: float(v) for k, v in b.seconds.items()},
@@ -116,27 +119,30 @@ def fit(x, y):
     return {"exponent": float(k), "prefactor": float(np.exp(loga))}
 
 
-def run(out_dir, quick=False, log=print):
-
+def run(out_dir, quick=False, log=print, *, counts=None, base_rate=0.014, rates=None,
+        sizes=None, lookups=LOOKUPS):
+    """Every series (None: the default steps, fewer with `quick`); writes and returns the
+    results."""
     rng = np.random.default_rng(5)
-    counts = (1, 4, 16) if quick else (1, 2, 4, 8, 16)
-    base_rate = 0.014
+    if counts is None:
+        counts = (1, 4, 16) if quick else (1, 2, 4, 8, 16)
     # Halving the rate puts one more level in the map (its finest voxel is the rate) and
     # multiplies micropolygons by 4; between powers of two the bytes would stay flat.
-    rates = [0.028 / 2**i for i in range(3)] if quick else [0.056 / 2**i for i in range(4)]
-    sizes = [(80, 45), (160, 90), (320, 180)] + ([] if quick else [(640, 360)])
-
+    if rates is None:
+        rates = [0.028 / 2**i for i in range(3)] if quick else [0.056 / 2**i for i in range(4)]
+    if sizes is None:
+        sizes = [(80, 45), (160, 90), (320, 180)] + ([] if quick else [(640, 360)])
 
     bake_scene(make_scene(1, 0.1))  # warm up: kernels compiled or loaded before any timing
     objects = []
     for n in counts:
-        objects.append(bake_point(n, base_rate, rng))
+        objects.append(bake_point(n, base_rate, rng, lookups))
         log(f"objects {n:3d}: {objects[-1]['micropolygons']:>9,} mp, "
             f"bake {objects[-1]['bake_seconds']:.2f} s, {objects[-1]['bytes'] / 2**20:.1f} MiB, "
             f"{objects[-1]['lookup_ns']:.0f} ns/lookup")
     dicing = []
     for rate in rates:
-        dicing.append(bake_point(4, float(rate), rng))
+        dicing.append(bake_point(4, float(rate), rng, lookups))
         log(f"rate {rate:.4f}: {dicing[-1]['micropolygons']:>9,} mp, "
             f"bake {dicing[-1]['bake_seconds']:.2f} s, {dicing[-1]['bytes'] / 2**20:.1f} MiB, "
             f"{dicing[-1]['lookup_ns']:.0f} ns/lookup")
@@ -174,7 +180,7 @@ def run(out_dir, quick=False, log=print):
             [r["reflector_pixels"] for r in resolution],
             [r["render_seconds"] for r in resolution]),
     }
-    result = {"machine": machine_info(), "lookups": LOOKUPS, "objects": objects,
+    result = {"machine": machine_info(), "lookups": lookups, "objects": objects,
               "dicing": dicing, "resolution": resolution, "fits": fits}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -208,6 +214,10 @@ def markdown(res) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _k(fit_):
+    return "no fit" if fit_ is None else f"k={fit_['exponent']:.2f}"
+
+
 def plot(res, path):
     import matplotlib
 
@@ -235,11 +245,11 @@ def plot(res, path):
                            ha="right", va="bottom")
     ax[0].set(xscale="log", yscale="log", xlabel="micropolygons", title="bake time, cache size")
     ax[1].set(xscale="log", yscale="log", xlabel="cache MiB", ylabel="ns per lookup",
-              title=f"lookup (k={f['lookup_ns_vs_bytes']['exponent']:.2f})")
+              title=f"lookup ({_k(f['lookup_ns_vs_bytes'])})")
     px = [r["pixels"] for r in res["resolution"]]
     ax[2].plot(px, [r["render_seconds"] for r in res["resolution"]], "o-")
     ax[2].set(xscale="log", yscale="log", xlabel="pixels", ylabel="s",
-              title=f"cache@16 render (k={f['render_seconds_vs_pixels']['exponent']:.2f})")
+              title=f"cache@16 render ({_k(f['render_seconds_vs_pixels'])})")
     for a in ax:
         a.grid(True, which="both", alpha=0.25)
     ax[0].legend(fontsize=7)
@@ -249,13 +259,30 @@ def plot(res, path):
     plt.close(fig)
 
 
+def _list(kind):
+    def parse(text):
+        return [kind(x) for x in text.split(",")]
+
+    return parse
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m preview.bench.scaling", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-o", "--output", default="out/scaling")
     p.add_argument("--quick", action="store_true", help="fewer, smaller steps")
+    p.add_argument("--spheres", type=_list(positive_int), default=None,
+                   help="the objects series' sphere counts, e.g. 1,2,4")
+    p.add_argument("--rate", type=float, default=0.014, help="the objects series' dicing rate")
+    p.add_argument("--rates", type=_list(float), default=None,
+                   help="the dicing series' rates (4 spheres), e.g. 0.056,0.028")
+    p.add_argument("--sizes", type=_list(image_size), default=None,
+                   help="the resolution series, e.g. 80x45,160x90")
+    p.add_argument("--lookups", type=positive_int, default=LOOKUPS,
+                   help="query points per lookup timing")
     args = p.parse_args(argv)
-    res = run(args.output, quick=args.quick)
+    res = run(args.output, quick=args.quick, counts=args.spheres, base_rate=args.rate,
+              rates=args.rates, sizes=args.sizes, lookups=args.lookups)
     print(markdown(res))
     print(f"wrote {Path(args.output) / 'scaling.md'}, scaling.json, scaling.png")
     return 0

@@ -17,7 +17,7 @@ from bake.render.geometry import Geometry
 from bake.render.trace import CHUNK, Tracer
 from bake.scene.load import load_scene
 
-DEFAULT = Path(__file__).resolve().parents[1] / "assets" / "kitchen.toml"
+DEFAULT = Path(__file__).resolve().parents[2] / "assets" / "kitchen.toml"
 
 
 def median_time(fn, repeats):
@@ -47,7 +47,7 @@ def main(argv=None):
     Ng = geo.FN[face]
     tr = geo.tracer
     # the same local-frame float32 rays for the plain call, offset the same way
-    o32 = tr._origins(P, d, Ng)
+    o32 = tr.local_origins(P, d, Ng)
     d32 = d.astype(np.float32)
     plain = rtcs.EmbreeScene()
     TriangleMesh(plain, ((geo.V - tr.center) / tr.scale).astype(np.float32), geo.F)

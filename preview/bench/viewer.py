@@ -108,8 +108,9 @@ def refined_cache(scene, bm, depth, seed=0):
     return build_brickmap(P, area, rgb, voxel, bounds=bounds, meta={"refined_from": bm.meta})
 
 
-def main(argv=None):
-
+def main(argv=None, ctx=None):
+    """Run the benchmark, print its report (or its JSON) and return the figures; `ctx`: a
+    moderngl context to draw in (default: a new offscreen EGL one)."""
     p = argparse.ArgumentParser(prog="python -m preview.bench.viewer", description=__doc__)
     p.add_argument("--scene", default=str(ROOT / "assets" / "kitchen.toml"))
     p.add_argument("--cache", default=None, help="default: bake the scene first")
@@ -121,7 +122,7 @@ def main(argv=None):
     p.add_argument("--no-side-by-side", dest="side_by_side", action="store_false")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    ctx = create_context()
+    ctx = ctx or create_context()
     scene = load_scene(args.scene)
     bm = load_or_bake(scene, args.cache, quiet=args.json)
     refine_seconds = None
@@ -160,7 +161,8 @@ def main(argv=None):
     out["voxels"] = voxels.counts
     out["voxel_gpu_bytes"] = voxels.nbytes
     mid = float(bm.origin[0] + bm.size / 2)
-    slab = (0, mid, bm.size / 16)
+    slab = (0, mid, float(bm.size / 16))
+    out["slab"] = list(slab)
     cases.update({
         "bricks + voxels (all)": (Settings(mode="bricks", voxel_color="radiance"), False),
         "voxels (all) over beauty": (Settings(mode="bricks", voxel_color="radiance",
@@ -180,7 +182,7 @@ def main(argv=None):
                       "read_seconds": time.perf_counter() - t, "gpu_bytes": lat.nbytes}
     out["outline_segments"] = [renderer.outlines.count(i) for i in range(bm.depth + 1)]
     if not args.side_by_side:
-        return report(out, args, upload, mid, slab)
+        return report(out, args.json)
     panel = (size[0] // 3, size[1] - CAPTION_HEIGHT)
     prog = Progressive(rctx, bm, args.samples, panel)
     first = final = None
@@ -197,21 +199,23 @@ def main(argv=None):
         time.sleep(0.005)
     out["side_by_side"] = {"panel": list(panel), "samples": args.samples,
                            "first_frame_seconds": first, "final_seconds": final}
-    return report(out, args, upload, mid, slab)
+    return report(out, args.json)
 
 
-def report(out, args, upload, mid, slab):
-    if args.json:
+def report(out, as_json=False):
+    """Print `out` (what `main` measured) as JSON or as text; returns it."""
+    if as_json:
         print(json.dumps(out))
-        return
+        return out
     m = out["machine"]
+    _, mid, thickness = out["slab"]
     size = out["size"]
     print(f"machine: {m['cpu']}, {m['cores']} cores; {m['gl']}")
     if out["refine_depth"] is not None:
         print(f"cache refined to depth {out['refine_depth']} in {out['refine_seconds']:.1f} s")
-    print(f"scene {args.scene} at {size[0]}x{size[1]}; bricks per level {out['bricks']} "
+    print(f"scene {out['scene']} at {size[0]}x{size[1]}; bricks per level {out['bricks']} "
           f"= {sum(out['bricks'])} ({out['gpu_bytes'] / 2**20:.1f} MiB on the GPU, uploaded "
-          f"in {upload:.2f} s)")
+          f"in {out['upload_seconds']:.2f} s)")
     print(f"outline segments per level {out['outline_segments']} "
           f"(12 edges a brick would be {12 * sum(out['bricks'])})")
     lat = out["lattice"]
@@ -219,8 +223,8 @@ def report(out, args, upload, mid, slab):
           f"spacing, re-read in {lat['read_seconds']:.2f} s, {lat['gpu_bytes'] / 2**20:.1f} MiB")
     print(f"voxels (weight > 0) per level {out['voxels']} ({sum(out['voxels'])} in all, "
           f"{out['voxel_gpu_bytes'] / 2**20:.1f} MiB more, built in "
-          f"{out['voxel_build_seconds']:.2f} s); slab: x in {mid - slab[2] / 2:.4g}.."
-          f"{mid + slab[2] / 2:.4g}")
+          f"{out['voxel_build_seconds']:.2f} s); slab: x in {mid - thickness / 2:.4g}.."
+          f"{mid + thickness / 2:.4g}")
     for name, sec in out["frame_seconds"].items():
         print(f"  {name:36s} {1e3 * sec:8.1f} ms  {1 / sec:6.1f} fps")
     sb = out.get("side_by_side")
@@ -228,6 +232,7 @@ def report(out, args, upload, mid, slab):
         print(f"  side-by-side {sb['panel'][0]}x{sb['panel'][1]} panels, s={sb['samples']}: "
               f"first progressive frame {sb['first_frame_seconds']:.2f} s, final "
               f"{sb['final_seconds']:.2f} s")
+    return out
 
 
 if __name__ == "__main__":

@@ -1,0 +1,186 @@
+"""Smoke tests of the benchmarks (preview/bench): each one's `main` run end to end on tiny
+scenes and sizes, checking what it prints (or returns) has the rows, columns and machine
+line it should, with finite figures. Benchmarks are not tests: nothing here checks a time."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from preview.bench import bake as bench_bake
+from preview.bench import brickmap as bench_brickmap
+from preview.bench import hair as bench_hair
+from preview.bench import scaling as bench_scaling
+from preview.bench import trace as bench_trace
+from preview.bench import viewer as bench_viewer
+
+ROOT = Path(__file__).resolve().parents[1]
+NUMBER = r"[-+]?(?:\d+\.?\d*(?:[eE][-+]?\d+)?|nan|inf)"
+
+
+def tiny(name, folder, **values):
+    """assets/NAME.toml with top-level `key = value` lines replaced (each must exist, so a
+    renamed key fails here instead of making the test slow), written into `folder`."""
+    text = (ROOT / "assets" / f"{name}.toml").read_text()
+    for key, value in values.items():
+        text, n = re.subn(rf"^{key} = [^#\n]*", f"{key} = {value}", text, flags=re.M)
+        assert n, f"assets/{name}.toml has no {key!r} line"
+    path = Path(folder) / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def potato(tmp_path_factory):
+    """The potato scene, coarse (a few thousand micropolygons) and 48x27."""
+    return tiny("potato", tmp_path_factory.mktemp("potato"), rate=0.03,
+                resolution="[48, 27]")
+
+
+def numbers(line):
+    return [float(x) for x in re.findall(NUMBER, line)]
+
+
+def finite_positive(values):
+    return bool(values) and all(math.isfinite(v) and v > 0 for v in values)
+
+
+def finite(values):
+    """Finite and not negative (figures printed rounded, such as seconds, may show 0)."""
+    return bool(values) and all(math.isfinite(v) and v >= 0 for v in values)
+
+
+def machine_line(out):
+    lines = [ln for ln in out.splitlines() if ln.lower().startswith("machine:")]
+    assert len(lines) == 1, out
+    assert "cores" in lines[0], lines[0]
+    return lines[0]
+
+
+def rows(out, names):
+    """{name: that row's numbers} for the table rows of each name: the name, then numbers
+    only (a speedup's trailing x allowed)."""
+    found = {}
+    for ln in out.splitlines():
+        head, *cells = ln.split() or [""]
+        if head in names and cells and all(re.fullmatch(NUMBER + "x?", c) for c in cells):
+            assert head not in found, out
+            found[head] = [float(c.rstrip("x")) for c in cells]
+    assert set(found) == set(names), out
+    return found
+
+
+def test_trace(potato, capsys):
+    bench_trace.main([str(potato), "--rays", "3000", "--repeats", "1"])
+    out = capsys.readouterr().out
+    machine_line(out)
+    assert re.search(r"triangles; 3000 incoherent rays, median of 1", out), out
+    for name, values in rows(out, ["intersect", "occluded"]).items():
+        # plain Mrays/s, ours, speedup, ours on one thread, its scaling
+        assert len(values) == 5 and finite_positive(values), (name, values)
+
+
+def test_brickmap(capsys):
+    bench_brickmap.main(["3000", "--lookups", "2000"])
+    out = capsys.readouterr().out
+    assert "numba" in machine_line(out)
+    assert re.search(r"^points: [1-9][\d,]*, micropolygon edge", out, re.M), out
+    build = next(ln for ln in out.splitlines() if ln.startswith("build:"))
+    assert len(numbers(build.split(";")[0])) == 3 and finite(numbers(build.split(";")[0]))
+    assert re.search(r"bricks per level \[1, [1-9]", build), build
+    look = next(ln for ln in out.splitlines() if ln.startswith("lookup"))
+    assert "2,000 surface points" in look, look
+    coverage = float(look.rsplit("mean coverage", 1)[1])
+    assert 0 < coverage <= 1, look
+    memory = next(ln for ln in out.splitlines() if ln.startswith("memory:"))
+    assert finite_positive(numbers(memory.split("(")[0])), memory
+    assert "dense finest grid" in out and "load average after" in out
+
+
+def test_bake(potato, capsys):
+    bench_bake.main([str(potato), "--size", "32x18", "--samples", "2",
+                     "--reference-samples", "4"])
+    out = capsys.readouterr().out
+    machine_line(out)
+    assert re.search(r"^uniform bake: \d+ points", out, re.M), out
+    assert re.search(r"lookups: " + NUMBER + r" M/s", out), out
+    assert re.search(r"^need estimate: \d+ rays", out, re.M), out
+    table = rows(out, ["uniform", "need"])
+    for name, (points, mib, seconds, err) in table.items():
+        assert points >= 1000 and finite([mib, seconds]) and finite_positive([err]), (name, table)
+    ratio = next(ln for ln in out.splitlines() if ln.startswith("need/uniform"))
+    assert len(numbers(ratio)) == 4 and finite(numbers(ratio)), ratio
+
+
+def test_hair(tmp_path, capsys):
+    fur = tiny("fur", tmp_path, rate=0.03, resolution="[64, 36]", count=300, ao_samples=2)
+    bench_hair.main(["--scene", str(fur), "--samples", "2", "--repeats", "1"])
+    out = capsys.readouterr().out
+    machine_line(out)
+    assert "bake (full groom, 300 strands)" in out, out
+    table = {}
+    for ln in out.splitlines():
+        m = re.match(r"\s*(1\.00|0\.50|0\.10)\s", ln)
+        if m:
+            table[float(m.group(1))] = numbers(ln)[1:]
+    assert set(table) == {1.0, 0.5, 0.1}, out
+    for g, (tris, mb, embree, render_s, err, err_all) in table.items():
+        assert tris > 0 and finite([mb, embree, render_s, err, err_all]), (g, table)
+    assert table[1.0][4] == 0 and table[1.0][5] == 0  # g = 1 against itself
+    assert table[1.0][0] > table[0.5][0] > table[0.1][0]  # coarser grooms, fewer triangles
+    scale = next(ln for ln in out.splitlines() if ln.startswith("for scale"))
+    pixels, noise, bare = numbers(scale)[0], *numbers(scale)[-2:]
+    assert pixels > 0 and finite_positive([noise, bare]), scale
+
+
+def test_scaling(tmp_path, capsys):
+    assert bench_scaling.main(["-o", str(tmp_path), "--spheres", "1,2", "--rate", "0.1",
+                               "--rates", "0.1,0.05", "--sizes", "16x9,32x18",
+                               "--lookups", "2000"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^Machine: .+; \d+ cores; Python", out, re.M), out
+    res = json.loads((tmp_path / "scaling.json").read_text())
+    assert (tmp_path / "scaling.md").read_text() in out
+    assert (tmp_path / "scaling.png").stat().st_size > 0
+    assert res["machine"]["cores"] >= 1 and res["lookups"] == 2000
+    assert [p["spheres"] for p in res["objects"]] == [1, 2]
+    assert [p["rate"] for p in res["dicing"]] == [0.1, 0.05]
+    for p in res["objects"] + res["dicing"]:
+        assert finite_positive([p["micropolygons"], p["bake_seconds"], p["bytes"],
+                                p["bricks"], p["lookup_ns"]]), p
+    assert res["dicing"][1]["micropolygons"] > res["dicing"][0]["micropolygons"]
+    assert [(r["width"], r["height"]) for r in res["resolution"]] == [(16, 9), (32, 18)]
+    for r in res["resolution"]:
+        assert r["reflector_pixels"] > 0 and finite_positive([r["render_seconds"]]), r
+    for key, fit in res["fits"].items():
+        assert fit is not None and math.isfinite(fit["exponent"]), (key, fit)
+    assert out.count("| objects |") == 2 and out.count("| dicing |") == 2
+
+
+def test_viewer(gl, potato, capsys):
+    res = bench_viewer.main(["--scene", str(potato), "--size", "96x54", "--frames", "1",
+                             "--samples", "1", "--refine-depth", "3", "--json"], ctx=gl)
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["frame_seconds"] == res["frame_seconds"]
+    assert res["machine"]["cores"] >= 1 and res["machine"]["gl"]
+    assert res["size"] == [96, 54] and res["refine_depth"] == 3 and res["refine_seconds"] > 0
+    assert len(res["bricks"]) == 4 and all(n > 0 for n in res["bricks"]), res["bricks"]
+    modes = res["frame_seconds"]
+    assert len(modes) == 14 and finite_positive(list(modes.values())), modes
+    assert {"beauty", "cache, moving", "cache, still", "spheres, moving",
+            "bricks + voxels in slab"} <= set(modes)
+    assert sum(res["voxels"]) > 0 and res["lattice"]["points"] > 0
+    assert len(res["outline_segments"]) == len(res["bricks"])
+    sb = res["side_by_side"]
+    assert 0 < sb["first_frame_seconds"] <= sb["final_seconds"], sb
+    assert bench_viewer.report(res) is res  # the text report of the same figures
+    text = capsys.readouterr().out
+    assert machine_line(text).endswith(res["machine"]["gl"])
+    for name in modes:
+        assert re.search(rf"^  {re.escape(name)}\s+{NUMBER} ms\s+{NUMBER} fps$", text,
+                         re.M), (name, text)
+    assert "cache refined to depth 3" in text and "side-by-side 32x" in text, text
