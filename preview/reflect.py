@@ -36,6 +36,7 @@ from bake.render.lobes import (
     trace_lobe,
 )
 from bake.render.shade import environment_radiance, shade, with_detail
+from bake.scene.types import Scene
 
 RAYS_PER_BATCH = 1 << 18
 OWN_LIGHT_SAMPLES = 8  # samples for the reflectors' own (non-reflected) shading
@@ -51,7 +52,7 @@ class Context:
     """What both methods share for one scene: the camera-visible geometry (also the
     occluders for shading) and the reflection rays' geometry (the `reflected` objects)."""
 
-    scene: object
+    scene: Scene
     visible: Geometry
     reflected: Geometry
 

@@ -91,10 +91,9 @@ def need_for_bake(scene, need):
         if "bake" in o.visibility:
             target, rate = i, need.rates[i]
         else:
-            h = getattr(o, "hair", None)
+            h = o.hair
             full = [j for j, p in enumerate(scene.objects) if "bake" in p.visibility and
-                    getattr(p, "hair", None) is not None and h is not None and
-                    p.hair.name == h.name]
+                    p.hair is not None and h is not None and p.hair.name == h.name]
             if not full:
                 continue
             target, rate = full[0], float(np.min(need.rates[i]))

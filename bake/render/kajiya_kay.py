@@ -25,7 +25,7 @@ class HairPoints:
     @classmethod
     def of(cls, scene, surf):
         ids = [int(i) for i in np.unique(surf.obj)
-               if getattr(scene.objects[i], "hair", None) is not None]
+               if scene.objects[i].hair is not None]
         if not ids:
             return None
         T = np.zeros((len(surf), 3))

@@ -58,7 +58,7 @@ def material_arrays(scene, surf: Surface):
             color = evaluate_texture(m.texture["kind"], params, surf.uv[sel], surf.P[sel])
         else:
             color = m.color
-        if getattr(scene.objects[i], "hair", None) is not None:  # a groom's colour ramp
+        if scene.objects[i].hair is not None:  # a groom's colour ramp
             color = scene.objects[i].hair.albedo(surf.uv[sel], color)
         albedo[sel] = np.asarray(color, np.float64) * m.diffuse
         emission[sel] = m.emission

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from preview.reflect import render
+from preview.reflect import Render, render
 
 CAPTION_HEIGHT = 22
 
@@ -38,8 +38,8 @@ def heatmap(cached, traced, mask):
 
 @dataclass
 class Comparison:
-    cached: object  # preview.reflect.Render
-    traced: object
+    cached: Render
+    traced: Render
     diff: np.ndarray
     scale: float
     error: float  # RMSE of cached against traced on reflector pixels
