@@ -20,15 +20,11 @@ from bake.pipeline.need import estimate_need
 from bake.render.geometry import Geometry
 from bake.render.lobes import camera_rays
 from bake.scene.load import load_scene
+from preview.args import image_size
 from preview.metrics import rmse
 from preview.reflect import Context, render
 
 DEFAULT = Path(__file__).resolve().parents[2] / "assets" / "kitchen.toml"
-
-
-def _size(text):
-    w, h = (int(x) for x in text.lower().split("x"))
-    return w, h
 
 
 def lookups_per_second(bm, P, repeats=3):
@@ -55,7 +51,7 @@ def storage(bm):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("scene", nargs="?", default=str(DEFAULT))
-    p.add_argument("--size", type=_size, default=(320, 180))
+    p.add_argument("--size", type=image_size, default=(320, 180))
     p.add_argument("--samples", type=int, default=16)
     p.add_argument("--reference-samples", type=int, default=256)
     args = p.parse_args(argv)
