@@ -33,7 +33,7 @@ def cmd_render(args):
     ctx = Context.build(scene)
     brickmap = None
     if args.method == "cache":
-        brickmap = _cache_for(scene, args.cache, progress, ctx)
+        brickmap = _cache_for(scene, args.cache, progress, args.allow_stale, args.json)
     result = render(ctx, args.method, args.samples, brickmap=brickmap, cone_deg=args.cone,
                     kernel=args.kernel, size=args.size, seed=args.seed,
                     progress=progress.stage("reflect"))
@@ -49,12 +49,14 @@ def cmd_render(args):
               f"({report['rays_per_second'] / 1e6:.2f} M rays/s)")
 
 
-def _cache_for(scene, cache_path, progress, ctx):
-    from bake.cache.cachefile import load_brickmap
+def _cache_for(scene, cache_path, progress, allow_stale, quiet):
+    from bake.pipeline.bakery import bake_scene
+    from preview.caches import load_cache_for
 
     if cache_path is not None:
-        return load_brickmap(cache_path)
-    from bake.pipeline.bakery import bake_scene
+        # --json keeps stderr quiet too; a stale cache is refused all the same
+        return load_cache_for(cache_path, scene, allow_stale=allow_stale,
+                              **({"note": lambda line: None} if quiet else {}))
 
     progress.note("no --cache given: baking the scene first")
     return bake_scene(scene, progress=progress).brickmap
@@ -70,6 +72,8 @@ def build_parser():
     r.add_argument("--cone", type=cone, default=None, help="override every cone half-angle (deg)")
     r.add_argument("--kernel", choices=KERNELS, default=None)
     r.add_argument("--cache", default=None)
+    r.add_argument("--allow-stale", action="store_true",
+                   help="read a cache whose scene changed since the bake (warns)")
     r.add_argument("--size", type=image_size, default=None)
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("-o", "--output", required=True)

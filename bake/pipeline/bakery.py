@@ -9,13 +9,22 @@ import numpy as np
 
 from bake.cache.brickmap import build_brickmap
 from bake.errors import BakeError
-from bake.pipeline.dice import dice_scene, object_rates
+from bake.pipeline.dice import baked_objects, dice_scene, micropolygon_counts, object_rates
+from bake.pipeline.fingerprint import cache_inputs
 from bake.pipeline.need import estimate_need, need_for_bake
 from bake.pipeline.radiance_camera import estimate_arrivals, view_directions
 from bake.render.geometry import Geometry, Surface
 from bake.render.shade import shade, with_detail
 
 SHADE_BATCH = 1 << 17  # micropolygons shaded per call: bounds the shadow-ray arrays
+# Peak memory per micropolygon of a bake, measured: peak RSS (/usr/bin/time -v) over points
+# of `bake assets/kitchen.toml --rate R`: 494 B at 1.45M points (rate 0.005), 364 B at 5.5M
+# (0.0025), 357 B at 8.6M (0.002); the slope between the last two, 345 B, is the cost of one
+# more point (diced arrays held twice while they are concatenated, radiance, build). Rounded up.
+BYTES_PER_POINT = 360
+# The default budget: 2^25 points, ~11 GiB at that figure, so a bake stays within half of a
+# 24 GiB workstation (the rest for the system, a viewer, the artist's other programs).
+MAX_POINTS = 1 << 25
 
 
 @dataclass
@@ -36,16 +45,44 @@ def radiance_camera_position(scene):
     return scene.camera.position
 
 
-def bake_scene(scene, rate=None, geometry=None, progress=None, need=None) -> BakeResult:
+def check_budget(scene, per_object, max_points=MAX_POINTS):
+    """Refuse, before anything is diced, a bake whose micropolygons (`per_object`: an
+    `object_rates` result) exceed `max_points`: a rate of 1e-5 on a 3 m plane used to ask
+    numpy for 1.31 TiB and die with a traceback."""
+    counts = micropolygon_counts(scene, per_object)
+    total = sum(counts.values())
+    if total <= max_points:
+        return
+    worst = scene.objects[max(counts, key=counts.get)].name
+    where = str(scene.path) if scene.path is not None else "<scene>"
+    raise BakeError(
+        f"{where}: these dicing rates make {total:.3g} micropolygons (most in {worst!r}), "
+        f"about {_size(total * BYTES_PER_POINT)} at {BYTES_PER_POINT} bytes each, over the "
+        f"budget of {max_points} points ({_size(max_points * BYTES_PER_POINT)}): use a coarser "
+        f"rate (bake --rate, [scene] rate, an object's rate), bake --need auto (only what "
+        f"reflections ask for), or raise the budget with bake --max-points N")
+
+
+def _size(nbytes):
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if nbytes < 1024 or unit == "TiB":
+            return f"{nbytes:.3g} {unit}"
+        nbytes /= 1024
+
+
+def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
+               max_points=MAX_POINTS) -> BakeResult:
     """Dice, shade and build. `need`: a `bake.pipeline.need.Need` (dice only its objects, at its
-    rates) or "auto" (estimate it first; its time counts in the bake's total)."""
+    rates) or "auto" (estimate it first; its time counts in the bake's total). A bake of more
+    than `max_points` micropolygons is refused (`check_budget`), as is a scene with nothing
+    reflected (`baked_objects`), both before the slow steps."""
 
     t0 = time.perf_counter()
-    rate = rate or scene.rate
+    rate_override, rate = rate, rate or scene.rate
     stage = progress.stage if progress else (lambda label: None)
-    geometry = geometry or Geometry(scene)
+    baked_objects(scene)
     if need == "auto":
-
+        geometry = geometry or Geometry(scene)
         need = estimate_need(scene, geometry)
     if need is not None and any("bake" not in scene.objects[i].visibility for i in need.objects):
 
@@ -55,6 +92,8 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None) -> Bak
                         "nothing to bake (is any object a reflector in view?)")
     ids = need.objects if need is not None else None
     rates = object_rates(scene, rate, ids, need.rates if need is not None else None)
+    check_budget(scene, rates, max_points)
+    geometry = geometry or Geometry(scene)
     mp = dice_scene(scene, rate, ids, rates, progress=stage("dice"))
     t1 = time.perf_counter()
     eye = radiance_camera_position(scene)
@@ -80,7 +119,10 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None) -> Bak
             "radiance_camera": ("auto" if arrivals is not None else [float(x) for x in eye]),
             "normal_bins": scene.normal_bins, "points": len(mp),
             "rates": {scene.objects[i].name: float(np.min(r)) for i, r in rates.items()},
-            "need": need.summary(scene) if need is not None else None}
+            "need": need.summary(scene) if need is not None else None,
+            # what the radiance depends on, for every reader's stale check (fingerprint)
+            "rate_override": rate_override,
+            "inputs": cache_inputs(scene, rate_override, need is not None)}
     bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta, point_size=mp.size,
                         normals=mp.surface.N, normal_bins=scene.normal_bins)
     t3 = time.perf_counter()

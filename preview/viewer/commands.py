@@ -10,16 +10,23 @@ from bake.errors import BakeError
 from bake.pipeline.bakery import bake_scene
 from bake.progress import Progress
 from bake.scene.load import load_scene
+from bake.scene.types import KERNELS
 from preview.args import cone, image_size, positive_int
+from preview.caches import load_cache_for
 from preview.export import export_vtk
 from preview.images import write_png_bytes
-from preview.reflect import Context
 from preview.viewer.app import check_display, run
-from preview.viewer.modes import AXES, CACHE_READS, CHANNELS, MODES, VOXEL_COLORS, Settings
+from preview.viewer.modes import (
+    AXES,
+    CACHE_READS,
+    CHANNELS,
+    MODES,
+    REGISTRY,
+    VOXEL_COLORS,
+    Settings,
+)
 from preview.viewer.offscreen import create_context
-from preview.viewer.probe import auto_probe, probe_pixel
 from preview.viewer.renderer import Renderer
-from preview.viewer.sidebyside import compare
 
 
 def _parse_slice(text):
@@ -53,13 +60,15 @@ def _common(p, cache_read):
 
     p.add_argument("scene")
     p.add_argument("--cache", default=None, help="cache file (default: bake the scene first)")
+    p.add_argument("--allow-stale", action="store_true",
+                   help="read a cache whose scene changed since the bake (warns)")
     p.add_argument("--rate", type=float, default=None, help="dicing rate when baking here")
     p.add_argument("--level", type=int, default=None,
                    help="bricks: that level's outlines; cache: read that level only")
     p.add_argument("--radius", type=float, default=None, help="cache: filter radius of the read")
     p.add_argument("--samples", type=positive_int, default=16)
     p.add_argument("--cone", type=cone, default=None)
-    p.add_argument("--kernel", choices=("footprint", "paper"), default=None)
+    p.add_argument("--kernel", choices=KERNELS, default=None)
     p.add_argument("--exposure", type=float, default=0.0)
     p.add_argument("--channel", choices=CHANNELS, default="rgb")
     p.add_argument("--seed", type=int, default=0)
@@ -99,10 +108,10 @@ def register(sub):
     e.set_defaults(func=cmd_export)
 
 
-def load_or_bake(scene, cache, rate=None, quiet=False):
+def load_or_bake(scene, cache, rate=None, quiet=False, allow_stale=False):
+    """The cache file for `scene`, checked against it (`preview.caches`), or a fresh bake."""
     if cache is not None:
-
-        return load_brickmap(cache)
+        return load_cache_for(cache, scene, allow_stale=allow_stale)
 
     progress = Progress(enabled=False if quiet else None)
     return bake_scene(scene, rate=rate, progress=progress).brickmap
@@ -120,8 +129,11 @@ def settings_from(args, mode):
 
 def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=None):
     """Render one shot: (uint8 image, report dict, renderer). The one place `preview shot`
-    and the tests go through."""
+    and the tests go through. renderer: one of this scene and brickmap to draw with;
+    reflect_ctx: a `preview.reflect.Context` of the scene for the modes that trace
+    (spheres, side-by-side), built here when None."""
 
+    mode = REGISTRY[settings.check().mode]
     r = renderer or Renderer(ctx, scene, brickmap)
     report = {"mode": settings.mode, "size": list(size)}
     if brickmap is not None:
@@ -129,32 +141,9 @@ def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=N
     if settings.level is not None and brickmap is not None and not (
             0 <= settings.level <= brickmap.depth):
         raise BakeError(f"--level {settings.level} outside 0..{brickmap.depth}")
-    if settings.mode in ("spheres", "side-by-side"):
-        reflect_ctx = reflect_ctx or Context.build(scene)
-    if settings.mode == "spheres":
-
-        pixel = settings.probe or auto_probe(reflect_ctx, size)
-        if pixel is None:
-            raise BakeError("no reflector pixel in view to probe")
-        try:
-            r.probe = probe_pixel(reflect_ctx, pixel, size, settings.samples, brickmap=brickmap,
-                                  cone_deg=settings.cone, kernel=settings.kernel,
-                                  seed=settings.seed)
-        except ValueError as e:
-            raise BakeError(str(e)) from None
-        if not r.probe.hit_surface:
-            raise BakeError(f"--probe {pixel[0]},{pixel[1]} does not see a reflector")
-        report["probe"] = {"pixel": list(pixel), "rays": r.probe.table()}
-    if settings.mode == "side-by-side":
-
-        r.comparison = compare(reflect_ctx, brickmap, settings.samples, size,
-                               cone_deg=settings.cone, kernel=settings.kernel, seed=settings.seed)
-        report["comparison"] = r.comparison.summary()
+    mode.prepare_shot(r, settings, size, report, reflect_ctx)
     image = r.shot(settings, size)
-    if settings.mode == "bricks" and settings.voxel_color is not None and brickmap is not None:
-        report["voxel_counts"] = r.voxel_points().counts  # weight > 0, per level
-    if settings.mode == "bricks" and settings.slice is not None:
-        report["slice"] = list(settings.slice)
+    mode.finish_report(r, settings, report)
     report["frame"] = [image.shape[1], image.shape[0]]
     return image, report, r
 
@@ -167,8 +156,9 @@ def cmd_shot(args):
     ctx = create_context()
     scene = load_scene(args.scene)
     size = args.size or (scene.camera.width, scene.camera.height)
-    needs_cache = args.mode != "beauty"
-    bm = load_or_bake(scene, args.cache, args.rate, quiet=args.json) if needs_cache else None
+    needs_cache = REGISTRY[args.mode].needs_cache
+    bm = (load_or_bake(scene, args.cache, args.rate, quiet=args.json,
+                       allow_stale=args.allow_stale) if needs_cache else None)
     try:
         settings = settings_from(args, args.mode)
     except ValueError as e:
@@ -199,7 +189,7 @@ def cmd_view(args):
 
     check_display()
     scene = load_scene(args.scene)
-    bm = load_or_bake(scene, args.cache, args.rate)
+    bm = load_or_bake(scene, args.cache, args.rate, allow_stale=args.allow_stale)
     try:
         settings = settings_from(args, args.mode)
     except ValueError as e:

@@ -1,0 +1,118 @@
+"""A cache remembers what it was baked from; every reader flags a cache its scene outgrew.
+
+Regression: a cache baked from another scene, or before the scene was edited, was used
+without a word (bake, move a reflected object in the same file, render: the old reflection).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import tomli_w
+
+from bake.cache.cachefile import load_brickmap, save_brickmap
+from bake.cli import main as bake_main
+from bake.errors import BakeError
+from bake.pipeline.bakery import bake_scene
+from bake.pipeline.fingerprint import cache_inputs, compare
+from bake.scene.load import scene_from_dict
+from preview.caches import check_cache, load_cache_for
+from preview.cli import main as preview_main
+from tests.conftest import ball_on_floor
+
+
+def _scene(mesh_dir, d):
+    return scene_from_dict(d, mesh_dir / "scene.toml")
+
+
+def _moved(d, dy=0.2):
+    d = copy.deepcopy(d)
+    d["objects"][1]["transform"]["translate"][1] += dy
+    return d
+
+
+def test_inputs_follow_what_the_bake_reads(mesh_dir):
+    base = ball_on_floor(mesh_dir)
+    before = cache_inputs(_scene(mesh_dir, base))
+    # moving the ball changes its own part and the occluders (it shadows the floor)
+    moved = compare(before, _scene(mesh_dir, _moved(base)))
+    assert moved.stale and set(moved.changed) == {"object ball", "occluders"}
+    # a baked material field: that object alone
+    d = copy.deepcopy(base)
+    d["materials"]["ball"]["color"] = [0.1, 0.9, 0.1]
+    assert compare(before, _scene(mesh_dir, d)).changed == ("object ball",)
+    # lights, environment, rate
+    for key, edit in (("lights", lambda d: d["lights"][0].update(intensity=5.0)),
+                      ("environment", lambda d: d["environment"].update(color=[1, 1, 1])),
+                      ("settings", lambda d: d["scene"].update(rate=0.04))):
+        d = copy.deepcopy(base)
+        edit(d)
+        assert compare(before, _scene(mesh_dir, d)).changed == (key,)
+    # reflector-side edits are not part of it: the floor's cone, reflectivity, trace_below;
+    # with the auto radiance camera (the default) they are a note on the view, not stale
+    d = copy.deepcopy(base)
+    d["materials"]["floor"].update(cone=25.0, reflectivity=0.5, trace_below=1.0)
+    state = compare(before, _scene(mesh_dir, d))
+    assert not state.stale and state.view_changed
+    d["radiance_camera"] = {"mode": "scene"}
+    explicit = cache_inputs(_scene(mesh_dir, d))
+    d2 = copy.deepcopy(d)
+    d2["materials"]["floor"]["cone"] = 5.0
+    assert compare(explicit, _scene(mesh_dir, d2)) == compare(explicit, _scene(mesh_dir, d))
+    assert not compare(explicit, _scene(mesh_dir, d2)).view_changed  # no pre-trace: no view
+    # the same scene: nothing
+    same = compare(before, _scene(mesh_dir, base))
+    assert not same.stale and not same.view_changed and not same.unknown
+
+
+def test_every_reader_refuses_a_stale_cache(mesh_dir, capsys):
+    scene_file = mesh_dir / "scene.toml"
+    base = ball_on_floor(mesh_dir)
+    scene_file.write_text(tomli_w.dumps(base))
+    cache = mesh_dir / "scene.rcache"
+    assert bake_main([str(scene_file), "-o", str(cache), "--json"]) == 0
+    out = mesh_dir / "r.png"
+    render = ["render", str(scene_file), "--method", "cache", "--samples", "2",
+              "--cache", str(cache), "--size", "16x9", "-o", str(out)]
+    assert preview_main(render) == 0 and out.exists()
+    out.unlink()
+    capsys.readouterr()
+
+    scene_file.write_text(tomli_w.dumps(_moved(base)))  # move the ball in the same file
+    assert preview_main(render) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "stale cache" in err and "object ball" in err
+    assert "Traceback" not in err and not out.exists()
+    shot = ["shot", str(scene_file), "--mode", "cache", "--cache", str(cache), "--size",
+            "16x9", "-o", str(mesh_dir / "s.png")]
+    assert preview_main(shot) == 2
+    assert "stale cache" in capsys.readouterr().err
+
+    # --allow-stale reads it and says what changed
+    assert preview_main(render + ["--allow-stale"]) == 0 and out.exists()
+    err = capsys.readouterr().err
+    assert "warning" in err and "object ball" in err
+
+
+def test_a_cache_without_inputs_is_read_with_a_note(ball_scene, tmp_path, capsys):
+    bm = bake_scene(ball_scene).brickmap
+    assert set(bm.meta["inputs"]) >= {"object ball", "object floor", "lights", "settings"}
+    bm.meta.pop("inputs")
+    path = tmp_path / "old.rcache"
+    save_brickmap(path, bm)
+    notes = []
+    got = load_cache_for(path, ball_scene, note=notes.append)
+    assert got.brick_counts() == load_brickmap(path).brick_counts()
+    assert len(notes) == 1 and "cannot tell" in notes[0]
+
+
+def test_rate_override_is_compared_as_baked(ball_scene):
+    bm = bake_scene(ball_scene, rate=0.08).brickmap
+    assert not check_cache(bm, ball_scene, "x", note=lambda _: None).stale
+    ball_scene.rate = 0.03  # the file's rate changed; the --rate bake did not read it
+    assert not check_cache(bm, ball_scene, "x", note=lambda _: None).stale
+    bm2 = bake_scene(ball_scene).brickmap
+    ball_scene.rate = 0.04
+    with pytest.raises(BakeError, match="stale cache.*settings"):
+        check_cache(bm2, ball_scene, "x", note=lambda _: None)
