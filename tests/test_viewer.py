@@ -185,12 +185,18 @@ def test_brick_outlines_are_the_projected_bricks(potato, renderer):
 
 
 def test_brick_counts_in_shot_report(gl, potato):
+    """The shot reports one count a level, each the number of distinct bricks in that
+    level's key array (counted here, not by `brick_counts`), and its HUD prints them."""
     from preview.viewer.commands import make_shot
 
     scene, bm, ctx = potato
-    _, report, _ = make_shot(gl, scene, bm, _settings(mode="bricks", level=2), SIZE,
-                             reflect_ctx=ctx)
-    assert report["brick_counts"] == bm.brick_counts()
+    settings = _settings(mode="bricks", level=2)
+    _, report, r = make_shot(gl, scene, bm, settings, SIZE, reflect_ctx=ctx)
+    distinct = [len(np.unique(lv.keys)) for lv in bm.levels]
+    assert len(distinct) == bm.depth + 1 and min(distinct) > 0
+    assert report["brick_counts"] == distinct
+    hud = "bricks " + "  ".join(f"L{i}:{n}" for i, n in enumerate(distinct))
+    assert hud in r.hud_lines(settings)
 
 
 # Spheres: the filter sphere at the projected hit ------------------------------------------

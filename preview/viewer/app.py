@@ -3,6 +3,10 @@
 Each frame is `Renderer.draw` + `Renderer.present` into the window's framebuffer: the same
 code `preview shot` runs into an offscreen one. Side-by-side comparisons run in a worker
 thread (`sidebyside.Progressive`) and refine while the window keeps drawing.
+
+What differs between modes (their widgets, panel lines, clicks, the state a frame needs)
+is asked of the mode (`modes.REGISTRY`); what a key does is looked up in `modes.KEYMAP`,
+the table the `h` help is printed from.
 """
 
 from __future__ import annotations
@@ -17,21 +21,22 @@ from bake.scene.load import load_scene
 from preview.images import write_png_bytes
 from preview.reflect import Context
 from preview.viewer.modes import (
-    AXES,
     CACHE_READS,
     CHANNELS,
     KERNELS,
-    MODES,
-    SHORTCUTS,
-    VOXEL_COLORS,
+    REGISTRY,
     Settings,
+    counts_text,
+    help_lines,
+    key_action,
+    key_codes,
 )
+from preview.viewer.modes import default_slice as default_slice  # (still importable here)
 from preview.viewer.offscreen import ViewerError
 from preview.viewer.probe import probe_pixel
 from preview.viewer.renderer import Renderer
-from preview.viewer.sidebyside import CAPTION_HEIGHT, Progressive
+from preview.viewer.sidebyside import Progressive
 
-VOXEL_CHOICES = ("off",) + VOXEL_COLORS
 STILL_AFTER = 0.3  # seconds without camera motion before "auto" draws the exact cache read
 IDLE_SLEEP = 0.01  # seconds a frame that changed nothing yields (to the side-by-side worker)
 
@@ -61,6 +66,8 @@ class ViewerWindow(mglw.WindowConfig):
         self.settings = self.initial or Settings()
         self.settings.hud = False
         self.renderer = Renderer(self.ctx, self.scene, self.brickmap)
+        # The backend's key codes -> the keymap's key names.
+        self.key_names = key_codes(self.wnd.keys)
         # Still at start (the exact read); each frame prefetches the lattice for the current
         # read in a worker thread (`on_render`), so a drag finds it ready.
         self.last_view = self._view_key()
@@ -74,13 +81,11 @@ class ViewerWindow(mglw.WindowConfig):
         self.status = ""
 
     # Side-by-side and probes ------------------------------------------------------------
-    def _panel_size(self):
-        w, h = self.wnd.buffer_size
-        return max(1, w // 3), max(1, h - CAPTION_HEIGHT)
-
-    def _update_comparison(self):
+    def update_comparison(self, panel):
+        """Show the worker's latest comparison of `panel`-sized images (a new worker when
+        the panel size or the settings it depends on changed)."""
         s = self.settings
-        key = (self._panel_size(), s.samples, s.cone, s.kernel, s.seed)
+        key = (tuple(panel), s.samples, s.cone, s.kernel, s.seed)
         if key != self.progressive_key:
             if self.progressive is not None:
                 self.progressive.cancel()
@@ -131,25 +136,22 @@ class ViewerWindow(mglw.WindowConfig):
         if self.brickmap is not None and s.cache_read == "auto":
             # Read the lattice for the current level/radius while still, for the next drag.
             self.renderer.lattice.prefetch(*self.renderer.cache_read_args(s))
-        size = self.wnd.buffer_size
+        window = self.wnd.buffer_size
         r = self.renderer
+        mode = REGISTRY[s.mode]
+        size = mode.size_to_fill(window)  # what the mode draws at to fill the window
         before = r.frames_drawn
-        if s.mode == "spheres" and r.probe is None and s.probe is not None:
-            self.probe_at(*s.probe)
+        mode.before_frame(self)
         if r.direct(s):  # opaque content: drawn encoded, then copied to the screen
             self.wnd.fbo.clear(0.0, 0.0, 0.0, 1.0)
             self.ctx.copy_framebuffer(self.wnd.fbo, r.display(s, size, reuse=True))
             # Drawing and copying bound the renderer's framebuffer: imgui draws into the
             # bound one, so the window's must be bound again (regression test under Xvfb).
             self.wnd.use()
-            self.ctx.viewport = (0, 0, *size)
+            self.ctx.viewport = (0, 0, *window)
         else:
-            if s.mode == "side-by-side":
-                self._update_comparison()
-                r.draw(s, self._panel_size(), reuse=True)
-            else:
-                r.draw(s, size, reuse=True)
-            self.ctx.viewport = (0, 0, *size)
+            r.draw(s, size, reuse=True)
+            self.ctx.viewport = (0, 0, *window)
             r.present(self.wnd.fbo, s)
         self._gui()
         self.ctx.finish()
@@ -174,8 +176,10 @@ class ViewerWindow(mglw.WindowConfig):
         imgui.new_frame()
         imgui.set_next_window_pos((8, 8), imgui.Cond_.first_use_ever)
         imgui.begin("preview")
-        _, m = imgui.combo("mode", MODES.index(s.mode), list(MODES))
-        s.mode = MODES[m]
+        names = list(REGISTRY)
+        _, m = imgui.combo("mode", names.index(s.mode), names)
+        s.mode = names[m]
+        mode = REGISTRY[s.mode]
         bm = self.brickmap
         if bm is not None:
             all_levels = s.level is None
@@ -186,10 +190,8 @@ class ViewerWindow(mglw.WindowConfig):
                 _, lv = imgui.slider_int("level", s.level if s.level is not None else bm.depth,
                                          0, bm.depth)
                 s.level = lv
-            counts = bm.brick_counts()
-            imgui.text("bricks: " + "  ".join(f"L{i}:{n}" for i, n in enumerate(counts)))
-            if s.mode == "bricks":
-                self._bricks_gui(imgui, s, bm)
+            imgui.text("bricks: " + counts_text(bm.brick_counts()))
+            mode.controls(self, imgui)
         cone = s.cone if s.cone is not None else 0.0
         changed, cone = imgui.slider_float("cone (0 = scene)", cone, 0.0, 45.0)
         s.cone = cone if cone > 0 else None
@@ -203,56 +205,26 @@ class ViewerWindow(mglw.WindowConfig):
         if bm is not None:
             _, c = imgui.combo("cache read", CACHE_READS.index(s.cache_read), list(CACHE_READS))
             s.cache_read = CACHE_READS[c]
-            if s.mode in ("cache", "bricks", "spheres"):
+            if mode.reads_cache:
                 lat = self.renderer.lattice
                 imgui.text(f"reading: lattice ({lat.n_points} points, {lat.spacing_voxels:.2g} "
                            f"voxel apart)" if self.renderer.uses_lattice(s) and lat.key
                            else "reading: exact (per fragment)")
         if self.frame_ms:
             imgui.text(f"frame {np.median(self.frame_ms):.1f} ms")
-        if s.mode == "spheres":
-            for line in self.renderer.hud_lines(s)[1:]:
-                imgui.text(line)
-        if s.mode == "side-by-side" and self.renderer.comparison is not None:
-            c = self.renderer.comparison
-            imgui.text(f"{'final' if c.final else 'refining'}: s={c.samples}")
-            if self.progressive and self.progressive.first_seconds is not None:
-                imgui.text(f"first frame after {self.progressive.first_seconds:.2f} s")
+        for line in mode.panel_lines(self):
+            imgui.text(line)
         if self.status:
             imgui.text(self.status)
         imgui.text("h: shortcuts")
         imgui.end()
         if self.show_help:
             imgui.begin("shortcuts")
-            for key, what in SHORTCUTS.items():
-                imgui.text(f"{key:>32}  {what}")
+            for line in help_lines():
+                imgui.text(line)
             imgui.end()
         imgui.render()
         self.imgui.render(imgui.get_draw_data())
-
-    def _bricks_gui(self, imgui, s, bm):
-        """Outlines, voxel points and the slice of the bricks mode."""
-        _, s.outlines = imgui.checkbox("outlines", s.outlines)
-        v = VOXEL_CHOICES.index(s.voxel_color or "off")
-        _, v = imgui.combo("voxels", v, list(VOXEL_CHOICES))
-        s.voxel_color = None if v == 0 else VOXEL_CHOICES[v]
-        if s.voxel_color is not None:
-            _, s.voxel_px = imgui.slider_float("voxel px", s.voxel_px, 1.0, 16.0)
-        changed, sliced = imgui.checkbox("slice", s.slice is not None)
-        if changed:
-            s.slice = default_slice(bm, 0) if sliced else None
-        if s.slice is not None:
-            axis, pos, thickness = s.slice
-            _, axis = imgui.combo("slice axis", axis, list(AXES))
-            lo = float(bm.origin[axis])
-            _, pos = imgui.slider_float("slice position", pos, lo, lo + bm.size, "%.4g")
-            _, thickness = imgui.slider_float("slice thickness", thickness,
-                                              bm.voxel_size(bm.depth), bm.size, "%.4g",
-                                              imgui.SliderFlags_.logarithmic)
-            s.slice = (axis, pos, max(thickness, bm.voxel_size(bm.depth) / 8))
-        for line in self.renderer.hud_lines(s):
-            if line.startswith(("voxels:", "slice:")):
-                imgui.text(line)
 
     # Input ------------------------------------------------------------------------------
     def on_resize(self, width, height):
@@ -262,60 +234,26 @@ class ViewerWindow(mglw.WindowConfig):
         return self.imgui_mod.get_io().want_capture_mouse
 
     def on_key_event(self, key, action, modifiers):
+        """A key press imgui does not take runs its action in `modes.KEYMAP`."""
         self.imgui.key_event(key, action, modifiers)
-        keys = self.wnd.keys
-        if action != keys.ACTION_PRESS or self.imgui_mod.get_io().want_capture_keyboard:
+        if (action != self.wnd.keys.ACTION_PRESS
+                or self.imgui_mod.get_io().want_capture_keyboard):
             return
-        s = self.settings
-        depth = self.brickmap.depth if self.brickmap is not None else 0
-        shift = modifiers.shift
-        table = {keys.NUMBER_1: 0, keys.NUMBER_2: 1, keys.NUMBER_3: 2, keys.NUMBER_4: 3,
-                 keys.NUMBER_5: 4}
-        if key in table:
-            s.mode = MODES[table[key]]
-        elif key == keys.LEFT_BRACKET:
-            s.level = max(0, (depth if s.level is None else s.level) - 1)
-        elif key == keys.RIGHT_BRACKET:
-            s.level = min(depth, (0 if s.level is None else s.level + 1))
-        elif key == keys.A:
-            s.level = None
-        elif key == keys.MINUS:
-            s.cone = max(0.5, (s.cone or 10.0) - 1.0)
-        elif key == keys.EQUAL:
-            s.cone = min(45.0, (s.cone or 10.0) + 1.0)
-        elif key == keys.COMMA:
-            s.samples = max(1, s.samples // 2)
-        elif key == keys.PERIOD:
-            s.samples = min(1024, s.samples * 2)
-        elif key == keys.K:
-            s.kernel = "paper" if (s.kernel or self.scene.kernel) == "footprint" else "footprint"
-        elif key == keys.E:
-            s.exposure += 0.5 if shift else -0.5
-        elif key == keys.L:
-            s.cache_read = CACHE_READS[(CACHE_READS.index(s.cache_read) + 1) % len(CACHE_READS)]
-        elif key == keys.C:
-            s.channel = CHANNELS[(CHANNELS.index(s.channel) + 1) % len(CHANNELS)]
-        elif key == keys.B:
-            s.over = "beauty" if s.over == "cache" else "cache"
-        elif key == keys.V:
-            i = VOXEL_CHOICES.index(s.voxel_color or "off")
-            s.voxel_color = VOXEL_CHOICES[(i + 1) % len(VOXEL_CHOICES)]
-            s.voxel_color = None if s.voxel_color == "off" else s.voxel_color
-        elif key == keys.O:
-            s.outlines = not s.outlines
-        elif key == keys.S and self.brickmap is not None:
-            axis = -1 if s.slice is None else s.slice[0]
-            s.slice = None if axis == 2 else default_slice(self.brickmap, axis + 1, s.slice)
-        elif key in (keys.NUMBER_9, keys.NUMBER_0) and s.slice is not None:
-            axis, pos, thickness = s.slice
-            s.slice = (axis, pos + (0.5 if key == keys.NUMBER_0 else -0.5) * thickness, thickness)
-        elif key == keys.R:
-            self.renderer.camera = self.renderer.camera.from_scene(self.scene)
-        elif key == keys.H:
-            self.show_help = not self.show_help
-            print("\n".join(f"{k:>32}  {v}" for k, v in SHORTCUTS.items()))
-        elif key == keys.ESCAPE:
-            self.wnd.close()
+        act = key_action(self.key_names.get(key), modifiers.shift)
+        if act is not None:
+            act(self.settings, self)
+
+    # What the keymap's actions call besides the settings.
+    def reset_camera(self):
+        self.renderer.camera = self.renderer.camera.from_scene(self.scene)
+
+    def toggle_help(self):
+        """Show or hide the shortcuts window; print them either way."""
+        self.show_help = not self.show_help
+        print("\n".join(help_lines()))
+
+    def quit(self):
+        self.wnd.close()
 
     def on_mouse_position_event(self, x, y, dx, dy):
         self.imgui.mouse_position_event(x, y, dx, dy)
@@ -338,9 +276,8 @@ class ViewerWindow(mglw.WindowConfig):
 
     def on_mouse_press_event(self, x, y, button):
         self.imgui.mouse_press_event(x, y, button)
-        if not self._wants_mouse() and self.settings.mode == "spheres" and button == 1:
-            r = self.wnd.pixel_ratio
-            self.probe_at(x * r, y * r)
+        if not self._wants_mouse():
+            REGISTRY[self.settings.mode].on_click(self, x, y, button)
 
     def on_mouse_release_event(self, x, y, button):
         self.imgui.mouse_release_event(x, y, button)
@@ -351,15 +288,6 @@ class ViewerWindow(mglw.WindowConfig):
     def on_close(self):
         if self.progressive is not None:
             self.progressive.cancel()
-
-
-def default_slice(bm, axis, previous=None):
-    """A slab along `axis` through the root cube's middle, as thick as the previous slab (or
-    an eighth of the cube)."""
-    mid = float(bm.origin[axis]) + 0.5 * bm.size
-    if previous is not None:
-        return axis, mid, previous[2]
-    return axis, mid, bm.size / 8
 
 
 def _window_class(scene, brickmap, settings, size, smoke=None):

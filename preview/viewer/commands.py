@@ -20,7 +20,6 @@ from preview.viewer.modes import (
     AXES,
     CACHE_READS,
     CHANNELS,
-    MODES,
     REGISTRY,
     VOXEL_COLORS,
     Settings,
@@ -89,7 +88,7 @@ def _common(p, cache_read):
 def register(sub):
     s = sub.add_parser("shot", help="render a viewer mode offscreen (EGL) to a PNG")
     _common(s, "exact")
-    s.add_argument("--mode", choices=MODES, required=True)
+    s.add_argument("--mode", choices=tuple(REGISTRY), required=True)
     s.add_argument("--probe", type=_parse_probe, default=None, help="spheres: reflector pixel X,Y")
     s.add_argument("--over", choices=("cache", "beauty"), default="cache",
                    help="bricks/spheres: what the overlay is drawn over")
@@ -98,7 +97,7 @@ def register(sub):
     s.set_defaults(func=cmd_shot)
     v = sub.add_parser("view", help="the interactive window")
     _common(v, "auto")
-    v.add_argument("--mode", choices=MODES, default="beauty")
+    v.add_argument("--mode", choices=tuple(REGISTRY), default="beauty")
     v.set_defaults(func=cmd_view)
     e = sub.add_parser("export", help="write a cache for ParaView (VTK)")
     e.add_argument("cache")

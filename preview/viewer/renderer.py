@@ -4,9 +4,15 @@ or, for opaque content (`Renderer.direct`), draws it straight into the 8-bit dis
 with each fragment encoded by the present pass's own code (shaders/encode.glsl). The window
 shows `display` (or presents the float frame into its screen); `shot` reads `display` back,
 so a shot is the frame the window shows.
+
+What a frame holds is the mode's business (`preview.viewer.modes.REGISTRY`): the renderer
+owns the GL state and the pieces a mode draws with (the scene's surfaces, the overlays,
+text, the side-by-side panels) and asks the settings' mode for the rest.
 """
 
 from __future__ import annotations
+
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -15,7 +21,7 @@ from preview.viewer import glsl, mesh
 from preview.viewer.camera import OrbitCamera
 from preview.viewer.gpu_brickmap import GpuBrickmap
 from preview.viewer.lattice import Lattice
-from preview.viewer.modes import AXES, CHANNELS, Settings
+from preview.viewer.modes import CHANNELS, REGISTRY, Frame, Settings
 from preview.viewer.overlays import (
     BrickOutlines,
     ImageLayer,
@@ -89,10 +95,8 @@ class Renderer:
 
     # Frame ----------------------------------------------------------------------------
     def frame_size(self, settings: Settings, size):
-        """Pixel size of the frame: side-by-side puts three panels of `size` and captions."""
-        if settings.mode == "side-by-side":
-            return 3 * size[0], size[1] + CAPTION_HEIGHT
-        return tuple(size)
+        """Pixel size of the frame drawn at `size` (the mode's `frame_size`)."""
+        return REGISTRY[settings.mode].frame_size(size)
 
     def _target(self, size):
         if self._fbo is None or self._fbo.size != tuple(size):
@@ -107,49 +111,28 @@ class Renderer:
         return self._fbo
 
     def hud_lines(self, settings):
-        """The frame's text labels (also what the window's panel lists)."""
-        lines = [f"mode {settings.mode}"]
-        if self.brickmap is not None and settings.mode in ("bricks", "cache"):
-            counts = self.brickmap.brick_counts()
-            lines.append("bricks " + "  ".join(f"L{i}:{n}" for i, n in enumerate(counts)))
-            if settings.mode == "bricks":
-                shown = "all levels" if settings.level is None else f"level {settings.level}"
-                if settings.outlines:
-                    lines.append(f"outlines: {shown}")
-                if settings.voxel_color is not None:
-                    counts = self.voxel_points().counts
-                    n = sum(counts) if settings.level is None else counts[
-                        min(max(settings.level, 0), len(counts) - 1)]
-                    lines.append(f"voxels: {shown}, {n} with weight > 0, "
-                                 f"by {settings.voxel_color}")
-                if settings.slice is not None:
-                    axis, lo, hi = slab_range(settings.slice)
-                    lines.append(f"slice: {lo:.4g} <= {AXES[axis]} <= {hi:.4g}")
-            else:
-                lines.append(f"read: level {settings.level}" if settings.level is not None
-                             else f"read: r = {self.cache_radius(settings):.4g}")
-            if self.uses_lattice(settings) and self.lattice.key is not None:
-                lat = self.lattice
-                lines.append(f"lattice: {lat.n_points} reads, spacing "
-                             f"{lat.spacing_voxels:.2g} voxel")
-        if settings.mode == "spheres" and self.probe is not None:
-            p = self.probe
-            lines.append(f"probe {p.pixel}: {int(p.hit.sum())}/{len(p.hit)} rays hit")
-            for row in p.table()[:6]:
-                lines.append("  miss" if row.get("miss") else
-                             f"  h={row['h']:.4g} r={row['r']:.4g} level={row['level']:.2f}")
-        return lines
+        """The frame's text labels (the mode's `hud_lines`)."""
+        return REGISTRY[settings.mode].hud_lines(self, settings)
+
+    # The overlays' slab range, for the modes' HUD lines (modes.py, which overlays.py
+    # imports, cannot import it).
+    slab_range = staticmethod(slab_range)
 
     def cache_radius(self, settings):
         if settings.radius is not None:
             return settings.radius
         return self.brickmap.voxel_size(self.brickmap.depth)
 
+    def level(self, settings):
+        """The one level a read or an overlay is limited to: `settings.level` clamped to the
+        brickmap's levels (None: every level, or the radius read)."""
+        if settings.level is None:
+            return None
+        return int(np.clip(settings.level, 0, self.brickmap.depth))
+
     def cache_read_args(self, settings):
         """(fixed level or None, filter radius) of the cache read."""
-        lvl = None if settings.level is None else int(np.clip(settings.level, 0,
-                                                              self.brickmap.depth))
-        return lvl, float(self.cache_radius(settings))
+        return self.level(settings), float(self.cache_radius(settings))
 
     def uses_lattice(self, settings):
         """"lattice", or "auto" while moving once the lattice for this read is loaded (a
@@ -185,10 +168,8 @@ class Renderer:
 
     def direct(self, settings: Settings):
         """Whether the display frame is drawn encoded per fragment, skipping the float frame
-        and the present pass (a full-frame pass: ~9 ms at 1280x720 on llvmpipe): only for
-        opaque content, where blending in linear or display values cannot differ."""
-        return (settings.mode in ("beauty", "cache", "bricks") and not settings.hud
-                and settings.channel != "coverage")
+        and the present pass (the mode's `direct`: opaque content only)."""
+        return REGISTRY[settings.mode].direct(settings)
 
     def display(self, settings: Settings, size, reuse=False):
         """The 8-bit display frame (sRGB) as a colour-only framebuffer: the window copies it
@@ -246,27 +227,31 @@ class Renderer:
         fbo.clear(*(float(x) for x in c), 1.0, depth=1.0)
 
     def _draw_frame(self, settings, size, fbo, fsize, encoding):
-        """One frame into fbo: linear values (encoding None) or display values."""
-        ctx = self.ctx
-        encoded = encoding is not None
+        """One frame into fbo: linear values (encoding None) or display values, drawn by the
+        settings' mode."""
         fbo.use()
-        ctx.viewport = (0, 0, *fsize)
-        mode = settings.mode
-        if mode == "side-by-side":
-            fbo.clear(0.0, 0.0, 0.0, 1.0)
-            self._draw_panels(size)
-            return
-        vp = self.camera.view_projection(*fsize)
-        vpb = vp.T.astype("f4").tobytes()
-        base = "beauty" if mode == "beauty" or self.brickmap is None else (
-            "cache" if mode == "cache" else settings.over)
-        if base == "cache" and self.brickmap is None:
-            base = "beauty"
+        self.ctx.viewport = (0, 0, *fsize)
+        frame = Frame(settings, tuple(size), tuple(fsize), fbo, encoding,
+                      self.camera.view_projection(*fsize))
+        REGISTRY[settings.mode].draw(self, frame)
+
+    # What modes draw with ---------------------------------------------------------------
+    def draw_surfaces(self, frame, surface):
+        """Clear the frame to the background and draw the scene's triangles, depth-tested,
+        coloured by `surface`: "beauty" (shaded; the environment behind) or "cache" (the
+        lattice or the exact read, as `uses_lattice` says; transparent behind). Without a
+        brickmap, cache surfaces are beauty ones."""
+        ctx, settings, encoding = self.ctx, frame.settings, frame.encoding
+        encoded = encoding is not None
+        vpb = frame.vp.T.astype("f4").tobytes()
+        if self.brickmap is None:
+            surface = "beauty"
         env = tuple(float(x) for x in self.scene.environment.color)
-        self._clear(fbo, (*env, 1.0) if base == "beauty" else (0.0, 0.0, 0.0, 0.0), encoding)
+        self._clear(frame.fbo, (*env, 1.0) if surface == "beauty" else (0.0, 0.0, 0.0, 0.0),
+                    encoding)
         ctx.enable(ctx.DEPTH_TEST)
         ctx.disable(ctx.CULL_FACE | ctx.BLEND)
-        if base == "beauty":
+        if surface == "beauty":
             prog, vao = self.scene_program("beauty", encoded)
             prog["view_projection"].write(vpb)
             prog["eye"].value = tuple(float(x) for x in self.camera.position)
@@ -284,9 +269,9 @@ class Renderer:
             # A depth pre-pass, so the expensive read runs once per pixel, not per layer.
             depth, depth_vao = self.scene_program("depth")
             depth["view_projection"].write(vpb)
-            fbo.color_mask = (False, False, False, False)
+            frame.fbo.color_mask = (False, False, False, False)
             depth_vao.render(ctx.TRIANGLES)
-            fbo.color_mask = (True, True, True, True)
+            frame.fbo.color_mask = (True, True, True, True)
             ctx.depth_func = "<="
             prog, vao = self.scene_program("cache", encoded)
             self.gpu_bm.bind(prog)
@@ -298,34 +283,33 @@ class Renderer:
             vao.render(ctx.TRIANGLES)
             ctx.depth_func = "<"
         ctx.disable(ctx.DEPTH_TEST)
-        if not encoded:  # (display frames hold opaque overlays only: `direct`)
-            ctx.enable(ctx.BLEND)
-            # Overlays keep the frame's alpha (coverage) untouched.
-            ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA, ctx.ZERO, ctx.ONE
-        if mode == "bricks" and self.outlines is not None:
-            lvl = None if settings.level is None else int(np.clip(settings.level, 0,
-                                                                  self.brickmap.depth))
-            if settings.outlines:
-                self.outlines.draw(vp, lvl, settings.slice, encoding)
-            if settings.voxel_color is not None:
-                self.voxel_points().draw(vp, lvl, settings.voxel_color, settings.slice,
-                                         settings.voxel_px, encoding)
-        if mode == "spheres":
-            self.probe_overlay.draw(vp, self.probe)
-        if settings.hud and mode != "beauty":
-            self._draw_text(self.hud_lines(settings), 0, fsize[1], fsize[0])
-        ctx.disable(ctx.BLEND)
 
-    def _draw_text(self, lines, x, top, width):
+    @contextmanager
+    def overlay_pass(self, frame):
+        """Drawing over the surfaces: blended into a float frame, keeping its alpha
+        (coverage) untouched; a display frame holds opaque overlays only (`direct`)."""
+        ctx = self.ctx
+        if frame.encoding is None:
+            ctx.enable(ctx.BLEND)
+            ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA, ctx.ZERO, ctx.ONE
+        try:
+            yield
+        finally:
+            ctx.disable(ctx.BLEND)
+
+    def draw_text(self, lines, x, top, width):
+        """Text lines (`overlays.text_image`), their top left corner at (x, top), at most
+        `width` (and 560 px) wide."""
         img = text_image(lines, min(width, 560))
         tex = self.images.texture(img)
         self.images.draw(tex, x, top - img.shape[0])
         tex.release()
 
-    def _draw_panels(self, size):
+    def draw_panels(self, size):
+        """The side-by-side comparison's three panels of `size` and their captions."""
         cmp = self.comparison
         if cmp is None:
-            self._draw_text(["side-by-side: no comparison yet"], 0, size[1], size[0])
+            self.draw_text(["side-by-side: no comparison yet"], 0, size[1], size[0])
             return
         if self._panels is None or self._panels[0] is not cmp:
             if self._panels is not None:
