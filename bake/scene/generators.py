@@ -13,6 +13,7 @@ import numpy as np
 import trimesh
 
 from bake.scene import noise
+from bake.scene.normals import CREASE_ANGLE, crease_normals
 
 
 def _make(v, f, uv, vn) -> trimesh.Trimesh:
@@ -135,7 +136,7 @@ def _profile_rows(pts: np.ndarray, crease_deg: float):
 
 
 def lathe(profile=((0.0, 0.0), (0.05, 0.0), (0.05, 0.1), (0.0, 0.1)), segments=32,
-          crease_angle=40.0):
+          crease_angle=CREASE_ANGLE):
     """Surface of revolution of profile [[r, y], ...] around +Y.
 
     Walk the profile with the outside on your right: bottom to top on the outer side
@@ -168,16 +169,6 @@ def sphere(radius=0.5, subdivisions=24):
     return lathe(prof, segments=2 * n, crease_angle=180.0)
 
 
-def _smooth_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals, shared across seam duplicates (merged by position)."""
-    _, inv = np.unique(v, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    acc = np.zeros((inv.max() + 1, 3))
-    np.add.at(acc, inv[f].reshape(-1), np.repeat(fn, 3, axis=0))
-    return acc[inv]
-
-
 def potato(radius=0.04, elongation=1.5, lumpiness=0.15, seed=0, subdivisions=24):
     """Lumpy ellipsoid, long axis X (radius * elongation), slightly flattened in Y (0.85)."""
     base = sphere(1.0, subdivisions)
@@ -186,8 +177,9 @@ def potato(radius=0.04, elongation=1.5, lumpiness=0.15, seed=0, subdivisions=24)
     lump = noise.fbm3(d * 1.3 + 7.0, octaves=3, seed=seed)
     v = d * (radius * (1.0 + 2.0 * float(lumpiness) * lump))[:, None]
     v *= np.array([float(elongation), 0.85, 1.0])
-    f = np.asarray(base.faces)
-    return _make(v, f, base.visual.uv, _smooth_normals(v, f))
+    # smooth everywhere (no crease), shared by the seam duplicates
+    src, f, vn = crease_normals(v, base.faces, crease_deg=180.0)
+    return _make(v[src], f, np.asarray(base.visual.uv)[src], vn)
 
 
 def tube(path=((0.0, 0.0, 0.0), (0.0, 0.2, 0.0)), radius=0.01, segments=12, caps=True):

@@ -270,7 +270,11 @@ def _object(r: TableReader, materials: dict, base: Path) -> SceneObject | None:
     reflected = r.get("reflected", True, bool)
     reflector = r.get("reflector", material.reflectivity > 0, bool)
     rate = r.positive("rate", None)
+    crease_angle = r.get("crease_angle", None, float)
+    if crease_angle is not None and not 0 <= crease_angle <= 180:
+        raise r.error("crease_angle", f"must be in [0, 180] degrees, got {crease_angle}")
     r.finish()
-    obj = meshes.to_scene_object(name, mesh, matrix, material, r.file, r.prefix)
+    obj = meshes.to_scene_object(name, mesh, matrix, material, r.file, r.prefix,
+                                 crease_angle=crease_angle)
     obj.reflected, obj.reflector, obj.rate = reflected, reflector, rate
     return obj

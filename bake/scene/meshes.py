@@ -1,7 +1,8 @@
 """Mesh input for the scene: files through trimesh, built-in generators, transforms, checks.
 
 NaN or infinite vertices are an error; degenerate (zero-area) triangles are dropped with a
-count in the log; an object left with no triangles is an error naming the object.
+count in the log; an object left with no triangles is an error naming the object. Normals:
+the mesh's own where it has them (a file's, a generator's), else `bake.scene.normals`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import trimesh
 from bake.errors import SceneError
 from bake.scene.fields import check_params
 from bake.scene.generators import GENERATORS
+from bake.scene.normals import CREASE_ANGLE, crease_normals, transform_normals
 from bake.scene.types import SceneObject
 
 log = logging.getLogger(__name__)
@@ -22,15 +24,53 @@ MAX_TESSELLATION = 1024  # generators' subdivisions / segments (the fuzz test's 
 
 
 def load_mesh_file(path, file, key) -> trimesh.Trimesh:
+    """A mesh file as one Trimesh (every geometry of a glTF scene placed by its node), with
+    the file's own vertex normals when it has them (glTF NORMAL, OBJ vn, PLY nx/ny/nz).
+
+    The file is loaded as a scene and flattened here, not with trimesh.load(force="mesh"):
+    that path copies each geometry without trimesh's cache, which is where its loaders keep
+    a file's normals (trimesh issue #2390), so they were silently recomputed."""
     if not path.is_file():
         raise SceneError(f"mesh file {path} does not exist", file, key)
     try:
-        loaded = trimesh.load(path, force="mesh", process=False)
+        scene = trimesh.load_scene(path, process=False)
+        parts = [(scene.geometry[g], matrix) for matrix, g in
+                 (scene.graph[node] for node in scene.graph.nodes_geometry)
+                 if isinstance(scene.geometry[g], trimesh.Trimesh) and len(scene.geometry[g].faces)]
     except Exception as e:  # trimesh raises many types for malformed files
         raise SceneError(f"cannot load mesh {path}: {e}", file, key) from None
-    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+    if not parts:
         raise SceneError(f"mesh {path} has no triangles", file, key)
-    return loaded
+    return _flatten(parts, path)
+
+
+def _flatten(parts, path) -> trimesh.Trimesh:
+    """(Trimesh, 4x4 node matrix) pairs as one Trimesh in the file's frame."""
+    vertices, faces, uvs, normals, offset = [], [], [], [], 0
+    for mesh, matrix in parts:
+        v = np.asarray(mesh.vertices, np.float64)
+        f = np.asarray(mesh.faces, np.int64)
+        vertices.append(v @ matrix[:3, :3].T + matrix[:3, 3])
+        faces.append((f[:, ::-1] if np.linalg.det(matrix[:3, :3]) < 0 else f) + offset)
+        uv = getattr(mesh.visual, "uv", None)
+        uvs.append(np.zeros((len(v), 2)) if uv is None or len(uv) != len(v)
+                   else np.asarray(uv, np.float64))
+        normals.append(transform_normals(mesh.vertex_normals, matrix) if _has_normals(mesh)
+                       else None)
+        offset += len(v)
+    if any(n is None for n in normals) and not all(n is None for n in normals):
+        log.info("mesh %s: some parts have no normals: computing every part's", path)
+    own = None if any(n is None for n in normals) else np.vstack(normals)
+    return trimesh.Trimesh(vertices=np.vstack(vertices), faces=np.vstack(faces),
+                           vertex_normals=own, process=False,
+                           visual=trimesh.visual.TextureVisuals(uv=np.vstack(uvs)))
+
+
+def _has_normals(mesh: trimesh.Trimesh) -> bool:
+    """Whether the mesh came with vertex normals (a file's, a generator's), as opposed to
+    ones trimesh would compute on first access: loaders and constructors put given normals
+    in the cache, the property computes them lazily (trimesh's own exporters ask the same)."""
+    return "vertex_normals" in mesh._cache
 
 
 def generate(name, params, file, key) -> trimesh.Trimesh:
@@ -75,8 +115,12 @@ def transform_matrix(translate, rotate_deg, scale):
     return m
 
 
-def to_scene_object(name, mesh: trimesh.Trimesh, matrix, material, file, key):
-
+def to_scene_object(name, mesh: trimesh.Trimesh, matrix, material, file, key,
+                    crease_angle=None):
+    """A world-space SceneObject. Normals: the mesh's own (a file's or a generator's),
+    through the transform's inverse transpose, unless `crease_angle` (degrees) is given or
+    the mesh has none; then computed smooth across shared positions and split at creases
+    sharper than `crease_angle` (default `CREASE_ANGLE`), duplicating vertices there."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     if not np.all(np.isfinite(v)):
@@ -99,18 +143,17 @@ def to_scene_object(name, mesh: trimesh.Trimesh, matrix, material, file, key):
         raise SceneError(f"object {name!r}: every triangle is degenerate", file, key)
     if np.linalg.det(matrix[:3, :3]) < 0:  # a mirroring transform flips the winding
         f = f[:, ::-1]
-    normals = _vertex_normals(world, f)
+    normals = None
+    if crease_angle is None and _has_normals(mesh):
+        normals = transform_normals(mesh.vertex_normals, matrix)
+        bad = ~(np.linalg.norm(normals[np.unique(f)], axis=1) > 0.5)  # zero, NaN: unusable
+        if bad.any():
+            log.info("object %s: %d of its own normals are zero or not finite: computing "
+                     "them all instead", name, int(bad.sum()))
+            normals = None
+    if normals is None:
+        src, f, normals = crease_normals(world, f, CREASE_ANGLE if crease_angle is None
+                                         else crease_angle)
+        world, uv = world[src], uv[src]
     return SceneObject(name=name, vertices=world, faces=f.astype(np.int32), normals=normals,
                        uv=uv, material=material)
-
-
-def _vertex_normals(v, f):
-    """Area-weighted vertex normals; vertices used by no face get their face's... none: +Y."""
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, f[:, k], fn)
-    length = np.linalg.norm(n, axis=1)
-    n[length == 0] = [0.0, 1.0, 0.0]
-    length[length == 0] = 1.0
-    return n / length[:, None]
