@@ -1,4 +1,5 @@
-"""`bake SCENE.toml [-o CACHE] [--rate R] [--json]`: build a scene's radiance cache."""
+"""`bake SCENE.toml [-o CACHE] [--rate R] [--need all|auto] [--max-points N] [--json]`: build a
+scene's radiance cache."""
 
 from __future__ import annotations
 
@@ -20,6 +21,17 @@ def _positive(text):
     return value
 
 
+def _count(text):
+    """A positive whole number; 1e8 and 100000000 alike (budgets are orders of magnitude)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value >= 1 and value < float("inf") and value.is_integer()):
+        raise argparse.ArgumentTypeError(f"must be a positive whole number, got {text!r}")
+    return int(value)
+
+
 def default_cache_path(scene_path):
     return Path(scene_path).with_suffix(".rcache")
 
@@ -32,10 +44,13 @@ def main(argv=None):
                    help="dicing rate: micropolygon edge length in world units")
     p.add_argument("--need", choices=("all", "auto"), default="all",
                    help="auto: a low-sample pre-trace picks the objects and rates to bake")
+    p.add_argument("--max-points", type=_count, default=None, metavar="N",
+                   help="refuse a bake of more micropolygons than this (default: "
+                        "bake.pipeline.bakery.MAX_POINTS, 2^25, about 12.5 GiB)")
     p.add_argument("--json", action="store_true", help="print one JSON object, no progress")
     args = p.parse_args(argv)
     from bake.cache.cachefile import save_brickmap
-    from bake.pipeline.bakery import bake_scene
+    from bake.pipeline.bakery import MAX_POINTS, bake_scene
     from bake.progress import Progress
     from bake.scene.load import load_scene
 
@@ -43,7 +58,8 @@ def main(argv=None):
         scene = load_scene(args.scene)
         out = Path(args.output) if args.output else default_cache_path(args.scene)
         result = bake_scene(scene, rate=args.rate, need="auto" if args.need == "auto" else None,
-                            progress=Progress(enabled=False if args.json else None))
+                            progress=Progress(enabled=False if args.json else None),
+                            max_points=args.max_points or MAX_POINTS)
         save_brickmap(out, result.brickmap)
     except (BakeError, OSError) as e:
         print(f"bake: error: {user_error_message(e)}", file=sys.stderr)

@@ -17,13 +17,16 @@ from bake.render.geometry import Geometry, Surface
 from bake.render.shade import shade, with_detail
 
 SHADE_BATCH = 1 << 17  # micropolygons shaded per call: bounds the shadow-ray arrays
-# Peak memory per micropolygon of a bake, measured: peak RSS (/usr/bin/time -v) over points
-# of `bake assets/kitchen.toml --rate R`: 494 B at 1.45M points (rate 0.005), 364 B at 5.5M
-# (0.0025), 357 B at 8.6M (0.002); the slope between the last two, 345 B, is the cost of one
-# more point (diced arrays held twice while they are concatenated, radiance, build). Rounded up.
-BYTES_PER_POINT = 360
-# The default budget: 2^25 points, ~11 GiB at that figure, so a bake stays within half of a
-# 24 GiB workstation (the rest for the system, a viewer, the artist's other programs).
+# Peak memory per micropolygon of a bake, measured as peak RSS (/usr/bin/time -v, "Maximum
+# resident set size") over points: `bake assets/kitchen.toml --rate R` gave 494 B at 1.45M
+# points (R 0.005), 364 B at 5.5M (0.0025), 357 B at 8.6M (0.002), and 345 B a point between
+# the last two (the diced arrays held twice while they are concatenated, radiance, build); a
+# 3 m plane of two triangles at 8.0M points 369 B (denser bricks); `normal_bins = 6` more
+# (kitchen, 5.5M points: 434 B). Rounded up from the plain bakes.
+BYTES_PER_POINT = 400
+# The default budget: 2^25 points, 12.5 GiB at that figure (13.6 with normal bins), so a
+# bake stays well inside a 24 GiB workstation (the rest for the system, a viewer, the
+# artist's other programs). `bake --max-points` raises it.
 MAX_POINTS = 1 << 25
 
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bake.errors import SceneError
 from bake.render.geometry import Surface, shading_normal
 from bake.scene.detail import dent_height
 
@@ -61,11 +62,29 @@ def longest_edges(tri):
     return np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).max(axis=1)
 
 
+def _steps(longest, rate):
+    """n = ceil(e / rate), at least 1, as floats: a tiny rate's n (and n^2) can pass int64."""
+    return np.maximum(1.0, np.ceil(longest / rate - 1e-9))
+
+
 def subdivisions(tri, rate, longest=None):
     """Per-triangle n (k,) such that every sub-edge is at most `rate`; `longest`: the
     triangles' `longest_edges`, when the caller asks for many rates."""
     longest = longest_edges(tri) if longest is None else longest
-    return np.maximum(1, np.ceil(longest / rate - 1e-9)).astype(np.int64)
+    return _steps(longest, rate).astype(np.int64)
+
+
+def micropolygon_counts(scene, per_object) -> dict:
+    """Micropolygons `dice_scene` would make, per object index, for `per_object` (an
+    `object_rates` result), without dicing: the sum of n^2. Floats (inf for an absurd rate),
+    so a budget can be checked before anything is allocated."""
+    counts = {}
+    for i, r in per_object.items():
+        o = scene.objects[i]
+        n = _steps(longest_edges(o.vertices[o.faces]), r)
+        with np.errstate(over="ignore"):  # past 1e308: inf, which any budget refuses
+            counts[i] = float(np.sum(n * n))
+    return counts
 
 
 def dice_object(scene, index, rate) -> Micropolygons:
@@ -126,13 +145,27 @@ def _concat(parts):
         np.concatenate([p.base for p in parts]), np.concatenate([p.base_Ng for p in parts]))
 
 
+def baked_objects(scene) -> list[int]:
+    """Indices of the objects a bake dices: the reflected ones the bake sees.
+
+    None is a `SceneError`, not an empty cache: the brickmap's root cube bounds the baked
+    points, so an empty one has no cube and no level to read, and a scene without a
+    reflected object is almost always a mistake (reflection rays see only reflected
+    objects; its reflections show just the environment, which the traced method renders
+    without a cache). The need-driven bake refuses its own empty case the same way."""
+    ids = [i for i, o in enumerate(scene.objects) if o.reflected and "bake" in o.visibility]
+    if not ids:
+        raise SceneError("no object has reflected = true: nothing to bake into a cache "
+                         "(reflections would show only the environment; `preview render "
+                         "--method traced` renders them without one)", scene.path, "objects")
+    return ids
+
+
 def object_rates(scene, rate=None, object_ids=None, rates=None) -> dict:
     """The dicing rate of every object to dice (a number, or an array per triangle):
     `rates` (a need estimate) first, then the object's own override, then `rate`, then the
-    scene's. Default objects: the reflected ones."""
-    ids = [i for i, o in enumerate(scene.objects) if o.reflected and "bake" in o.visibility] \
-        if object_ids is None \
-        else list(object_ids)
+    scene's. Default objects: `baked_objects`."""
+    ids = baked_objects(scene) if object_ids is None else list(object_ids)
     rates = rates or {}
     return {i: rates[i] if i in rates else (scene.objects[i].rate or rate or scene.rate)
             for i in ids}
