@@ -132,15 +132,19 @@ def test_corrupted_bytes_are_detected(bm, tmp_path):
     start = len(raw) - len(split(raw)[2])
     lv = header["levels"][-1]["data"]
     p = tmp_path / "bad.rcb"
-    spots = {"header": 20 + hlen // 2, "header crc": 20 + hlen + 1,
-             "data": start + lv["offset"] + lv["nbytes"] // 3,
-             "keys": start + header["levels"][1]["keys"]["offset"]}
-    for where, at in spots.items():
+    last = len(header["levels"]) - 1
+    # Each damaged spot, and the part of the file the error must name.
+    spots = {"header": (20 + hlen // 2, "header CRC32 mismatch"),
+             "header crc": (20 + hlen + 1, "header CRC32 mismatch"),
+             "data": (start + lv["offset"] + lv["nbytes"] // 3,
+                      f"level {last} data CRC32 mismatch"),
+             "keys": (start + header["levels"][1]["keys"]["offset"],
+                      "level 1 keys CRC32 mismatch")}
+    for at, names in spots.values():
         bad = bytearray(raw)
         bad[at] ^= 0x10
         p.write_bytes(bytes(bad))
-        expect_error(p, "corrupted")
-        assert where  # which spot failed shows in the traceback
+        expect_error(p, "corrupted", names)
 
 
 @pytest.mark.parametrize("edit", ["shape", "nb", "dtype", "offset", "depth", "channels",

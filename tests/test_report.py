@@ -1,4 +1,5 @@
-"""The report on the tiny scene: every field, the files, the cached reference, the CLI.
+"""The report on the tiny scene: every field, the files, the cached reference, the CLI;
+the reference's key, the rows as records, the plot's time axis.
 
 No timing asserts: only the structure, the errors' behaviour and the bookkeeping.
 """
@@ -7,17 +8,24 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
+import stat
+from pathlib import Path
 
 import pytest
 
 from preview import report as R
+from preview.report import reference as reference_module
+from preview.report.digest import ROOT
 
 SIZE = (48, 27)
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """One report on the ball scene, shared by the tests (it bakes and renders)."""
+    """One report on the ball scene, shared by the tests (it bakes and renders); run under
+    umask 022, so every file it writes should be 0644 (test_every_output_honours_the_umask)."""
     import trimesh
 
     from bake.scene.load import scene_from_dict
@@ -28,7 +36,11 @@ def tiny(tmp_path_factory):
     trimesh.creation.icosphere(subdivisions=3, radius=0.5).export(d / "ball.obj")
     scene = scene_from_dict(ball_on_floor(d), d / "scene.toml")
     out = d / "out"
-    rep = R.run_report(scene, out, size=SIZE, samples=(1, 4), reference_samples=16)
+    old = os.umask(0o022)
+    try:
+        rep = R.run_report(scene, out, size=SIZE, samples=(1, 4), reference_samples=16)
+    finally:
+        os.umask(old)
     return scene, out, rep
 
 
@@ -107,12 +119,14 @@ def test_files_written(tiny):
     assert w >= 4 * SIZE[0] and w > 3 * h
 
 
-def test_reference_is_cached_and_keyed(tiny, monkeypatch):
+def test_reference_is_cached_and_keyed(tiny, monkeypatch, tmp_path):
     scene, out, rep = tiny
-    path = rep["reference"]["path"]
+    path = Path(rep["reference"]["path"])
     assert rep["reference"]["cached"] is False
     from preview import reflect
 
+    # In a folder of its own, so the report's folder keeps only what the report wrote.
+    shutil.copy(path, tmp_path / path.name)
     calls = []
     real = reflect.render
 
@@ -120,15 +134,136 @@ def test_reference_is_cached_and_keyed(tiny, monkeypatch):
         calls.append((method, samples))
         return real(ctx, method, samples, **kw)
 
-    monkeypatch.setattr(R, "render", counting)
+    monkeypatch.setattr(reference_module, "render", counting)
     ctx = reflect.Context.build(scene)
     digest = rep["scene_hash"]  # (not recomputed: the shading code may change under us)
-    info, image, mask = R.reference_image(ctx, scene, SIZE, 16, 0, out, digest)
-    assert info["cached"] is True and info["path"] == path and not calls
+    info, image, mask = R.reference_image(ctx, SIZE, 16, 0, tmp_path, digest)
+    assert info["cached"] is True and info["path"] == str(tmp_path / path.name) and not calls
     assert image.shape == (SIZE[1], SIZE[0], 3) and mask.any()
     # Another seed (or size, or sample count) is another reference.
-    info2, _i, _m = R.reference_image(ctx, scene, SIZE, 16, 1, out, digest)
-    assert info2["cached"] is False and info2["path"] != path and calls == [("traced", 16)]
+    info2, _i, _m = R.reference_image(ctx, SIZE, 16, 1, tmp_path, digest)
+    assert info2["cached"] is False and Path(info2["path"]).name != path.name
+    assert calls == [("traced", 16)]
+
+
+def test_every_output_honours_the_umask(tiny):
+    """Regression: PNG and EXR images were written 0600 (through tempfile.mkstemp) whatever
+    the umask; every file of the report is an ordinary 0644 file under umask 022."""
+    _s, out, rep = tiny
+    written = sorted(p for p in out.rglob("*") if p.is_file())
+    names = {p.name for p in written}
+    assert {"report.md", "report.json", "error_vs_time.png", "side_by_side.png"} <= names
+    assert {".npz", ".exr"} <= {p.suffix for p in written}  # the cached reference, its EXR
+    modes = {p.name: oct(stat.S_IMODE(p.stat().st_mode)) for p in written}
+    assert set(modes.values()) == {oct(0o644)}, modes
+
+
+def test_rows_are_records_found_by_key(tiny):
+    """report.json holds each row with exactly the record's fields, in its order; the
+    records read back from it are the same rows, found directly by their key."""
+    _s, out, rep = tiny
+    on_disk = json.loads((out / "report.json").read_text())
+    assert list(on_disk) == list(R.REPORT_FIELDS)
+    assert all(list(row) == list(R.ROW_FIELDS) for row in on_disk["rows"])
+    rows = R.Rows.from_dicts(on_disk["rows"])
+    assert rows.to_dicts() == on_disk["rows"] and len(rows) == len(on_disk["rows"])
+    c = rows["cache", rep["claim"]["kernel"], R.CACHE_SAMPLES]
+    assert isinstance(c, R.ReportRow) and c.key == ("cache", rep["claim"]["kernel"], 16)
+    assert c.rmse == rep["claim"]["cache_rmse"] and c.flip == rep["claim"]["cache_flip"]
+    assert rows.find("traced", None, R.TRACED_SAMPLES).rmse == rep["claim"]["traced_rmse"]
+    assert rows.find("traced", None, 3) is None
+    with pytest.raises(KeyError, match="no row"):
+        rows["traced", "paper", 1]
+    assert [r.samples for r in rows.curve("traced", None)] == [1, 4, R.TRACED_SAMPLES]
+    with pytest.raises(ValueError, match="two rows"):
+        rows.add(c)
+    # The text is made from the report's dict alone: report.json gives report.md again.
+    assert R.markdown(on_disk) == (out / "report.md").read_text()
+
+
+def _copy_sources(root):
+    """The sources of bake/ and preview/ in a folder of their own (to edit them there)."""
+    for pkg in ("bake", "preview"):
+        shutil.copytree(ROOT / pkg, root / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+
+
+def test_reference_key_follows_every_source_a_traced_render_runs(ball_scene, tmp_path):
+    """Regression: the key hashed the code by a list of names and missed hair shading
+    (bake/render/kajiya_kay.py) and every module of bake's subpackages: an edited shader
+    silently reused a stale reference. Any edit to any bake module, or to a preview module
+    the traced render imports, now changes it; one it never imports does not."""
+    _copy_sources(tmp_path)
+    base = R.scene_hash(ball_scene, root=tmp_path)
+    assert base == R.scene_hash(ball_scene)  # not where the checkout lives
+
+    def edited(path, text=b"\n# edited\n"):
+        original = path.read_bytes()
+        path.write_bytes(original + text)
+        try:
+            return R.scene_hash(ball_scene, root=tmp_path)
+        finally:
+            path.write_bytes(original)
+
+    bake_sources = sorted((tmp_path / "bake").rglob("*.py"))
+    assert tmp_path / "bake" / "render" / "kajiya_kay.py" in bake_sources
+    missed = [p.relative_to(tmp_path).as_posix() for p in bake_sources if edited(p) == base]
+    assert not missed, f"edits that keep the key: {missed}"
+    assert edited(tmp_path / "preview" / "reflect.py") != base
+    # The report's own text is not what the reference is.
+    assert edited(tmp_path / "preview" / "report" / "markdown.py") == base
+    # preview modules are found by following the render's imports, not by a list: once
+    # reflect.py imports one more (through another), that one is part of the key too.
+    reflect = tmp_path / "preview" / "reflect.py"
+    reflect.write_text(reflect.read_text() + "\nfrom preview import metrics  # noqa\n")
+    with_metrics = R.scene_hash(ball_scene, root=tmp_path)
+    assert with_metrics != base
+    assert edited(tmp_path / "preview" / "images.py") != with_metrics  # metrics imports it
+
+
+def _synthetic_report(t0, span, bake):
+    """A report dict with made-up rows whose times run from t0 to t0 * span (no render)."""
+    rows = R.Rows()
+    for method, kernel in (("traced", None), ("cache", "footprint"), ("cache", "paper")):
+        for i, s in enumerate((1, 4, 16, 64)):
+            t = t0 * span ** (i / 3) * (0.5 if method == "cache" else 1.0)
+            rows.add(R.ReportRow(method=method, kernel=kernel, samples=s, seconds=t,
+                                 seconds_runs=[t], seconds_reflect=t / 2,
+                                 seconds_with_bake=t + bake if method == "cache" else t,
+                                 rays=1000, rmse=0.1 / math.sqrt(s), flip=0.05 / s**0.3,
+                                 reflector_pixels=100))
+    return {"rows": rows.to_dicts(), "bake": {"seconds": {"total": bake}},
+            "claim": {"cache_rmse": 0.03, "cache_flip": 0.02}, "scene": "kitchen.toml",
+            "size": [640, 360], "reference": {"samples": 1024}}
+
+
+@pytest.mark.parametrize("t0, span, bake", [
+    (0.4, 10.0, 5.0),  # the kitchen demo's range: was 2x10^-1 3x10^-1 4x10^-1 ... run together
+    (0.05, 3.0, 0.3), (0.003, 1.5, 0.0), (2.0, 1.05, 0.0), (1e-4, 1e4, 2000.0),
+    (0.003, 10.0, 0.5)])
+def test_time_axis_labels_are_few_and_do_not_overlap(t0, span, bake):
+    """Regression: on a time axis of about a decade matplotlib labelled the minor log ticks
+    in scientific notation, which overlapped into one unreadable row."""
+    import matplotlib.pyplot as plt
+
+    fig = R.draw_error_vs_time(_synthetic_report(t0, span, bake))
+    try:
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        for ax in fig.axes:
+            lo, hi = ax.get_xlim()
+            shown = []
+            for minor in (False, True):
+                for loc, label in zip(ax.xaxis.get_ticklocs(minor=minor),
+                                      ax.xaxis.get_ticklabels(minor=minor), strict=True):
+                    if (lo * (1 - 1e-9) <= loc <= hi * (1 + 1e-9) and label.get_visible()
+                            and label.get_text()):
+                        shown.append(label)
+            assert 2 <= len(shown) <= 8, [t.get_text() for t in shown]
+            boxes = sorted((t.get_window_extent(renderer) for t in shown), key=lambda b: b.x0)
+            for a, b in zip(boxes, boxes[1:], strict=False):
+                assert a.x1 < b.x0, [t.get_text() for t in shown]
+    finally:
+        plt.close(fig)
 
 
 def test_scene_hash_follows_content(ball_scene_dict, mesh_dir):

@@ -1,0 +1,57 @@
+"""``preview report SCENE [-o DIR] [--json]``: the subcommand's arguments and its output.
+
+`preview.cli` finds the subcommand through the package's `register`; the work is
+`preview.report.run.run_report`. With ``--json`` the whole report is printed as one JSON
+object and no progress is shown; otherwise the table and a line of conclusions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from bake.progress import Progress
+from preview.args import image_size, positive_int
+from preview.report.markdown import print_summary
+from preview.report.reference import DEFAULT_REFERENCE_SAMPLES
+from preview.report.run import DEFAULT_SAMPLES, run_report
+
+
+def _samples_list(text):
+    try:
+        values = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") \
+            from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"sample counts must be positive, got {text!r}")
+    return values
+
+
+def cmd_report(args):
+    progress = Progress(enabled=False if args.json else None)
+    report = run_report(args.scene, args.output, size=args.size, samples=args.samples,
+                        reference_samples=args.reference_samples, repeats=args.repeats,
+                        seed=args.seed, progress=progress, hard_cases=args.hard_cases)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print_summary(report)
+
+
+def register(sub):
+    p = sub.add_parser("report", help="speed against error: table, plot and side-by-side image")
+    p.add_argument("scene")
+    p.add_argument("-o", "--output", default="report", help="output folder (default ./report)")
+    p.add_argument("--json", action="store_true", help="print one JSON object, no progress")
+    p.add_argument("--size", type=image_size, default=None,
+                   help="WxH (default: the scene camera's)")
+    p.add_argument("--samples", type=_samples_list, default=list(DEFAULT_SAMPLES),
+                   help="comma-separated sample counts (default 1,4,16,64,256)")
+    p.add_argument("--reference-samples", type=positive_int, default=DEFAULT_REFERENCE_SAMPLES)
+    p.add_argument("--repeats", type=positive_int, default=1,
+                   help="runs per timing; the median is reported")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hard-cases", action="store_true",
+                   help="add the 'Hard cases' section (the paper's known errors, ~1 min)")
+    p.set_defaults(func=cmd_report)

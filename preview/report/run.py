@@ -1,0 +1,157 @@
+"""Running the sweep: render, time and measure every row, then write the report.
+
+Timing rules (DESIGN.md, "Error and speed, measured the same way everywhere"): every render
+is timed by wall clock, the median of `repeats` runs; before the first row both methods
+render once untimed, so no row pays for compiling the numba kernels or committing the embree
+scenes; the bake is timed on its own (after an untimed coarse bake that compiles its
+kernels) and each cache row is also given with the bake added. Errors are measured against
+the traced reference (`preview.report.reference`) on its reflector pixels only.
+
+The sweep is the requested sample counts for tracing and for each kernel of the cache, plus
+the paper's pair (cache@16, traced@64) whatever was asked, since the claim and the speedup
+are defined on it. `run_report` returns the report as a dict with `REPORT_FIELDS` (what
+``report.json`` holds) and writes the files into the output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+
+from bake.errors import BakeError
+from bake.files import atomic_write
+from bake.pipeline.bakery import bake_scene
+from bake.scene.load import load_scene
+from bake.scene.types import KERNELS
+from preview.hard_cases import markdown as hard_cases_markdown
+from preview.hard_cases import run_hard_cases
+from preview.metrics import flip, rmse
+from preview.reflect import Context, render
+from preview.report.analysis import claim_and_speedup, compare_kernels
+from preview.report.digest import scene_hash
+from preview.report.machine import machine_info
+from preview.report.markdown import markdown
+from preview.report.plots import plot_error_vs_time, side_by_side
+from preview.report.reference import DEFAULT_REFERENCE_SAMPLES, reference_image
+from preview.report.rows import CACHE_SAMPLES, TRACED_SAMPLES, ReportRow, Rows
+
+DEFAULT_SAMPLES = (1, 4, 16, 64, 256)
+
+# Every report (and report.json) has these keys; every row of report["rows"] has ROW_FIELDS.
+REPORT_FIELDS = ("scene", "scene_hash", "size", "seed", "samples", "repeats", "machine",
+                 "reference", "bake", "rows", "kernels", "claim", "speedup", "files", "seconds")
+
+
+def _timed(ctx, method, samples, repeats, **kw):
+    """Render `repeats` times; the first render and the wall times of all runs."""
+
+    first, runs, reflect = None, [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        r = render(ctx, method, samples, **kw)
+        runs.append(time.perf_counter() - t0)
+        reflect.append(r.stats["seconds_reflect"])
+        if first is None:
+            first = r
+    first.stats["seconds_reflect_median"] = statistics.median(reflect)
+    return first, runs
+
+
+def _row(method, kernel, samples, r, runs, bake_seconds, ref, mask) -> ReportRow:
+    """The row of render `r` (timed over `runs`), measured against the reference `ref`."""
+    sec = statistics.median(runs)
+    return ReportRow(method=method, kernel=kernel, samples=samples, seconds=sec,
+                     seconds_runs=runs, seconds_reflect=r.stats["seconds_reflect_median"],
+                     seconds_with_bake=sec + bake_seconds if method == "cache" else sec,
+                     rays=int(r.rays), rmse=rmse(ref, r.image, mask),
+                     flip=flip(ref, r.image, mask), reflector_pixels=int(mask.sum()))
+
+
+def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
+               reference_samples=DEFAULT_REFERENCE_SAMPLES, repeats=1, seed=0, progress=None,
+               bake=None, kernels=KERNELS, hard_cases=False) -> dict:
+    """Run the sweep and write report.md/json and the figures into out_dir; returns the dict.
+
+    `scene` is a path or a loaded Scene; `bake` an existing BakeResult to reuse (its
+    recorded seconds are reported), else the scene is baked here."""
+
+    t_start = time.perf_counter()
+    if not isinstance(scene, (str, os.PathLike)):
+        scene_obj = scene
+    else:
+        scene_obj = load_scene(scene)
+    if repeats < 1:
+        raise BakeError(f"repeats must be positive, got {repeats}")
+    samples = tuple(sorted(set(int(s) for s in samples)))
+    if not samples or samples[0] < 1:
+        raise BakeError(f"sample counts must be positive, got {samples}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    size = tuple(size or (scene_obj.camera.width, scene_obj.camera.height))
+    stage = progress.stage if progress else (lambda label: None)
+    note = progress.note if progress else (lambda text: None)
+    kernel = scene_obj.kernel if scene_obj.kernel in kernels else kernels[0]
+
+    ctx = Context.build(scene_obj)
+    digest = scene_hash(scene_obj)
+    ref_info, ref, mask = reference_image(ctx, size, reference_samples, seed, out, digest,
+                                          stage(f"reference {reference_samples}"))
+    if not mask.any():
+        raise BakeError(f"{scene_obj.path or '<scene>'}: no reflector pixels at {size[0]}x"
+                        f"{size[1]}: nothing to compare")
+    note(f"reference: {'reused ' if ref_info['cached'] else ''}{ref_info['path']}")
+
+    if bake is None:
+        # A coarse bake first, untimed: the first run on a machine compiles the numba
+        # kernels (tens of seconds), which is not the bake's cost.
+        bake_scene(scene_obj, rate=scene_obj.extent / 16)
+        bake = bake_scene(scene_obj, progress=progress)
+    bm = bake.brickmap
+    bake_seconds = float(bake.seconds["total"])
+    bake_info = {"seconds": dict(bake.seconds), "points": int(bake.points),
+                 "bytes": int(bm.nbytes), "bricks": int(sum(bm.brick_counts())),
+                 "levels": int(len(bm.levels))}
+
+    # Warm up (numba kernels compiled or loaded, embree scenes committed) so no row pays.
+    render(ctx, "traced", 1, size=size, seed=seed)
+    render(ctx, "cache", 1, brickmap=bm, kernel=kernel, size=size, seed=seed)
+
+    plan = [("traced", None, s) for s in sorted(set(samples) | {TRACED_SAMPLES})]
+    for k in kernels:
+        plan += [("cache", k, s) for s in sorted(set(samples) | {CACHE_SAMPLES})]
+    rows, images = Rows(), {}
+    for method, k, s in plan:
+        label = f"{method}{'/' + k if k else ''} {s}"
+        r, runs = _timed(ctx, method, s, repeats, brickmap=bm if method == "cache" else None,
+                         kernel=k, size=size, seed=seed, progress=stage(label))
+        rows.add(_row(method, k, s, r, runs, bake_seconds if method == "cache" else 0.0,
+                      ref, mask))
+        if (method, k, s) in (("cache", kernel, CACHE_SAMPLES), ("traced", None, TRACED_SAMPLES)):
+            images[method] = r.image
+
+    claim, speedup = claim_and_speedup(rows, bake_seconds, kernel)
+    files = {"markdown": str(out / "report.md"), "json": str(out / "report.json"),
+             "plot": str(out / "error_vs_time.png"),
+             "side_by_side": str(out / "side_by_side.png"), "reference": ref_info["path"]}
+    report = {"scene": str(scene_obj.path) if scene_obj.path else None, "scene_hash": digest,
+              "size": list(size), "seed": seed, "samples": list(samples), "repeats": repeats,
+              "machine": machine_info(), "reference": ref_info, "bake": bake_info,
+              "rows": rows.to_dicts(), "kernels": compare_kernels(rows), "claim": claim,
+              "speedup": speedup, "files": files, "seconds": None}
+
+    plot_error_vs_time(report, out / "error_vs_time.png")
+    side_by_side(images["cache"], images["traced"], ref, mask, out / "side_by_side.png",
+                 kernel=kernel)
+    if hard_cases:  # the paper's known errors, before and after (preview.hard_cases)
+        report["hard_cases"] = run_hard_cases(size=(160, 90), progress=note)
+    report["seconds"] = time.perf_counter() - t_start
+    text = json.dumps(report, indent=1)
+    atomic_write(out / "report.json", lambda tmp: Path(tmp).write_text(text))
+    md = markdown(report)
+    if report.get("hard_cases"):
+        md += "\n\n" + hard_cases_markdown(report["hard_cases"])
+    atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(md))
+    return report
