@@ -3,28 +3,28 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 from pathlib import Path
 
 from bake.errors import BakeError, user_error_message
+from bake.pipeline.bakery import bake_scene
+from bake.progress import Progress
+from bake.scene.load import load_scene
 from bake.scene.types import KERNELS
+from preview import demo, report
 from preview.args import cone, image_size, positive_int
+from preview.caches import load_cache_for
+from preview.images import write_image
+from preview.reflect import Context, render
+from preview.viewer import commands
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # `func(args)` runs the command (raising BakeError for user mistakes).
-COMMAND_MODULES = ["preview.report", "preview.demo", "preview.viewer.commands"]
+COMMAND_MODULES = (report, demo, commands)
 
 
 def cmd_render(args):
-    # The commands' modules load here, not at the top: `preview --help` and argument errors
-    # need neither numba's kernels nor embree.
-    from bake.progress import Progress
-    from bake.scene.load import load_scene
-    from preview.images import write_image
-    from preview.reflect import Context, render
-
     out = Path(args.output)
     if out.suffix.lower() not in (".exr", ".png"):
         raise BakeError(f"{out}: the image must end in .exr or .png")
@@ -40,19 +40,16 @@ def cmd_render(args):
     write_image(out, result.image)
     other = out.with_suffix(".png" if out.suffix.lower() == ".exr" else ".exr")
     write_image(other, result.image)
-    report = {"seconds": result.seconds, "rays": result.rays, "image": str(out),
-              "rays_per_second": result.rays / max(result.seconds, 1e-9), **result.stats}
+    summary = {"seconds": result.seconds, "rays": result.rays, "image": str(out),
+               "rays_per_second": result.rays / max(result.seconds, 1e-9), **result.stats}
     if args.json:
-        print(json.dumps(report))
+        print(json.dumps(summary))
     else:
         print(f"{out}: {result.rays} rays in {result.seconds:.2f} s "
-              f"({report['rays_per_second'] / 1e6:.2f} M rays/s)")
+              f"({summary['rays_per_second'] / 1e6:.2f} M rays/s)")
 
 
 def _cache_for(scene, cache_path, progress, allow_stale, quiet):
-    from bake.pipeline.bakery import bake_scene
-    from preview.caches import load_cache_for
-
     if cache_path is not None:
         # --json keeps stderr quiet too; a stale cache is refused all the same
         return load_cache_for(cache_path, scene, allow_stale=allow_stale,
@@ -79,8 +76,8 @@ def build_parser():
     r.add_argument("-o", "--output", required=True)
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_render)
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+    for module in COMMAND_MODULES:
+        module.register(sub)
     return p
 
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import tomli_w
 import trimesh
 
 from bake.cli import main as bake_main
@@ -111,7 +112,7 @@ def test_paper_kernel_depends_on_scale(potato_pair):
 
 def test_bake_and_render_cli(mesh_dir, ball_scene_dict, tmp_path, capsys):
     scene_path = mesh_dir / "scene.toml"
-    scene_path.write_text(_toml(ball_scene_dict))
+    scene_path.write_text(tomli_w.dumps(ball_scene_dict))
     cache = tmp_path / "ball.rcache"
     assert bake_main([str(scene_path), "-o", str(cache), "--rate", "0.05", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -129,42 +130,13 @@ def test_bake_and_render_cli(mesh_dir, ball_scene_dict, tmp_path, capsys):
 def test_render_with_a_damaged_cache_is_a_clear_error(mesh_dir, ball_scene_dict, tmp_path,
                                                       capsys):
     scene_path = mesh_dir / "scene.toml"
-    scene_path.write_text(_toml(ball_scene_dict))
+    scene_path.write_text(tomli_w.dumps(ball_scene_dict))
     bad = tmp_path / "bad.rcache"
     bad.write_bytes(b"not a cache at all")
     code = preview_main(["render", str(scene_path), "--method", "cache", "--cache", str(bad),
                          "--samples", "4", "-o", str(tmp_path / "x.png")])
     err = capsys.readouterr().err
     assert code == 2 and "bad.rcache" in err and "Traceback" not in err
-
-
-def _toml(d):
-    """A minimal TOML writer for the test dicts (tables, arrays of tables, inline values)."""
-    def value(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, dict):
-            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
-        if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return repr(float(v)) if isinstance(v, float) else str(v)
-
-    lines = []
-    for k, v in d.items():
-        if isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                lines.append(f"[[{k}]]")
-                lines += [f"{a} = {value(b)}" for a, b in item.items()]
-        elif isinstance(v, dict) and k == "materials":
-            for name, m in v.items():
-                lines.append(f"[materials.{name}]")
-                lines += [f"{a} = {value(b)}" for a, b in m.items()]
-        elif isinstance(v, dict):
-            lines.append(f"[{k}]")
-            lines += [f"{a} = {value(b)}" for a, b in v.items()]
-    return "\n".join(lines) + "\n"
 
 
 def test_default_scenes_load():
@@ -202,7 +174,7 @@ def test_unwritable_outputs_are_clear_errors(mesh_dir, ball_scene_dict, tmp_path
     """Regression: `bake -o` into a path that cannot exist raised a FileNotFoundError
     traceback; now one line naming the path, status 2, nothing written."""
     scene_path = mesh_dir / "scene.toml"
-    scene_path.write_text(_toml(ball_scene_dict))
+    scene_path.write_text(tomli_w.dumps(ball_scene_dict))
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
     code = bake_main([str(scene_path), "-o", str(blocker / "x.rcache"), "--rate", "0.2"])

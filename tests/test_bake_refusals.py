@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+import tomli_w
 
 from bake.cli import main as bake_main
 from bake.errors import BakeError, SceneError
@@ -16,7 +17,6 @@ from bake.scene.load import scene_from_dict
 from preview.cli import main as preview_main
 from preview.viewer.commands import load_or_bake
 from tests.conftest import BASE
-from tests.test_bake import _toml
 
 
 def write_scene(tmp_path, rate, reflected=True, width=3.0):
@@ -26,7 +26,7 @@ def write_scene(tmp_path, rate, reflected=True, width=3.0):
     d["objects"] = [{"name": "floor", "generator": "plane", "material": "floor",
                      "params": {"width": width, "depth": width}, "reflected": reflected}]
     path = tmp_path / "scene.toml"
-    path.write_text(_toml(d))
+    path.write_text(tomli_w.dumps(d))
     return path
 
 

@@ -11,8 +11,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CYCLES = ROOT.parent / "shared" / "tools" / "import_cycles.py"
-# Only the command-line entry points defer their commands' imports (see the README's layout).
-DEFERRED_OK = {"bake/cli.py", "preview/cli.py"}
+# Only `bake`'s entry point defers its imports, so `bake --help` loads neither numba nor embree.
+DEFERRED_OK = {"bake/cli.py"}
 # The order data flows in: a package may import only from those before it (and itself).
 ORDER = ["bake.errors", "bake.progress", "bake.machine", "bake.files", "bake.scene",
          "bake.render", "bake.cache", "bake.pipeline", "bake.cli", "preview"]

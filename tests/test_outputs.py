@@ -14,10 +14,10 @@ import os
 import stat
 
 import pytest
+import tomli_w
 
 from bake.cli import main as bake_main
 from preview.cli import main as preview_main
-from tests.test_report import _to_toml
 
 
 @pytest.fixture
@@ -34,7 +34,7 @@ def umask():
 def test_bake_and_render_outputs_honour_the_umask(mesh_dir, ball_scene_dict, tmp_path, umask,
                                                  mask, mode):
     scene = mesh_dir / "scene.toml"
-    scene.write_text(_to_toml(ball_scene_dict))
+    scene.write_text(tomli_w.dumps(ball_scene_dict))
     out = tmp_path / "out"
     out.mkdir()
     umask(mask)

@@ -14,6 +14,7 @@ import stat
 from pathlib import Path
 
 import pytest
+import tomli_w
 
 from preview import report as R
 from preview.report import reference as reference_module
@@ -294,7 +295,7 @@ def test_cli_report_json(mesh_dir, ball_scene_dict, tmp_path, capsys):
     from preview.cli import main
 
     toml = mesh_dir / "scene.toml"
-    toml.write_text(_to_toml(ball_scene_dict))
+    toml.write_text(tomli_w.dumps(ball_scene_dict))
     code = main(["report", str(toml), "-o", str(tmp_path / "r"), "--json", "--size", "32x18",
                  "--samples", "1", "--reference-samples", "4"])
     assert code == 0
@@ -310,33 +311,3 @@ def test_cli_bad_input(tmp_path, capsys):
     assert "missing.toml" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["report", "x.toml", "--samples", "1,-4"])
-
-
-def _to_toml(d):
-    """A small TOML writer for the test scene's dict (strings, numbers, lists, tables)."""
-
-    def value(v):
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        if isinstance(v, dict):
-            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
-        return repr(v)
-
-    lines = []
-    for key, v in d.items():
-        if isinstance(v, dict) and key != "materials":
-            lines.append(f"[{key}]")
-            lines += [f"{k} = {value(x)}" for k, x in v.items()]
-        elif key == "materials":
-            for name, m in v.items():
-                lines.append(f"[materials.{name}]")
-                lines += [f"{k} = {value(x)}" for k, x in m.items()]
-        elif isinstance(v, list):
-            for item in v:
-                lines.append(f"[[{key}]]")
-                lines += [f"{k} = {value(x)}" for k, x in item.items()]
-    return "\n".join(lines) + "\n"

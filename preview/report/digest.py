@@ -19,41 +19,12 @@ from __future__ import annotations
 
 import ast
 import hashlib
-from dataclasses import fields, is_dataclass
 from pathlib import Path
 
-import numpy as np
+from bake.digest import feed
 
 ROOT = Path(__file__).resolve().parents[2]  # the folder holding bake/ and preview/
 TRACED_RENDER = "preview.reflect"  # the module whose render() makes the reference
-
-
-def _feed(h, value):
-    """Hash a value: dataclasses, dicts, sequences, arrays and scalars, by content."""
-    if is_dataclass(value) and not isinstance(value, type):
-        h.update(type(value).__name__.encode())
-        for f in fields(value):
-            if f.name == "path":
-                continue  # where the scene lives is not what it is
-            h.update(f.name.encode())
-            _feed(h, getattr(value, f.name))
-    elif isinstance(value, dict):
-        h.update(b"{")
-        for k in sorted(value, key=str):
-            h.update(str(k).encode())
-            _feed(h, value[k])
-        h.update(b"}")
-    elif isinstance(value, (list, tuple)):
-        h.update(b"[")
-        for v in value:
-            _feed(h, v)
-        h.update(b"]")
-    elif isinstance(value, np.ndarray):
-        a = np.ascontiguousarray(value)
-        h.update(f"{a.dtype.str}{a.shape}".encode())
-        h.update(a.tobytes())
-    else:
-        h.update(repr(value).encode())
 
 
 def _module_file(root: Path, name: str) -> Path | None:
@@ -104,7 +75,7 @@ def reference_sources(root: Path = ROOT) -> list[Path]:
 def scene_hash(scene, root: Path = ROOT) -> str:
     """Hex digest of the scene's content and of the code its reference image depends on."""
     h = hashlib.sha256()
-    _feed(h, scene)
+    feed(h, scene)
     for p in reference_sources(root):
         h.update(p.relative_to(root).as_posix().encode())
         h.update(p.read_bytes())
