@@ -8,28 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from bake.args import positive_length, whole_count
 from bake.errors import BakeError, user_error_message
-
-
-def _positive(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive length, got {text!r}")
-    return value
-
-
-def _count(text):
-    """A positive whole number; 1e8 and 100000000 alike (budgets are orders of magnitude)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (value >= 1 and value < float("inf") and value.is_integer()):
-        raise argparse.ArgumentTypeError(f"must be a positive whole number, got {text!r}")
-    return int(value)
 
 
 def default_cache_path(scene_path):
@@ -40,11 +20,11 @@ def main(argv=None):
     p = argparse.ArgumentParser(prog="bake", description=__doc__)
     p.add_argument("scene")
     p.add_argument("-o", "--output", default=None, help="cache file (default: SCENE.rcache)")
-    p.add_argument("--rate", type=_positive, default=None,
+    p.add_argument("--rate", type=positive_length, default=None,
                    help="dicing rate: micropolygon edge length in world units")
     p.add_argument("--need", choices=("all", "auto"), default="all",
                    help="auto: a low-sample pre-trace picks the objects and rates to bake")
-    p.add_argument("--max-points", type=_count, default=None, metavar="N",
+    p.add_argument("--max-points", type=whole_count, default=None, metavar="N",
                    help="refuse a bake of more micropolygons than this (default: "
                         "bake.pipeline.bakery.MAX_POINTS, 2^25, about 12.5 GiB)")
     p.add_argument("--json", action="store_true", help="print one JSON object, no progress")

@@ -7,13 +7,13 @@ import json
 import sys
 from pathlib import Path
 
+from bake.args import cone, image_size, positive_int
 from bake.errors import BakeError, user_error_message
 from bake.pipeline.bakery import bake_scene
 from bake.progress import Progress
 from bake.scene.load import load_scene
 from bake.scene.types import KERNELS
 from preview import demo, report
-from preview.args import cone, image_size, positive_int
 from preview.caches import load_cache_for
 from preview.images import write_image
 from preview.reflect import Context, render

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bake.args import image_size
 from bake.cache.brickmap import lookup
 from bake.machine import describe
 from bake.pipeline.bakery import bake_scene
@@ -20,7 +21,6 @@ from bake.pipeline.need import estimate_need
 from bake.render.geometry import Geometry
 from bake.render.lobes import camera_rays
 from bake.scene.load import load_scene
-from preview.args import image_size
 from preview.metrics import rmse
 from preview.reflect import Context, render
 

@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bake.args import image_size, positive_int
 from bake.cache.brickmap import lookup
 from bake.machine import machine_info
 from bake.pipeline.bakery import bake_scene
 from bake.scene.load import scene_from_dict
-from preview.args import image_size, positive_int
 from preview.reflect import Context, render
 
 LOOKUPS = 400_000

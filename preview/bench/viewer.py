@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from bake.args import image_size
 from bake.cache.brickmap import build_brickmap, lookup
 from bake.machine import machine_info
 from bake.scene.load import load_scene
-from preview.args import image_size
 from preview.reflect import Context
 from preview.viewer.commands import load_or_bake
 from preview.viewer.modes import Settings

@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from bake.args import image_size, positive_int
 from bake.progress import Progress
-from preview.args import image_size, positive_int
 from preview.report.markdown import print_summary
 from preview.report.reference import DEFAULT_REFERENCE_SAMPLES
 from preview.report.run import DEFAULT_SAMPLES, run_report

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from bake.args import cone, image_size, positive_int, positive_length
 from bake.cache.cachefile import load_brickmap
 from bake.errors import BakeError
 from bake.pipeline.bakery import bake_scene
 from bake.progress import Progress
 from bake.scene.load import load_scene
 from bake.scene.types import KERNELS
-from preview.args import cone, image_size, positive_int
 from preview.caches import load_cache_for
 from preview.export import export_vtk
 from preview.images import write_png_bytes
@@ -61,7 +61,8 @@ def _common(p, cache_read):
     p.add_argument("--cache", default=None, help="cache file (default: bake the scene first)")
     p.add_argument("--allow-stale", action="store_true",
                    help="read a cache whose scene changed since the bake (warns)")
-    p.add_argument("--rate", type=float, default=None, help="dicing rate when baking here")
+    p.add_argument("--rate", type=positive_length, default=None,
+                   help="dicing rate when baking here")
     p.add_argument("--level", type=int, default=None,
                    help="bricks: that level's outlines; cache: read that level only")
     p.add_argument("--radius", type=float, default=None, help="cache: filter radius of the read")

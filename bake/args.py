@@ -1,4 +1,5 @@
-"""Argument types shared by the command-line tools: each parses one value or says why not."""
+"""Argument types shared by the command-line tools (`bake`, `preview`): each parses one value
+or says why not, which argparse prints as a usage error."""
 
 from __future__ import annotations
 
@@ -33,3 +34,24 @@ def cone(text):
     if not 0 <= value < 90:
         raise argparse.ArgumentTypeError(f"cone half-angle must be in [0, 90), got {value}")
     return value
+
+
+def positive_length(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive length, got {text!r}")
+    return value
+
+
+def whole_count(text):
+    """A positive whole number; 1e8 and 100000000 alike (budgets are orders of magnitude)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value >= 1 and value < float("inf") and value.is_integer()):
+        raise argparse.ArgumentTypeError(f"must be a positive whole number, got {text!r}")
+    return int(value)
