@@ -27,6 +27,7 @@ import numpy as np
 
 from bake.cache.brickmap import lookup
 from bake.render.geometry import Geometry, reflection_geometry
+from bake.render.hit_lighting import at_hit, cache_rung
 from bake.render.lobes import (
     Lobe,
     camera_rays,
@@ -164,6 +165,9 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng):
         soft = ~sharp
         h = hits.t[hit[soft]] * np.einsum("ij,ij->i", d[hit[soft]], lobe.R[rep[hit[soft]]])
         r = filter_radius(kernel, h, tan_theta[hit[soft]], s)
-        rgb, _coverage = lookup(brickmap, hs.P[soft], r, N=hs.N[soft])
-        L[hit[soft]] = rgb
+        values, _coverage = lookup(brickmap, hs.P[soft], r, N=hs.N[soft])
+        if cache_rung(brickmap) == "material":  # the hit's material, for this ray's direction
+            values = at_hit(ctx.scene, with_detail(ctx.scene, hs.subset(soft)), -d[hit[soft]],
+                            values)
+        L[hit[soft]] = values[:, :3]
     return L.reshape(k, s, 3).mean(axis=1)

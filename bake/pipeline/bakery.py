@@ -14,6 +14,7 @@ from bake.pipeline.fingerprint import cache_inputs
 from bake.pipeline.need import estimate_need, need_for_bake
 from bake.pipeline.radiance_camera import estimate_arrivals, view_directions
 from bake.render.geometry import Geometry, Surface
+from bake.render.hit_lighting import LightMoments, channels
 from bake.render.shade import shade, with_detail
 
 SHADE_BATCH = 1 << 17  # micropolygons shaded per call: bounds the shadow-ray arrays
@@ -101,9 +102,11 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
     t1 = time.perf_counter()
     eye = radiance_camera_position(scene)
 
+    rung = scene.hit_lighting
+    # Only the seed's rung bakes a view-dependent term, so only it needs a radiance camera.
     arrivals = (estimate_arrivals(scene, geometry, seed=scene.seed)
-                if scene.radiance_camera.mode == "auto" else None)
-    radiance = np.zeros((len(mp), 3), np.float32)
+                if rung == "radiance" and scene.radiance_camera.mode == "auto" else None)
+    radiance = np.zeros((len(mp), channels(rung, len(scene.lights))), np.float32)
     rng = np.random.default_rng([scene.seed, 0xBA4E])
     update = stage("shade")
     for s in range(0, len(mp), SHADE_BATCH):
@@ -112,14 +115,22 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
         # shaded where the rays trace it: the undisplaced point and face normal
         surf = with_detail(scene, Surface(mp.base[sl], mp.base_Ng[sl], placed.N, placed.uv,
                                           placed.obj))
-        wo = view_directions(scene, surf.P, surf.N, surf.obj, arrivals)
-        radiance[sl] = shade(scene, geometry, surf, wo, rng, face_forward=False)
+        if rung == "radiance":
+            wo = view_directions(scene, surf.P, surf.N, surf.obj, arrivals)
+            radiance[sl] = shade(scene, geometry, surf, wo, rng, face_forward=False)
+        else:  # material: the view-independent part, and the lights' moments
+            moments = LightMoments.zeros(len(surf), len(scene.lights))
+            radiance[sl, :3] = shade(scene, geometry, surf, surf.N, rng, face_forward=False,
+                                     moments=moments)
+            radiance[sl, 3:] = moments.channels()
         if update:
             update(sl.stop, len(mp))
     t2 = time.perf_counter()
     finest = min(float(np.min(r)) for r in rates.values())
     meta = {"scene": str(scene.path) if scene.path else None, "rate": rate,
-            "radiance_camera": ("auto" if arrivals is not None else [float(x) for x in eye]),
+            "hit_lighting": rung, "lights": len(scene.lights),
+            "radiance_camera": (None if rung != "radiance" else "auto" if arrivals is not None
+                                else [float(x) for x in eye]),
             "normal_bins": scene.normal_bins, "points": len(mp),
             "rates": {scene.objects[i].name: float(np.min(r)) for i, r in rates.items()},
             "need": need.summary(scene) if need is not None else None,

@@ -32,9 +32,11 @@ from bake.digest import digest
 from bake.scene.types import Scene, SceneObject
 
 # Material fields the bake's shading reads; the rest (reflectivity, lobe, cone, roughness,
-# trace_below) only shape the reflection pass.
+# trace_below) only shape the reflection pass. The `material` hit-lighting rung evaluates the
+# specular at each hit, so its caches do not depend on specular and shininess either.
 BAKED_MATERIAL_FIELDS = ("color", "texture", "emission", "diffuse", "specular", "shininess",
                          "dents", "scratches")
+EVALUATED_AT_HIT = {"radiance": (), "material": ("specular", "shininess")}
 LOBE_FIELDS = ("reflectivity", "lobe", "cone", "roughness")
 
 
@@ -45,8 +47,8 @@ def _file_content(path) -> bytes:
         return b"<unreadable>"
 
 
-def _material(m) -> dict:
-    out = {k: getattr(m, k) for k in BAKED_MATERIAL_FIELDS}
+def _material(m, rung) -> dict:
+    out = {k: getattr(m, k) for k in BAKED_MATERIAL_FIELDS if k not in EVALUATED_AT_HIT[rung]}
     if m.texture and m.texture.get("kind") == "image":
         out["texture_file"] = _file_content(m.texture["file"])
     return out
@@ -63,18 +65,20 @@ def cache_inputs(scene: Scene, rate=None, need=False) -> dict[str, str]:
     for o in scene.objects:
         if o.reflected and "bake" in o.visibility:
             ramp = (o.hair.root_color, o.hair.tip_color) if o.hair is not None else None
-            parts[f"object {o.name}"] = digest((_triangles(o), o.rate, _material(o.material),
-                                                ramp))
+            material = _material(o.material, scene.hit_lighting)
+            parts[f"object {o.name}"] = digest((_triangles(o), o.rate, material, ramp))
     parts["occluders"] = digest([_triangles(o) for o in scene.objects
                                  if "camera" in o.visibility])
     parts["lights"] = digest(scene.lights)
     parts["environment"] = digest(scene.environment)
     rc = scene.radiance_camera
+    baked_view = scene.hit_lighting == "radiance"  # only that rung bakes for a direction
     eye = rc.position if rc.mode == "explicit" else (
         scene.camera.position if rc.mode == "scene" else None)
     parts["settings"] = digest((rate or scene.rate, scene.ao_samples, scene.ao_distance,
-                                scene.seed, scene.normal_bins, rc.mode, eye))
-    if need or rc.mode == "auto":
+                                scene.seed, scene.normal_bins, scene.hit_lighting,
+                                (rc.mode, eye) if baked_view else None))
+    if need or (baked_view and rc.mode == "auto"):
         parts["view"] = digest((scene.camera, scene.kernel,
                                 [(_triangles(o), [getattr(o.material, k) for k in LOBE_FIELDS])
                                  for o in scene.objects if o.shows_reflections]))

@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from bake.render.geometry import Surface
+from bake.render.hit_lighting import LightMoments, accumulate_moments
 from bake.render.kajiya_kay import HairPoints
 from bake.render.kernels import accumulate_light, cosine_directions_above, lattice_points
 from bake.render.kernels import light_samples as light_samples_kernel
@@ -121,13 +122,16 @@ def _light_arrays(light):
 
 
 def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_samples=None,
-          strata=None, face_forward=True):
+          strata=None, face_forward=True, moments: LightMoments | None = None):
     """Radiance (k,3) float32 leaving `surf` towards unit directions `wo` (k,3).
 
     geometry: the occluders (a `Geometry`). light_samples: samples per area light (default:
     each light's own count); ao_samples: AO rays (default: the scene's). strata: (index, of,
     pixel, pixels) to stratify one sample per point across a pixel (the reference). face_forward:
     shade the side facing `wo` (hits); the bake passes False and shades the outward side.
+    moments: the ``material`` hit-lighting rung's bake (`bake.render.hit_lighting`): the
+    specular term is left out of the result (it is evaluated at each reflection hit instead)
+    and each light's shadowed samples are accumulated into `moments` (k points, L lights).
     """
     k = len(surf)
     out = np.zeros((k, 3))
@@ -141,12 +145,14 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
     N, Ng = np.ascontiguousarray(N, np.float64), np.ascontiguousarray(Ng, np.float64)
     P = np.ascontiguousarray(surf.P, np.float64)
     albedo, emission, spec, shin = material_arrays(scene, surf)
+    if moments is not None:
+        spec = np.zeros_like(spec)  # the view-dependent term is the read's, not the bake's
     out += emission
     fur = HairPoints.of(scene, surf)  # groom points: Kajiya-Kay (bake.hair), else None
     if fur is not None:
         N, Ng = fur.normals(N, Ng)
     tracer = geometry.tracer
-    for light in scene.lights:
+    for j, light in enumerate(scene.lights):
         single = light.type != "area" or strata is not None
         count = 1 if single else (light_samples or light.samples)
         xi = _sample_points(k, count, rng, strata)
@@ -160,10 +166,14 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
         if len(lit):
             blocked[lit] = tracer.occluded(P, l[lit], dist[lit], normals=Ng, index=idx[lit])
         radiance = np.asarray(light.intensity * light.color, np.float64)
+        g_spec = g  # the weight the specular takes: with the cosine on surfaces, not on hair
         if fur is not None:
             g, g_hair = fur.split(g, Nl, l, idx)
             fur.accumulate(out, albedo, spec, shin, wo, l, g_hair, blocked, count, radiance)
+            g_spec = g + g_hair  # (disjoint rows)
         accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radiance)
+        if moments is not None:
+            accumulate_moments(moments.E, moments.M, j, l, g_spec, blocked, count)
     env = scene.environment
     if env.color.any() or env.image is not None:
         count = 1 if strata is not None else (ao_samples or scene.ao_samples)

@@ -16,6 +16,7 @@ from bake.scene.fields import TableReader, check_params, material_named
 from bake.scene.load_groom import groom_objects
 from bake.scene.textures import TEXTURES, load_image, texture_defaults
 from bake.scene.types import (
+    HIT_LIGHTING,
     KERNELS,
     LIGHT_TYPES,
     LOBES,
@@ -58,6 +59,9 @@ def scene_from_dict(data: dict, path=None) -> Scene:
     kernel = s.get("kernel", "footprint", str)
     if kernel not in KERNELS:
         raise s.error("kernel", f"must be one of {KERNELS}, got {kernel!r}")
+    hit_lighting = s.get("hit_lighting", Scene.hit_lighting, str)
+    if hit_lighting not in HIT_LIGHTING:
+        raise s.error("hit_lighting", f"must be one of {HIT_LIGHTING}, got {hit_lighting!r}")
     ao_samples = s.positive("ao_samples", 16, int)
     ao_distance = s.positive("ao_distance", math.inf)
     seed = s.get("seed", 0, int)
@@ -102,7 +106,7 @@ def scene_from_dict(data: dict, path=None) -> Scene:
                  radiance_camera=radiance_camera, lights=lights, environment=environment,
                  objects=objects, materials=materials, rate=rate, kernel=kernel,
                  ao_samples=ao_samples, ao_distance=ao_distance, seed=seed,
-                 normal_bins=normal_bins)
+                 normal_bins=normal_bins, hit_lighting=hit_lighting)
 
 
 def _camera(r: TableReader) -> Camera:

@@ -16,6 +16,8 @@ import numpy as np
 from bake.scene.groom import Groom
 
 KERNELS = ("footprint", "paper")
+# What a cached read returns at a reflection hit, cheapest first (bake.render.hit_lighting).
+HIT_LIGHTING = ("radiance", "material")
 LOBES = ("cone", "ggx")
 LIGHT_TYPES = ("point", "spot", "directional", "area")
 
@@ -127,6 +129,7 @@ class Scene:
     ao_distance: float = math.inf
     seed: int = 0
     normal_bins: int = 0  # normal-aware cache voxels: 0 (off) or 6 axis bins
+    hit_lighting: str = "radiance"  # HIT_LIGHTING: what the cache holds, what a read evaluates
 
     def reflector_mask(self) -> np.ndarray:
         """(objects,) bool: which objects show reflections (`SceneObject.shows_reflections`)."""

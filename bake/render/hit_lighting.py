@@ -1,0 +1,197 @@
+"""Hit lighting: what a cached read returns at a reflection hit, as a ladder of rungs.
+
+The seed's rung, ``radiance``: the cache holds each micropolygon's final radiance, its
+view-dependent term (the specular lobe) shaded for one direction (the radiance camera). A
+reflection ray arriving from elsewhere sees the highlight in the wrong place: on glossy
+reflected objects this is most of the cache's error floor.
+
+``material`` (after Lumen's hit-lighting mode 1, "evaluate the material at the hit, interpolate
+the lighting from the cache"): the cache holds what the specular term needs instead of the
+term itself, and the read evaluates the hit's material for the ray's own direction. The model
+(`bake.render.shade`) is
+    L(wo) = D + sum_lights f_spec(N, wo, l) * E_l * c_l
+with D everything view-independent (emission, diffuse from every light, diffuse from the
+environment), E_l the shadowed irradiance from light l (c_l its colour times intensity) and
+f_spec Blinn-Phong's ``spec (n+8)/(8 pi) (N.h)^n`` (Kajiya-Kay's specular on strands). Per
+voxel the cache stores D (3 channels) and per light two moments of its shadowed samples
+(`LightMoments`): E_l = <g> and the vector M_l = <g l> (g: a sample's irradiance weight,
+cosine included; l: its unit direction). Both are plain averages, so they splat, MIP-map and
+interpolate like radiance, and the read divides by the weight as it always does.
+
+At the hit the specular is evaluated towards the mean light direction mu = M_l / |M_l| with
+the hit's own shading normal (dents and scratches), material and the ray's direction, so a
+highlight moves with the view. One direction is exact for a point, spot or directional light
+seen by one point; an area light, or a filter footprint over points that see the light from
+different sides, spreads the directions, and the moments say by how much: the mean resultant
+length rho = |M_l| / E_l (1 for one direction, smaller as they spread). Treating the light's
+directions as a von Mises-Fisher distribution of concentration kappa_L (from rho, after
+Banerjee et al. 2005) and the Blinn-Phong lobe over l as one of concentration kappa_s = n / 4
+(N.h = cos(theta/2) for l at theta from the mirror direction r: (N.h)^n ~ exp(-n theta^2/8)),
+their convolution is analytic (the product of two vMFs is a vMF):
+    <f(l)>_vMF / f(mu) = kappa_L / K * exp(K - kappa_L - kappa_s (r.mu)),
+    K = |kappa_L mu + kappa_s r|,
+which is 1 for a single direction (kappa_L -> inf) and widens and lowers the highlight as the
+light spreads; `spread_ratio` applies it to the exact lobe at mu (and `spread_lobe` stands in
+where that lobe is 0). The measured effect is in the README ("Hit lighting").
+
+No shadow or AO ray is traced at the hit: visibility is what E_l holds. Textures stay baked
+into D (prefiltered by the cache's own filter radius).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from bake.render.kajiya_kay import HairPoints
+from bake.scene.types import HIT_LIGHTING
+
+RUNGS = HIT_LIGHTING  # cached hit-lighting rungs, cheapest first (defined with the scene)
+
+
+def channels(rung: str, n_lights: int) -> int:
+    """Cache channels a rung stores: rgb, or D plus (E, M) per light."""
+    return 3 if rung == "radiance" else 3 + 4 * n_lights
+
+
+@dataclass
+class LightMoments:
+    """Per-point, per-light moments of shadowed light samples (filled by `shade`)."""
+
+    E: np.ndarray  # (k, L) <g>
+    M: np.ndarray  # (k, L, 3) <g l>
+
+    @classmethod
+    def zeros(cls, k, n_lights):
+        return cls(np.zeros((k, n_lights)), np.zeros((k, n_lights, 3)))
+
+    def channels(self) -> np.ndarray:
+        """(k, 4 L) cache channels: per light E then M."""
+        return np.concatenate([self.E[:, :, None], self.M], axis=2).reshape(len(self.E), -1)
+
+
+@njit(parallel=True, cache=True)
+def accumulate_moments(E, M, j, l, g, blocked, count):
+    """E[i, j] += mean over the point's samples of g, M[i, j] += of g l (unblocked only)."""
+    for i in prange(E.shape[0]):
+        for s in range(count):
+            r = i * count + s
+            if blocked[r] or g[r] <= 0:
+                continue
+            w = g[r] / count
+            E[i, j] += w
+            for c in range(3):
+                M[i, j, c] += w * l[r, c]
+
+
+@njit(cache=True, inline="always")
+def _kappa(rho):
+    """vMF concentration of mean resultant length rho (Banerjee et al. 2005)."""
+    rho = min(max(rho, 1e-6), 1.0 - 1e-7)
+    return rho * (3.0 - rho * rho) / (1.0 - rho * rho)
+
+
+@njit(cache=True, inline="always")
+def spread_ratio(rho, kappa_s, rmu):
+    """<f>_vMF / f_vMF(mu): the spread light's lobe value over the lobe at the mean direction,
+    for a lobe of concentration kappa_s and light directions of mean resultant length rho
+    (rmu = r.mu). Above 1 off the lobe's peak (a spread light reaches further), below on it."""
+    kl = _kappa(rho)
+    K = math.sqrt(kl * kl + kappa_s * kappa_s + 2.0 * kl * kappa_s * rmu)
+    return kl / K * math.exp(min(K - kl - kappa_s * rmu, 700.0))
+
+
+@njit(cache=True, inline="always")
+def spread_lobe(rho, kappa_s, rmu):
+    """<f>_vMF itself, for where the exact lobe at mu is 0 (mu behind the surface's h)."""
+    kl = _kappa(rho)
+    K = math.sqrt(kl * kl + kappa_s * kappa_s + 2.0 * kl * kappa_s * rmu)
+    return kl / K * math.exp(K - kl - kappa_s)
+
+
+@njit(parallel=True, cache=True)
+def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, E, M, light_rgb, spread):
+    """out[i] += sum_l f_spec(wo, mu_l) * spread * E_l * c_l for the points `rows`, with
+    Blinn-Phong on surfaces and Kajiya-Kay on strands (hair[i]: tangent T[i])."""
+    for q in prange(rows.shape[0]):
+        i = rows[q]
+        for j in range(E.shape[1]):
+            e = E[i, j]
+            if not e > 0:
+                continue
+            mx, my, mz = M[i, j, 0], M[i, j, 1], M[i, j, 2]
+            ml = math.sqrt(mx * mx + my * my + mz * mz)
+            if not ml > 0:
+                continue
+            lx, ly, lz = mx / ml, my / ml, mz / ml
+            n = shin[i]
+            if hair[i]:
+                tv = T[i, 0] * wo[i, 0] + T[i, 1] * wo[i, 1] + T[i, 2] * wo[i, 2]
+                tl = T[i, 0] * lx + T[i, 1] * ly + T[i, 2] * lz
+                c = max(math.sqrt(max(0.0, 1 - tl * tl)) * math.sqrt(max(0.0, 1 - tv * tv))
+                        - tl * tv, 0.0)
+                f = spec[i] * (n + 2.0) / (2.0 * math.pi) * c ** n
+            else:
+                hx, hy, hz = lx + wo[i, 0], ly + wo[i, 1], lz + wo[i, 2]
+                hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
+                nh = max((N[i, 0] * hx + N[i, 1] * hy + N[i, 2] * hz) / hl, 0.0)
+                norm = spec[i] * (n + 8.0) / (8.0 * math.pi)
+                f = norm * nh ** n
+                if spread:
+                    # mirror direction of wo about N, and the light's spread around mu
+                    dn = N[i, 0] * wo[i, 0] + N[i, 1] * wo[i, 1] + N[i, 2] * wo[i, 2]
+                    rmu = (2 * dn * N[i, 0] - wo[i, 0]) * lx + (2 * dn * N[i, 1] - wo[i, 1]) * ly \
+                        + (2 * dn * N[i, 2] - wo[i, 2]) * lz
+                    if f > 0:
+                        f *= spread_ratio(ml / e, 0.25 * n, rmu)
+                    else:
+                        f = norm * spread_lobe(ml / e, 0.25 * n, rmu)
+            for c in range(3):
+                out[i, c] += f * e * light_rgb[j, c]
+
+
+def cache_rung(bm) -> str:
+    """The rung a brickmap was baked for (its metadata; maps from before rungs: radiance)."""
+    return (bm.meta or {}).get("hit_lighting", "radiance")
+
+
+def light_colors(scene) -> np.ndarray:
+    """(L, 3) each light's colour times intensity: what E_l multiplies."""
+    if not scene.lights:
+        return np.zeros((0, 3))
+    return np.array([np.asarray(li.intensity * li.color, np.float64) for li in scene.lights])
+
+
+def at_hit(scene, surf, wo, values, *, spread=True) -> np.ndarray:
+    """Radiance (k,3) leaving hit points `surf` (a `Surface` with its dents and scratches
+    applied) towards `wo` (k,3), from a cache read `values` (k, C) of a ``material`` map:
+    D plus the hit material's specular for the ray's own direction (see the module)."""
+    k = len(surf)
+    out = np.ascontiguousarray(values[:, :3], np.float64).copy()
+    n_lights = len(scene.lights)
+    if k == 0 or n_lights == 0:
+        return out
+    mom = np.ascontiguousarray(values[:, 3:3 + 4 * n_lights], np.float64).reshape(k, n_lights, 4)
+    E, M = np.ascontiguousarray(mom[:, :, 0]), np.ascontiguousarray(mom[:, :, 1:])
+    spec_obj = np.array([o.material.specular for o in scene.objects], np.float64)
+    shin_obj = np.array([o.material.shininess for o in scene.objects], np.float64)
+    spec, shin = spec_obj[surf.obj], shin_obj[surf.obj]
+    rows = np.flatnonzero(spec > 0)
+    if not len(rows):
+        return out
+    wo = np.ascontiguousarray(wo, np.float64)
+    # the side the ray sees, as the traced shading faces it
+    flip = np.where(np.einsum("ij,ij->i", surf.Ng, wo) < 0, -1.0, 1.0)[:, None]
+    N = np.ascontiguousarray(surf.N * flip, np.float64)
+    hair = np.zeros(k, np.bool_)
+    T = np.zeros((k, 3))
+    fur = HairPoints.of(scene, surf)
+    if fur is not None:
+        hair[fur.rows] = True
+        T = np.ascontiguousarray(fur.T, np.float64)
+    specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, T, wo, E, M,
+                          light_colors(scene), bool(spread))
+    return out
