@@ -13,21 +13,40 @@ pre-trace saw, gets a note and is read.
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 
 from bake.cache.brickmap import Brickmap
 from bake.cache.cachefile import load_brickmap
 from bake.errors import BakeError
 from bake.pipeline.fingerprint import compare
-from bake.scene.types import Scene
+from bake.render.hit_lighting import cache_rung
+from bake.scene.types import HIT_LIGHTING, Scene
 
 
 def _stderr(line: str) -> None:
     print(line, file=sys.stderr)
 
 
+def add_hit_lighting_option(parser) -> None:
+    """`--hit-lighting NAME`: the rung a command reads (and bakes, when it bakes)."""
+    parser.add_argument("--hit-lighting", choices=HIT_LIGHTING, default=None,
+                        help="what a cached read returns at a reflection hit (default: the "
+                             "scene's [scene] hit_lighting)")
+
+
+def with_hit_lighting(scene: Scene, rung: str | None) -> Scene:
+    """The scene with its rung overridden from the command line (None: as the file says)."""
+    return scene if rung is None else replace(scene, hit_lighting=rung)
+
+
 def check_cache(bm: Brickmap, scene: Scene, where: str, *, allow_stale=False, note=_stderr):
-    """Raise BakeError if `bm` is stale for `scene` (unless allow_stale: then warn)."""
+    """Raise BakeError if `bm` is stale for `scene` (unless allow_stale: then warn), or holds
+    another hit-lighting rung than the scene asks for (always: it cannot be read as that)."""
     meta = bm.meta or {}
+    if cache_rung(bm) != scene.hit_lighting:
+        raise BakeError(f"{where}: the cache holds the {cache_rung(bm)!r} hit-lighting rung, "
+                        f"the scene asks for {scene.hit_lighting!r} (rebake it, or pass "
+                        f"--hit-lighting {cache_rung(bm)})")
     state = compare(meta.get("inputs"), scene, meta.get("rate_override"),
                     meta.get("need") is not None)
     if state.stale and not allow_stale:

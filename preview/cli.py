@@ -14,7 +14,7 @@ from bake.progress import Progress
 from bake.scene.load import load_scene
 from bake.scene.types import KERNELS
 from preview import demo, report
-from preview.caches import load_cache_for
+from preview.caches import add_hit_lighting_option, load_cache_for, with_hit_lighting
 from preview.images import write_image
 from preview.reflect import Context, render
 from preview.viewer import commands
@@ -29,7 +29,7 @@ def cmd_render(args):
     if out.suffix.lower() not in (".exr", ".png"):
         raise BakeError(f"{out}: the image must end in .exr or .png")
     progress = Progress(enabled=False if args.json else None)
-    scene = load_scene(args.scene)
+    scene = with_hit_lighting(load_scene(args.scene), args.hit_lighting)
     ctx = Context.build(scene)
     brickmap = None
     if args.method == "cache":
@@ -68,6 +68,7 @@ def build_parser():
     r.add_argument("--samples", type=positive_int, required=True)
     r.add_argument("--cone", type=cone, default=None, help="override every cone half-angle (deg)")
     r.add_argument("--kernel", choices=KERNELS, default=None)
+    add_hit_lighting_option(r)
     r.add_argument("--cache", default=None)
     r.add_argument("--allow-stale", action="store_true",
                    help="read a cache whose scene changed since the bake (warns)")

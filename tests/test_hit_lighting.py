@@ -12,14 +12,17 @@ import copy
 
 import numpy as np
 import pytest
+import tomli_w
 
 from bake.cache.brickmap import lookup
+from bake.cli import main as bake_main
 from bake.errors import SceneError
 from bake.pipeline.bakery import bake_scene
 from bake.render.geometry import Surface
 from bake.render.hit_lighting import LightMoments, _kappa, channels, spread_ratio
 from bake.render.shade import shade
 from bake.scene.load import scene_from_dict
+from preview.cli import main as preview_main
 from preview.metrics import rmse
 from preview.reflect import Context, render
 from tests.conftest import ball_on_floor
@@ -122,3 +125,27 @@ def test_unknown_rung_is_a_scene_error(mesh_dir):
     d["scene"]["hit_lighting"] = "lumen"
     with pytest.raises(SceneError, match="hit_lighting"):
         scene_from_dict(d, mesh_dir / "s.toml")
+
+
+def test_commands_read_and_bake_the_rung_asked_for(mesh_dir, tmp_path, capsys, gl):
+    """--hit-lighting on render and shot: bakes that rung, refuses a cache of another, and the
+    viewer shows a material map's view-independent part."""
+    scene_file = mesh_dir / "scene.toml"
+    scene_file.write_text(tomli_w.dumps(_glossy_ball(mesh_dir)))
+    cache = tmp_path / "m.rcache"
+    d = _glossy_ball(mesh_dir, hit_lighting="material")
+    (mesh_dir / "material.toml").write_text(tomli_w.dumps(d))
+    assert bake_main([str(mesh_dir / "material.toml"), "-o", str(cache), "--json"]) == 0
+    out = tmp_path / "r.png"
+    base = ["render", str(scene_file), "--method", "cache", "--samples", "2", "--size", "16x9",
+            "-o", str(out)]
+    capsys.readouterr()
+    assert preview_main(base + ["--cache", str(cache)]) == 2  # the file's rung is radiance
+    err = capsys.readouterr().err
+    assert "'material' hit-lighting rung" in err and "Traceback" not in err
+    assert preview_main(base + ["--cache", str(cache), "--hit-lighting", "material"]) == 0
+    assert preview_main(base + ["--hit-lighting", "material", "--json"]) == 0  # bakes it
+    shot = tmp_path / "s.png"
+    assert preview_main(["shot", str(scene_file), "--mode", "cache", "--cache", str(cache),
+                         "--hit-lighting", "material", "--size", "32x18", "-o", str(shot)]) == 0
+    assert shot.stat().st_size > 0

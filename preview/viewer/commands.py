@@ -12,7 +12,7 @@ from bake.pipeline.bakery import bake_scene
 from bake.progress import Progress
 from bake.scene.load import load_scene
 from bake.scene.types import KERNELS
-from preview.caches import load_cache_for
+from preview.caches import add_hit_lighting_option, load_cache_for, with_hit_lighting
 from preview.export import export_vtk
 from preview.images import write_png_bytes
 from preview.viewer.app import check_display, run
@@ -59,6 +59,7 @@ def _common(p, cache_read):
 
     p.add_argument("scene")
     p.add_argument("--cache", default=None, help="cache file (default: bake the scene first)")
+    add_hit_lighting_option(p)
     p.add_argument("--allow-stale", action="store_true",
                    help="read a cache whose scene changed since the bake (warns)")
     p.add_argument("--rate", type=positive_length, default=None,
@@ -154,7 +155,7 @@ def cmd_shot(args):
     if out.suffix.lower() != ".png":
         raise BakeError(f"{out}: a shot is written as .png")
     ctx = create_context()
-    scene = load_scene(args.scene)
+    scene = with_hit_lighting(load_scene(args.scene), args.hit_lighting)
     size = args.size or (scene.camera.width, scene.camera.height)
     needs_cache = REGISTRY[args.mode].needs_cache
     bm = (load_or_bake(scene, args.cache, args.rate, quiet=args.json,
@@ -188,7 +189,7 @@ def cmd_shot(args):
 def cmd_view(args):
 
     check_display()
-    scene = load_scene(args.scene)
+    scene = with_hit_lighting(load_scene(args.scene), args.hit_lighting)
     bm = load_or_bake(scene, args.cache, args.rate, allow_stale=args.allow_stale)
     try:
         settings = settings_from(args, args.mode)

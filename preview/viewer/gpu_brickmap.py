@@ -49,9 +49,10 @@ def maps_of(bm):
 def atlas_array(bm, shape):
     """(az*8, ay*8, ax*8, 4) float32 texels of every brick (all maps), in global order."""
     ax, ay, az = shape
-    data = np.concatenate([lv.data for m in maps_of(bm) for lv in m.levels])
-    if data.shape[-1] != 4:
-        raise ValueError(f"the viewer shows 3-channel maps, this one has {data.shape[-1] - 1}")
+    # RGB sums and the weight. A map of the material hit-lighting rung holds its
+    # view-independent radiance in the first three channels (then the lights' moments, which
+    # only a reflection read evaluates): the viewer shows that part.
+    data = np.concatenate([lv.data[..., [0, 1, 2, -1]] for m in maps_of(bm) for lv in m.levels])
     pad = ax * ay * az - data.shape[0]
     if pad:
         data = np.concatenate([data, np.zeros((pad, 8, 8, 8, 4), np.float32)])
