@@ -167,7 +167,9 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng):
         r = filter_radius(kernel, h, tan_theta[hit[soft]], s)
         values, _coverage = lookup(brickmap, hs.P[soft], r, N=hs.N[soft])
         if cache_rung(brickmap) == "material":  # the hit's material, for this ray's direction
+            # the ray stands for a cone of directions, as wide (r / h) as the read's filter
+            tan_view = r / np.maximum(h, 1e-300)
             values = at_hit(ctx.scene, with_detail(ctx.scene, hs.subset(soft)), -d[hit[soft]],
-                            values)
+                            values, tan_view=tan_view)
         L[hit[soft]] = values[:, :3]
     return L.reshape(k, s, 3).mean(axis=1)

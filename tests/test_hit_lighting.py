@@ -65,7 +65,7 @@ def test_spread_ratio_against_numerical_convolution(rho, n):
         f = np.exp(ks * (np.tensordot(r, l, 1) - 1))
         conv = float((dens * f * w).sum())
         want = conv / np.exp(ks * (np.cos(a) - 1))
-        assert spread_ratio(rho, ks, np.cos(a)) == pytest.approx(want, rel=0.12)
+        assert spread_ratio(kl, ks, np.cos(a)) == pytest.approx(want, rel=0.12)
 
 
 def _glossy_ball(mesh_dir, **scene_keys):

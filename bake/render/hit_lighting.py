@@ -95,29 +95,48 @@ def _kappa(rho):
 
 
 @njit(cache=True, inline="always")
-def spread_ratio(rho, kappa_s, rmu):
-    """<f>_vMF / f_vMF(mu): the spread light's lobe value over the lobe at the mean direction,
-    for a lobe of concentration kappa_s and light directions of mean resultant length rho
-    (rmu = r.mu). Above 1 off the lobe's peak (a spread light reaches further), below on it."""
+def cone_kappa(tan_alpha):
+    """vMF concentration of directions uniform in a cone of half-angle alpha (mean resultant
+    length (1 + cos alpha) / 2); inf for a single direction."""
+    if not tan_alpha > 0:
+        return np.inf
+    return _kappa(0.5 * (1.0 + 1.0 / math.sqrt(1.0 + tan_alpha * tan_alpha)))
+
+
+@njit(cache=True, inline="always")
+def combined_kappa(rho, kappa_v):
+    """The light's spread (mean resultant length rho) widened by the ray's own (kappa_v):
+    the concentration of the convolution of two vMFs, kl kv / (kl + kv)."""
     kl = _kappa(rho)
+    return kl if kappa_v == np.inf else kl * kappa_v / (kl + kappa_v)
+
+
+@njit(cache=True, inline="always")
+def spread_ratio(kl, kappa_s, rmu):
+    """<f>_vMF / f_vMF(mu): the spread light's lobe value over the lobe at the mean direction,
+    for a lobe of concentration kappa_s and light directions of concentration kl
+    (rmu = r.mu). Above 1 off the lobe's peak (a spread light reaches further), below on it."""
     K = math.sqrt(kl * kl + kappa_s * kappa_s + 2.0 * kl * kappa_s * rmu)
     return kl / K * math.exp(min(K - kl - kappa_s * rmu, 700.0))
 
 
 @njit(cache=True, inline="always")
-def spread_lobe(rho, kappa_s, rmu):
+def spread_lobe(kl, kappa_s, rmu):
     """<f>_vMF itself, for where the exact lobe at mu is 0 (mu behind the surface's h)."""
-    kl = _kappa(rho)
     K = math.sqrt(kl * kl + kappa_s * kappa_s + 2.0 * kl * kappa_s * rmu)
     return kl / K * math.exp(K - kl - kappa_s)
 
 
 @njit(parallel=True, cache=True)
-def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, E, M, light_rgb, spread):
+def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, E, M, light_rgb, spread,
+                          tan_view):
     """out[i] += sum_l f_spec(wo, mu_l) * spread * E_l * c_l for the points `rows`, with
-    Blinn-Phong on surfaces and Kajiya-Kay on strands (hair[i]: tangent T[i])."""
+    Blinn-Phong on surfaces and Kajiya-Kay on strands (hair[i]: tangent T[i]). tan_view[i]:
+    tan of the half-angle of the cone of view directions the point's ray stands for (0: one
+    direction); it widens the lobe as the light's own spread does."""
     for q in prange(rows.shape[0]):
         i = rows[q]
+        kv = cone_kappa(tan_view[i]) if spread else np.inf
         for j in range(E.shape[1]):
             e = E[i, j]
             if not e > 0:
@@ -145,10 +164,11 @@ def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, E, M, light_rgb
                     dn = N[i, 0] * wo[i, 0] + N[i, 1] * wo[i, 1] + N[i, 2] * wo[i, 2]
                     rmu = (2 * dn * N[i, 0] - wo[i, 0]) * lx + (2 * dn * N[i, 1] - wo[i, 1]) * ly \
                         + (2 * dn * N[i, 2] - wo[i, 2]) * lz
+                    kl = combined_kappa(ml / e, kv)
                     if f > 0:
-                        f *= spread_ratio(ml / e, 0.25 * n, rmu)
+                        f *= spread_ratio(kl, 0.25 * n, rmu)
                     else:
-                        f = norm * spread_lobe(ml / e, 0.25 * n, rmu)
+                        f = norm * spread_lobe(kl, 0.25 * n, rmu)
             for c in range(3):
                 out[i, c] += f * e * light_rgb[j, c]
 
@@ -165,10 +185,12 @@ def light_colors(scene) -> np.ndarray:
     return np.array([np.asarray(li.intensity * li.color, np.float64) for li in scene.lights])
 
 
-def at_hit(scene, surf, wo, values, *, spread=True) -> np.ndarray:
+def at_hit(scene, surf, wo, values, *, tan_view=None, spread=True) -> np.ndarray:
     """Radiance (k,3) leaving hit points `surf` (a `Surface` with its dents and scratches
     applied) towards `wo` (k,3), from a cache read `values` (k, C) of a ``material`` map:
-    D plus the hit material's specular for the ray's own direction (see the module)."""
+    D plus the hit material's specular for the ray's own direction (see the module).
+    `tan_view` (k,): the angular footprint of each ray (the cone its sample stands for, the
+    same share of the lobe the cache's filter radius is made from); None: exact directions."""
     k = len(surf)
     out = np.ascontiguousarray(values[:, :3], np.float64).copy()
     n_lights = len(scene.lights)
@@ -193,5 +215,7 @@ def at_hit(scene, surf, wo, values, *, spread=True) -> np.ndarray:
         hair[fur.rows] = True
         T = np.ascontiguousarray(fur.T, np.float64)
     specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, T, wo, E, M,
-                          light_colors(scene), bool(spread))
+                          light_colors(scene), bool(spread),
+                          np.zeros(k) if tan_view is None else
+                          np.ascontiguousarray(np.broadcast_to(tan_view, (k,)), np.float64))
     return out
