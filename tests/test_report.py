@@ -1,5 +1,6 @@
 """The report on the tiny scene: every field, the files, the cached reference, the CLI;
-the reference's key, the rows as records, the plot's time axis.
+the reference's key, the rows as records, the plot's time axis; every hit-lighting rung as
+rows of its own, its bake, and the comparison of the rungs.
 
 No timing asserts: only the structure, the errors' behaviour and the bookkeeping.
 """
@@ -16,9 +17,11 @@ from pathlib import Path
 import pytest
 import tomli_w
 
+from bake.errors import BakeError
 from preview import report as R
 from preview.report import reference as reference_module
 from preview.report.digest import ROOT
+from preview.report.run import _swept_rungs
 
 SIZE = (48, 27)
 
@@ -58,9 +61,12 @@ def test_report_has_every_field(tiny):
         assert row["seconds"] > 0 and row["rays"] > 0
         assert math.isfinite(row["rmse"]) and 0 <= row["flip"] <= 1
         assert len(row["seconds_runs"]) == rep["repeats"]
-        if row["method"] == "cache":
+        if row["method"] == "cache":  # each rung's rows carry that rung's own bake
+            assert row["hit_lighting"] in R.HIT_LIGHTING
             assert row["seconds_with_bake"] == pytest.approx(
-                row["seconds"] + rep["bake"]["seconds"]["total"])
+                row["seconds"] + rep["bake"]["by_rung"][row["hit_lighting"]]["seconds"]["total"])
+        else:
+            assert row["hit_lighting"] is None and row["kernel"] is None
     assert rep["size"] == list(SIZE)
     for key in ("platform", "cpu", "cores", "python", "numpy"):
         assert rep["machine"][key]
@@ -70,16 +76,50 @@ def test_report_has_every_field(tiny):
     assert rep["reference"]["samples"] == 16
 
 
-def test_sweep_covers_methods_kernels_and_the_papers_pair(tiny):
-    _s, _o, rep = tiny
-    have = {(r["method"], r["kernel"], r["samples"]) for r in rep["rows"]}
-    for s in (1, 4):
-        assert ("traced", None, s) in have
-        for k in R.KERNELS:
-            assert ("cache", k, s) in have
-    assert ("traced", None, R.TRACED_SAMPLES) in have
-    for k in R.KERNELS:
-        assert ("cache", k, R.CACHE_SAMPLES) in have
+def test_sweep_covers_methods_kernels_rungs_and_the_papers_pair(tiny):
+    """Every rung with the default kernel, the other kernel on the default rung only."""
+    scene, _o, rep = tiny
+    default_kernel, default_rung = scene.kernel, scene.hit_lighting
+    have = {(r["method"], r["kernel"], r["hit_lighting"], r["samples"]) for r in rep["rows"]}
+    expected = {("traced", None, None, s) for s in (1, 4, R.TRACED_SAMPLES)}
+    for s in (1, 4, R.CACHE_SAMPLES):
+        expected |= {("cache", default_kernel, rung, s) for rung in R.HIT_LIGHTING}
+        expected |= {("cache", k, default_rung, s) for k in R.KERNELS}
+    assert have == expected
+    assert len(have) == len(rep["rows"])
+
+
+def test_every_rung_is_baked_and_compared(tiny):
+    scene, _o, rep = tiny
+    b, rv = rep["bake"], rep["rungs"]
+    assert list(b["by_rung"]) == list(R.HIT_LIGHTING)
+    for rung, info in b["by_rung"].items():
+        assert set(info) == {"seconds", "points", "bytes", "bricks", "levels"}, rung
+        assert info["bytes"] > 0 and info["points"] > 0 and info["seconds"]["total"] > 0
+    # The top-level bake is the default rung's (its keys as before rungs).
+    assert {k: v for k, v in b.items() if k != "by_rung"} == b["by_rung"][scene.hit_lighting]
+    # The material rung stores more per voxel (the lights' moments), from the same points.
+    assert b["by_rung"]["material"]["bytes"] > b["by_rung"]["radiance"]["bytes"]
+    assert b["by_rung"]["material"]["points"] == b["by_rung"]["radiance"]["points"]
+
+    assert rv["default"] == scene.hit_lighting and rv["kernel"] == scene.kernel
+    assert rv["swept"] == list(R.HIT_LIGHTING)
+    rows = R.Rows.from_dicts(rep["rows"])
+    assert [p["samples"] for p in rv["per_samples"]] == [1, 4, R.CACHE_SAMPLES]
+    for p in rv["per_samples"]:
+        by = {rung: rows["cache", scene.kernel, rung, p["samples"]] for rung in R.HIT_LIGHTING}
+        assert p["rmse_by_rung"] == {rung: row.rmse for rung, row in by.items()}
+        assert p["rmse"] == min(by, key=lambda rung: by[rung].rmse)
+        assert p["flip"] == min(by, key=lambda rung: by[rung].flip)
+    assert rv["closer"] in R.HIT_LIGHTING and rv["closer_flip"] in R.HIT_LIGHTING
+    assert rv["of"] == 3 and sum(rv["rmse_wins"].values()) == 3
+    assert rv["faster"] in R.HIT_LIGHTING and rv["faster_with_bake"] in R.HIT_LIGHTING
+    # Each rung's speedup is the one the claim's speedup is: the default's is the same numbers.
+    assert set(rv["speedup"]) == set(R.HIT_LIGHTING)
+    for metric in ("rmse", "flip"):
+        assert rv["speedup"][rv["default"]][metric] == rep["speedup"][metric]
+    best = max(R.HIT_LIGHTING, key=lambda rung: rv["speedup"][rung]["rmse"]["bake_reused"])
+    assert rv["faster"] == best
 
 
 def test_traced_error_falls_with_samples(tiny):
@@ -92,8 +132,13 @@ def test_traced_error_falls_with_samples(tiny):
 
 
 def test_claim_speedup_and_kernels_are_consistent(tiny):
-    _s, _o, rep = tiny
+    scene, _o, rep = tiny
     c, sp, kv = rep["claim"], rep["speedup"], rep["kernels"]
+    # The claim and the speedup name the rung (and kernel) they are made for: the scene's.
+    assert c["hit_lighting"] == sp["hit_lighting"] == scene.hit_lighting == "radiance"
+    assert c["kernel"] == sp["kernel"] == scene.kernel
+    assert c["cache_seconds_with_bake"] == pytest.approx(
+        c["cache_seconds"] + rep["bake"]["by_rung"]["radiance"]["seconds"]["total"])
     assert c["holds"] == (c["error_at_most_traced_rmse"] and c["faster_with_bake"])
     assert c["error_at_most_traced_rmse"] == (c["cache_rmse"] <= c["traced_rmse"])
     assert c["cache_seconds_with_bake"] > c["cache_seconds"]
@@ -111,8 +156,13 @@ def test_files_written(tiny):
     for name in ("report.md", "report.json", "error_vs_time.png", "side_by_side.png"):
         assert (out / name).stat().st_size > 0
     md = (out / "report.md").read_text()
-    assert "| method | kernel | samples |" in md
+    assert "| method | kernel | hit lighting | samples |" in md
     assert "Claim holds" in md and "closer to the reference" in md
+    for rung in R.HIT_LIGHTING:  # each rung's rows, and the line saying which is closer
+        assert f"| cache | footprint | {rung} | 16 |" in md
+    assert "| cache | paper | material |" not in md
+    assert f"**{rep['rungs']['closer']}** is the closer rung to the reference" in md
+    assert f"Cache (footprint kernel, {rep['claim']['hit_lighting']} hit lighting)" in md
     assert rep["machine"]["cpu"] in md
     from PIL import Image
 
@@ -168,14 +218,21 @@ def test_rows_are_records_found_by_key(tiny):
     assert all(list(row) == list(R.ROW_FIELDS) for row in on_disk["rows"])
     rows = R.Rows.from_dicts(on_disk["rows"])
     assert rows.to_dicts() == on_disk["rows"] and len(rows) == len(on_disk["rows"])
-    c = rows["cache", rep["claim"]["kernel"], R.CACHE_SAMPLES]
-    assert isinstance(c, R.ReportRow) and c.key == ("cache", rep["claim"]["kernel"], 16)
+    kernel, rung = rep["claim"]["kernel"], rep["claim"]["hit_lighting"]
+    c = rows["cache", kernel, rung, R.CACHE_SAMPLES]
+    assert isinstance(c, R.ReportRow) and c.key == ("cache", kernel, rung, 16)
     assert c.rmse == rep["claim"]["cache_rmse"] and c.flip == rep["claim"]["cache_flip"]
-    assert rows.find("traced", None, R.TRACED_SAMPLES).rmse == rep["claim"]["traced_rmse"]
-    assert rows.find("traced", None, 3) is None
+    assert rows.find("traced", None, None, R.TRACED_SAMPLES).rmse == rep["claim"]["traced_rmse"]
+    assert rows.find("traced", None, None, 3) is None
     with pytest.raises(KeyError, match="no row"):
-        rows["traced", "paper", 1]
-    assert [r.samples for r in rows.curve("traced", None)] == [1, 4, R.TRACED_SAMPLES]
+        rows["traced", "paper", None, 1]
+    with pytest.raises(KeyError, match="no row"):  # the other kernel runs on the default rung
+        rows["cache", "paper", "material", R.CACHE_SAMPLES]
+    assert [r.samples for r in rows.curve("traced", None, None)] == [1, 4, R.TRACED_SAMPLES]
+    assert rows.rungs() == list(R.HIT_LIGHTING)
+    for r in R.HIT_LIGHTING:
+        assert [x.samples for x in rows.curve("cache", kernel, r)] == [1, 4, R.CACHE_SAMPLES]
+        assert all(x.hit_lighting == r for x in rows.curve("cache", kernel, r))
     with pytest.raises(ValueError, match="two rows"):
         rows.add(c)
     # The text is made from the report's dict alone: report.json gives report.md again.
@@ -221,20 +278,70 @@ def test_reference_key_follows_every_source_a_traced_render_runs(ball_scene, tmp
     assert edited(tmp_path / "preview" / "images.py") != with_metrics  # metrics imports it
 
 
-def _synthetic_report(t0, span, bake):
-    """A report dict with made-up rows whose times run from t0 to t0 * span (no render)."""
+SYNTHETIC_CURVES = (("traced", None, None), ("cache", "footprint", "radiance"),
+                    ("cache", "paper", "radiance"), ("cache", "footprint", "material"))
+
+
+def _synthetic_rows(t0, span, bake, errors=None):
+    """Made-up rows whose times run from t0 to t0 * span (no render); `errors` maps a curve
+    to its RMSE scale (default 0.1 for every curve)."""
     rows = R.Rows()
-    for method, kernel in (("traced", None), ("cache", "footprint"), ("cache", "paper")):
+    for method, kernel, rung in SYNTHETIC_CURVES:
+        scale = (errors or {}).get((method, kernel, rung), 0.1)
         for i, s in enumerate((1, 4, 16, 64)):
             t = t0 * span ** (i / 3) * (0.5 if method == "cache" else 1.0)
-            rows.add(R.ReportRow(method=method, kernel=kernel, samples=s, seconds=t,
-                                 seconds_runs=[t], seconds_reflect=t / 2,
+            rows.add(R.ReportRow(method=method, kernel=kernel, hit_lighting=rung, samples=s,
+                                 seconds=t, seconds_runs=[t], seconds_reflect=t / 2,
                                  seconds_with_bake=t + bake if method == "cache" else t,
-                                 rays=1000, rmse=0.1 / math.sqrt(s), flip=0.05 / s**0.3,
-                                 reflector_pixels=100))
-    return {"rows": rows.to_dicts(), "bake": {"seconds": {"total": bake}},
+                                 rays=1000, rmse=scale / math.sqrt(s),
+                                 flip=scale / 2 / s**0.3, reflector_pixels=100))
+    return rows
+
+
+def _synthetic_report(t0, span, bake):
+    """A report dict with made-up rows whose times run from t0 to t0 * span (no render)."""
+    rows = _synthetic_rows(t0, span, bake)
+    by_rung = {r: {"seconds": {"total": bake}} for r in R.HIT_LIGHTING}
+    return {"rows": rows.to_dicts(), "bake": {"seconds": {"total": bake}, "by_rung": by_rung},
             "claim": {"cache_rmse": 0.03, "cache_flip": 0.02}, "scene": "kitchen.toml",
             "size": [640, 360], "reference": {"samples": 1024}}
+
+
+def test_compare_rungs_on_made_up_rows():
+    """The closer rung has the lower error; the faster one the larger speedup at equal RMSE
+    (bake reused), each rung's computed as the claim's speedup is; one rung: no verdicts."""
+    rows = _synthetic_rows(0.1, 10.0, 1.0, errors={("cache", "footprint", "material"): 0.05})
+    bakes = {"radiance": 1.0, "material": 3.0}
+    rv = R.compare_rungs(rows, "footprint", "radiance", bakes)
+    assert rv["closer"] == rv["closer_flip"] == "material"
+    assert rv["rmse_wins"] == {"radiance": 0, "material": 4} and rv["of"] == 4
+    assert all(p["rmse"] == "material" for p in rv["per_samples"])
+    assert rv["geometric_mean_rmse"]["material"] == pytest.approx(
+        rv["geometric_mean_rmse"]["radiance"] / 2)
+    # Same time, half the error: tracing needs longer to match it, so material is faster.
+    assert rv["faster"] == "material"
+    c = rows["cache", "footprint", "material", R.CACHE_SAMPLES]
+    assert rv["speedup"]["material"]["rmse"] == R.speedup_at_equal_error(rows, c, 3.0)["rmse"]
+    assert rv["speedup"]["material"]["bake_seconds"] == 3.0
+    # The kernels are compared on the rung asked for, not across rungs.
+    assert R.compare_kernels(rows, "radiance")["of"] == 4
+    assert R.compare_kernels(rows, "material")["closer"] is None
+    only = R.Rows(r for r in rows if r.hit_lighting != "material")
+    one = R.compare_rungs(only, "footprint", "radiance", bakes)
+    assert one["swept"] == ["radiance"] and one["closer"] is None and one["faster"] is None
+    assert set(one["speedup"]) == {"radiance"}
+
+
+def test_swept_rungs_and_the_default():
+    assert _swept_rungs(("material", "radiance"), None, "radiance") == (
+        ("radiance", "material"), "radiance")
+    assert _swept_rungs(R.HIT_LIGHTING, "material", "radiance")[1] == "material"
+    # The scene's rung not swept: the first swept is the default (as for kernels).
+    assert _swept_rungs(("radiance",), None, "material") == (("radiance",), "radiance")
+    with pytest.raises(BakeError, match="not among the swept"):
+        _swept_rungs(("radiance",), "material", "radiance")
+    with pytest.raises(BakeError, match="rungs must be some of"):
+        _swept_rungs(("radiance", "glossy"), None, "radiance")
 
 
 @pytest.mark.parametrize("t0, span, bake", [
@@ -297,11 +404,16 @@ def test_cli_report_json(mesh_dir, ball_scene_dict, tmp_path, capsys):
     toml = mesh_dir / "scene.toml"
     toml.write_text(tomli_w.dumps(ball_scene_dict))
     code = main(["report", str(toml), "-o", str(tmp_path / "r"), "--json", "--size", "32x18",
-                 "--samples", "1", "--reference-samples", "4"])
+                 "--samples", "1", "--reference-samples", "4", "--rungs", "radiance"])
     assert code == 0
     out = capsys.readouterr().out
     rep = json.loads(out)
     assert set(R.REPORT_FIELDS) <= set(rep)
+    # --rungs radiance sweeps that rung alone: one bake, its rows, nothing to compare.
+    assert {r["hit_lighting"] for r in rep["rows"] if r["method"] == "cache"} == {"radiance"}
+    assert list(rep["bake"]["by_rung"]) == ["radiance"]
+    assert rep["rungs"]["swept"] == ["radiance"] and rep["rungs"]["closer"] is None
+    assert rep["claim"]["hit_lighting"] == "radiance"
 
 
 def test_cli_bad_input(tmp_path, capsys):
@@ -311,3 +423,20 @@ def test_cli_bad_input(tmp_path, capsys):
     assert "missing.toml" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["report", "x.toml", "--samples", "1,-4"])
+    for bad in (["--rungs", "radiance,glossy"], ["--hit-lighting", "glossy"]):
+        with pytest.raises(SystemExit):
+            main(["report", "x.toml", *bad])
+
+
+def test_cli_claim_rung_must_be_swept(mesh_dir, ball_scene_dict, tmp_path, capsys):
+    """--hit-lighting names a rung --rungs leaves out: one line, exit 2, before any work."""
+    from preview.cli import main
+
+    toml = mesh_dir / "scene.toml"
+    toml.write_text(tomli_w.dumps(ball_scene_dict))
+    out = tmp_path / "r"
+    assert main(["report", str(toml), "-o", str(out), "--hit-lighting", "material",
+                 "--rungs", "radiance"]) == 2
+    err = capsys.readouterr().err
+    assert "'material' is not among the swept rungs (radiance)" in err
+    assert not out.exists()

@@ -1,7 +1,8 @@
-"""What the rows say: the paper's claim, the speedup at equal error, the closer kernel.
+"""What the rows say: the paper's claim, the speedup at equal error, the closer kernel and rung.
 
 *The claim* (Shah et al., Fig. 1): the cache at `CACHE_SAMPLES` has at most the error of
-tracing at `TRACED_SAMPLES`, in less time, bake included.
+tracing at `TRACED_SAMPLES`, in less time, bake included. It is made for one kernel and one
+hit-lighting rung, the scene's defaults (what a user of the scene gets).
 
 *Speedup at equal error*: two methods rarely reach the same error at any sample count, so
 traced's error-time curve is interpolated, linearly in log-log (error falls about as a power
@@ -10,8 +11,13 @@ the end segment nearer in error is extended and the result flagged ``extrapolate
 time tracing needs for the cache's error, over the cache's time (with the bake, and with it
 reused), is the speedup.
 
-*Kernels*: which of the cache's filter kernels is closer to the reference, by RMSE at each
-sample count both ran, and overall by majority (ties broken by the geometric mean ratio).
+*Kernels* and *rungs*: which of the cache's filter kernels (on the default rung), and which
+of its hit-lighting rungs (with the default kernel), is closer to the reference: the lower
+error at each sample count all of them ran, and overall the most such wins (ties broken by
+the lower geometric mean error, then by the order they are listed in). The rungs differ in
+what they bake and what a read costs, so they are also compared on speed against error: the
+traced-equivalent speedup at equal error of each rung's cache@16, as above, the same yardstick
+for all of them (higher: the rung buys more error reduction per second).
 
 Everything here is arithmetic on `preview.report.rows.Rows`; nothing renders or writes.
 """
@@ -20,7 +26,9 @@ from __future__ import annotations
 
 import math
 
-from preview.report.rows import CACHE_SAMPLES, TRACED_SAMPLES, Rows
+from preview.report.rows import CACHE_SAMPLES, TRACED_SAMPLES, ReportRow, Rows
+
+METRICS = ("rmse", "flip")
 
 
 def interpolate_time(points, error):
@@ -50,30 +58,115 @@ def interpolate_time(points, error):
     return math.exp(lt[i] + slope * (x - le[i])), True
 
 
-def compare_kernels(rows: Rows) -> dict:
-    """Which cache kernel is closer to the reference: per sample count and overall."""
-    per = []
+def _matched(rows: Rows, curves: dict) -> list[tuple[int, dict[str, ReportRow]]]:
+    """(samples, {name: row}) at every cache sample count where each of `curves` (name ->
+    (method, kernel, hit_lighting)) has a row."""
+    out = []
     for s in rows.sample_counts("cache"):
-        a, b = rows.find("cache", "footprint", s), rows.find("cache", "paper", s)
-        if a and b:
-            per.append({"samples": s, "rmse": "footprint" if a.rmse <= b.rmse else "paper",
-                        "flip": "footprint" if a.flip <= b.flip else "paper",
-                        "rmse_ratio_paper_over_footprint": b.rmse / max(a.rmse, 1e-300)})
+        found = {name: rows.find(*key, s) for name, key in curves.items()}
+        if all(found.values()):
+            out.append((s, found))
+    return out
+
+
+def _lowest(found: dict[str, ReportRow], metric) -> str:
+    """The name whose row has the lowest `metric` (the first listed on a tie)."""
+    return min(found, key=lambda name: getattr(found[name], metric))
+
+
+def _overall(matched, metric) -> tuple[str, dict[str, int], dict[str, float]]:
+    """The closer overall by `metric`: (name, wins per name, geometric mean per name)."""
+    names = list(matched[0][1])
+    wins = dict.fromkeys(names, 0)
+    logs = dict.fromkeys(names, 0.0)
+    for _s, found in matched:
+        wins[_lowest(found, metric)] += 1
+        for name, row in found.items():
+            logs[name] += math.log(max(getattr(row, metric), 1e-300))
+    gmean = {name: math.exp(logs[name] / len(matched)) for name in names}
+    closer = min(names, key=lambda name: (-wins[name], gmean[name]))
+    return closer, wins, gmean
+
+
+def compare_kernels(rows: Rows, hit_lighting) -> dict:
+    """Which cache kernel is closer to the reference, on rung `hit_lighting`: per sample
+    count and overall."""
+    matched = _matched(rows, {k: ("cache", k, hit_lighting) for k in ("footprint", "paper")})
+    per = [{"samples": s, "rmse": _lowest(found, "rmse"), "flip": _lowest(found, "flip"),
+            "rmse_ratio_paper_over_footprint":
+                found["paper"].rmse / max(found["footprint"].rmse, 1e-300)}
+           for s, found in matched]
     if not per:
         return {"closer": None, "per_samples": per}
-    wins = sum(p["rmse"] == "footprint" for p in per)
-    logratio = sum(math.log(max(p["rmse_ratio_paper_over_footprint"], 1e-300)) for p in per)
-    closer = ("footprint" if wins * 2 > len(per) or (wins * 2 == len(per) and logratio >= 0)
-              else "paper")
-    return {"closer": closer, "footprint_wins": wins, "of": len(per),
-            "geometric_mean_rmse_ratio_paper_over_footprint": math.exp(logratio / len(per)),
+    closer, wins, gmean = _overall(matched, "rmse")
+    return {"closer": closer, "footprint_wins": wins["footprint"], "of": len(per),
+            "geometric_mean_rmse_ratio_paper_over_footprint":
+                gmean["paper"] / max(gmean["footprint"], 1e-300),
             "per_samples": per}
 
 
-def claim_and_speedup(rows: Rows, bake_seconds, kernel):
-    """The paper's claim (cache@16 vs traced@64) and the speedups at equal error."""
-    c, t = rows["cache", kernel, CACHE_SAMPLES], rows["traced", None, TRACED_SAMPLES]
-    claim = {"kernel": kernel, "cache_samples": CACHE_SAMPLES, "traced_samples": TRACED_SAMPLES,
+def speedup_at_equal_error(rows: Rows, c: ReportRow, bake_seconds) -> dict:
+    """Per metric: how much longer tracing takes to reach the error of cache row `c`, over
+    `c`'s time (with its bake, with the bake reused, and for the reflection pass alone)."""
+    traced = rows.curve("traced", None, None)
+    out = {}
+    for metric in METRICS:
+        error = getattr(c, metric)
+        tt, extra = interpolate_time([(r.seconds, getattr(r, metric)) for r in traced], error)
+        tr, _ = interpolate_time([(r.seconds_reflect, getattr(r, metric)) for r in traced], error)
+        out[metric] = {
+            "cache_error": error, "traced_seconds_at_equal_error": tt, "extrapolated": extra,
+            "with_bake": tt / (c.seconds + bake_seconds) if tt else None,
+            "bake_reused": tt / c.seconds if tt else None,
+            "reflection_pass": tr / c.seconds_reflect if tr else None}
+    return out
+
+
+def compare_rungs(rows: Rows, kernel, default, bake_seconds: dict) -> dict:
+    """The hit-lighting rungs against each other, with `kernel`: which is closer to the
+    reference (per sample count and overall, by RMSE and by FLIP) and which wins on speed
+    against error (the larger traced-equivalent speedup at equal RMSE of its cache@16, with
+    the bake reused, and with it added). `default` is the scene's rung (the claim's);
+    `bake_seconds` each rung's bake time. With one rung swept nothing is compared: the
+    verdicts are None, its speedup is still given."""
+    swept = [r for r in rows.rungs() if rows.curve("cache", kernel, r)]
+    speedup = {}
+    for rung in swept:
+        c = rows.find("cache", kernel, rung, CACHE_SAMPLES)
+        if c:
+            speedup[rung] = {"cache_samples": CACHE_SAMPLES, "bake_seconds": bake_seconds[rung],
+                             **speedup_at_equal_error(rows, c, bake_seconds[rung])}
+    out = {"default": default, "kernel": kernel, "swept": swept, "closer": None,
+           "closer_flip": None, "faster": None, "faster_with_bake": None, "of": 0,
+           "rmse_wins": {}, "flip_wins": {}, "geometric_mean_rmse": {},
+           "geometric_mean_flip": {}, "per_samples": [], "speedup": speedup}
+    if len(swept) < 2:
+        return out
+    matched = _matched(rows, {r: ("cache", kernel, r) for r in swept})
+    out["per_samples"] = [
+        {"samples": s, "rmse": _lowest(found, "rmse"), "flip": _lowest(found, "flip"),
+         "rmse_by_rung": {r: row.rmse for r, row in found.items()},
+         "flip_by_rung": {r: row.flip for r, row in found.items()}}
+        for s, found in matched]
+    if matched:
+        out["closer"], out["rmse_wins"], out["geometric_mean_rmse"] = _overall(matched, "rmse")
+        out["closer_flip"], out["flip_wins"], out["geometric_mean_flip"] = _overall(matched,
+                                                                                    "flip")
+        out["of"] = len(matched)
+    for key, when in (("faster", "bake_reused"), ("faster_with_bake", "with_bake")):
+        ranked = {r: s["rmse"][when] for r, s in speedup.items() if s["rmse"][when]}
+        if len(ranked) >= 2:
+            out[key] = max(ranked, key=ranked.get)
+    return out
+
+
+def claim_and_speedup(rows: Rows, bake_seconds, kernel, hit_lighting):
+    """The paper's claim (cache@16 with `kernel` on rung `hit_lighting`, vs traced@64) and the
+    speedups at equal error; `bake_seconds` is that rung's bake."""
+    c = rows["cache", kernel, hit_lighting, CACHE_SAMPLES]
+    t = rows["traced", None, None, TRACED_SAMPLES]
+    claim = {"kernel": kernel, "hit_lighting": hit_lighting, "cache_samples": CACHE_SAMPLES,
+             "traced_samples": TRACED_SAMPLES,
              "cache_rmse": c.rmse, "traced_rmse": t.rmse,
              "cache_flip": c.flip, "traced_flip": t.flip,
              "cache_seconds": c.seconds, "cache_seconds_with_bake": c.seconds + bake_seconds,
@@ -84,17 +177,8 @@ def claim_and_speedup(rows: Rows, bake_seconds, kernel):
              "faster_bake_reused": c.seconds < t.seconds}
     claim["holds"] = claim["error_at_most_traced_rmse"] and claim["faster_with_bake"]
     claim["holds_bake_reused"] = claim["error_at_most_traced_rmse"] and claim["faster_bake_reused"]
-    traced = rows.curve("traced", None)
-    speedup = {"kernel": kernel, "cache_samples": CACHE_SAMPLES}
-    for metric in ("rmse", "flip"):
-        error = getattr(c, metric)
-        tt, extra = interpolate_time([(r.seconds, getattr(r, metric)) for r in traced], error)
-        tr, _ = interpolate_time([(r.seconds_reflect, getattr(r, metric)) for r in traced], error)
-        speedup[metric] = {
-            "cache_error": error, "traced_seconds_at_equal_error": tt, "extrapolated": extra,
-            "with_bake": tt / (c.seconds + bake_seconds) if tt else None,
-            "bake_reused": tt / c.seconds if tt else None,
-            "reflection_pass": tr / c.seconds_reflect if tr else None}
+    speedup = {"kernel": kernel, "hit_lighting": hit_lighting, "cache_samples": CACHE_SAMPLES,
+               **speedup_at_equal_error(rows, c, bake_seconds)}
     speedup["with_bake"] = speedup["rmse"]["with_bake"]
     speedup["bake_reused"] = speedup["rmse"]["bake_reused"]
     speedup["at_traced_samples"] = {"with_bake": t.seconds / (c.seconds + bake_seconds),
@@ -105,6 +189,6 @@ def claim_and_speedup(rows: Rows, bake_seconds, kernel):
 def rmse_stalls(rows: Rows) -> list[tuple[int, int]]:
     """The consecutive traced sample counts (a, b) where RMSE does not fall from a to b: the
     reference's own noise bounds the error there."""
-    traced = rows.curve("traced", None)
+    traced = rows.curve("traced", None, None)
     return [(a.samples, b.samples) for a, b in zip(traced, traced[1:], strict=False)
             if b.rmse >= a.rmse]

@@ -3,6 +3,10 @@
 `preview.cli` finds the subcommand through the package's `register`; the work is
 `preview.report.run.run_report`. With ``--json`` the whole report is printed as one JSON
 object and no progress is shown; otherwise the table and a line of conclusions.
+
+Every hit-lighting rung is swept unless ``--rungs`` names fewer (each is a bake of its own,
+and its rows); ``--hit-lighting`` picks the rung the claim and the speedup are made for
+without editing the scene file (default: the scene's ``hit_lighting``).
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import json
 
 from bake.args import image_size, positive_int
 from bake.progress import Progress
+from bake.scene.types import HIT_LIGHTING
 from preview.report.markdown import print_summary
 from preview.report.reference import DEFAULT_REFERENCE_SAMPLES
 from preview.report.run import DEFAULT_SAMPLES, run_report
@@ -28,11 +33,21 @@ def _samples_list(text):
     return values
 
 
+def _rungs_list(text):
+    values = list(dict.fromkeys(x.strip() for x in text.split(",") if x.strip()))
+    unknown = [v for v in values if v not in HIT_LIGHTING]
+    if not values or unknown:
+        raise argparse.ArgumentTypeError(f"expected comma-separated rungs of "
+                                         f"{', '.join(HIT_LIGHTING)}, got {text!r}")
+    return values
+
+
 def cmd_report(args):
     progress = Progress(enabled=False if args.json else None)
     report = run_report(args.scene, args.output, size=args.size, samples=args.samples,
                         reference_samples=args.reference_samples, repeats=args.repeats,
-                        seed=args.seed, progress=progress, hard_cases=args.hard_cases)
+                        seed=args.seed, progress=progress, hit_lighting=args.hit_lighting,
+                        rungs=args.rungs, hard_cases=args.hard_cases)
     if args.json:
         print(json.dumps(report))
     else:
@@ -52,6 +67,11 @@ def register(sub):
     p.add_argument("--repeats", type=positive_int, default=1,
                    help="runs per timing; the median is reported")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hit-lighting", choices=HIT_LIGHTING, default=None,
+                   help="the rung the claim and the speedup are made for (default: the scene's)")
+    p.add_argument("--rungs", type=_rungs_list, default=list(HIT_LIGHTING),
+                   help=f"comma-separated hit-lighting rungs to sweep (default "
+                        f"{','.join(HIT_LIGHTING)})")
     p.add_argument("--hard-cases", action="store_true",
                    help="add the 'Hard cases' section (the paper's known errors, ~1 min)")
     p.set_defaults(func=cmd_report)

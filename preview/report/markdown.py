@@ -1,8 +1,10 @@
 """The report as text: ``report.md`` and the summary printed on the terminal.
 
-Both are made from the report's dict alone (what ``report.json`` holds), never from the run
-that produced it, so a saved report can be written out again. Numbers are rounded for
-reading (`fmt`); the JSON keeps them whole.
+The table has a row per (method, kernel, hit-lighting rung, samples), the rung in a column of
+its own; a section says which rung is closer to the reference and which wins on speed against
+error. The text and the summary are made from the report's dict alone (what ``report.json``
+holds), never from the run that produced it, so a saved report can be written out again.
+Numbers are rounded for reading (`fmt`); the JSON keeps them whole.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import sys
 from pathlib import Path
 
 from preview.report.analysis import rmse_stalls
-from preview.report.rows import Rows
+from preview.report.rows import CACHE_SAMPLES, Rows
 
 
 def fmt(x, digits=3):
@@ -28,16 +30,61 @@ def fmt(x, digits=3):
 
 
 def markdown_table(report) -> str:
-    lines = ["| method | kernel | samples | time (s) | reflection pass (s) | time + bake (s) "
-             "| rays | RMSE | FLIP |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| method | kernel | hit lighting | samples | time (s) | reflection pass (s) "
+             "| time + bake (s) | rays | RMSE | FLIP |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in Rows.from_dicts(report["rows"]):
         with_bake = fmt(r.seconds_with_bake) if r.method == "cache" else ""
-        lines.append(f"| {r.method} | {r.kernel or ''} | {r.samples} | "
+        lines.append(f"| {r.method} | {r.kernel or ''} | {r.hit_lighting or ''} | {r.samples} | "
                      f"{fmt(r.seconds)} | {fmt(r.seconds_reflect)} | {with_bake} | "
                      f"{fmt(r.rays)} | "
                      f"{r.rmse:.4g} | {r.flip:.4g} |")
     return "\n".join(lines)
+
+
+def _bake_line(rung, b) -> str:
+    """One bake: its time, its steps, what it made."""
+    sec = b["seconds"]
+    return (f"{rung}: {fmt(sec['total'])} s (dice {fmt(sec['dice'])}, shade {fmt(sec['shade'])}, "
+            f"build {fmt(sec['build'])}); {b['points']:,} micropolygons, {b['bricks']:,} bricks "
+            f"in {b['levels']} levels, {b['bytes'] / 2**20:.1f} MiB")
+
+
+def rungs_markdown(rv) -> list[str]:
+    """The "Hit lighting" section: which rung is closer, and which wins on speed against
+    error (`preview.report.analysis.compare_rungs`)."""
+    lines = ["## Hit lighting", "",
+             f"Rungs swept: {', '.join(rv['swept'])}, with the {rv['kernel']} kernel; the "
+             f"scene's default (the claim's): **{rv['default']}**.", ""]
+    if rv["closer"]:
+        per = ", ".join(f"{p['samples']}: {p['rmse']}" for p in rv["per_samples"])
+        per_flip = ", ".join(f"{p['samples']}: {p['flip']}" for p in rv["per_samples"])
+        gm = ", ".join(f"{r} {g:.4g}" for r, g in rv["geometric_mean_rmse"].items())
+        wins = rv["rmse_wins"][rv["closer"]]
+        tie = list(rv["rmse_wins"].values()).count(wins) > 1
+        lines += [
+            f"**{rv['closer']}** is the closer rung to the reference: lower RMSE at {wins} of "
+            f"{rv['of']} sample counts ({per}; geometric mean RMSE: {gm}"
+            f"{', which breaks the tie' if tie else ''}). By FLIP: **{rv['closer_flip']}** "
+            f"({per_flip}).", ""]
+    else:
+        lines += ["One rung swept: no rung comparison.", ""]
+    if rv["speedup"]:
+        lines += [f"Speed against error: traced's time to reach each rung's "
+                  f"cache@{CACHE_SAMPLES} error, over that rung's time:", "",
+                  "| rung | bake (s) | RMSE | speedup with bake | bake reused | FLIP "
+                  "| speedup with bake | bake reused |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for r, sp in rv["speedup"].items():
+            cells = [f"{sp[m]['cache_error']:.4g}{' (extrapolated)' * sp[m]['extrapolated']}"
+                     f" | {fmt(sp[m]['with_bake'])}x | {fmt(sp[m]['bake_reused'])}x"
+                     for m in ("rmse", "flip")]
+            lines.append(f"| {r} | {fmt(sp['bake_seconds'])} | {cells[0]} | {cells[1]} |")
+    if rv["faster"]:
+        lines += ["", f"**{rv['faster']}** wins on speed against error (the larger speedup at "
+                  f"equal RMSE with the bake reused); with the bake: "
+                  f"**{rv['faster_with_bake']}**."]
+    return lines
 
 
 def markdown(report) -> str:
@@ -61,16 +108,15 @@ def markdown(report) -> str:
         f"methods), median of {report['repeats']} run(s). Errors on the "
         f"{next(iter(rows)).reflector_pixels:,} reflector pixels only.",
         "",
-        f"**Bake** (one run): {fmt(b['seconds']['total'])} s (dice {fmt(b['seconds']['dice'])}, "
-        f"shade {fmt(b['seconds']['shade'])}, build {fmt(b['seconds']['build'])}); "
-        f"{b['points']:,} micropolygons, {b['bricks']:,} bricks in {b['levels']} levels, "
-        f"{b['bytes'] / 2**20:.1f} MiB.",
+        f"**Bake** (one run per hit-lighting rung): "
+        f"{'; '.join(_bake_line(r, rb) for r, rb in b['by_rung'].items())}.",
         "",
         markdown_table(report),
         "",
         "## The paper's claim",
         "",
-        f"Cache ({c['kernel']}) at {c['cache_samples']} samples against tracing at "
+        f"Cache ({c['kernel']} kernel, {c['hit_lighting']} hit lighting) at "
+        f"{c['cache_samples']} samples against tracing at "
         f"{c['traced_samples']}:",
         "",
         f"- RMSE {c['cache_rmse']:.4g} vs {c['traced_rmse']:.4g}; FLIP {c['cache_flip']:.4g} vs "
@@ -113,17 +159,20 @@ def markdown(report) -> str:
     if kv["closer"]:
         per = ", ".join(f"{p['samples']}: {p['rmse']}" for p in kv["per_samples"])
         lines.append(
-            f"**{kv['closer']}** is closer to the reference: lower RMSE at "
+            f"**{kv['closer']}** is closer to the reference (on the {c['hit_lighting']} "
+            f"rung): lower RMSE at "
             f"{kv['footprint_wins']} of {kv['of']} sample counts for footprint ({per}); paper's "
             f"RMSE is {kv['geometric_mean_rmse_ratio_paper_over_footprint']:.3g}x footprint's "
             "(geometric mean).")
+    lines += ["", *rungs_markdown(report["rungs"])]
     lines += [
         "",
         "## Files",
         "",
-        "- `error_vs_time.png`: error against time, log-log, one curve per method and kernel; "
-        "dashed: the cache with its bake time added.",
-        f"- `side_by_side.png`: cache@{c['cache_samples']} | traced@{c['traced_samples']} | "
+        "- `error_vs_time.png`: error against time, log-log, one curve per method, kernel "
+        "and hit-lighting rung; dashed: the cache with its rung's bake time added.",
+        f"- `side_by_side.png`: cache@{c['cache_samples']} ({c['kernel']}, "
+        f"{c['hit_lighting']}) | traced@{c['traced_samples']} | "
         f"FLIP error map of cache@{c['cache_samples']} against the reference | reference.",
         f"- `report.json`: every figure here. Report run: {fmt(report['seconds'])} s.",
         "",
@@ -136,10 +185,14 @@ def print_summary(report, stream=None):
     stream = stream or sys.stdout
     c, sp = report["claim"], report["speedup"]
     print(markdown_table(report), file=stream)
-    print(f"bake: {report['bake']['seconds']['total']:.2f} s; claim (cache@{c['cache_samples']} "
-          f"error <= traced@{c['traced_samples']}, faster with the bake): "
+    rv = report["rungs"]
+    bakes = ", ".join(f"{r} {b['seconds']['total']:.2f} s"
+                      for r, b in report["bake"]["by_rung"].items())
+    print(f"bake: {bakes}; claim (cache@{c['cache_samples']}, {c['hit_lighting']} hit "
+          f"lighting, error <= traced@{c['traced_samples']}, faster with the bake): "
           f"{'holds' if c['holds'] else 'does not hold'}; speedup at equal RMSE: "
           f"{fmt(sp['with_bake'])}x with bake, {fmt(sp['bake_reused'])}x bake reused; "
-          f"closer kernel: {report['kernels']['closer']}", file=stream)
+          f"closer kernel: {report['kernels']['closer']}; closer rung: {rv['closer']}, "
+          f"faster rung (speed against error): {rv['faster']}", file=stream)
     print(f"wrote {report['files']['markdown']}, {report['files']['json']}, "
           f"{report['files']['plot']}, {report['files']['side_by_side']}", file=stream)

@@ -1,15 +1,18 @@
 """The report's figures: ``error_vs_time.png`` and ``side_by_side.png``.
 
-*Error against time* is log-log, one curve per method and kernel (the cache's also dashed
-with its bake time added), each point labelled with its sample count. Its time axis spans
-anything from a fraction of a decade to several, and matplotlib's default log ticks then
-label minor ticks in scientific notation ("2x10^0 3x10^0 4x10^0 ..."), which run into one
-unreadable row. So the time axis gets few major ticks in plain numbers (`time_axis`): one
+*Error against time* is log-log, one curve per method, kernel and hit-lighting rung (the
+cache's also dashed with its own rung's bake time added), each point labelled with its sample
+count; a curve's colour is fixed by its kernel and rung (`curve_color`), so the same curve
+looks the same in every report, and one legend beside both panels names them. Its time axis
+spans anything from a fraction of a decade to several, and matplotlib's default log ticks
+then label minor ticks in scientific notation ("2x10^0 3x10^0 4x10^0 ..."), which run into
+one unreadable row. So the time axis gets few major ticks in plain numbers (`time_axis`): one
 per decade (or per few decades) on a wide axis, 1-2-5 steps on a narrower one, round numbers
 evenly spaced on a very narrow one, and no labels on minor ticks.
 
-*Side by side*: cache@16 | traced@64 | FLIP error map of cache@16 against the reference |
-the reference, labelled with their errors; small images are enlarged so the labels fit.
+*Side by side*: cache@16 (the claim's kernel and rung) | traced@64 | FLIP error map of
+cache@16 against the reference | the reference, labelled with their errors; small images are
+enlarged so the labels fit.
 
 matplotlib is imported where a figure is first drawn (with the Agg backend: files only, no
 window), so the report's other code loads without it.
@@ -21,12 +24,16 @@ import math
 from pathlib import Path
 
 from bake.files import atomic_write
+from bake.scene.types import HIT_LIGHTING, KERNELS
 from preview.images import srgb_encode
 from preview.metrics import flip_map, rmse
 from preview.report.rows import CACHE_SAMPLES, TRACED_SAMPLES, Rows
 
-_COLORS = {("traced", None): "tab:blue", ("cache", "footprint"): "tab:orange",
-           ("cache", "paper"): "tab:green"}
+TRACED_COLOR = "tab:blue"
+# The cache's curves, rung by rung, kernel by kernel (the seed's radiance rung keeps the
+# colours the kernels had before there were rungs).
+CACHE_COLORS = ("tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+                "tab:olive", "tab:cyan")
 MAX_TIME_TICKS = 6  # labelled ticks on the time axis, at most
 
 
@@ -37,6 +44,19 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def curve_color(method, kernel, hit_lighting) -> str:
+    """The colour of one curve: traced's, or the cache's for its rung and kernel."""
+    if method == "traced":
+        return TRACED_COLOR
+    i = HIT_LIGHTING.index(hit_lighting) * len(KERNELS) + KERNELS.index(kernel)
+    return CACHE_COLORS[i % len(CACHE_COLORS)]
+
+
+def curve_name(method, kernel, hit_lighting) -> str:
+    """A curve's legend: "traced", or "cache (footprint, radiance)"."""
+    return method if method == "traced" else f"cache ({kernel}, {hit_lighting})"
 
 
 def time_axis(ax):
@@ -58,23 +78,21 @@ def time_axis(ax):
 def draw_error_vs_time(report):
     """The error-against-time figure of a report (dict), not yet saved."""
     plt = _pyplot()
-    rows, bake = Rows.from_dicts(report["rows"]), report["bake"]["seconds"]["total"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
+    rows = Rows.from_dicts(report["rows"])
+    fig, axes = plt.subplots(1, 2, figsize=(13.5, 4.4))
     for ax, metric in zip(axes, ("rmse", "flip"), strict=True):
-        for (method, kernel), color in _COLORS.items():
-            cur = rows.curve(method, kernel)
-            if not cur:
-                continue
+        for key in rows.curve_keys():
+            cur = rows.curve(*key)
+            color, name = curve_color(*key), curve_name(*key)
             t = [r.seconds for r in cur]
             e = [getattr(r, metric) for r in cur]
-            name = method if kernel is None else f"cache ({kernel})"
             ax.plot(t, e, "o-", color=color, label=name)
             for r, x, y in zip(cur, t, e, strict=True):
                 ax.annotate(str(r.samples), (x, y), fontsize=7,
                             textcoords="offset points", xytext=(3, 3), color=color)
-            if method == "cache":
-                ax.plot([x + bake for x in t], e, "s--", color=color, alpha=0.6, ms=4,
-                        label=f"{name} + bake")
+            if key[0] == "cache":
+                ax.plot([r.seconds_with_bake for r in cur], e, "s--", color=color, alpha=0.6,
+                        ms=4, label=f"{name} + bake")
         c = report["claim"]
         ax.axhline(c[f"cache_{metric}"], color="gray", lw=0.7, ls=":")
         ax.set_xscale("log")
@@ -83,12 +101,16 @@ def draw_error_vs_time(report):
         ax.set_xlabel("wall time (s)")
         ax.set_ylabel(f"{metric.upper()} on reflector pixels")
         ax.grid(True, which="both", alpha=0.25)
-        ax.legend(fontsize=8)
+    # One legend for both panels, beside them: a curve per rung and kernel is too many to
+    # keep inside an axis without covering the points.
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="center right", fontsize=8)
     name = Path(report["scene"]).name if report["scene"] else "scene"
     w, h = report["size"]
+    bakes = ", ".join(f"{r} {b['seconds']['total']:.3g} s"
+                      for r, b in report["bake"]["by_rung"].items())
     fig.suptitle(f"{name} {w}x{h}: error against time (reference: traced "
-                 f"{report['reference']['samples']} samples; bake {bake:.3g} s)", fontsize=10)
-    fig.tight_layout()
+                 f"{report['reference']['samples']} samples; bake {bakes})", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 0.8, 1))
     return fig
 
 
@@ -102,13 +124,15 @@ def plot_error_vs_time(report, path):
 
 
 def side_by_side(cache_img, traced_img, reference, mask, path, *, kernel="footprint",
-                 cache_samples=CACHE_SAMPLES, traced_samples=TRACED_SAMPLES):
+                 hit_lighting="radiance", cache_samples=CACHE_SAMPLES,
+                 traced_samples=TRACED_SAMPLES):
     """cache | traced | FLIP heatmap (cache against the reference) | reference, labelled."""
     plt = _pyplot()
     h, w = reference.shape[:2]
     heat = flip_map(reference, cache_img, mask)
     panels = [
-        (srgb_encode(cache_img), None, f"cache ({kernel}) @ {cache_samples}  "
+        (srgb_encode(cache_img), None, f"{curve_name('cache', kernel, hit_lighting)} "
+         f"@ {cache_samples}  "
          f"RMSE {rmse(reference, cache_img, mask):.3g}"),
         (srgb_encode(traced_img), None, f"traced @ {traced_samples}  "
          f"RMSE {rmse(reference, traced_img, mask):.3g}"),

@@ -1,4 +1,4 @@
-"""The report's rows: one timed, measured render per (method, kernel, samples).
+"""The report's rows: one timed, measured render per (method, kernel, hit lighting, samples).
 
 A row is a typed record (`ReportRow`) rather than a dict, so a misspelt field is an error
 where it is written, not a `KeyError` (or a silent `None`) where it is read; and the sweep's
@@ -7,6 +7,11 @@ lookup, not a scan repeated wherever a figure needs it. ``report.json`` is a doc
 output: it still holds each row as a plain object with exactly the record's fields, in the
 record's order (`ReportRow.to_dict`), and `Rows.from_dicts` reads them back, so the text and
 the plots can be made again from a saved report.
+
+A cache row says which hit-lighting rung its map held (`bake.render.hit_lighting`: what a
+cached read returns at a reflection hit); the rung is part of the key because the same
+kernel at the same sample count is a different render, with its own bake, on each rung.
+Traced rows shade at the hit with rays and hold no rung (None), as they hold no kernel.
 
 The paper's comparison (the cache at 16 samples against tracing at 64, its Fig. 1) is part
 of every sweep; its sample counts live here because both the sweep (which rows to run) and
@@ -27,21 +32,27 @@ class ReportRow:
 
     method: str  # "cache" or "traced"
     kernel: str | None  # the cache's filter kernel; None for traced
+    hit_lighting: str | None  # the cache's rung (bake.scene.types.HIT_LIGHTING); None for traced
     samples: int
     seconds: float  # median wall time of the whole render
     seconds_runs: list[float]  # every run's wall time
     # the reflection pass alone: the camera pass (primary rays, every pixel's own shading) is
     # the same work in both methods and not what the cache speeds up
     seconds_reflect: float
-    seconds_with_bake: float  # the cache's time with its bake; traced: `seconds`
+    seconds_with_bake: float  # the cache's time with its own rung's bake; traced: `seconds`
     rays: int
     rmse: float  # of linear radiance
     flip: float  # of the sRGB image
     reflector_pixels: int
 
     @property
-    def key(self) -> tuple[str, str | None, int]:
-        return (self.method, self.kernel, self.samples)
+    def curve_key(self) -> tuple[str, str | None, str | None]:
+        """(method, kernel, hit_lighting): the curve of the plot this row is a point of."""
+        return (self.method, self.kernel, self.hit_lighting)
+
+    @property
+    def key(self) -> tuple[str, str | None, str | None, int]:
+        return (*self.curve_key, self.samples)
 
     def to_dict(self) -> dict:
         """The row as report.json holds it."""
@@ -57,8 +68,8 @@ ROW_FIELDS = tuple(f.name for f in fields(ReportRow))
 
 
 class Rows:
-    """The sweep's rows in the order they ran, looked up by (method, kernel, samples) and
-    grouped into curves by (method, kernel)."""
+    """The sweep's rows in the order they ran, looked up by (method, kernel, hit_lighting,
+    samples) and grouped into curves by (method, kernel, hit_lighting)."""
 
     def __init__(self, rows=()):
         self._rows: list[ReportRow] = []
@@ -72,7 +83,7 @@ class Rows:
             raise ValueError(f"two rows for {row.key}")
         self._rows.append(row)
         self._by_key[row.key] = row
-        curve = self._curves.setdefault((row.method, row.kernel), [])
+        curve = self._curves.setdefault(row.curve_key, [])
         curve.append(row)
         curve.sort(key=lambda r: r.samples)
 
@@ -82,23 +93,33 @@ class Rows:
     def __len__(self):
         return len(self._rows)
 
-    def find(self, method, kernel, samples) -> ReportRow | None:
-        """The row for `method` (with `kernel`) at `samples`, or None if the sweep has none."""
-        return self._by_key.get((method, kernel, samples))
+    def find(self, method, kernel, hit_lighting, samples) -> ReportRow | None:
+        """The row for `method` (with `kernel`, on rung `hit_lighting`) at `samples`, or None
+        if the sweep has none."""
+        return self._by_key.get((method, kernel, hit_lighting, samples))
 
     def __getitem__(self, key) -> ReportRow:
-        """rows["cache", "footprint", 16]: the row, or KeyError naming what is missing."""
+        """rows["cache", "footprint", "radiance", 16]: the row, or KeyError naming what is
+        missing."""
         try:
             return self._by_key[tuple(key)]
         except KeyError:
             raise KeyError(f"the sweep has no row for {tuple(key)}") from None
 
-    def curve(self, method, kernel) -> list[ReportRow]:
-        """One method's (and kernel's) rows in sample order: a curve of the plot."""
-        return list(self._curves.get((method, kernel), ()))
+    def curve(self, method, kernel, hit_lighting) -> list[ReportRow]:
+        """One method's (and kernel's, and rung's) rows in sample order: a curve of the plot."""
+        return list(self._curves.get((method, kernel, hit_lighting), ()))
+
+    def curve_keys(self) -> list[tuple]:
+        """Every (method, kernel, hit_lighting) with rows, in the order the sweep first ran it."""
+        return list(self._curves)
+
+    def rungs(self) -> list[str]:
+        """The hit-lighting rungs the cache rows hold, in the order the sweep first ran them."""
+        return list(dict.fromkeys(r.hit_lighting for r in self._rows if r.method == "cache"))
 
     def sample_counts(self, method) -> list[int]:
-        """Every sample count `method` ran at (any kernel), ascending."""
+        """Every sample count `method` ran at (any kernel or rung), ascending."""
         return sorted({r.samples for r in self._rows if r.method == method})
 
     def to_dicts(self) -> list[dict]:

@@ -2,14 +2,20 @@
 
 Timing rules (DESIGN.md, "Error and speed, measured the same way everywhere"): every render
 is timed by wall clock, the median of `repeats` runs; before the first row both methods
-render once untimed, so no row pays for compiling the numba kernels or committing the embree
-scenes; the bake is timed on its own (after an untimed coarse bake that compiles its
-kernels) and each cache row is also given with the bake added. Errors are measured against
-the traced reference (`preview.report.reference`) on its reflector pixels only.
+render once untimed (the cache once per rung: each rung's read runs its own code), so no row
+pays for compiling the numba kernels or committing the embree scenes; each bake is timed on
+its own (after an untimed coarse bake of the same rung, which compiles its kernels) and each
+cache row is also given with its rung's bake added. Errors are measured against the traced
+reference (`preview.report.reference`) on its reflector pixels only.
 
-The sweep is the requested sample counts for tracing and for each kernel of the cache, plus
-the paper's pair (cache@16, traced@64) whatever was asked, since the claim and the speedup
-are defined on it. `run_report` returns the report as a dict with `REPORT_FIELDS` (what
+Every hit-lighting rung (DESIGN.md, "Hit lighting: a ladder, measured") is its own bake, of
+a copy of the scene with only `hit_lighting` changed, and its own rows. The sweep is the
+requested sample counts for tracing; for the cache, every rung with the default kernel and
+every other kernel on the default rung only, so the kernel comparison stays without
+multiplying the sweep by the kernels; plus the paper's pair (cache@16, traced@64) whatever was
+asked, since the claim and the speedup are defined on it. The claim is made for the scene's
+kernel and rung (the rung can be named instead), or for the first swept where the scene's is
+not swept. `run_report` returns the report as a dict with `REPORT_FIELDS` (what
 ``report.json`` holds) and writes the files into the output folder.
 """
 
@@ -19,18 +25,20 @@ import json
 import os
 import statistics
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from bake.errors import BakeError
 from bake.files import atomic_write
 from bake.pipeline.bakery import bake_scene
+from bake.render.hit_lighting import cache_rung
 from bake.scene.load import load_scene
-from bake.scene.types import KERNELS
+from bake.scene.types import HIT_LIGHTING, KERNELS
 from preview.hard_cases import markdown as hard_cases_markdown
 from preview.hard_cases import run_hard_cases
 from preview.metrics import flip, rmse
 from preview.reflect import Context, render
-from preview.report.analysis import claim_and_speedup, compare_kernels
+from preview.report.analysis import claim_and_speedup, compare_kernels, compare_rungs
 from preview.report.digest import scene_hash
 from preview.report.machine import machine_info
 from preview.report.markdown import markdown
@@ -42,7 +50,8 @@ DEFAULT_SAMPLES = (1, 4, 16, 64, 256)
 
 # Every report (and report.json) has these keys; every row of report["rows"] has ROW_FIELDS.
 REPORT_FIELDS = ("scene", "scene_hash", "size", "seed", "samples", "repeats", "machine",
-                 "reference", "bake", "rows", "kernels", "claim", "speedup", "files", "seconds")
+                 "reference", "bake", "rows", "kernels", "rungs", "claim", "speedup", "files",
+                 "seconds")
 
 
 def _timed(ctx, method, samples, repeats, **kw):
@@ -60,23 +69,50 @@ def _timed(ctx, method, samples, repeats, **kw):
     return first, runs
 
 
-def _row(method, kernel, samples, r, runs, bake_seconds, ref, mask) -> ReportRow:
+def _row(method, kernel, hit_lighting, samples, r, runs, bake_seconds, ref, mask) -> ReportRow:
     """The row of render `r` (timed over `runs`), measured against the reference `ref`."""
     sec = statistics.median(runs)
-    return ReportRow(method=method, kernel=kernel, samples=samples, seconds=sec,
-                     seconds_runs=runs, seconds_reflect=r.stats["seconds_reflect_median"],
+    return ReportRow(method=method, kernel=kernel, hit_lighting=hit_lighting, samples=samples,
+                     seconds=sec, seconds_runs=runs,
+                     seconds_reflect=r.stats["seconds_reflect_median"],
                      seconds_with_bake=sec + bake_seconds if method == "cache" else sec,
                      rays=int(r.rays), rmse=rmse(ref, r.image, mask),
                      flip=flip(ref, r.image, mask), reflector_pixels=int(mask.sum()))
 
 
+def _swept_rungs(rungs, hit_lighting, scene_rung) -> tuple[tuple[str, ...], str]:
+    """The rungs to sweep (cheapest first, as HIT_LIGHTING lists them) and the default one:
+    `hit_lighting` if given (it must be swept), else the scene's if swept, else the first."""
+    asked = tuple(dict.fromkeys(rungs))
+    unknown = [r for r in asked if r not in HIT_LIGHTING]
+    if not asked or unknown:
+        raise BakeError(f"hit-lighting rungs must be some of {', '.join(HIT_LIGHTING)}, got "
+                        f"{', '.join(map(str, asked)) or 'none'}")
+    swept = tuple(r for r in HIT_LIGHTING if r in asked)
+    if hit_lighting is not None and hit_lighting not in swept:
+        raise BakeError(f"the claim's hit lighting {hit_lighting!r} is not among the swept "
+                        f"rungs ({', '.join(swept)})")
+    default = hit_lighting or (scene_rung if scene_rung in swept else swept[0])
+    return swept, default
+
+
+def _bake_info(bake) -> dict:
+    """What the report says of one bake."""
+    bm = bake.brickmap
+    return {"seconds": dict(bake.seconds), "points": int(bake.points), "bytes": int(bm.nbytes),
+            "bricks": int(sum(bm.brick_counts())), "levels": int(len(bm.levels))}
+
+
 def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
                reference_samples=DEFAULT_REFERENCE_SAMPLES, repeats=1, seed=0, progress=None,
-               bake=None, kernels=KERNELS, hard_cases=False) -> dict:
+               bake=None, kernels=KERNELS, hit_lighting=None, rungs=HIT_LIGHTING,
+               hard_cases=False) -> dict:
     """Run the sweep and write report.md/json and the figures into out_dir; returns the dict.
 
-    `scene` is a path or a loaded Scene; `bake` an existing BakeResult to reuse (its
-    recorded seconds are reported), else the scene is baked here."""
+    `scene` is a path or a loaded Scene; `bake` an existing BakeResult to reuse for the rung
+    its map holds (its recorded seconds are reported), the other rungs are baked here;
+    `hit_lighting` the rung the claim is made for (default: the scene's); `rungs` those
+    swept (default: all)."""
 
     t_start = time.perf_counter()
     if not isinstance(scene, (str, os.PathLike)):
@@ -88,6 +124,10 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
     samples = tuple(sorted(set(int(s) for s in samples)))
     if not samples or samples[0] < 1:
         raise BakeError(f"sample counts must be positive, got {samples}")
+    rungs, rung = _swept_rungs(rungs, hit_lighting, scene_obj.hit_lighting)
+    if bake is not None and cache_rung(bake.brickmap) not in rungs:
+        raise BakeError(f"the bake given holds the {cache_rung(bake.brickmap)!r} rung, which "
+                        f"is not swept ({', '.join(rungs)})")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     size = tuple(size or (scene_obj.camera.width, scene_obj.camera.height))
@@ -95,6 +135,7 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
     note = progress.note if progress else (lambda text: None)
     kernel = scene_obj.kernel if scene_obj.kernel in kernels else kernels[0]
 
+    # The traced reference does not depend on the rung: one scene (and one key) for all.
     ctx = Context.build(scene_obj)
     digest = scene_hash(scene_obj)
     ref_info, ref, mask = reference_image(ctx, size, reference_samples, seed, out, digest,
@@ -104,47 +145,54 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
                         f"{size[1]}: nothing to compare")
     note(f"reference: {'reused ' if ref_info['cached'] else ''}{ref_info['path']}")
 
-    if bake is None:
-        # A coarse bake first, untimed: the first run on a machine compiles the numba
-        # kernels (tens of seconds), which is not the bake's cost.
-        bake_scene(scene_obj, rate=scene_obj.extent / 16)
-        bake = bake_scene(scene_obj, progress=progress)
-    bm = bake.brickmap
-    bake_seconds = float(bake.seconds["total"])
-    bake_info = {"seconds": dict(bake.seconds), "points": int(bake.points),
-                 "bytes": int(bm.nbytes), "bricks": int(sum(bm.brick_counts())),
-                 "levels": int(len(bm.levels))}
+    bakes = {cache_rung(bake.brickmap): bake} if bake is not None else {}
+    for r in rungs:
+        if r not in bakes:
+            scene_r = replace(scene_obj, hit_lighting=r)
+            note(f"bake: {r} hit lighting")
+            # A coarse bake first, untimed: the first run on a machine compiles the numba
+            # kernels (tens of seconds; each rung shades with its own), not the bake's cost.
+            bake_scene(scene_r, rate=scene_r.extent / 16)
+            bakes[r] = bake_scene(scene_r, progress=progress)
+    by_rung = {r: _bake_info(bakes[r]) for r in rungs}
+    bake_seconds = {r: float(bakes[r].seconds["total"]) for r in rungs}
 
     # Warm up (numba kernels compiled or loaded, embree scenes committed) so no row pays.
     render(ctx, "traced", 1, size=size, seed=seed)
-    render(ctx, "cache", 1, brickmap=bm, kernel=kernel, size=size, seed=seed)
+    for r in rungs:
+        render(ctx, "cache", 1, brickmap=bakes[r].brickmap, kernel=kernel, size=size, seed=seed)
 
-    plan = [("traced", None, s) for s in sorted(set(samples) | {TRACED_SAMPLES})]
+    plan = [("traced", None, None, s) for s in sorted(set(samples) | {TRACED_SAMPLES})]
     for k in kernels:
-        plan += [("cache", k, s) for s in sorted(set(samples) | {CACHE_SAMPLES})]
+        for r in rungs if k == kernel else (rung,):
+            plan += [("cache", k, r, s) for s in sorted(set(samples) | {CACHE_SAMPLES})]
     rows, images = Rows(), {}
-    for method, k, s in plan:
-        label = f"{method}{'/' + k if k else ''} {s}"
-        r, runs = _timed(ctx, method, s, repeats, brickmap=bm if method == "cache" else None,
-                         kernel=k, size=size, seed=seed, progress=stage(label))
-        rows.add(_row(method, k, s, r, runs, bake_seconds if method == "cache" else 0.0,
-                      ref, mask))
-        if (method, k, s) in (("cache", kernel, CACHE_SAMPLES), ("traced", None, TRACED_SAMPLES)):
-            images[method] = r.image
+    for method, k, r, s in plan:
+        label = f"{method}{'/' + k if k else ''}{'/' + r if r else ''} {s}"
+        r_img, runs = _timed(ctx, method, s, repeats,
+                             brickmap=bakes[r].brickmap if method == "cache" else None,
+                             kernel=k, size=size, seed=seed, progress=stage(label))
+        rows.add(_row(method, k, r, s, r_img, runs,
+                      bake_seconds[r] if method == "cache" else 0.0, ref, mask))
+        if (method, k, r, s) in (("cache", kernel, rung, CACHE_SAMPLES),
+                                 ("traced", None, None, TRACED_SAMPLES)):
+            images[method] = r_img.image
 
-    claim, speedup = claim_and_speedup(rows, bake_seconds, kernel)
+    claim, speedup = claim_and_speedup(rows, bake_seconds[rung], kernel, rung)
     files = {"markdown": str(out / "report.md"), "json": str(out / "report.json"),
              "plot": str(out / "error_vs_time.png"),
              "side_by_side": str(out / "side_by_side.png"), "reference": ref_info["path"]}
     report = {"scene": str(scene_obj.path) if scene_obj.path else None, "scene_hash": digest,
               "size": list(size), "seed": seed, "samples": list(samples), "repeats": repeats,
-              "machine": machine_info(), "reference": ref_info, "bake": bake_info,
-              "rows": rows.to_dicts(), "kernels": compare_kernels(rows), "claim": claim,
+              "machine": machine_info(), "reference": ref_info,
+              "bake": {**by_rung[rung], "by_rung": by_rung},
+              "rows": rows.to_dicts(), "kernels": compare_kernels(rows, rung),
+              "rungs": compare_rungs(rows, kernel, rung, bake_seconds), "claim": claim,
               "speedup": speedup, "files": files, "seconds": None}
 
     plot_error_vs_time(report, out / "error_vs_time.png")
     side_by_side(images["cache"], images["traced"], ref, mask, out / "side_by_side.png",
-                 kernel=kernel)
+                 kernel=kernel, hit_lighting=rung)
     if hard_cases:  # the paper's known errors, before and after (preview.hard_cases)
         report["hard_cases"] = run_hard_cases(size=(160, 90), progress=note)
     report["seconds"] = time.perf_counter() - t_start
