@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from bake.cache.brickmap import BrickLevel, Brickmap, build_brickmap, lookup, lookup_level
+from bake.cache.cachefile import load_brickmap, save_brickmap
 
 UNIT = (np.zeros(3), np.ones(3))  # bounds giving the root cube [0, 1]^3 exactly
 H = 1 / 256  # dicing step: divides every voxel size below, so dicing is symmetric per voxel
@@ -469,3 +470,31 @@ def test_grid_keys_and_levels_are_one_definition():
     assert grid.read_level(bm.size, bm.depth, float("nan")) == bm.depth
     assert grid.read_level(bm.size, bm.depth, float("inf")) == 0.0
     assert grid.read_level(bm.size, bm.depth, 1e-9) == bm.depth
+
+
+def test_levels_already_in_one_array_are_read_without_a_copy(ramp_plane, tmp_path):
+    """The kernels' flat array is the one the levels already view, wherever in it they start
+    (a cache file reads the plain map and its normal bins into one array); levels that are
+    not consecutive in it are copied into a new one and read the same."""
+    save_brickmap(tmp_path / "m.rcb", ramp_plane)
+    back = load_brickmap(tmp_path / "m.rcb")
+    for lv in back.levels:
+        assert lv.data.base is back._data.base
+    rng = np.random.default_rng(12)
+    Q, r = rng.random((500, 3)), rng.uniform(0, 0.2, 500)
+    want = lookup(ramp_plane, Q, r)
+    datas = [lv.data for lv in ramp_plane.levels]
+    nbs = [d.shape[0] for d in datas]
+    for order, pad in (([0, 1, 2, 3], 3), ([3, 2, 1, 0], 0)):
+        big = np.zeros((pad + sum(nbs), *datas[0].shape[1:]), np.float32)
+        at = dict(zip(order, np.cumsum([pad] + [nbs[i] for i in order])[:-1], strict=True))
+        views = []
+        for i, d in enumerate(datas):
+            big[at[i] : at[i] + nbs[i]] = d
+            views.append(big[at[i] : at[i] + nbs[i]])
+        bm = Brickmap(ramp_plane.origin, ramp_plane.size,
+                      [BrickLevel(lv.keys, v) for lv, v in zip(ramp_plane.levels, views,
+                                                              strict=True)])
+        assert np.shares_memory(bm._data, big) == (order == [0, 1, 2, 3])
+        for a, b in zip(lookup(bm, Q, r), want, strict=True):
+            assert np.array_equal(a, b)

@@ -21,8 +21,13 @@ clamped to ``[0, depth]``, reads levels ``floor(L)`` and ``floor(L) + 1`` and bl
 returns ``sum t S / sum t W``; coverage is ``sum t [W > 0]``. Where a level holds nothing
 around P, its parent answers (repeatedly). Outside the closed root cube: rgb 0, coverage 0.
 
+Normal bins (`bake.cache.normal_bins`): six maps over the same root cube, attached as
+``bins``. ``lookup(..., N=normals)`` reads them in one kernel pass: per point the bin weights,
+then each bin with weight > 0 read exactly as a plain read, summed weighted by coverage.
+
 A `Brickmap` is treated as immutable once constructed: construction assembles the flat
-arrays the numba kernels read (`bake.cache.kernels`).
+arrays the numba kernels read (`bake.cache.kernels`); attaching ``bins`` (the builder and
+the cache reader do it after construction) packs the six bins' arrays into one set, once.
 """
 
 from __future__ import annotations
@@ -83,6 +88,7 @@ class Brickmap:
     levels: list[BrickLevel]
     meta: dict = field(default_factory=dict)
     # Normal-aware voxels (`bake.cache.normal_bins`): six maps over the same cube, or None.
+    # Assigning it (here or later) packs them for the binned kernel: see __setattr__.
     bins: list | None = None
 
     def __post_init__(self):
@@ -100,23 +106,26 @@ class Brickmap:
             if k.size and int(unpack_keys(k).max()) >= (1 << lvl):
                 raise ValueError(f"level {lvl} has a brick outside its 2**{lvl} grid")
         self._pack()
+        self._bins = _pack_bins(self, self.bins)
+
+    def __setattr__(self, name, value):
+        # `build_brickmap` and the cache reader attach the bins to a constructed map; packing
+        # them here (after checking them, before the attribute changes) is what keeps the
+        # binned kernel's arrays in step with `bins` however they got there.
+        if name == "bins" and "_data" in self.__dict__:
+            object.__setattr__(self, "_bins", _pack_bins(self, value))
+        object.__setattr__(self, name, value)
 
     def _pack(self):
-        """Flat arrays for the kernels; level data become views of one array (no copy)."""
+        """Flat arrays for the kernels; level data become views of one array (no copy when
+        they already are consecutive views of one, as a build or a cache file makes them)."""
         lv = self.levels
         nbs = [x.keys.shape[0] for x in lv]
         self._boff = np.concatenate([[0], np.cumsum(nbs)]).astype(np.int64)
-        base = lv[0].data.base
-        stride = 512 * lv[0].data.shape[4] * 4
-        shared = (isinstance(base, np.ndarray) and base.dtype == np.float32 and base.ndim == 5
-                  and base.flags.c_contiguous and base.shape[0] == self._boff[-1]
-                  and all(x.data.base is base and x.data.flags.c_contiguous
-                          and x.data.ctypes.data == base.ctypes.data + int(b) * stride
-                          for x, b in zip(lv, self._boff[:-1], strict=True)))
-        flat = base if shared else np.concatenate([x.data for x in lv])
-        if not shared:
-            for x, a, b in zip(lv, self._boff[:-1], self._boff[1:], strict=True):
-                x.data = flat[a:b]
+        flat = _consecutive(lv)
+        if flat is None:
+            flat = np.concatenate([x.data for x in lv])
+            _rebind(lv, flat, self._boff)
         self._data = flat.reshape(-1, flat.shape[4])
         self._tk = np.concatenate([x.table_keys for x in lv])
         self._ti = np.concatenate([x.table_index + np.int32(b)
@@ -149,6 +158,85 @@ class Brickmap:
         """Bytes of the stored arrays (keys and bricks, as saved; hash tables excluded)."""
         own = sum(x.keys.nbytes + x.data.nbytes for x in self.levels)
         return own + sum(b.nbytes for b in self.bins or ())
+
+
+def _consecutive(levels):
+    """The one array whose consecutive bricks `levels`' data are, as a view, or None."""
+    first = levels[0].data
+    base = first.base
+    if not (isinstance(base, np.ndarray) and base.dtype == np.float32 and base.ndim == 5
+            and base.flags.c_contiguous and base.shape[1:] == first.shape[1:]):
+        return None
+    stride = 4 * int(np.prod(base.shape[1:]))  # (an empty array's strides may be 0)
+    start, rest = divmod(first.ctypes.data - base.ctypes.data, stride)
+    at = first.ctypes.data
+    for x in levels:
+        if rest or x.data.base is not base or not x.data.flags.c_contiguous \
+                or x.data.ctypes.data != at:
+            return None
+        at += x.data.shape[0] * stride
+    return base[start : start + (at - first.ctypes.data) // stride]
+
+
+def _rebind(levels, flat, boff):
+    """Make each level's data its bricks' view of `flat` (brick offsets `boff`)."""
+    for x, a, b in zip(levels, boff[:-1], boff[1:], strict=True):
+        x.data = flat[a:b]
+
+
+@dataclass(frozen=True)
+class _PackedBins:
+    """The six bins as the binned kernel reads them: one flat map of all their levels.
+
+    Bin m's level l is table ``toff[tl[m] + l]`` / ``tbits[...]``; ``ti`` holds brick indices
+    into ``data`` (all bins' bricks, bin by bin); ``depths[m]`` is bin m's depth.
+    """
+
+    depths: np.ndarray
+    tl: np.ndarray
+    data: np.ndarray
+    tk: np.ndarray
+    ti: np.ndarray
+    toff: np.ndarray
+    tbits: np.ndarray
+
+
+def _pack_bins(bm, bins):
+    """Check `bins` against the map `bm` and pack them (`_PackedBins`; None without bins).
+
+    A cache file is read into one array, which is used as it is. A build makes six separate
+    arrays: their bricks are copied into one and each bin's levels rebound to their part of
+    it, so no brick is held twice once this returns (while it runs the bins are held twice:
+    41 MiB, 30 bytes a point, on the kitchen).
+    """
+    if not bins:
+        return None
+    if len(bins) != len(AXES) or not all(isinstance(m, Brickmap) for m in bins):
+        raise ValueError(f"normal bins are {len(AXES)} Brickmaps, got {len(bins)} {bins!r:.80}")
+    for m in bins:
+        if not (np.array_equal(m.origin, bm.origin) and m.size == bm.size):
+            raise ValueError("normal bins must share the plain map's root cube")
+        if m.channels != bm.channels:
+            raise ValueError(f"normal bins have {m.channels} channels, the map {bm.channels}")
+    flat = _consecutive([x for m in bins for x in m.levels])
+    if flat is None:
+        flat = np.concatenate([x.data for m in bins for x in m.levels])
+        start = 0
+        for m in bins:
+            _rebind(m.levels, flat, m._boff + start)
+            m._pack()  # its own arrays view `flat` now (no copy: they are consecutive)
+            start += int(m._boff[-1])
+    boff = np.concatenate([[0], np.cumsum([int(m._boff[-1]) for m in bins])]).astype(np.int64)
+    tsizes = [m._tk.shape[0] for m in bins]
+    toff0 = np.concatenate([[0], np.cumsum(tsizes)[:-1]]).astype(np.int64)
+    return _PackedBins(
+        depths=np.array([m.depth for m in bins], np.int64),
+        tl=np.concatenate([[0], np.cumsum([m.depth + 1 for m in bins])[:-1]]).astype(np.int64),
+        data=flat.reshape(-1, flat.shape[4]),
+        tk=np.concatenate([m._tk for m in bins]),
+        ti=np.concatenate([m._ti + np.int32(b) for m, b in zip(bins, boff[:-1], strict=True)]),
+        toff=np.concatenate([m._toff + t for m, t in zip(bins, toff0, strict=True)]),
+        tbits=np.concatenate([m._tbits for m in bins]))
 
 
 def _root_cube(P, finest_voxel, bounds):
@@ -276,7 +364,8 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
     return bm
 
 
-def _read(bm, P, r, fixed):
+def _query(P, r):
+    """Flat (n, 3) float64 points, r as the kernels take it (length 1 or n), P's lead shape."""
     # float64 only: one compiled specialization (the cast costs ~1% of a lookup).
     P = np.asarray(P, dtype=np.float64)
     if P.shape[-1:] != (3,):
@@ -285,10 +374,30 @@ def _read(bm, P, r, fixed):
     flat = np.ascontiguousarray(P.reshape(-1, 3))
     r = np.asarray(r, dtype=np.float64)
     r = r.reshape(1) if r.size == 1 else np.ascontiguousarray(np.broadcast_to(r, lead)).ravel()
+    return flat, r, lead
+
+
+def _read(bm, P, r, fixed):
+    flat, r, lead = _query(P, r)
     rgb = np.empty((flat.shape[0], bm.channels), dtype=np.float32)
     cov = np.empty(flat.shape[0], dtype=np.float32)
     K.lookup_kernel(flat, r, fixed, bm.origin, bm.size, bm.depth, bm._data, bm._tk, bm._ti,
                     bm._toff, bm._tbits, rgb, cov)
+    return rgb.reshape(*lead, bm.channels), cov.reshape(lead)
+
+
+def _read_bins(bm, P, r, N):
+    """The normal-weighted read of bm's bins (`bake.cache.kernels.lookup_bins_kernel`)."""
+    flat, r, lead = _query(P, r)
+    N = np.asarray(N, dtype=np.float64).reshape(-1, 3)
+    if N.shape[0] != 1:  # one normal for all points, or one per point
+        N = np.broadcast_to(N, flat.shape)
+    N = np.ascontiguousarray(N)
+    rgb = np.empty((flat.shape[0], bm.channels), dtype=np.float32)
+    cov = np.empty(flat.shape[0], dtype=np.float32)
+    b = bm._bins
+    K.lookup_bins_kernel(flat, r, N, bm.origin, bm.size, b.depths, b.tl, b.data, b.tk, b.ti,
+                         b.toff, b.tbits, rgb, cov)
     return rgb.reshape(*lead, bm.channels), cov.reshape(lead)
 
 
@@ -301,8 +410,7 @@ def lookup(bm: Brickmap, P, r, N=None):
     (`bake.cache.normal_bins`); ignored by a map without bins.
     """
     if N is not None and bm.bins:
-
-        return _lookup_bins(bm.bins, P, r, N, lambda m, p, rr: _read(m, p, rr, -1))
+        return _read_bins(bm, P, r, N)
     return _read(bm, P, r, -1)
 
 
@@ -328,28 +436,3 @@ def _build_bins(P, area, radiance, N, finest_voxel, origin, size, point_size=Non
                                    np.asarray(radiance)[sel], finest_voxel, cube=cube,
                                    point_size=ps))
     return maps
-
-
-def _lookup_bins(bins, P, r, N, read):
-    """Normal-weighted read of the bin maps; `read(map, P, r)` is the plain filtered read."""
-    P = np.asarray(P, dtype=np.float64)
-    lead = P.shape[:-1]
-    flat = P.reshape(-1, 3)
-    n = flat.shape[0]
-    r = np.asarray(r, dtype=np.float64)
-    r = np.broadcast_to(r.reshape(1) if r.size == 1 else r.reshape(-1), (n,))
-    w = bin_weights(np.broadcast_to(np.asarray(N, np.float64).reshape(-1, 3), (n, 3)))
-    C = bins[0].channels
-    num = np.zeros((n, C))
-    den = np.zeros(n)
-    for k, m in enumerate(bins):
-        sel = np.flatnonzero(w[:, k] > 0)
-        if not len(sel) or not any(m.brick_counts()):
-            continue
-        rgb, cov = read(m, flat[sel], np.ascontiguousarray(r[sel]))
-        wk = w[sel, k] * cov
-        num[sel] += wk[:, None] * rgb
-        den[sel] += wk
-    rgb = np.where(den[:, None] > 0, num / np.where(den > 0, den, 1.0)[:, None], 0.0)
-    return (rgb.astype(np.float32).reshape(*lead, C),
-            np.minimum(den, 1.0).astype(np.float32).reshape(lead))

@@ -9,6 +9,10 @@ short. Every kernel works on the *flat* form of a map that `Brickmap` assembles 
   ``l``'s table starts, ``tbits[l]`` its log2 size); ``tk`` holds packed brick keys (-1 =
   empty slot) and ``ti`` the *global* brick index of that key.
 
+The binned read (`lookup_bins_kernel`) takes the six normal bins in the same form, as one
+map of all their levels: bin ``m``'s level ``l`` is table ``tl[m] + l``, and the per-level
+read, level blend and parent fallback (`_filtered_read`) are the plain read's own.
+
 Voxel centres of level ``l`` (``n = 8 * 2**l`` voxels per axis) sit at
 ``origin + (i + 0.5) * size / n``. Splat and read share `_axis`, which clamps the two
 corner indices into ``[0, n - 1]``: near the outer faces the missing outer centre folds onto
@@ -21,6 +25,7 @@ import numpy as np
 from numba import njit, prange
 
 from bake.cache.grid import pack_keys, read_level
+from bake.cache.normal_bins import normal_weights
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing multiplier
 _CHUNK = 1024  # points per parallel work item: amortizes the per-item scratch arrays
@@ -222,8 +227,9 @@ def splat_all(P, area, plevel, rad, o, size, order, data, acc64, row64, tk, ti, 
 
 
 @njit(cache=True, inline="always")
-def _read_level(px, py, pz, lvl, o, size, data, tk, ti, toff, tbits, bk, acc):
-    """Trilinear read of one level: fills acc with sum t*S, returns (sum t*W, coverage)."""
+def _read_level(px, py, pz, lvl, o, size, data, tk, ti, off, bits, bk, acc):
+    """Trilinear read of one level (its table at `off`, `bits`): fills acc with sum t*S,
+    returns (sum t*W, coverage)."""
     n = np.int64(8) << lvl
     scale = n / size
     C = data.shape[1] - 1
@@ -233,7 +239,6 @@ def _read_level(px, py, pz, lvl, o, size, data, tk, ti, toff, tbits, bk, acc):
     bx, by, bz = x0 >> 3, y0 >> 3, z0 >> 3
     dx, dy, dz = (x1 >> 3) - bx, (y1 >> 3) - by, (z1 >> 3) - bz
     # One hash probe per distinct brick among the 8 corners (usually just one).
-    off, bits = toff[lvl], tbits[lvl]
     _corner_bricks(tk, ti, off, bits, bx, by, bz, dx, dy, dz, 0, bk)
     for c in range(C):
         acc[c] = 0.0
@@ -262,13 +267,53 @@ def _read_level(px, py, pz, lvl, o, size, data, tk, ti, toff, tbits, bk, acc):
     return wsum, cov
 
 
+@njit(cache=True, inline="always")
+def _level_pair(size, depth, r, fixed):
+    """(l0, fr): a read blends level l0 (weight 1 - fr) and l0 + 1 (weight fr); fixed >= 0
+    reads only that level."""
+    if fixed >= 0:
+        return np.int64(fixed), 0.0
+    L = read_level(size, depth, r)
+    l0 = np.int64(np.floor(L))
+    fr = L - l0
+    if l0 >= depth:
+        return np.int64(depth), 0.0
+    return l0, fr
+
+
+@njit(cache=True, inline="always")
+def _filtered_read(px, py, pz, l0, fr, depth, o, size, data, tk, ti, toff, tbits, tl, bk, acc,
+                   rgb, cover, i):
+    """Add one map's filtered read at P (inside its cube) to rgb[i, :] and cover[i]: levels
+    l0 and l0 + 1 blended by fr, each level read trilinearly, an empty one deferring to its
+    nearest non-empty ancestor. Level l's table is toff[tl + l], tbits[tl + l] (tl: where
+    this map's levels start among several maps' tables, 0 for a map of its own).
+
+    Both lookup kernels inline it at a single call site: numba passes arrays to a
+    non-inlined function with atomic reference counting, which serializes the threads.
+    """
+    C = data.shape[1] - 1
+    for step in range(2):
+        blend = 1.0 - fr if step == 0 else fr
+        if blend <= 0.0:
+            continue
+        lvl = min(l0 + step, depth)  # fr > 0 implies l0 < depth; memory safety
+        while lvl >= 0:
+            wsum, cov = _read_level(px, py, pz, lvl, o, size, data, tk, ti, toff[tl + lvl],
+                                    tbits[tl + lvl], bk, acc)
+            if wsum > 0.0:
+                for c in range(C):
+                    v = acc[c] / wsum
+                    if np.isfinite(v):
+                        rgb[i, c] += blend * v
+                cover[i] += blend * cov
+                break
+            lvl -= 1
+
+
 @njit(parallel=True, nogil=True, cache=True)  # nogil: the viewer reads in a worker thread
 def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, cover):
-    """Filtered reads; r has length 1 (shared) or len(P). fixed >= 0 reads only that level.
-
-    _read_level is inlined at a single call site: numba passes arrays to a non-inlined
-    function with atomic reference counting, which serializes the threads.
-    """
+    """Filtered reads; r has length 1 (shared) or len(P). fixed >= 0 reads only that level."""
     n = P.shape[0]
     C = data.shape[1] - 1
     hi_x, hi_y, hi_z = o[0] + size, o[1] + size, o[2] + size
@@ -283,29 +328,61 @@ def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, c
             # Written so NaN fails every comparison and counts as outside.
             if not (o[0] <= px <= hi_x and o[1] <= py <= hi_y and o[2] <= pz <= hi_z):
                 continue
-            if fixed >= 0:
-                l0, fr = fixed, 0.0
-            else:
-                L = read_level(size, depth, r[i] if r.shape[0] > 1 else r[0])
-                l0 = np.int64(np.floor(L))
-                fr = L - l0
-                if l0 >= depth:
-                    l0, fr = depth, 0.0
-            # Level l0 weighs 1 - fr, level l0 + 1 weighs fr; an empty level defers to
-            # its nearest non-empty ancestor.
-            for step in range(2):
-                blend = 1.0 - fr if step == 0 else fr
-                if blend <= 0.0:
+            l0, fr = _level_pair(size, depth, r[i] if r.shape[0] > 1 else r[0], fixed)
+            _filtered_read(px, py, pz, l0, fr, depth, o, size, data, tk, ti, toff, tbits, 0,
+                           bk, acc, rgb, cover, i)
+
+
+@njit(parallel=True, nogil=True, cache=True)  # nogil: the viewer reads in a worker thread
+def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, rgb, cover):
+    """Normal-weighted filtered reads of the normal bins, all six in one pass.
+
+    The bins are packed like one map of several maps' levels (`Brickmap` does it once): bin
+    m's level l has table toff[tl[m] + l], depth depths[m]; all share the root cube (o,
+    size). N has length 1 (shared) or len(P), as r. Per point: the bin weights w_m(N)
+    (`bake.cache.normal_bins.normal_weights`), then for each bin with w_m > 0 its filtered
+    read (rgb_m, cov_m, rounded to float32 as a plain read's result is), summed as
+    num = sum w_m cov_m rgb_m and den = sum w_m cov_m in bin order; rgb = num / den (0
+    where den = 0), coverage = min(den, 1). A bin's coverage weighs its colour, so a bin
+    that holds nothing near P gives way to those that do.
+    """
+    n = P.shape[0]
+    C = data.shape[1] - 1
+    hi_x, hi_y, hi_z = o[0] + size, o[1] + size, o[2] + size
+    for chunk in prange((n + _CHUNK - 1) // _CHUNK):
+        bk = np.empty(8, np.int64)
+        acc = np.empty(C, np.float64)
+        num = np.empty(C, np.float64)
+        one = np.empty((1, C), np.float32)  # one bin's read, in the plain read's precision
+        one_cov = np.empty(1, np.float32)
+        for i in range(chunk * _CHUNK, min(n, (chunk + 1) * _CHUNK)):
+            for c in range(C):
+                rgb[i, c] = 0.0
+            cover[i] = 0.0
+            px, py, pz = np.float64(P[i, 0]), np.float64(P[i, 1]), np.float64(P[i, 2])
+            if not (o[0] <= px <= hi_x and o[1] <= py <= hi_y and o[2] <= pz <= hi_z):
+                continue  # (NaN too, as in lookup_kernel: every bin would read nothing)
+            j = i if N.shape[0] > 1 else 0
+            w = normal_weights(N[j, 0], N[j, 1], N[j, 2])
+            ri = r[i] if r.shape[0] > 1 else r[0]
+            for c in range(C):
+                num[c] = 0.0
+            den = 0.0
+            for m in range(len(w)):  # tl and depths have one entry per bin
+                wm = w[m]
+                if not wm > 0.0:
                     continue
-                lvl = min(l0 + step, depth)  # fr > 0 implies l0 < depth; memory safety
-                while lvl >= 0:
-                    wsum, cov = _read_level(px, py, pz, lvl, o, size, data, tk, ti, toff,
-                                            tbits, bk, acc)
-                    if wsum > 0.0:
-                        for c in range(C):
-                            v = acc[c] / wsum
-                            if np.isfinite(v):
-                                rgb[i, c] += blend * v
-                        cover[i] += blend * cov
-                        break
-                    lvl -= 1
+                l0, fr = _level_pair(size, depths[m], ri, -1)
+                for c in range(C):
+                    one[0, c] = 0.0
+                one_cov[0] = 0.0
+                _filtered_read(px, py, pz, l0, fr, depths[m], o, size, data, tk, ti, toff,
+                               tbits, tl[m], bk, acc, one, one_cov, 0)
+                wc = wm * np.float64(one_cov[0])
+                for c in range(C):
+                    num[c] += wc * np.float64(one[0, c])
+                den += wc
+            if den > 0.0:
+                for c in range(C):
+                    rgb[i, c] = num[c] / den
+            cover[i] = min(den, 1.0)

@@ -12,25 +12,65 @@ degrees overlap only through their shared bins' small weights.
 Each bin is a full `Brickmap` (built and read by `bake.cache.brickmap`) over the same root
 cube (so levels align), sparse on its own:
 a plane facing +Y stores bricks in the +Y bin only. Bytes: about (1 + 1..3) times the
-plain map (points of curved or oblique surfaces land in up to three bins), and a read costs
-at most three level reads of the plain map's cost (bins with w_k = 0 are skipped).
+plain map (points of curved or oblique surfaces land in up to three bins; 3.4x on the
+kitchen, 3.1x on the slab). A read is one kernel pass that reads each bin with w_k > 0 as
+the plain read reads its map (bins with w_k = 0 are skipped), so it costs about the number
+of bins a normal touches times a plain read: 1.9x on the kitchen and the slab (1.6 and 2
+bins a point; `python -m preview.bench.brickmap --normal-bins 6 --scene SCENE`).
+
+The weights are defined once, in `normal_weights` (one normal, scalars): it is
+`register_jitable`, so the bake's `bin_weights` (through a small compiled loop) and the
+brickmap's one-pass binned read (`bake.cache.kernels.lookup_bins_kernel`) compile the same
+function. The viewer's GLSL keeps its own copy (`preview/viewer/shaders/brickmap.glsl`),
+tested against the CPU read.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
+from numba.extending import register_jitable
 
 AXES = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
 BIN_NAMES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")  # AXES, in order
 BIN_COUNTS = (0, 6)  # 0: off (the plain map only)
 
 
+@register_jitable
+def normal_weights(nx, ny, nz):
+    """The six bin weights (a tuple, in AXES order) of one normal (nx, ny, nz): w_k =
+    max(0, N . a_k)^2 over their sum. A normal that is zero, has a NaN or inf component, or
+    whose squares overflow or underflow to a zero sum weighs every bin 1/6: such a hit still
+    reads the cache (as the plain map would), it just cannot pick a side.
+
+    N . a_k is one component of N or its negation, so it is written out per axis (a general
+    dot product would also turn 0 * inf into NaN); the sum runs in AXES order.
+    """
+    if math.isfinite(nx) and math.isfinite(ny) and math.isfinite(nz):
+        px, mx = max(nx, 0.0), max(-nx, 0.0)
+        py, my = max(ny, 0.0), max(-ny, 0.0)
+        pz, mz = max(nz, 0.0), max(-nz, 0.0)
+        px, mx, py, my, pz, mz = px * px, mx * mx, py * py, my * my, pz * pz, mz * mz
+        total = px + mx + py + my + pz + mz
+        if math.isfinite(total) and total > 0.0:
+            return (px / total, mx / total, py / total, my / total, pz / total, mz / total)
+    s = 1.0 / 6.0
+    return (s, s, s, s, s, s)
+
+
+@njit(cache=True)
+def _weights_of(N, out):
+    for i in range(N.shape[0]):
+        w = normal_weights(N[i, 0], N[i, 1], N[i, 2])
+        for k in range(6):
+            out[i, k] = w[k]
+
+
 def bin_weights(N) -> np.ndarray:
-    """(n, 6) bin weights of normals N (n,3); rows sum to 1 (a zero normal, or one with a NaN
-    or inf component: 1/6 each)."""
-    N = np.asarray(N, dtype=np.float64).reshape(-1, 3)
-    with np.errstate(invalid="ignore", over="ignore"):  # NaN or inf components: 1/6 each
-        w = np.maximum(N @ AXES.T, 0.0) ** 2
-    total = w.sum(axis=1, keepdims=True)
-    good = np.isfinite(total) & (total > 0)
-    return np.where(good, w / np.where(good, total, 1.0), 1.0 / 6.0)
+    """(n, 6) bin weights of normals N (n,3), `normal_weights` of each row; rows sum to 1."""
+    N = np.ascontiguousarray(np.asarray(N, dtype=np.float64).reshape(-1, 3))
+    out = np.empty((N.shape[0], len(AXES)))
+    _weights_of(N, out)
+    return out

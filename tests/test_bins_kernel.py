@@ -1,0 +1,225 @@
+"""The one-pass binned read (`bake.cache.kernels.lookup_bins_kernel`, reached through
+`lookup(bm, P, r, N=...)`) against the definition it replaced: a Python loop reading each
+normal bin with the plain filtered read and weighting it in numpy (kept here, as it was, as
+the reference). Also the bin weights against their former numpy definition, and how the
+bins are packed (once, one array, no duplicate bricks)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bake.cache.brickmap import build_brickmap, lookup
+from bake.cache.cachefile import load_brickmap, save_brickmap
+from bake.cache.normal_bins import AXES, bin_weights, normal_weights
+
+
+# ---------------------------------------------------------------------------------------
+# The reference: the numpy/Python binned read as it was before the kernel
+# ---------------------------------------------------------------------------------------
+def reference_bin_weights(N):
+    """(n, 6) bin weights: max(0, N . a_k)^2 normalised; 1/6 each where that fails."""
+    N = np.asarray(N, dtype=np.float64).reshape(-1, 3)
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN or inf components: 1/6 each
+        w = np.maximum(N @ AXES.T, 0.0) ** 2
+    total = w.sum(axis=1, keepdims=True)
+    good = np.isfinite(total) & (total > 0)
+    return np.where(good, w / np.where(good, total, 1.0), 1.0 / 6.0)
+
+
+def reference_lookup_bins(bm, P, r, N):
+    """Each bin read on its own by the plain read, weighted by w_k(N) * coverage_k."""
+    bins = bm.bins
+    P = np.asarray(P, dtype=np.float64)
+    lead = P.shape[:-1]
+    flat = P.reshape(-1, 3)
+    n = flat.shape[0]
+    r = np.asarray(r, dtype=np.float64)
+    r = np.broadcast_to(r.reshape(1) if r.size == 1 else r.reshape(-1), (n,))
+    w = reference_bin_weights(np.broadcast_to(np.asarray(N, np.float64).reshape(-1, 3), (n, 3)))
+    C = bins[0].channels
+    num = np.zeros((n, C))
+    den = np.zeros(n)
+    for k, m in enumerate(bins):
+        sel = np.flatnonzero(w[:, k] > 0)
+        if not len(sel) or not any(m.brick_counts()):
+            continue
+        rgb, cov = lookup(m, flat[sel], np.ascontiguousarray(r[sel]))  # a bin has no bins
+        wk = w[sel, k] * cov
+        num[sel] += wk[:, None] * rgb
+        den[sel] += wk
+    rgb = np.where(den[:, None] > 0, num / np.where(den > 0, den, 1.0)[:, None], 0.0)
+    return (rgb.astype(np.float32).reshape(*lead, C),
+            np.minimum(den, 1.0).astype(np.float32).reshape(lead))
+
+
+# ---------------------------------------------------------------------------------------
+# Maps and queries
+# ---------------------------------------------------------------------------------------
+def scene_points(n, rng, channels=3):
+    """A sphere (normals in every direction) and the three walls of a corner (facing +X, +Y
+    and +Z), with a radiance that varies along x; returns P, N, radiance."""
+    k = n // 4
+    u = rng.normal(size=(k, 3))
+    N_s = u / np.linalg.norm(u, axis=1, keepdims=True)
+    parts, normals = [0.3 * N_s], [N_s]
+    for axis in range(3):
+        p = rng.uniform(-0.8, 0.8, (k, 3))
+        p[:, axis] = -0.8
+        parts.append(p)
+        normals.append(np.tile(np.eye(3)[axis], (k, 1)))
+    P, N = np.concatenate(parts), np.concatenate(normals)
+    rad = 0.5 + 0.5 * np.sin(P[:, :1] * np.arange(7, 7 + 4 * channels, 4)[None, :channels])
+    return P, N, rad
+
+
+@pytest.fixture(scope="module")
+def binned():
+    rng = np.random.default_rng(3)
+    P, N, rad = scene_points(40000, rng)
+    # Coarser dicing on half the points: their finer reads fall back to parent levels.
+    size = np.where(P[:, 0] > 0, 0.08, 0.02)
+    return build_brickmap(P, np.full(len(P), 2e-5), rad, 0.02, normals=N, normal_bins=6,
+                          point_size=size), P, N
+
+
+def queries(bm, P, N, n, rng):
+    """Points on and off the surfaces, outside the cube and NaN; radii from 0 and below the
+    finest voxel to inf and NaN; normals of every kind (the surfaces', random, tilted,
+    zero, NaN, inf, tiny)."""
+    pick = rng.integers(0, len(P), n)
+    Q = P[pick] + rng.normal(0, 0.01, (n, 3))
+    Q[: n // 10] = bm.origin + rng.uniform(-0.2, 1.2, (n // 10, 3)) * bm.size  # some outside
+    Q[n // 10 : n // 10 + 5] = np.nan
+    Q[n // 10 + 5 : n // 10 + 10] = bm.origin  # the cube's corners and faces
+    Q[n // 10 + 10 : n // 10 + 15] = bm.origin + bm.size
+    r = np.exp(rng.uniform(np.log(bm.voxel_size(bm.depth) / 4), np.log(bm.size), n))
+    r[:40] = [0.0, np.inf, np.nan, -1.0, 1e-300, 1e300, bm.voxel_size(1), bm.voxel_size(0)] * 5
+    rng.shuffle(r)
+    M = N[pick] + rng.normal(0, 0.3, (n, 3)) * (rng.random((n, 1)) < 0.5)
+    bad = rng.choice(n, 60, replace=False)
+    M[bad[:10]] = 0.0
+    M[bad[10:20]] = [np.nan, 0.0, 1.0]
+    M[bad[20:30]] = [np.inf, 0.0, 0.0]
+    M[bad[30:40]] = [0.0, -np.inf, np.nan]
+    M[bad[40:50]] = [1e-30, -2e-30, -1e-25]
+    M[bad[50:60]] = [1e200, 1e200, 0.0]  # squares overflow: 1/6 each, as before
+    return Q, r, M
+
+
+def assert_float32_equal(a, b):
+    """Equal to float32 rounding: within one unit in the last place."""
+    assert a.shape == b.shape and a.dtype == b.dtype == np.float32
+    np.testing.assert_array_max_ulp(a, b, maxulp=1)
+
+
+# ---------------------------------------------------------------------------------------
+# Tests
+# ---------------------------------------------------------------------------------------
+def test_bin_weights_equal_their_numpy_definition():
+    rng = np.random.default_rng(0)
+    N = np.concatenate([
+        rng.normal(size=(2000, 3)),
+        rng.normal(size=(200, 3)) * 1e-160,  # squares underflow to a zero sum: 1/6 each
+        rng.normal(size=(200, 3)) * 1e160,  # ...or overflow: 1/6 each
+        np.eye(3), -np.eye(3), AXES,
+        [[0, 0, 0], [-0.0, 0, 0], [np.nan, 0, 1], [np.inf, 0, 0], [-np.inf, 1, 0],
+         [np.nan, np.nan, np.nan], [1e-30, -2e-30, -1e-25], [0, 0, 1e-25], [5e-324, 0, 0]]])
+    w = bin_weights(N)
+    np.testing.assert_array_equal(w, reference_bin_weights(N))
+    # The register_jitable function runs as plain Python too, with the same numbers.
+    for row in N[::97]:
+        assert normal_weights(*map(float, row)) == tuple(bin_weights(row)[0])
+    # ...and its bins are AXES's, in order.
+    for k, a in enumerate(AXES):
+        assert normal_weights(*a) == tuple(np.eye(6)[k])
+
+
+def test_binned_read_equals_the_per_bin_python_read(binned):
+    bm, P, N = binned
+    assert bm.bins
+    rng = np.random.default_rng(1)
+    Q, r, M = queries(bm, P, N, 30000, rng)
+    rgb, cov = lookup(bm, Q, r, N=M)
+    ref_rgb, ref_cov = reference_lookup_bins(bm, Q, r, M)
+    assert_float32_equal(rgb, ref_rgb)
+    assert_float32_equal(cov, ref_cov)
+    # The queries reach every case: covered and not, outside, a blend of bins.
+    assert (cov > 0.99).mean() > 0.3 and (cov == 0).mean() > 0.05
+    assert ((bin_weights(M) > 0).sum(axis=1) >= 2).mean() > 0.3
+    plain, _ = lookup(bm, Q, r)
+    assert np.abs(plain - rgb).max() > 0.05  # the bins change the answer here
+
+
+def test_binned_read_shares_r_and_n_and_keeps_the_lead_shape(binned):
+    bm, P, N = binned
+    rng = np.random.default_rng(2)
+    Q, r, M = queries(bm, P, N, 600, rng)
+    Q = Q.reshape(20, 30, 3)
+    for rr, MM in ((r.reshape(20, 30), M.reshape(20, 30, 3)), (0.05, [0.0, 1.0, 0.0]),
+                   (np.float32(0.01), np.array([[0.3, -0.2, 0.9]])), (r.reshape(20, 30), M)):
+        rgb, cov = lookup(bm, Q, rr, N=MM)
+        assert rgb.shape == (20, 30, 3) and cov.shape == (20, 30)
+        ref_rgb, ref_cov = reference_lookup_bins(bm, Q, rr, MM)
+        assert_float32_equal(rgb, ref_rgb)
+        assert_float32_equal(cov, ref_cov)
+    assert lookup(bm, np.zeros((0, 3)), 0.1, N=np.zeros((0, 3)))[0].shape == (0, 3)
+    with pytest.raises(ValueError):
+        lookup(bm, Q, 0.1, N=np.ones((7, 3)))
+
+
+@pytest.mark.parametrize("channels", [1, 4])
+def test_binned_read_other_channel_counts_and_an_empty_bin(channels):
+    rng = np.random.default_rng(4)
+    P, N, rad = scene_points(8000, rng, channels)
+    keep = N[:, 2] >= 0  # nothing faces -Z: that bin stores no brick
+    bm = build_brickmap(P[keep], np.full(keep.sum(), 1e-4), rad[keep], 0.03,
+                        normals=N[keep], normal_bins=6)
+    assert sum(bm.bins[5].brick_counts()) == 0
+    Q, r, M = queries(bm, P, N, 5000, rng)
+    rgb, cov = lookup(bm, Q, r, N=M)
+    ref_rgb, ref_cov = reference_lookup_bins(bm, Q, r, M)
+    assert rgb.shape == (5000, channels)
+    assert_float32_equal(rgb, ref_rgb)
+    assert_float32_equal(cov, ref_cov)
+
+
+def test_bins_are_packed_once_into_one_array(binned, tmp_path):
+    """Built: the bins' bricks are copied into one array and each bin's levels are views of
+    it (no brick held twice). Loaded: the file's one array is used as it is, for the plain
+    map and the bins alike."""
+    bm, P, N = binned
+    packed = bm._bins.data
+    assert packed.shape[0] == sum(sum(m.brick_counts()) for m in bm.bins) * 512
+    for m in bm.bins:
+        assert np.shares_memory(m._data, packed)
+        for lv in m.levels:
+            assert lv.data.base is packed.base
+    save_brickmap(tmp_path / "b.rcb", bm)
+    back = load_brickmap(tmp_path / "b.rcb")
+    file_array = back._data.base
+    assert back._bins.data.base is file_array
+    for m in back.bins:
+        assert m._data.base is file_array
+    Q, r, M = queries(bm, P, N, 3000, np.random.default_rng(5))
+    for a, b in zip(lookup(bm, Q, r, N=M), lookup(back, Q, r, N=M), strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_attaching_bins_checks_and_packs_them(binned):
+    bm, P, N = binned
+    m = build_brickmap(P[:500], np.full(500, 1e-4), np.ones((500, 3)), 0.05,
+                       cube=(bm.origin, bm.size))
+    other = build_brickmap(P[:500], np.full(500, 1e-4), np.ones((500, 3)), 0.05)
+    two = build_brickmap(P[:500], np.full(500, 1e-4), np.ones((500, 2)), 0.05,
+                         cube=(bm.origin, bm.size))
+    for bad in ([m] * 5, [m] * 5 + [other], [m] * 5 + [two], [m] * 5 + ["x"]):
+        with pytest.raises(ValueError):
+            m.bins = bad
+        assert m.bins is None and m._bins is None  # unchanged by a refused attach
+    m.bins = [build_brickmap(P[:500], np.full(500, 1e-4), np.ones((500, 3)), 0.05,
+                             cube=(bm.origin, bm.size)) for _ in range(6)]
+    q = P[:50]
+    np.testing.assert_allclose(lookup(m, q, 0.1, N=N[:50])[0], 1.0, rtol=1e-5)
+    m.bins = None
+    assert m._bins is None
