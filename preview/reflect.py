@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bake.cache.brickmap import lookup
-from bake.render.geometry import Geometry, reflection_geometry
+from bake.digest import digest
+from bake.render.geometry import Geometry, Surface, reflection_geometry
 from bake.render.hit_lighting import at_hit, cache_rung
 from bake.render.lobes import (
     Lobe,
@@ -49,13 +50,31 @@ def _dot(a, b):
 
 
 @dataclass
+class CameraPass:
+    """The camera pass of one view: primary hits and every pixel's own shading (the
+    environment where nothing is hit). The same for both methods, every sample count and
+    every reflection seed, so a `Context` computes it once per scene content and size and
+    every later render reuses it; its cost is recorded to be reported with each render."""
+
+    image: np.ndarray  # (w*h, 3) float64: own shading, environment on misses
+    pix: np.ndarray  # pixels with a primary hit
+    surf: Surface  # their surface points (dents and scratches applied)
+    wo: np.ndarray  # their directions towards the camera
+    seconds: float  # what computing it cost (wall)
+    rays: int
+    seconds_in_embree: float
+
+
+@dataclass
 class Context:
     """What both methods share for one scene: the camera-visible geometry (also the
-    occluders for shading) and the reflection rays' geometry (the `reflected` objects)."""
+    occluders for shading), the reflection rays' geometry (the `reflected` objects), and the
+    camera passes computed so far (keyed by the scene's content and the image size)."""
 
     scene: Scene
     visible: Geometry
     reflected: Geometry
+    camera_passes: dict = field(default_factory=dict, repr=False)
 
     @classmethod
     def build(cls, scene, threads=None):
@@ -70,6 +89,32 @@ class Context:
         """Wall seconds spent inside embree calls so far (both visibility sets)."""
         t = self.visible.tracer.seconds
         return t + (self.reflected.tracer.seconds if self.reflected is not self.visible else 0)
+
+    def camera_pass(self, w, h) -> tuple[CameraPass, bool]:
+        """The camera pass at w x h, and whether it was reused (computed by an earlier
+        render of the same scene content). An edited scene (a material, a light) has another
+        digest, so it is never served a stale pass."""
+        key = (digest(self.scene), w, h)
+        if key in self.camera_passes:
+            return self.camera_passes[key], True
+        scene = self.scene
+        start, rays0, embree0 = time.perf_counter(), self.rays(), self.embree_seconds()
+        O, D = camera_rays(scene.camera, w, h)
+        hits = self.visible.tracer.intersect(O, D)
+        image = np.zeros((w * h, 3))
+        image[~hits.hit] = environment_radiance(scene.environment, D[~hits.hit])
+        pix = np.flatnonzero(hits.hit)
+        surf = with_detail(scene, self.visible.hits_surface(hits))
+        wo = -D[pix]
+        # Own shading is seeded apart from the reflection samples: identical for both methods.
+        own_rng = np.random.default_rng([scene.seed, 0x5EED])
+        image[pix] = shade(scene, self.visible, surf, wo, own_rng,
+                           light_samples=OWN_LIGHT_SAMPLES, ao_samples=OWN_AO_SAMPLES)
+        cp = CameraPass(image, pix, surf, wo, time.perf_counter() - start,
+                        self.rays() - rays0, self.embree_seconds() - embree0)
+        self.camera_passes = {k: v for k, v in self.camera_passes.items() if k[0] == key[0]}
+        self.camera_passes[key] = cp
+        return cp, False
 
 
 @dataclass
@@ -95,19 +140,9 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     w, h = size or (scene.camera.width, scene.camera.height)
     if w < 1 or h < 1:
         raise ValueError(f"image size must be positive, got {w}x{h}")
+    cp, reused = ctx.camera_pass(w, h)
     start, rays0, embree0 = time.perf_counter(), ctx.rays(), ctx.embree_seconds()
-    O, D = camera_rays(scene.camera, w, h)
-    hits = ctx.visible.tracer.intersect(O, D)
-    image = np.zeros((w * h, 3))
-    image[~hits.hit] = environment_radiance(scene.environment, D[~hits.hit])
-    pix = np.flatnonzero(hits.hit)
-    surf = with_detail(scene, ctx.visible.hits_surface(hits))
-    wo = -D[pix]
-    # Own shading is seeded apart from the reflection samples: identical for both methods.
-    own_rng = np.random.default_rng([scene.seed, 0x5EED])
-    image[pix] = shade(scene, ctx.visible, surf, wo, own_rng,
-                       light_samples=OWN_LIGHT_SAMPLES, ao_samples=OWN_AO_SAMPLES)
-    primary_done = time.perf_counter()
+    image, pix, surf, wo = cp.image.copy(), cp.pix, cp.surf, cp.wo
     is_refl = scene.reflector_mask()[surf.obj]
     rpix = pix[is_refl]
     rwo = wo[is_refl]
@@ -126,16 +161,20 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     image[rpix] += lobe.reflectivity[:, None] * reflected
     mask = np.zeros(w * h, bool)
     mask[rpix] = True
-    seconds = time.perf_counter() - start
+    reflect_seconds = time.perf_counter() - start
+    # What a single render costs: the camera pass as it cost when computed (reused or not:
+    # `camera_pass_reused` says which), plus this render's reflection pass.
     return Render(image=image.reshape(h, w, 3).astype(np.float32), reflector=mask.reshape(h, w),
-                  seconds=seconds, rays=ctx.rays() - rays0,
+                  seconds=cp.seconds + reflect_seconds, rays=cp.rays + ctx.rays() - rays0,
                   stats={"method": method, "samples": samples, "kernel": kernel,
+                         "hit_lighting": cache_rung(brickmap) if method == "cache" else None,
                          "reflector_pixels": int(len(rpix)),
                          # the camera pass (primary rays and every pixel's own shading) is
                          # the same work for both methods; the reflection pass is what differs
-                         "seconds_primary": primary_done - start,
-                         "seconds_reflect": time.perf_counter() - primary_done,
-                         "seconds_in_embree": ctx.embree_seconds() - embree0})
+                         "seconds_primary": cp.seconds, "camera_pass_reused": reused,
+                         "seconds_reflect": reflect_seconds,
+                         "seconds_in_embree": cp.seconds_in_embree + ctx.embree_seconds()
+                         - embree0})
 
 
 def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng):

@@ -130,3 +130,24 @@ def test_grazing_views_give_finite_images(ball_scene_dict, mesh_dir):
     d["materials"]["floor"]["cone"] = 60.0
     r = traced(d, mesh_dir / "s.toml", 16)
     assert r.reflector.any() and np.all(np.isfinite(r.image))
+
+
+def test_camera_pass_is_computed_once_per_scene_content(ball_scene_dict, mesh_dir):
+    """Renders of one Context reuse its camera pass (same image as a fresh Context's, its cost
+    still reported), and an edited material gets a new one."""
+    scene = scene_from_dict(copy.deepcopy(ball_scene_dict), mesh_dir / "s.toml")
+    ctx = Context.build(scene)
+    first = render(ctx, "traced", 4, size=(32, 18), seed=3)
+    again = render(ctx, "traced", 8, size=(32, 18), seed=4)
+    assert not first.stats["camera_pass_reused"] and again.stats["camera_pass_reused"]
+    assert again.stats["seconds_primary"] == first.stats["seconds_primary"] > 0
+    assert again.seconds >= again.stats["seconds_primary"]
+    fresh = render(Context.build(scene_from_dict(copy.deepcopy(ball_scene_dict),
+                                                 mesh_dir / "s.toml")),
+                   "traced", 8, size=(32, 18), seed=4)
+    np.testing.assert_array_equal(again.image, fresh.image)
+    assert again.rays == fresh.rays
+    scene.objects[1].material.color = np.array([0.1, 0.9, 0.1])  # the ball, seen by the camera
+    edited = render(ctx, "traced", 8, size=(32, 18), seed=4)
+    assert not edited.stats["camera_pass_reused"]
+    assert not np.array_equal(edited.image, again.image)
