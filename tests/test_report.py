@@ -440,3 +440,15 @@ def test_cli_claim_rung_must_be_swept(mesh_dir, ball_scene_dict, tmp_path, capsy
     err = capsys.readouterr().err
     assert "'material' is not among the swept rungs (radiance)" in err
     assert not out.exists()
+
+
+def test_reference_key_ignores_cache_settings(ball_scene):
+    """The traced reference does not depend on the cache's rung, kernel or bins."""
+    from dataclasses import replace
+
+    from preview.report.digest import scene_hash
+
+    key = scene_hash(ball_scene)
+    for change in ({"hit_lighting": "material"}, {"kernel": "paper"}, {"normal_bins": 6}):
+        assert scene_hash(replace(ball_scene, **change)) == key
+    assert scene_hash(replace(ball_scene, ao_samples=ball_scene.ao_samples + 1)) != key

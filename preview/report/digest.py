@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ast
 import hashlib
+from dataclasses import replace
 from pathlib import Path
 
 from bake.digest import feed
@@ -73,9 +74,11 @@ def reference_sources(root: Path = ROOT) -> list[Path]:
 
 
 def scene_hash(scene, root: Path = ROOT) -> str:
-    """Hex digest of the scene's content and of the code its reference image depends on."""
+    """Hex digest of the scene's content and of the code its reference image depends on. The
+    cache's settings (hit-lighting rung, kernel, normal bins) do not change a traced image, so
+    they are left out: a scene file that switches rung keeps its reference."""
     h = hashlib.sha256()
-    feed(h, scene)
+    feed(h, replace(scene, hit_lighting=None, kernel=None, normal_bins=None))
     for p in reference_sources(root):
         h.update(p.relative_to(root).as_posix().encode())
         h.update(p.read_bytes())
