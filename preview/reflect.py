@@ -141,6 +141,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     if w < 1 or h < 1:
         raise ValueError(f"image size must be positive, got {w}x{h}")
     cp, reused = ctx.camera_pass(w, h)
+    clock = {"lookup": 0.0}
     start, rays0, embree0 = time.perf_counter(), ctx.rays(), ctx.embree_seconds()
     image, pix, surf, wo = cp.image.copy(), cp.pix, cp.surf, cp.wo
     is_refl = scene.reflector_mask()[surf.obj]
@@ -155,7 +156,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
         sl = slice(first, min(first + per_batch, len(rpix)))
         rng = np.random.default_rng([seed, b])
         reflected[sl] = _reflect_batch(ctx, method, samples, brickmap, kernel, rs.subset(sl),
-                                       rwo[sl], lobe.subset(sl), rng)
+                                       rwo[sl], lobe.subset(sl), rng, clock)
         if progress:
             progress(b + 1, len(batches))
     image[rpix] += lobe.reflectivity[:, None] * reflected
@@ -173,12 +174,21 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
                          # the same work for both methods; the reflection pass is what differs
                          "seconds_primary": cp.seconds, "camera_pass_reused": reused,
                          "seconds_reflect": reflect_seconds,
+                         # Wall seconds inside embree calls (their worker threads run in
+                         # parallel: a call's wall time is their summed time over the threads)
+                         # and in turning hits into radiance (the cache read and the rung's
+                         # at-hit evaluation; for traced, the shading, its shadow and AO rays
+                         # included, so it overlaps the embree figure).
+                         "seconds_primary_in_embree": cp.seconds_in_embree,
+                         "seconds_reflect_in_embree": ctx.embree_seconds() - embree0,
+                         "seconds_reflect_in_lookup": clock["lookup"],
                          "seconds_in_embree": cp.seconds_in_embree + ctx.embree_seconds()
                          - embree0})
 
 
-def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng):
-    """Mean incoming radiance over s lobe samples for each point of a batch."""
+def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng, clock):
+    """Mean incoming radiance over s lobe samples for each point of a batch. `clock` sums the
+    wall seconds spent turning hits into radiance (`clock["lookup"]`)."""
     k = len(surf)
     ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((k, 2)))
     rep, index, d, tan_theta, hits = ls.rep, ls.index, ls.d, ls.tan_theta, ls.hits
@@ -187,6 +197,7 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng):
     L[miss] = environment_radiance(ctx.scene.environment, d[miss])
     hs = ctx.reflected.hits_surface(hits)
     hit = np.flatnonzero(hits.hit)
+    t0 = time.perf_counter()
     if method == "traced":
         # shaded as the bake shades its micropolygons: dents and scratches included
         L[hit] = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs), -d[hit], rng,
@@ -211,4 +222,5 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng):
             values = at_hit(ctx.scene, with_detail(ctx.scene, hs.subset(soft)), -d[hit[soft]],
                             values, tan_view=tan_view)
         L[hit[soft]] = values[:, :3]
+    clock["lookup"] += time.perf_counter() - t0
     return L.reshape(k, s, 3).mean(axis=1)

@@ -214,3 +214,21 @@ def test_traced_hits_are_shaded_with_the_bakes_surface_detail(mesh_dir):
     m = traced.reflector & (traced.image.sum(axis=2) > 0)
     assert m.sum() > 200
     np.testing.assert_allclose(cached.image[m].mean(), traced.image[m].mean(), rtol=0.03)
+
+
+def test_render_json_splits_the_time(ball_scene_dict, mesh_dir, capsys):
+    """render --json names where the time went: embree in each pass, the hits' lookup."""
+    scene_path = mesh_dir / "scene.toml"
+    scene_path.write_text(tomli_w.dumps(ball_scene_dict))
+    for method in ("cache", "traced"):
+        out = mesh_dir / f"{method}.png"
+        assert preview_main(["render", str(scene_path), "--method", method, "--samples", "4",
+                             "--size", "32x18", "-o", str(out), "--json"]) == 0
+        r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        parts = ("seconds_primary_in_embree", "seconds_reflect_in_embree",
+                 "seconds_reflect_in_lookup")
+        assert all(0 < r[k] for k in parts), r
+        assert r["seconds_primary_in_embree"] <= r["seconds_primary"]
+        assert r["seconds_reflect_in_embree"] <= r["seconds_reflect"]
+        assert r["seconds_reflect_in_lookup"] <= r["seconds_reflect"]
+        assert r["seconds"] == pytest.approx(r["seconds_primary"] + r["seconds_reflect"])
