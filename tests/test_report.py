@@ -452,3 +452,12 @@ def test_reference_key_ignores_cache_settings(ball_scene):
     for change in ({"hit_lighting": "material"}, {"kernel": "paper"}, {"normal_bins": 6}):
         assert scene_hash(replace(ball_scene, **change)) == key
     assert scene_hash(replace(ball_scene, ao_samples=ball_scene.ao_samples + 1)) != key
+
+
+def test_rows_count_the_camera_pass_they_reuse(tiny):
+    """Every row's time is what a single render costs: the shared camera pass included."""
+    _scene, _out, rep = tiny
+    cp = rep["camera_pass"]
+    assert cp["seconds"] > 0 and cp["rows_reusing_it"] == len(rep["rows"])
+    for row in rep["rows"]:
+        assert row["seconds"] >= cp["seconds"] + 0.5 * row["seconds_reflect"]

@@ -105,7 +105,10 @@ def markdown(report) -> str:
         f"({m['usable_cores']} usable); Python {m['python']}, numpy {m['numpy']}, "
         f"flip-evaluator {m['flip_evaluator']}.",
         f"- Times: wall clock of the whole render (own shading included, identical in both "
-        f"methods), median of {report['repeats']} run(s). Errors on the "
+        f"methods), median of {report['repeats']} run(s). The camera pass (primary rays and "
+        f"own shading, {fmt(report['camera_pass']['seconds'])} s) is computed once and reused "
+        f"by all {report['camera_pass']['rows_reusing_it']} rows; each row counts its cost. "
+        f"Errors on the "
         f"{next(iter(rows)).reflector_pixels:,} reflector pixels only.",
         "",
         f"**Bake** (one run per hit-lighting rung): "

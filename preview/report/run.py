@@ -51,17 +51,19 @@ DEFAULT_SAMPLES = (1, 4, 16, 64, 256)
 # Every report (and report.json) has these keys; every row of report["rows"] has ROW_FIELDS.
 REPORT_FIELDS = ("scene", "scene_hash", "size", "seed", "samples", "repeats", "machine",
                  "reference", "bake", "rows", "kernels", "rungs", "claim", "speedup", "files",
-                 "seconds")
+                 "camera_pass", "seconds")
 
 
 def _timed(ctx, method, samples, repeats, **kw):
-    """Render `repeats` times; the first render and the wall times of all runs."""
+    """Render `repeats` times; the first render and the times of all runs. A run's time is
+    what a single render costs (`Render.seconds`): its reflection pass, measured, plus the
+    camera pass, which the context computes once and every row reuses, at what it cost when it
+    was computed (so rows compare like for like and none pays for the sweep's order)."""
 
     first, runs, reflect = None, [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
         r = render(ctx, method, samples, **kw)
-        runs.append(time.perf_counter() - t0)
+        runs.append(r.seconds)
         reflect.append(r.stats["seconds_reflect"])
         if first is None:
             first = r
@@ -161,6 +163,9 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
     render(ctx, "traced", 1, size=size, seed=seed)
     for r in rungs:
         render(ctx, "cache", 1, brickmap=bakes[r].brickmap, kernel=kernel, size=size, seed=seed)
+    # The camera pass again, warm: every row reuses it and counts what it cost here.
+    ctx.camera_passes.clear()
+    camera_pass = ctx.camera_pass(*size)[0]
 
     plan = [("traced", None, None, s) for s in sorted(set(samples) | {TRACED_SAMPLES})]
     for k in kernels:
@@ -188,7 +193,10 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
               "bake": {**by_rung[rung], "by_rung": by_rung},
               "rows": rows.to_dicts(), "kernels": compare_kernels(rows, rung),
               "rungs": compare_rungs(rows, kernel, rung, bake_seconds), "claim": claim,
-              "speedup": speedup, "files": files, "seconds": None}
+              "speedup": speedup, "files": files,
+              "camera_pass": {"seconds": camera_pass.seconds, "rays": camera_pass.rays,
+                              "rows_reusing_it": len(plan)},
+              "seconds": None}
 
     plot_error_vs_time(report, out / "error_vs_time.png")
     side_by_side(images["cache"], images["traced"], ref, mask, out / "side_by_side.png",
