@@ -22,22 +22,25 @@ def main(argv=None):
     p.add_argument("-o", "--output", default=None, help="cache file (default: SCENE.rcache)")
     p.add_argument("--rate", type=positive_length, default=None,
                    help="dicing rate: micropolygon edge length in world units")
-    p.add_argument("--need", choices=("all", "auto"), default="all",
-                   help="auto: a low-sample pre-trace picks the objects and rates to bake")
+    p.add_argument("--need", choices=("all", "auto"), default=None,
+                   help="auto (the default, bake.pipeline.bakery.DEFAULT_NEED): a low-sample "
+                        "pre-trace from the camera picks the objects and rates to bake; all: "
+                        "every reflected object at the scene's rate")
     p.add_argument("--max-points", type=whole_count, default=None, metavar="N",
                    help="refuse a bake of more micropolygons than this (default: "
                         "bake.pipeline.bakery.MAX_POINTS, 2^25, about 12.5 GiB)")
     p.add_argument("--json", action="store_true", help="print one JSON object, no progress")
     args = p.parse_args(argv)
     from bake.cache.cachefile import save_brickmap
-    from bake.pipeline.bakery import MAX_POINTS, bake_scene
+    from bake.pipeline.bakery import DEFAULT_NEED, MAX_POINTS, bake_scene
     from bake.progress import Progress
     from bake.scene.load import load_scene
 
     try:
         scene = load_scene(args.scene)
         out = Path(args.output) if args.output else default_cache_path(args.scene)
-        result = bake_scene(scene, rate=args.rate, need="auto" if args.need == "auto" else None,
+        need = args.need or DEFAULT_NEED
+        result = bake_scene(scene, rate=args.rate, need="auto" if need == "auto" else None,
                             progress=Progress(enabled=False if args.json else None),
                             max_points=args.max_points or MAX_POINTS)
         save_brickmap(out, result.brickmap)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from bake.args import cone, image_size, positive_int
 from bake.errors import BakeError, user_error_message
-from bake.pipeline.bakery import bake_scene
+from bake.pipeline.bakery import DEFAULT_NEED, bake_scene
 from bake.progress import Progress
 from bake.scene.load import load_scene
 from bake.scene.types import KERNELS
@@ -56,7 +56,7 @@ def _cache_for(scene, cache_path, progress, allow_stale, quiet):
                               **({"note": lambda line: None} if quiet else {}))
 
     progress.note("no --cache given: baking the scene first")
-    return bake_scene(scene, progress=progress).brickmap
+    return bake_scene(scene, progress=progress, need=DEFAULT_NEED).brickmap
 
 
 def build_parser():

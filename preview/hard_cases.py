@@ -9,7 +9,9 @@
    a traced reference, on the table's and on the wall's pixels where the radiance camera
    changes the image, for (a) ``hand``: an explicit radiance camera at the scene camera
    mirrored in the table top (what a lighter would set up for the table), (b) ``scene``,
-   (c) ``auto`` (`bake.pipeline.radiance_camera`).
+   (c) ``auto`` (`bake.pipeline.radiance_camera`), all three on the seed's ``radiance``
+   hit-lighting rung, which bakes the view-dependent term; and (d) ``material``, the rung that
+   evaluates it at each hit instead (`bake.render.hit_lighting`), on the same pixels.
 3. Sharp mirrors (`assets/potato.toml`): RMSE of cache and of tracing at equal samples
    against a traced reference as the cone half-angle shrinks; the default ``trace_below`` is
    the angle under which tracing wins (the curves cross).
@@ -115,11 +117,13 @@ def view_case(size=(160, 90), samples=16, reference_samples=256, seed=0, rate=No
     ids = object_ids(ctx, size)
     names = [o.name for o in scene.objects]
     cams = {"hand": RadianceCamera("explicit", mirrored_camera(scene)),
-            "scene": RadianceCamera("scene"), "auto": RadianceCamera("auto")}
+            "scene": RadianceCamera("scene"), "auto": RadianceCamera("auto"),
+            "material": None}
     images, bakes = {}, {}
     for mode, rc in cams.items():
         sc = copy.copy(scene)
-        sc.radiance_camera = rc
+        sc.hit_lighting = "material" if rc is None else "radiance"
+        sc.radiance_camera = rc or scene.radiance_camera
         b = bake_scene(sc, geometry=ctx.visible)
         bakes[mode] = float(b.seconds["total"])
         images[mode] = render(Context(sc, ctx.visible, ctx.reflected), "cache", samples,
@@ -127,8 +131,9 @@ def view_case(size=(160, 90), samples=16, reference_samples=256, seed=0, rate=No
     # Pixels the radiance camera changes: the view-dependent term's reflection.
     first = images["scene"]
     sensitive = np.zeros(first.shape[:2], bool)
-    for img in images.values():
-        sensitive |= np.abs(img - first).max(axis=2) > 1e-4
+    for mode, img in images.items():
+        if cams[mode] is not None:  # (the radiance cameras define the pixels)
+            sensitive |= np.abs(img - first).max(axis=2) > 1e-4
     out = {"samples": samples, "reference_samples": reference_samples, "size": list(size),
            "bake_seconds": bakes, "rmse": {}}
     for refl in ("table", "wall"):
@@ -213,6 +218,8 @@ def markdown(hc) -> str:
         e = vw["rmse"][refl]
         lines.append(f"| view-dependent potato, {refl} | RMSE (scene camera -> auto; "
                      f"hand: {_f(e['hand'])}) | {_f(e['scene'])} | {_f(e['auto'])} |")
+        lines.append(f"| | RMSE (auto -> material rung) | {_f(e['auto'])} | "
+                     f"{_f(e['material'])} |")
     small = mr["rows"][0]
     lines.append(f"| sharp mirror, cone {small['cone']} deg | RMSE (cache -> default "
                  f"trace_below) | {_f(small['cache'])} |"

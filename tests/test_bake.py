@@ -167,7 +167,7 @@ def test_dented_surface_is_shaded_on_the_traced_surface(mesh_dir):
     rgb, cov = lookup(bm, P, np.full(2000, 0.05))
     # unshadowed: albedo / pi * E * cos, cos of the bumped normal is ~1 (mean over dents)
     assert np.all(cov > 0.99)
-    np.testing.assert_allclose(rgb.mean(), 0.5 / np.pi, rtol=0.03)
+    np.testing.assert_allclose(rgb[:, :3].mean(), 0.5 / np.pi, rtol=0.03)
 
 
 def test_unwritable_outputs_are_clear_errors(mesh_dir, ball_scene_dict, tmp_path, capsys):

@@ -98,11 +98,15 @@ def test_auto_radiance_camera_beats_the_scene_camera_on_both_reflectors():
         e = res["rmse"][refl]
         assert e["pixels"] > 20, res
         assert e["auto"] < e["scene"], (refl, e)
+        # The term evaluated at the hit beats the scene camera; against auto at 16 samples it
+        # is noisier (a highlight seen along each ray's own direction), see the report.
+        assert e["material"] < e["scene"], (refl, e)
 
 
 def test_explicit_and_scene_radiance_cameras_still_bake(ball_scene):
     for rc in (RadianceCamera("scene"), RadianceCamera("explicit", np.array([0.0, 2, 2]))):
         sc = copy.copy(ball_scene)
+        sc.hit_lighting = "radiance"  # (only that rung bakes for a radiance camera)
         sc.radiance_camera = rc
         bm = bake_scene(sc, rate=0.1).brickmap
         assert bm.meta["radiance_camera"] != "auto"
@@ -313,9 +317,10 @@ def test_hard_cases_markdown_section():
     rows = [{"cone": 1.0, "cache": 3.0, "traced": 1.0}, {"cone": 8.0, "cache": 1.0, "traced": 2.0}]
     hc = {"leak": {"bins0": {"leak": 0.04, "bytes": 10, "lookups_per_s": 5e6},
                    "bins6": {"leak": 0.0, "bytes": 30, "lookups_per_s": 1e6}},
-          "view": {"rmse": {r: {"hand": 0.1, "scene": 0.2, "auto": 0.1} for r in
+          "view": {"rmse": {r: {"hand": 0.1, "scene": 0.2, "auto": 0.1, "material": 0.05} for r in
                             ("table", "wall")}},
           "mirror": {"samples": 16, "reference_samples": 256, "rows": rows,
                      "threshold": hard_cases.crossing(rows)}}
     md = hard_cases.markdown(hc)
     assert md.startswith("## Hard cases") and "| 0.04 | 0 |" in md and "wall" in md
+    assert "| | RMSE (auto -> material rung) | 0.1 | 0.05 |" in md

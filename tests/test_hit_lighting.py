@@ -131,7 +131,7 @@ def test_commands_read_and_bake_the_rung_asked_for(mesh_dir, tmp_path, capsys, g
     """--hit-lighting on render and shot: bakes that rung, refuses a cache of another, and the
     viewer shows a material map's view-independent part."""
     scene_file = mesh_dir / "scene.toml"
-    scene_file.write_text(tomli_w.dumps(_glossy_ball(mesh_dir)))
+    scene_file.write_text(tomli_w.dumps(_glossy_ball(mesh_dir, hit_lighting="radiance")))
     cache = tmp_path / "m.rcache"
     d = _glossy_ball(mesh_dir, hit_lighting="material")
     (mesh_dir / "material.toml").write_text(tomli_w.dumps(d))
@@ -140,7 +140,7 @@ def test_commands_read_and_bake_the_rung_asked_for(mesh_dir, tmp_path, capsys, g
     base = ["render", str(scene_file), "--method", "cache", "--samples", "2", "--size", "16x9",
             "-o", str(out)]
     capsys.readouterr()
-    assert preview_main(base + ["--cache", str(cache)]) == 2  # the file's rung is radiance
+    assert preview_main(base + ["--cache", str(cache)]) == 2  # this file asks for radiance
     err = capsys.readouterr().err
     assert "'material' hit-lighting rung" in err and "Traceback" not in err
     assert preview_main(base + ["--cache", str(cache), "--hit-lighting", "material"]) == 0

@@ -135,10 +135,10 @@ def test_claim_speedup_and_kernels_are_consistent(tiny):
     scene, _o, rep = tiny
     c, sp, kv = rep["claim"], rep["speedup"], rep["kernels"]
     # The claim and the speedup name the rung (and kernel) they are made for: the scene's.
-    assert c["hit_lighting"] == sp["hit_lighting"] == scene.hit_lighting == "radiance"
+    assert c["hit_lighting"] == sp["hit_lighting"] == scene.hit_lighting == "material"
     assert c["kernel"] == sp["kernel"] == scene.kernel
     assert c["cache_seconds_with_bake"] == pytest.approx(
-        c["cache_seconds"] + rep["bake"]["by_rung"]["radiance"]["seconds"]["total"])
+        c["cache_seconds"] + rep["bake"]["by_rung"]["material"]["seconds"]["total"])
     assert c["holds"] == (c["error_at_most_traced_rmse"] and c["faster_with_bake"])
     assert c["error_at_most_traced_rmse"] == (c["cache_rmse"] <= c["traced_rmse"])
     assert c["cache_seconds_with_bake"] > c["cache_seconds"]
@@ -160,7 +160,7 @@ def test_files_written(tiny):
     assert "Claim holds" in md and "closer to the reference" in md
     for rung in R.HIT_LIGHTING:  # each rung's rows, and the line saying which is closer
         assert f"| cache | footprint | {rung} | 16 |" in md
-    assert "| cache | paper | material |" not in md
+    assert "| cache | paper | radiance |" not in md  # the other kernel: the default rung only
     assert f"**{rep['rungs']['closer']}** is the closer rung to the reference" in md
     assert f"Cache (footprint kernel, {rep['claim']['hit_lighting']} hit lighting)" in md
     assert rep["machine"]["cpu"] in md
@@ -227,7 +227,7 @@ def test_rows_are_records_found_by_key(tiny):
     with pytest.raises(KeyError, match="no row"):
         rows["traced", "paper", None, 1]
     with pytest.raises(KeyError, match="no row"):  # the other kernel runs on the default rung
-        rows["cache", "paper", "material", R.CACHE_SAMPLES]
+        rows["cache", "paper", "radiance", R.CACHE_SAMPLES]
     assert [r.samples for r in rows.curve("traced", None, None)] == [1, 4, R.TRACED_SAMPLES]
     assert rows.rungs() == list(R.HIT_LIGHTING)
     for r in R.HIT_LIGHTING:

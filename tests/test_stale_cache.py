@@ -50,11 +50,25 @@ def test_inputs_follow_what_the_bake_reads(mesh_dir):
         edit(d)
         assert compare(before, _scene(mesh_dir, d)).changed == (key,)
     # reflector-side edits are not part of it: the floor's cone, reflectivity, trace_below;
-    # with the auto radiance camera (the default) they are a note on the view, not stale
+    # the material rung (the default) has no radiance camera: nothing at all
     d = copy.deepcopy(base)
     d["materials"]["floor"].update(cone=25.0, reflectivity=0.5, trace_below=1.0)
     state = compare(before, _scene(mesh_dir, d))
+    assert not state.stale and not state.view_changed
+    # ... and it evaluates the specular at each hit, so a specular edit is not stale either
+    d["materials"]["ball"].update(specular=0.9, shininess=200.0)
+    assert not compare(before, _scene(mesh_dir, d)).stale
+    # on the radiance rung with the auto radiance camera, the lobe edit is a note on the view
+    # (its pre-trace saw the old lobes) and the specular edit is stale
+    r = copy.deepcopy(base)
+    r["scene"]["hit_lighting"] = "radiance"
+    radiance = cache_inputs(_scene(mesh_dir, r))
+    r2 = copy.deepcopy(r)
+    r2["materials"]["floor"].update(cone=25.0)
+    state = compare(radiance, _scene(mesh_dir, r2))
     assert not state.stale and state.view_changed
+    r2["materials"]["ball"].update(specular=0.9)
+    assert compare(radiance, _scene(mesh_dir, r2)).changed == ("object ball",)
     d["radiance_camera"] = {"mode": "scene"}
     explicit = cache_inputs(_scene(mesh_dir, d))
     d2 = copy.deepcopy(d)

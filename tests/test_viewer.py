@@ -83,6 +83,7 @@ def test_glsl_read_matches_cpu_lookup(gl, potato, renderer):
     cases += [(f"level{lv}", lookup_level(bm, P, lv), g.lookup(P, level=lv))
               for lv in range(bm.depth + 1)]
     for name, (rgb, cov), (grgb, gcov) in cases:
+        rgb = rgb[:, :3]  # (a material map's view-independent part: what the viewer shows)
         assert (cov > 0).mean() > 0.5, name  # the points mostly see data
         err = np.abs(grgb - rgb) / np.maximum(np.abs(rgb), 1e-2)
         assert err.max() < 1e-3, f"{name}: GLSL vs CPU rgb, worst relative {err.max():.2e}"
@@ -100,7 +101,7 @@ def test_cache_mode_pixels_are_reads_at_the_hit(potato, renderer):
     O, D = camera_rays(scene.camera, *SIZE)
     hits = ctx.visible.tracer.intersect(O, D)
     P = O[hits.hit] + D[hits.hit] * hits.t[hits.hit, None]
-    rgb, _ = lookup_level(bm, P, bm.depth)
+    rgb = lookup_level(bm, P, bm.depth)[0][:, :3]
     got = frame.reshape(-1, 4)[hits.hit, :3]
     rel = np.abs(got - rgb).mean(axis=1) / np.maximum(rgb.mean(axis=1), 1e-2)
     ok = np.median(rel) < 0.02 and np.mean(rel < 0.1) > 0.95

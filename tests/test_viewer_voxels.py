@@ -50,7 +50,7 @@ def cpu_voxels(bm, level):
     w = lv.data[..., -1]
     nb, iz, iy, ix = np.nonzero(w > 0)  # data is [brick, iz, iy, ix, channel]
     centre = bm.origin + (8 * b[nb] + np.c_[ix, iy, iz] + 0.5) * bm.voxel_size(level)
-    return centre, lv.data[nb, iz, iy, ix, :-1] / w[nb, iz, iy, ix, None]
+    return centre, lv.data[nb, iz, iy, ix, :3] / w[nb, iz, iy, ix, None]  # (what it shows)
 
 
 def _changed(shot, base):

@@ -29,6 +29,12 @@ BYTES_PER_POINT = 400
 # bake stays well inside a 24 GiB workstation (the rest for the system, a viewer, the
 # artist's other programs). `bake --max-points` raises it.
 MAX_POINTS = 1 << 25
+# What the commands that bake for the scene's camera (`bake`, `preview render`, `report`, `demo`)
+# bake by default: only what the camera's reflections ask for (bake.pipeline.need). Measured
+# at 320x180 with the material rung and normal bins: 0.59x the bake time and 0.62x the bytes
+# on the kitchen (0.7x and 0.8x on potato and shiny) at 1.00-1.06x the RMSE. The viewer bakes
+# uniformly (need=None): its camera goes where the scene camera's reflections never looked.
+DEFAULT_NEED = "auto"
 
 
 @dataclass
@@ -85,15 +91,22 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
     rate_override, rate = rate, rate or scene.rate
     stage = progress.stage if progress else (lambda label: None)
     baked_objects(scene)
-    if need == "auto":
+    estimated = need == "auto"
+    if estimated:
         geometry = geometry or Geometry(scene)
         need = estimate_need(scene, geometry)
     if need is not None and any("bake" not in scene.objects[i].visibility for i in need.objects):
-
         need = need_for_bake(scene, need)
     if need is not None and not need.objects:
-        raise BakeError("the need estimate found no reflection reaching a reflected object: "
-                        "nothing to bake (is any object a reflector in view?)")
+        if not estimated:
+            raise BakeError("the need estimate found no reflection reaching a reflected "
+                            "object: nothing to bake (is any object a reflector in view?)")
+        # The camera's reflections reach nothing baked: bake everything, as --need all does
+        # (the viewer's free camera, or a later edit, may look where this camera does not).
+        if progress:
+            progress.note("no reflection from this camera reaches a reflected object: "
+                          "baking every reflected object (as --need all)")
+        need = None
     ids = need.objects if need is not None else None
     rates = object_rates(scene, rate, ids, need.rates if need is not None else None)
     check_budget(scene, rates, max_points)

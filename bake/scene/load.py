@@ -65,7 +65,7 @@ def scene_from_dict(data: dict, path=None) -> Scene:
     ao_samples = s.positive("ao_samples", 16, int)
     ao_distance = s.positive("ao_distance", math.inf)
     seed = s.get("seed", 0, int)
-    normal_bins = s.get("normal_bins", 0, int)
+    normal_bins = s.get("normal_bins", Scene.normal_bins, int)
     if normal_bins not in (0, 6):
         raise s.error("normal_bins", f"must be 0 (off) or 6, got {normal_bins}")
     s.finish()

@@ -128,8 +128,10 @@ class Scene:
     ao_samples: int = 16  # ambient occlusion rays per baked point
     ao_distance: float = math.inf
     seed: int = 0
-    normal_bins: int = 0  # normal-aware cache voxels: 0 (off) or 6 axis bins
-    hit_lighting: str = "radiance"  # HIT_LIGHTING: what the cache holds, what a read evaluates
+    # The defaults are the measured winners on kitchen, potato and shiny (README, "Hit
+    # lighting"): the material rung and normal bins, together.
+    normal_bins: int = 6  # normal-aware cache voxels: 0 (off) or 6 axis bins
+    hit_lighting: str = "material"  # HIT_LIGHTING: what the cache holds, what a read evaluates
 
     def reflector_mask(self) -> np.ndarray:
         """(objects,) bool: which objects show reflections (`SceneObject.shows_reflections`)."""

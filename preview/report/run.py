@@ -30,7 +30,7 @@ from pathlib import Path
 
 from bake.errors import BakeError
 from bake.files import atomic_write
-from bake.pipeline.bakery import bake_scene
+from bake.pipeline.bakery import DEFAULT_NEED, bake_scene
 from bake.render.hit_lighting import cache_rung
 from bake.scene.load import load_scene
 from bake.scene.types import HIT_LIGHTING, KERNELS
@@ -155,7 +155,7 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
             # A coarse bake first, untimed: the first run on a machine compiles the numba
             # kernels (tens of seconds; each rung shades with its own), not the bake's cost.
             bake_scene(scene_r, rate=scene_r.extent / 16)
-            bakes[r] = bake_scene(scene_r, progress=progress)
+            bakes[r] = bake_scene(scene_r, progress=progress, need=DEFAULT_NEED)
     by_rung = {r: _bake_info(bakes[r]) for r in rungs}
     bake_seconds = {r: float(bakes[r].seconds["total"]) for r in rungs}
 
