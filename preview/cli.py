@@ -13,7 +13,7 @@ from bake.pipeline.bakery import DEFAULT_NEED, bake_scene
 from bake.progress import Progress
 from bake.scene.load import load_scene
 from bake.scene.types import KERNELS
-from preview import demo, report
+from preview import demo, report, watch
 from preview.caches import add_hit_lighting_option, load_cache_for, with_hit_lighting
 from preview.images import write_image
 from preview.reflect import Context, render
@@ -21,7 +21,7 @@ from preview.viewer import commands
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # `func(args)` runs the command (raising BakeError for user mistakes).
-COMMAND_MODULES = (report, demo, commands)
+COMMAND_MODULES = (report, demo, commands, watch)
 
 
 def cmd_render(args):

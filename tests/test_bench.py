@@ -184,3 +184,16 @@ def test_viewer(gl, potato, capsys):
         assert re.search(rf"^  {re.escape(name)}\s+{NUMBER} ms\s+{NUMBER} fps$", text,
                          re.M), (name, text)
     assert "cache refined to depth 3" in text and "side-by-side 32x" in text, text
+
+
+def test_lookdev_bench_smoke(capsys):
+    from preview.bench import lookdev
+
+    assert lookdev.main(["--size", "32x18", "--samples", "2"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("machine: ")
+    assert "reflector table: cone x1.5: render, rebaked []" in out
+    line = next(x for x in out.splitlines() if x.startswith("material of potato"))
+    assert "rebaked ['potato']" in line and "of the full bake" in line
+    err = float(line.rsplit(" ", 1)[1])
+    assert err <= 1e-3

@@ -41,7 +41,7 @@ def test_inputs_follow_what_the_bake_reads(mesh_dir):
     # a baked material field: that object alone
     d = copy.deepcopy(base)
     d["materials"]["ball"]["color"] = [0.1, 0.9, 0.1]
-    assert compare(before, _scene(mesh_dir, d)).changed == ("object ball",)
+    assert compare(before, _scene(mesh_dir, d)).changed == ("material ball",)
     # lights, environment, rate
     for key, edit in (("lights", lambda d: d["lights"][0].update(intensity=5.0)),
                       ("environment", lambda d: d["environment"].update(color=[1, 1, 1])),
@@ -68,7 +68,7 @@ def test_inputs_follow_what_the_bake_reads(mesh_dir):
     state = compare(radiance, _scene(mesh_dir, r2))
     assert not state.stale and state.view_changed
     r2["materials"]["ball"].update(specular=0.9)
-    assert compare(radiance, _scene(mesh_dir, r2)).changed == ("object ball",)
+    assert compare(radiance, _scene(mesh_dir, r2)).changed == ("material ball",)
     d["radiance_camera"] = {"mode": "scene"}
     explicit = cache_inputs(_scene(mesh_dir, d))
     d2 = copy.deepcopy(d)

@@ -322,12 +322,7 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
     else:
         origin, size = _root_cube(P, finest_voxel, bounds)
     depth = _depth_for(size, finest_voxel)
-    if point_size is None:
-        plevel = np.full(n, depth, dtype=np.int64)
-    else:
-        ps = np.maximum(np.asarray(point_size, dtype=np.float64), finest_voxel)
-        # deepest l with size / (8 * 2**l) >= ps, as _depth_for does for the whole map
-        plevel = np.clip(np.floor(continuous_level(size, ps) + 1e-9), 0, depth).astype(np.int64)
+    plevel = _point_levels(size, depth, n, point_size)
     if bounds is not None:
         inside = np.all((P >= origin) & (P <= origin + size), axis=1)
         if not inside.all():
@@ -423,6 +418,46 @@ def lookup_level(bm: Brickmap, P, level: int):
 
 
 # Normal bins (bake.cache.normal_bins): six plain maps over one root cube, read by normal.
+def _point_levels(size, depth, n, point_size):
+    """The finest level each point feeds: the deepest l with size / (8 * 2**l) >= its size, as
+    _depth_for does for the whole map (clamped to the map's depth)."""
+    if point_size is None:
+        return np.full(n, depth, dtype=np.int64)
+    ps = np.asarray(point_size, dtype=np.float64)
+    return np.clip(np.floor(continuous_level(size, ps) + 1e-9), 0, depth).astype(np.int64)
+
+
+def replace_points(bm: Brickmap, P, area, old, new, *, point_size=None, normals=None) -> None:
+    """Replace, in place, the radiance of points the map was built from: the map's sums are
+    linear in its points, so splatting them again with their new radiance and with minus their
+    area at their old radiance leaves their weights as they were and swaps their sums (the
+    lookdev loop's re-shade of one object). The points must be ones that built the map (same
+    positions, areas, sizes, normals): any other point's splat is dropped where it finds no
+    brick, and changes the weights where it does. Normal bins get their shares by the same
+    weights as at build time."""
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    area = np.ascontiguousarray(area, dtype=np.float64)
+    old, new = (np.ascontiguousarray(x, dtype=np.float32) for x in (old, new))
+    if (old.shape != new.shape or old.shape != (len(P), bm.channels) or len(P) != len(area)):
+        raise ValueError(f"replace_points: points (n,3), area (n,), radiance (n,{bm.channels})"
+                         f" twice; got {P.shape}, {area.shape}, {old.shape}, {new.shape}")
+    plevel = _point_levels(bm.size, bm.depth, len(P), point_size)
+    no64 = np.full(bm.depth + 1, -1, dtype=np.int64)
+    order = np.arange(bm.depth + 1, dtype=np.int64)
+    for a, rad in ((area, new), (-area, old)):
+        K.splat_all(P, a, plevel, rad, bm.origin, bm.size, order, bm._data,
+                    np.zeros((0, bm.channels + 1)), no64, bm._tk, bm._ti, bm._toff, bm._tbits,
+                    bm._boff)
+    if bm.bins and normals is not None:
+        w = bin_weights(normals)
+        for k, m in enumerate(bm.bins):
+            sel = np.flatnonzero(w[:, k] > 0)
+            if len(sel):
+                ps = None if point_size is None else np.asarray(point_size)[sel]
+                replace_points(m, P[sel], area[sel] * w[sel, k], old[sel], new[sel],
+                               point_size=ps)
+
+
 def _build_bins(P, area, radiance, N, finest_voxel, origin, size, point_size=None):
     """Six brickmaps over the cube (origin, size), bin k splatted with area * w_k(N)."""
 

@@ -175,7 +175,8 @@ def _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff, bits, base, t
     C = rad.shape[1]
     for p in range(P.shape[0]):
         a = area[p]
-        if not a > 0.0 or plevel[p] < lvl:
+        # Negative areas take a point back out (brickmap.replace_points); 0 and NaN add nothing.
+        if not (a > 0.0 or a < 0.0) or plevel[p] < lvl:
             continue
         x0, x1, fx = _axis(P[p, 0], o[0], scale, n)
         y0, y1, fy = _axis(P[p, 1], o[1], scale, n)

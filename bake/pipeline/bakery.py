@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import time
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from bake.cache.brickmap import build_brickmap
+from bake.cache.brickmap import Brickmap, build_brickmap, replace_points
 from bake.errors import BakeError
-from bake.pipeline.dice import baked_objects, dice_scene, micropolygon_counts, object_rates
+from bake.pipeline.dice import (
+    Micropolygons,
+    baked_objects,
+    dice_scene,
+    micropolygon_counts,
+    object_rates,
+)
 from bake.pipeline.fingerprint import cache_inputs
 from bake.pipeline.need import estimate_need, need_for_bake
 from bake.pipeline.radiance_camera import estimate_arrivals, view_directions
@@ -38,11 +45,73 @@ DEFAULT_NEED = "auto"
 
 
 @dataclass
+class BakedPoints:
+    """What a bake splatted, kept (`bake_scene(keep_points=True)`) for the lookdev loop: the
+    micropolygons, their radiance and the radiance camera's arrivals, so one object's points
+    can be re-shaded and swapped in the map (`reshade_objects`) without dicing anything."""
+
+    micropolygons: Micropolygons
+    radiance: np.ndarray  # (n, C) float32, as splatted
+    arrivals: object  # the auto radiance camera's estimate (radiance rung), or None
+
+
+@dataclass
 class BakeResult:
-    brickmap: object
+    brickmap: Brickmap
     points: int
     need: object = None
     seconds: dict = field(default_factory=dict)
+    baked: BakedPoints | None = None  # with keep_points=True
+
+
+def object_seed(scene, i) -> list:
+    """The shading stream of object i: its own, from the scene seed and its name, so re-shading
+    one object alone gives what a fresh bake gives it (no stream shared across objects)."""
+    return [scene.seed, 0xBA4E, zlib.crc32(scene.objects[i].name.encode())]
+
+
+def shade_points(scene, geometry, mp: Micropolygons, rows, arrivals, out, update=None):
+    """Shade micropolygons `rows` (indices, one object's or several) into out[rows], each
+    object from its own seeded stream, in batches that bound the shadow-ray arrays."""
+    rung = scene.hit_lighting
+    obj = mp.surface.obj[rows]
+    done = 0
+    for i in np.unique(obj):
+        rng = np.random.default_rng(object_seed(scene, int(i)))
+        mine = rows[obj == i]
+        for s in range(0, len(mine), SHADE_BATCH):
+            sl = mine[s:s + SHADE_BATCH]
+            placed = mp.surface.subset(sl)
+            # shaded where the rays trace it: the undisplaced point and face normal
+            surf = with_detail(scene, Surface(mp.base[sl], mp.base_Ng[sl], placed.N,
+                                              placed.uv, placed.obj))
+            if rung == "radiance":
+                wo = view_directions(scene, surf.P, surf.N, surf.obj, arrivals)
+                out[sl] = shade(scene, geometry, surf, wo, rng, face_forward=False)
+            else:  # material: the view-independent part, and the lights' moments
+                moments = LightMoments.zeros(len(surf), len(scene.lights))
+                out[sl, :3] = shade(scene, geometry, surf, surf.N, rng, face_forward=False,
+                                    moments=moments)
+                out[sl, 3:] = moments.channels()
+            done += len(sl)
+            if update:
+                update(done, len(rows))
+
+
+def reshade_objects(scene, geometry, result: BakeResult, names) -> float:
+    """Re-shade the named objects' points with `scene` (their materials edited, nothing else)
+    and swap them into the map in place (`bake.cache.brickmap.replace_points`); seconds."""
+    t0 = time.perf_counter()
+    baked = result.baked
+    mp = baked.micropolygons
+    ids = [i for i, o in enumerate(scene.objects) if o.name in set(names)]
+    rows = np.flatnonzero(np.isin(mp.surface.obj, ids))
+    new = baked.radiance.copy()
+    shade_points(scene, geometry, mp, rows, baked.arrivals, new)
+    replace_points(result.brickmap, mp.surface.P[rows], mp.area[rows], baked.radiance[rows],
+                   new[rows], point_size=mp.size[rows], normals=mp.surface.N[rows])
+    baked.radiance = new
+    return time.perf_counter() - t0
 
 
 def radiance_camera_position(scene):
@@ -81,7 +150,7 @@ def _size(nbytes):
 
 
 def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
-               max_points=MAX_POINTS) -> BakeResult:
+               max_points=MAX_POINTS, keep_points=False) -> BakeResult:
     """Dice, shade and build. `need`: a `bake.pipeline.need.Need` (dice only its objects, at its
     rates) or "auto" (estimate it first; its time counts in the bake's total). A bake of more
     than `max_points` micropolygons is refused (`check_budget`), as is a scene with nothing
@@ -120,24 +189,7 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
     arrivals = (estimate_arrivals(scene, geometry, seed=scene.seed)
                 if rung == "radiance" and scene.radiance_camera.mode == "auto" else None)
     radiance = np.zeros((len(mp), channels(rung, len(scene.lights))), np.float32)
-    rng = np.random.default_rng([scene.seed, 0xBA4E])
-    update = stage("shade")
-    for s in range(0, len(mp), SHADE_BATCH):
-        sl = slice(s, min(s + SHADE_BATCH, len(mp)))
-        placed = mp.surface.subset(sl)
-        # shaded where the rays trace it: the undisplaced point and face normal
-        surf = with_detail(scene, Surface(mp.base[sl], mp.base_Ng[sl], placed.N, placed.uv,
-                                          placed.obj))
-        if rung == "radiance":
-            wo = view_directions(scene, surf.P, surf.N, surf.obj, arrivals)
-            radiance[sl] = shade(scene, geometry, surf, wo, rng, face_forward=False)
-        else:  # material: the view-independent part, and the lights' moments
-            moments = LightMoments.zeros(len(surf), len(scene.lights))
-            radiance[sl, :3] = shade(scene, geometry, surf, surf.N, rng, face_forward=False,
-                                     moments=moments)
-            radiance[sl, 3:] = moments.channels()
-        if update:
-            update(sl.stop, len(mp))
+    shade_points(scene, geometry, mp, np.arange(len(mp)), arrivals, radiance, stage("shade"))
     t2 = time.perf_counter()
     finest = min(float(np.min(r)) for r in rates.values())
     meta = {"scene": str(scene.path) if scene.path else None, "rate": rate,
@@ -155,4 +207,5 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
     t3 = time.perf_counter()
     return BakeResult(brickmap=bm, points=len(mp), need=need,
                       seconds={"dice": t1 - t0, "shade": t2 - t1, "build": t3 - t2,
-                               "total": t3 - t0})
+                               "total": t3 - t0},
+                      baked=BakedPoints(mp, radiance, arrivals) if keep_points else None)

@@ -4,10 +4,12 @@ A cache holds the radiance of the reflected objects' micropolygons. That radianc
 exactly these inputs of the scene, each hashed by content (`bake.digest`) into its own named
 part, stored in the cache's metadata (``meta["inputs"]``):
 
-- ``object NAME``: each baked object: its triangles, normals and uvs in world space (so its
-  transform and mesh file), its dicing rate, and the material fields the bake reads (colour
-  or texture, with an image texture's file content, emission, diffuse, specular, shininess,
-  dents and scratches; a groom's colour ramp);
+- ``object NAME``: each baked object's triangles, normals and uvs in world space (so its
+  transform and mesh file) and its dicing rate;
+- ``material NAME``: the material fields the bake reads for it (colour or texture, with an
+  image texture's file content, emission, diffuse, specular, shininess, dents and scratches;
+  a groom's colour ramp). An edit that changes only these parts re-shades those objects alone
+  (`preview watch`: the micropolygons are the same, their radiance is swapped in the map);
 - ``occluders``: the triangles of everything that casts shadows or occludes ambient light
   (the camera-visible objects: shading traces against them);
 - ``lights``, ``environment`` (with its image);
@@ -65,8 +67,9 @@ def cache_inputs(scene: Scene, rate=None, need=False) -> dict[str, str]:
     for o in scene.objects:
         if o.reflected and "bake" in o.visibility:
             ramp = (o.hair.root_color, o.hair.tip_color) if o.hair is not None else None
-            material = _material(o.material, scene.hit_lighting)
-            parts[f"object {o.name}"] = digest((_triangles(o), o.rate, material, ramp))
+            parts[f"object {o.name}"] = digest((_triangles(o), o.rate))
+            parts[f"material {o.name}"] = digest((_material(o.material, scene.hit_lighting),
+                                                  ramp))
     parts["occluders"] = digest([_triangles(o) for o in scene.objects
                                  if "camera" in o.visibility])
     parts["lights"] = digest(scene.lights)
