@@ -498,3 +498,28 @@ def test_levels_already_in_one_array_are_read_without_a_copy(ramp_plane, tmp_pat
         assert np.shares_memory(bm._data, big) == (order == [0, 1, 2, 3])
         for a, b in zip(lookup(bm, Q, r), want, strict=True):
             assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("bins", [0, 6])
+def test_replace_points_equals_a_fresh_build(bins):
+    """Swapping some points' radiance in place reads back as building with the new radiance
+    (sums are linear; the weights stay), plain and binned, at every filter radius."""
+    from bake.cache.brickmap import replace_points
+
+    rng = np.random.default_rng(0)
+    n = 20000
+    P, A = rng.random((n, 3)), np.full(n, 1e-4)
+    N = rng.normal(size=(n, 3))
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    old = rng.random((n, 3))
+    new, sel = old.copy(), P[:, 0] < 0.3
+    new[sel] = rng.random((sel.sum(), 3))
+    ps = np.full(n, 0.01)
+    a = build_brickmap(P, A, old, 0.01, point_size=ps, normals=N, normal_bins=bins)
+    b = build_brickmap(P, A, new, 0.01, point_size=ps, normals=N, normal_bins=bins)
+    replace_points(a, P[sel], A[sel], old[sel], new[sel], point_size=ps[sel], normals=N[sel])
+    Q, NQ = rng.random((5000, 3)), rng.normal(size=(5000, 3))
+    for r in (0.0, 0.02, 0.1, np.inf):
+        (x, cx), (y, cy) = lookup(a, Q, r, N=NQ), lookup(b, Q, r, N=NQ)
+        np.testing.assert_allclose(x, y, atol=2e-6)
+        np.testing.assert_array_equal(cx, cy)
