@@ -287,6 +287,13 @@ def _camera(doc: dict, world: dict, scene: Scene, path: Path) -> Camera:
         return Camera(position=pos, look_at=pos + distance * forward, up=_unit(m[:3, 1]),
                       fov=math.degrees(float(p["yfov"])), width=round(CAMERA_ROWS * aspect),
                       height=CAMERA_ROWS)
+    return default_camera(scene, path)
+
+
+def default_camera(scene: Scene, path) -> Camera:
+    """For a file without a camera: one on +Z, a little above, framing the bounds."""
+    lo, hi = scene.bounds
+    centre = 0.5 * (lo + hi)
     log.info("%s has no perspective camera: looking at the scene from +Z", path)
     return Camera(position=centre + np.array([0, 0.3, 1.5]) * scene.extent, look_at=centre,
                   width=round(CAMERA_ROWS * 16 / 9), height=CAMERA_ROWS)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from bake.errors import SceneError
-from bake.scene import detail, gltf, meshes
+from bake.scene import detail, gltf, meshes, usd
 from bake.scene.fields import TableReader, check_params, material_named
 from bake.scene.load_groom import groom_objects
 from bake.scene.textures import TEXTURES, load_image, texture_defaults
@@ -36,11 +36,13 @@ except ModuleNotFoundError:  # Python 3.10
 
 
 def load_scene(path) -> Scene:
-    """The scene of a TOML file, or of a glTF file (.gltf, .glb: `bake.scene.gltf`), by the
-    file's extension: every command takes its scene through here."""
+    """The scene of a TOML file, a glTF file (.gltf, .glb: `bake.scene.gltf`) or a USD stage
+    (`bake.scene.usd`), by the file's extension: every command takes its scene through here."""
     path = Path(path)
     if gltf.is_gltf(path):
         return gltf.load_gltf(path)
+    if usd.is_usd(path):
+        return usd.load_usd(path)
     try:
         text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
