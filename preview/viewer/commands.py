@@ -99,7 +99,8 @@ def register(sub):
     s.set_defaults(func=cmd_shot)
     v = sub.add_parser("view", help="the interactive window")
     _common(v, "auto")
-    v.add_argument("--mode", choices=tuple(REGISTRY), default="beauty")
+    v.add_argument("--mode", choices=tuple(REGISTRY), default=None,
+                   help="default: reflections (cone traced) with a cache, else beauty")
     v.set_defaults(func=cmd_view)
     e = sub.add_parser("export", help="write a cache for ParaView (VTK)")
     e.add_argument("cache")
@@ -191,8 +192,10 @@ def cmd_view(args):
     check_display()
     scene = with_hit_lighting(load_scene(args.scene), args.hit_lighting)
     bm = load_or_bake(scene, args.cache, args.rate, allow_stale=args.allow_stale)
+    # The window opens on the cache's own view, reflections cone traced through it.
+    mode = args.mode or ("reflections" if bm is not None else "beauty")
     try:
-        settings = settings_from(args, args.mode)
+        settings = settings_from(args, mode)
     except ValueError as e:
         raise BakeError(str(e)) from None
     run(scene, bm, settings, size=args.size)

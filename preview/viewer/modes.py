@@ -29,6 +29,7 @@ import numpy as np
 from bake.errors import BakeError
 from bake.scene.types import KERNELS
 from preview.reflect import Context
+from preview.vct import STEP
 from preview.viewer.probe import auto_probe, probe_pixel
 from preview.viewer.sidebyside import CAPTION_HEIGHT, compare
 
@@ -363,8 +364,41 @@ class SideBySide(Mode):
         return lines
 
 
+class Reflections(Mode):
+    """The scene shaded as beauty shades it, plus on reflector fragments reflectivity times
+    the radiance cone traced through the brickmap along the mirror direction
+    (`shaders/vct.glsl`, the copy of `preview.vct.cone_trace`): the cone of the material (or
+    `Settings.cone`), marched in steps of `Settings.vct_step` cone diameters."""
+
+    name = "reflections"
+    opaque = False  # the reflection term is added (blended) in linear values
+
+    def surface(self, settings):
+        return "beauty"
+
+    def draw(self, r, frame):
+        r.draw_surfaces(frame, "beauty")
+        r.draw_reflections(frame)
+        with r.overlay_pass(frame):
+            if frame.settings.hud:
+                r.draw_text(self.hud_lines(r, frame.settings), 0, frame.fsize[1],
+                            frame.fsize[0])
+
+    def status_lines(self, r, settings):
+        if r.brickmap is None:
+            return ["no cache: beauty only"]
+        cone = "material cones" if settings.cone is None else f"cone {settings.cone:g} deg"
+        return [f"cone traced: {cone}, step {settings.vct_step:g} diameter"]
+
+    def controls(self, app, imgui):
+        """The march's step, in cone diameters."""
+        s = app.settings
+        _, s.vct_step = imgui.slider_float("cone step", s.vct_step, 0.1, 2.0, "%.2f")
+
+
 # Name -> mode, in the order of the window's mode menu, its number keys and `--mode`.
-REGISTRY = {m.name: m for m in (Beauty(), Cache(), Bricks(), Spheres(), SideBySide())}
+REGISTRY = {m.name: m for m in (Beauty(), Cache(), Bricks(), Spheres(), SideBySide(),
+                                 Reflections())}
 
 
 @dataclass
@@ -386,6 +420,7 @@ class Settings:
     slice: tuple | None = None  # bricks: (axis 0|1|2, position, thickness), world units
     seed: int = 0
     cache_read: str = "exact"  # CACHE_READS; `preview shot` draws the still (exact) frame
+    vct_step: float = STEP  # reflections: cone-march step, in cone diameters
 
     def check(self):
         if self.mode not in REGISTRY:
@@ -406,6 +441,8 @@ class Settings:
             raise ValueError(f"cache read must be one of {CACHE_READS}, got {self.cache_read!r}")
         if self.samples < 1:
             raise ValueError(f"samples must be positive, got {self.samples}")
+        if not self.vct_step > 0:
+            raise ValueError(f"cone step must be positive, got {self.vct_step}")
         return self
 
 

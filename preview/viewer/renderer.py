@@ -20,6 +20,7 @@ from preview.images import srgb_encode
 from preview.viewer import glsl, mesh
 from preview.viewer.camera import OrbitCamera
 from preview.viewer.gpu_brickmap import GpuBrickmap
+from preview.viewer.gpu_vct import object_lobes, set_march
 from preview.viewer.lattice import Lattice
 from preview.viewer.modes import CHANNELS, REGISTRY, Frame, Settings
 from preview.viewer.overlays import (
@@ -43,8 +44,10 @@ class Renderer:
 
         self.ctx, self.scene, self.brickmap = ctx, scene, brickmap
         self.camera = OrbitCamera.from_scene(scene)
-        rows, _ = mesh.scene_vertices(scene)
+        rows, objs = mesh.scene_vertices(scene)
         self.vbo = ctx.buffer(rows.tobytes())
+        self._rows_obj = objs  # each vertex's object (the reflections mode's lobes)
+        self._reflections = None  # (cone override, program, vertex array, buffers)
         self.n_vertices = len(rows)
         self._scene_programs = {}  # (name, encoded) -> (program, vertex array)
         self.gpu_bm = self.outlines = self.lattice = None
@@ -283,6 +286,38 @@ class Renderer:
             vao.render(ctx.TRIANGLES)
             ctx.depth_func = "<"
         ctx.disable(ctx.DEPTH_TEST)
+
+    def draw_reflections(self, frame):
+        """Add reflectivity times the cone-traced radiance (shaders/vct.glsl) over the
+        reflector fragments already drawn (beauty): the same triangles, depth equal, blended
+        ONE, ONE into the float frame's rgb, its alpha kept."""
+        if self.brickmap is None:
+            return
+        ctx, s = self.ctx, frame.settings
+        if self._reflections is None or self._reflections[0] != s.cone:
+            if self._reflections is not None:
+                for x in self._reflections[2:]:
+                    x.release()
+            prog = (self._reflections[1] if self._reflections is not None else
+                    glsl.program(ctx, "reflections.vert.glsl", "reflections.frag.glsl",
+                                 defines=self.gpu_bm.defines))
+            lobes = object_lobes(self.scene, s.cone)[self._rows_obj]
+            keep = np.flatnonzero(lobes[:, 0] > 0)
+            rows = np.frombuffer(self.vbo.read(), np.float32).reshape(-1, 14)[keep]
+            vbo = ctx.buffer(np.ascontiguousarray(np.c_[rows[:, :6], lobes[keep]]).tobytes())
+            vao = ctx.vertex_array(prog, [(vbo, "3f 3f 2f", "in_pos", "in_normal", "in_lobe")])
+            self._reflections = (s.cone, prog, vao, vbo)
+        _, prog, vao, _ = self._reflections
+        self.gpu_bm.bind(prog)
+        set_march(prog, self.scene, s.vct_step)
+        prog["view_projection"].write(frame.vp.T.astype("f4").tobytes())
+        prog["eye"].value = tuple(float(x) for x in self.camera.position)
+        ctx.enable(ctx.DEPTH_TEST | ctx.BLEND)
+        ctx.depth_func = "<="
+        ctx.blend_func = ctx.ONE, ctx.ONE, ctx.ZERO, ctx.ONE
+        vao.render(ctx.TRIANGLES)
+        ctx.depth_func = "<"
+        ctx.disable(ctx.DEPTH_TEST | ctx.BLEND)
 
     @contextmanager
     def overlay_pass(self, frame):

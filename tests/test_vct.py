@@ -1,0 +1,174 @@
+"""Voxel cone tracing (`preview.vct`, `shaders/vct.glsl`): analytic cases on hand-built maps,
+the GLSL march against the CPU's on fixed rays, the render and the viewer mode."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+
+from bake.cache.brickmap import build_brickmap, lookup
+from bake.pipeline.bakery import bake_scene
+from bake.progress import Progress
+from bake.scene.load import scene_from_dict
+from bake.scene.types import Environment
+from preview.reflect import Context, Render
+from preview.vct import cone_trace, lobe_tan_half, render_vct, sub_cones
+from preview.viewer.commands import make_shot
+from preview.viewer.gpu_brickmap import GpuBrickmap
+from preview.viewer.gpu_vct import cone_trace as gpu_cone_trace
+from preview.viewer.modes import REGISTRY, Settings
+from tests.conftest import ball_on_floor
+
+ENV = np.array([0.2, 0.3, 0.4])
+EMISSION = np.array([1.0, 0.5, 0.25])
+
+
+def _scene(env=ENV):
+    return SimpleNamespace(environment=Environment(np.asarray(env, float)))
+
+
+def _grid(n):
+    u = (np.arange(n) + 0.5) / n
+    return np.stack(np.meshgrid(u, u), -1).reshape(-1, 2)
+
+
+@pytest.fixture(scope="module")
+def closed_box():
+    """The six faces of the unit cube, densely sampled, each point emitting EMISSION."""
+    uv = _grid(96)
+    faces = []
+    for axis in range(3):
+        for side in (0.0, 1.0):
+            P = np.insert(uv, axis, side, axis=1)
+            faces.append(P)
+    P = np.concatenate(faces)
+    area = np.full(len(P), 1.0 / 96**2)
+    # the root cube a little larger than the box, as a bake's bounds are
+    return build_brickmap(P, area, np.tile(EMISSION, (len(P), 1)), 1.0 / 64,
+                          bounds=(np.full(3, -0.25), np.full(3, 1.25)),
+                          meta={"hit_lighting": "radiance"})
+
+
+@pytest.fixture(scope="module")
+def ramp_plane():
+    """A floor z = 0.5 across the cube whose radiance ramps along x, and nothing else."""
+    uv = _grid(128)
+    P = np.c_[uv, np.full(len(uv), 0.5)]
+    rad = np.c_[P[:, 0], 1.0 - P[:, 0], np.full(len(P), 0.5)]
+    return build_brickmap(P, np.full(len(P), 1.0 / 128**2), rad, 1.0 / 64,
+                          bounds=(np.zeros(3), np.ones(3)), meta={"hit_lighting": "radiance"})
+
+
+def _directions(n, seed=0):
+    d = np.random.default_rng(seed).normal(size=(n, 3))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def test_closed_box_reads_its_emission_from_inside(closed_box):
+    D = _directions(64)
+    O = np.full((64, 3), 0.5) + 0.2 * _directions(64, 1)
+    for tan in (0.02, 0.2):
+        L = cone_trace(closed_box, _scene(), O, D, tan)
+        np.testing.assert_allclose(L, np.tile(EMISSION, (64, 1)), rtol=1e-3)
+    # A wide cone (31 degrees) reads the walls at coarse levels, where a wall's coverage is
+    # partial and the step (half a diameter) long: some leak past it to the sky (the voxel
+    # cone tracer's known leak), bounded here.
+    L = cone_trace(closed_box, _scene(), O, D, 0.6)
+    np.testing.assert_allclose(L, np.tile(EMISSION, (64, 1)), rtol=0.2)
+
+
+def test_empty_region_and_miss_see_the_environment(ramp_plane):
+    # upwards from above the floor: nothing in the way, out of the cube
+    O = np.array([[0.3, 0.4, 0.8], [0.5, 0.5, 0.99], [2.0, 2.0, 2.0]])
+    D = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, 0.0, -1.0]])
+    L = cone_trace(ramp_plane, _scene(), O, D, 0.1)
+    np.testing.assert_allclose(L, np.tile(ENV, (3, 1)), rtol=1e-12)
+
+
+def test_narrow_cone_reads_what_lookup_reads_at_the_hit(ramp_plane):
+    x = np.linspace(0.2, 0.8, 7)
+    O = np.c_[x, np.full(7, 0.5), np.full(7, 0.8)]
+    D = np.tile([0.0, 0.0, -1.0], (7, 1))
+    tan = 0.01
+    L = cone_trace(ramp_plane, _scene(), O, D, tan)
+    hit = O.copy()
+    hit[:, 2] = 0.5
+    want, cov = lookup(ramp_plane, hit, 0.3 * tan)
+    assert np.all(cov > 0.99)
+    np.testing.assert_allclose(L, want, atol=0.01)
+
+
+def test_no_nan_at_grazing_cones_and_the_border(ramp_plane):
+    n = 200
+    rng = np.random.default_rng(3)
+    # grazing: leaving the floor nearly in its plane, with the plane fade on
+    O = np.c_[rng.random((n, 2)), np.full(n, 0.5)]
+    D = np.c_[rng.normal(size=(n, 2)), np.full(n, 1e-9)]
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    Ng = np.tile([0.0, 0.0, 1.0], (n, 1))
+    for tan in (0.0, 1e-6, 0.3, 50.0):
+        assert np.isfinite(cone_trace(ramp_plane, _scene(), O, D, tan, Ng=Ng)).all()
+    # on the root cube's faces and corners, along and out of them
+    O = np.array([[0, 0, 0], [1, 1, 1], [1, 0.5, 0.5], [0.5, 0.0, 0.5]], float)
+    D = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    assert np.isfinite(cone_trace(ramp_plane, _scene(), O, D, 0.2)).all()
+    d, t = sub_cones(Ng[:4], Ng[:4], np.full(4, 0.5), 16)
+    assert np.isfinite(d).all() and np.all(d[:, 2] >= 0) and np.isfinite(t).all()
+
+
+def test_ggx_equivalent_cone_widens_with_roughness():
+    t = lobe_tan_half(np.array([True, True, False]), np.radians([5, 5, 10]), [0.05, 0.3, 0.3])
+    assert t[0] < t[1] <= np.tan(np.radians(45)) and t[2] == pytest.approx(np.tan(np.radians(10)))
+
+
+def test_glsl_closed_box_and_miss(gl, closed_box, ramp_plane):
+    D = _directions(64)
+    O = np.full((64, 3), 0.5) + 0.2 * _directions(64, 1)
+    L = gpu_cone_trace(gl, GpuBrickmap(gl, closed_box), _scene(), O, D, 0.2)
+    np.testing.assert_allclose(L, np.tile(EMISSION, (64, 1)), rtol=1e-3)
+    O = np.array([[0.3, 0.4, 0.8], [0.5, 0.5, 0.99]])
+    D = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+    L = gpu_cone_trace(gl, GpuBrickmap(gl, ramp_plane), _scene(), O, D, 0.1)
+    np.testing.assert_allclose(L, np.tile(ENV, (2, 1)), rtol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def ball_baked(tmp_path_factory):
+    d = tmp_path_factory.mktemp("vct")
+    trimesh.creation.box(extents=[4.0, 0.1, 4.0]).export(d / "floor.obj")
+    trimesh.creation.icosphere(subdivisions=3, radius=0.5).export(d / "ball.obj")
+    scene = scene_from_dict(ball_on_floor(d), d / "scene.toml")
+    return scene, bake_scene(scene, progress=Progress(enabled=False)).brickmap
+
+
+def test_glsl_against_cpu_on_fixed_rays(gl, ball_baked):
+    scene, bm = ball_baked
+    rng = np.random.default_rng(5)
+    n = 400
+    O = np.c_[rng.uniform(-1.5, 1.5, n), np.zeros(n), rng.uniform(-1.5, 1.5, n)]
+    D = _directions(n, 6)
+    D[:, 1] = np.abs(D[:, 1]) + 0.05
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    Ng = np.tile([0.0, 1.0, 0.0], (n, 1))
+    tan = rng.uniform(0.05, 0.4, n)
+    cpu = cone_trace(bm, scene, O, D, tan, Ng=Ng)
+    gpu = gpu_cone_trace(gl, GpuBrickmap(gl, bm), scene, O, D, tan, Ng=Ng)
+    assert np.sqrt(np.mean((cpu - gpu) ** 2)) <= 0.01
+    assert np.ptp(cpu[:, 0]) > 0.01  # the rays see more than the sky
+
+
+def test_render_vct_and_the_reflections_mode(gl, ball_baked):
+    scene, bm = ball_baked
+    ctx = Context.build(scene)
+    out = render_vct(ctx, 1, brickmap=bm, size=(64, 36))
+    assert isinstance(out, Render) and out.image.shape == (36, 64, 3)
+    assert np.isfinite(out.image).all() and out.reflector.any()
+    assert render_vct(ctx, 4, brickmap=bm, size=(64, 36)).stats["cones"] == 4 * out.reflector.sum()
+    assert "reflections" in REGISTRY
+    refl, report, r = make_shot(gl, scene, bm, Settings(mode="reflections", hud=False), (64, 36))
+    beauty, _, _ = make_shot(gl, scene, bm, Settings(mode="beauty", hud=False), (64, 36),
+                             renderer=r)
+    assert report["frame"] == [64, 36]
+    differs = np.any(refl != beauty, axis=2)
+    assert differs.any() and not differs[~out.reflector].any()
