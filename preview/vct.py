@@ -33,6 +33,14 @@ Choices, and why:
   ``2 r > t sin(phi)``: cones wider than about 25 degrees, or near grazing, still see some of
   their own surface (self-occlusion, the known cost of a start offset alone; the reflector's
   voxels are not told apart from others).
+- Own plane. The start offset alone left the reflector's own voxels in most grazing cones
+  (potato, 320x180: RMSE 0.029). With the reflector's geometric normal `Ng`, a read's
+  coverage is faded by ``clip(t (D.Ng) / (2 max(r, v)) - 1, 0, 1)``: zero while the read's
+  sphere (reach about twice its voxel) still touches the reflector's tangent plane, full past
+  twice that (RMSE 0.021; fades of 1 and 3 reaches measured 0.028 and 0.023). It hides real
+  contact too (an object standing on the reflector, seen at grazing angles).
+  Reading the normal bins with N = -D instead (voxels facing the cone, as Crassin's
+  anisotropic voxels) was worse (0.041): a thin slab's underside answers at coarse levels.
 - End. A cone stops when alpha > `opacity` (0.99): the remainder is what it met (rgb /= alpha,
   so a closed room reads its walls, not the sky); when it leaves the root cube or passes
   `max_distance` (default: the cube's diagonal), the remaining 1 - alpha sees the environment

@@ -143,6 +143,7 @@ def main(argv=None, ctx=None):
     renderer.probe = probe_pixel(rctx, pixel, size, args.samples, brickmap=bm)
     blend = bm.voxel_size(bm.depth - 0.5)
     cases = {"beauty": (Settings(mode="beauty"), False),
+             "reflections (cone traced)": (Settings(mode="reflections"), False),
              "cache, moving": (Settings(mode="cache", cache_read="auto"), True),
              "cache, still": (Settings(mode="cache", cache_read="auto"), False),
              "cache (radius blend), moving": (Settings(mode="cache", radius=blend,
