@@ -54,7 +54,8 @@ def _mode_choices(sub_name):
 
 
 def test_the_modes_are_the_registry():
-    assert list(REGISTRY) == ["beauty", "cache", "bricks", "spheres", "side-by-side"]
+    assert list(REGISTRY) == ["beauty", "cache", "bricks", "spheres", "side-by-side",
+                              "reflections"]
     assert all(name == mode.name for name, mode in REGISTRY.items())
     for name in REGISTRY:
         Settings(mode=name).check()
@@ -100,7 +101,7 @@ def test_every_key_exists_has_an_action_and_a_help_line():
         # The label names the keys it handles (a range by its ends).
         assert shown.startswith(glyph(keys[0])) and shown.endswith(glyph(keys[-1])), shown
     assert sum(len(b.actions) for b in KEYMAP) == len(KEY_ACTIONS)  # no key bound twice
-    assert set(SHORTCUTS) >= {"v", "o", "s", "9 / 0", "e / E", "1..5", "Esc"}
+    assert set(SHORTCUTS) >= {"v", "o", "s", "9 / 0", "e / E", f"1..{len(REGISTRY)}", "Esc"}
     assert SHORTCUTS["click (spheres mode)"] == REGISTRY["spheres"].click_help
 
 
@@ -129,7 +130,7 @@ def press(settings, app, key, shift=False):
 def test_keys_do_what_their_help_says():
     bm = SimpleNamespace(depth=3, origin=np.array([-1.0, 0.0, 2.0]), size=4.0)
     app, s = App(bm), Settings()
-    for i, name in enumerate(REGISTRY):  # 1..5: the modes in registry order
+    for i, name in enumerate(REGISTRY):  # 1..n: the modes in registry order
         assert press(s, app, f"NUMBER_{i + 1}").mode == name
     assert [press(s, app, "RIGHT_BRACKET").level for _ in range(5)] == [0, 1, 2, 3, 3]
     assert [press(s, app, "LEFT_BRACKET").level for _ in range(4)] == [2, 1, 0, 0]
