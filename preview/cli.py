@@ -17,6 +17,7 @@ from preview import demo, report, watch
 from preview.caches import add_hit_lighting_option, load_cache_for, with_hit_lighting
 from preview.images import write_image
 from preview.reflect import Context, render
+from preview.vct import render_vct
 from preview.viewer import commands
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
@@ -32,11 +33,15 @@ def cmd_render(args):
     scene = with_hit_lighting(load_scene(args.scene), args.hit_lighting)
     ctx = Context.build(scene)
     brickmap = None
-    if args.method == "cache":
+    if args.method in ("cache", "vct"):
         brickmap = _cache_for(scene, args.cache, progress, args.allow_stale, args.json)
-    result = render(ctx, args.method, args.samples, brickmap=brickmap, cone_deg=args.cone,
-                    kernel=args.kernel, size=args.size, seed=args.seed,
-                    progress=progress.stage("reflect"))
+    if args.method == "vct":  # cones marched through the cache (preview.vct): no rays
+        result = render_vct(ctx, args.samples, brickmap=brickmap, cone_deg=args.cone,
+                            size=args.size, progress=progress.stage("reflect"))
+    else:
+        result = render(ctx, args.method, args.samples, brickmap=brickmap, cone_deg=args.cone,
+                        kernel=args.kernel, size=args.size, seed=args.seed,
+                        progress=progress.stage("reflect"))
     write_image(out, result.image)
     other = out.with_suffix(".png" if out.suffix.lower() == ".exr" else ".exr")
     write_image(other, result.image)
@@ -64,7 +69,9 @@ def build_parser():
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render reflections from the cache or ray-traced")
     r.add_argument("scene")
-    r.add_argument("--method", choices=("cache", "traced"), required=True)
+    r.add_argument("--method", choices=("cache", "traced", "vct"), required=True,
+                   help="cache: rays, then a cache read at each hit; traced: rays shaded at "
+                        "each hit; vct: cones marched through the cache (samples = sub-cones)")
     r.add_argument("--samples", type=positive_int, required=True)
     r.add_argument("--cone", type=cone, default=None, help="override every cone half-angle (deg)")
     r.add_argument("--kernel", choices=KERNELS, default=None)

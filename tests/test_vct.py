@@ -172,3 +172,22 @@ def test_render_vct_and_the_reflections_mode(gl, ball_baked):
     assert report["frame"] == [64, 36]
     differs = np.any(refl != beauty, axis=2)
     assert differs.any() and not differs[~out.reflector].any()
+
+
+def test_render_cli_cone_traces(tmp_path, mesh_dir, capsys):
+    """preview render --method vct: the cache baked (or read) and marched, no reflection rays."""
+    import json
+
+    import tomli_w
+
+    from preview.cli import main as preview_main
+    from tests.conftest import ball_on_floor
+
+    scene = mesh_dir / "scene.toml"
+    scene.write_text(tomli_w.dumps(ball_on_floor(mesh_dir)))
+    out = tmp_path / "v.png"
+    assert preview_main(["render", str(scene), "--method", "vct", "--samples", "2", "--size",
+                         "32x18", "-o", str(out), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert r["method"] == "vct" and r["cones"] > 0 and out.exists()
+    assert out.with_suffix(".exr").exists()
