@@ -249,7 +249,13 @@ def _root_cube(P, finest_voxel, bounds):
         return (lo + hi) / 2 - size / 2, size
     if P.shape[0] == 0:
         raise ValueError("cannot size a brickmap from zero points: pass bounds")
-    lo, hi = P.min(axis=0), P.max(axis=0)
+    return bounding_cube(P.min(axis=0), P.max(axis=0), finest_voxel)
+
+
+def bounding_cube(lo, hi, finest_voxel):
+    """(origin, size): the cube centred on the box (lo, hi), padded by 2**-10 of its extent
+    (no point on an outer face), as a map built without bounds sizes itself from its points."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
     centre = (lo + hi) / 2
     ext = float(np.max(hi - lo))
     size = ext * (1 + _PAD) if ext > 0 else 8.0 * finest_voxel
@@ -295,7 +301,7 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
         if normal_bins not in BIN_COUNTS or normals is None:
             raise ValueError(f"normal_bins must be one of {BIN_COUNTS} and needs normals")
         bm = build_brickmap(P, area, radiance, finest_voxel, bounds=bounds, meta=meta,
-                            point_size=point_size)
+                            point_size=point_size, cube=cube)
         bm.bins = _build_bins(P, area, radiance, normals, finest_voxel, bm.origin, bm.size,
                              point_size)
         return bm
@@ -327,36 +333,142 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
         inside = np.all((P >= origin) & (P <= origin + size), axis=1)
         if not inside.all():
             P, area, rad, plevel = P[inside], area[inside], rad[inside], plevel[inside]
-    # Points sorted by finest brick make every level's splat walk memory in order.
+    P, area, rad, plevel = _in_brick_order((P, area, rad, plevel), P, origin, size, depth)
+    keys = [_level_keys(P, np.where(plevel >= lvl, area, 0.0), origin, size, lvl)
+            for lvl in range(depth + 1)]
+    bm = _allocate([keys], origin, size, rad.shape[1], meta)[0]
+    _splat(bm, P, area, plevel, rad, _use64(P.shape[0], bm))
+    return bm
+
+
+def _in_brick_order(arrays, P, origin, size, depth):
+    """`arrays` (each with P's rows) sorted by the finest brick of P: every level's splat then
+    walks memory in order."""
     n_fine = 8 << depth
     cell = np.minimum(((P - origin) * (n_fine / size)).astype(np.int64), n_fine - 1) >> 3
     order = np.argsort(pack_keys(cell[:, 0], cell[:, 1], cell[:, 2]), kind="stable")
-    P, area, rad, plevel = P[order], area[order], rad[order], plevel[order]
-    del cell, order
+    del cell
+    return [a[order] for a in arrays]
 
-    keys = [_level_keys(P, np.where(plevel >= lvl, area, 0.0), origin, size, lvl)
-            for lvl in range(depth + 1)]
-    C1 = rad.shape[1] + 1
-    nbs = np.array([k.shape[0] for k in keys], dtype=np.int64)
-    flat = np.zeros((int(nbs.sum()), 8, 8, 8, C1), dtype=np.float32)
-    boff = np.concatenate([[0], np.cumsum(nbs)])
-    levels = [BrickLevel(k, flat[a:b]) for k, a, b in zip(keys, boff[:-1], boff[1:], strict=True)]
-    bm = Brickmap(origin, size, levels, dict(meta or {}))
 
-    # Coarse levels get many splats per voxel: sum those in float64, then round once.
-    use64 = 8.0 * P.shape[0] > _F64_CONTRIBUTIONS * 512 * np.maximum(nbs, 1)
+def _allocate(maps_keys, origin, size, channels, meta=None):
+    """Zeroed Brickmaps over one root cube, one per entry of `maps_keys` (each a list of
+    sorted per-level brick keys), their bricks consecutive views of one array, so attaching
+    several as normal bins copies nothing (`_pack_bins`)."""
+    nbs = [np.array([k.shape[0] for k in keys], dtype=np.int64) for keys in maps_keys]
+    flat = np.zeros((int(sum(x.sum() for x in nbs)), 8, 8, 8, channels + 1), dtype=np.float32)
+    maps, at = [], 0
+    for keys, nb in zip(maps_keys, nbs, strict=True):
+        boff = at + np.concatenate([[0], np.cumsum(nb)])
+        levels = [BrickLevel(k, flat[a:b])
+                  for k, a, b in zip(keys, boff[:-1], boff[1:], strict=True)]
+        maps.append(Brickmap(origin, size, levels, dict(meta or {})))
+        at = int(boff[-1])
+    return maps
+
+
+def _use64(points, bm):
+    """Levels of `bm` that a build of `points` points sums in float64: coarse levels get many
+    splats per voxel (more than _F64_CONTRIBUTIONS on average), and float32 sums would drift."""
+    nbs = np.array(bm.brick_counts(), dtype=np.int64)
+    return 8.0 * points > _F64_CONTRIBUTIONS * 512 * np.maximum(nbs, 1)
+
+
+def _splat(bm, P, area, plevel, rad, use64):
+    """Splat points into the existing bricks of `bm`, adding to what they hold; levels with
+    use64 sum these points in float64 and are added to the map's float32 with one rounding."""
+    depth, boff = bm.depth, bm._boff
+    nbs = np.diff(boff)
     row64 = np.full(depth + 1, -1, dtype=np.int64)
     row64[use64] = np.concatenate([[0], np.cumsum(nbs[use64] * 512)[:-1]])
-    acc64 = np.zeros((int(nbs[use64].sum()) * 512, C1), dtype=np.float64)
+    acc64 = np.zeros((int(nbs[use64].sum()) * 512, rad.shape[1] + 1), dtype=np.float64)
     # Interleave coarse and fine levels so a static split of the loop balances threads.
     lv_order = np.array([x for pair in zip(range(depth + 1), range(depth, -1, -1), strict=True)
                          for x in pair][: depth + 1], dtype=np.int64)
-    K.splat_all(P, area, plevel, rad, origin, size, lv_order, bm._data, acc64, row64,
-                bm._tk, bm._ti, bm._toff, bm._tbits, bm._boff)
+    K.splat_all(P, area, plevel, rad, bm.origin, bm.size, lv_order, bm._data, acc64, row64,
+                bm._tk, bm._ti, bm._toff, bm._tbits, boff)
     for lvl in np.flatnonzero(use64):
         a, b = boff[lvl] * 512, boff[lvl + 1] * 512
-        bm._data[a:b] = acc64[row64[lvl] : row64[lvl] + (b - a)]
-    return bm
+        # float32 + float64 is summed in float64 and rounded once (a fresh map holds zeros)
+        np.add(bm._data[a:b], acc64[row64[lvl] : row64[lvl] + (b - a)], out=bm._data[a:b],
+               casting="same_kind")
+
+
+class StreamingBuild:
+    """A brickmap built from chunks of points that are never all in memory at once.
+
+    The root cube (``cube``, e.g. `bounding_cube` of what the points can reach) is fixed
+    first. Then two passes over the same chunks, in any grouping: `mark` each chunk (only the
+    brick keys each level, and each bin, receives are kept: `_level_keys`, as a build finds
+    them), `allocate` (the map, zeroed), then `splat` each chunk into its existing bricks. The
+    result equals `build_brickmap(..., cube=cube)` of all the points (same depth, brick keys,
+    float64 decisions per level) up to summation order. Precision: a build sums its coarse
+    levels in float64 and rounds once; here each chunk's float64 sums are rounded into the
+    map's float32 once per chunk (`_splat`), so a voxel takes at most one rounding (2^-24
+    relative) per chunk, against one per splat without float64: a handful for the
+    kitchen's 6 chunks, where its coarse voxels take thousands of splats. Holding float64
+    sums across chunks would need every map's coarse levels at once (0.5 GB of the
+    kitchen's at 2.5 mm, against 0.1 GB for the largest one at a time)."""
+
+    def __init__(self, cube, finest_voxel, normal_bins=0):
+        if normal_bins not in BIN_COUNTS:
+            raise ValueError(f"normal_bins must be one of {BIN_COUNTS}")
+        self.origin = np.asarray(cube[0], np.float64).reshape(3).copy()
+        self.size = float(cube[1])
+        self.depth = _depth_for(self.size, finest_voxel)
+        self.bins = bool(normal_bins)
+        maps = 1 + (len(AXES) if normal_bins else 0)
+        self._keys = [[np.empty(0, np.int64)] * (self.depth + 1) for _ in range(maps)]
+        self._points = [0] * maps
+        self._maps = None
+
+    def _shares(self, area, normals):
+        """Per map (the plain one, then each bin): (rows, area share) of a chunk's points,
+        split across bins as `_build_bins` splits them."""
+        yield slice(None), area
+        if self.bins:
+            if normals is None:
+                raise ValueError("a build with normal bins needs normals")
+            yield from _bin_shares(area, normals)
+
+    def _chunk(self, P, area, point_size):
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        area = np.ascontiguousarray(area, dtype=np.float64)
+        return P, area, _point_levels(self.size, self.depth, len(P), point_size)
+
+    def mark(self, P, area, point_size=None, normals=None):
+        """Pass 1: record the bricks a chunk's points give weight to, at every level."""
+        P, area, plevel = self._chunk(P, area, point_size)
+        for m, (rows, a) in enumerate(self._shares(area, normals)):
+            Pm, pl = P[rows], plevel[rows]
+            self._points[m] += len(Pm)
+            keys = self._keys[m]
+            for lvl in range(self.depth + 1):
+                found = _level_keys(Pm, np.where(pl >= lvl, a, 0.0), self.origin, self.size,
+                                    lvl)
+                keys[lvl] = np.union1d(keys[lvl], found)
+
+    def allocate(self, channels, meta=None) -> Brickmap:
+        """The zeroed map (and bins) of every brick `mark` found."""
+        self._maps = _allocate(self._keys, self.origin, self.size, channels, meta)
+        self._keys = None
+        self._use64 = [_use64(n, m) for n, m in zip(self._points, self._maps, strict=True)]
+        bm = self._maps[0]
+        if self.bins:
+            for m in self._maps[1:]:
+                m.meta = {}
+            bm.bins = self._maps[1:]
+        return bm
+
+    def splat(self, P, area, radiance, point_size=None, normals=None):
+        """Pass 2: add a chunk's points (the same points, in any chunks, as `mark` saw)."""
+        P, area, plevel = self._chunk(P, area, point_size)
+        rad = np.ascontiguousarray(radiance, dtype=np.float32)
+        rad = rad[:, None] if rad.ndim == 1 else rad
+        for m, (rows, a) in enumerate(self._shares(area, normals)):
+            Pm, am, rm, pl = _in_brick_order((P[rows], a, rad[rows], plevel[rows]), P[rows],
+                                             self.origin, self.size, self.depth)
+            _splat(self._maps[m], Pm, am, pl, rm, self._use64[m])
 
 
 def _query(P, r):
@@ -461,13 +573,18 @@ def replace_points(bm: Brickmap, P, area, old, new, *, point_size=None, normals=
 def _build_bins(P, area, radiance, N, finest_voxel, origin, size, point_size=None):
     """Six brickmaps over the cube (origin, size), bin k splatted with area * w_k(N)."""
 
-    w = bin_weights(N)
     cube = (np.asarray(origin, np.float64), float(size))
     maps = []
+    for sel, share in _bin_shares(np.asarray(area), N):
+        ps = None if point_size is None else np.asarray(point_size)[sel]
+        maps.append(build_brickmap(np.asarray(P)[sel], share, np.asarray(radiance)[sel],
+                                   finest_voxel, cube=cube, point_size=ps))
+    return maps
+
+
+def _bin_shares(area, N):
+    """Per bin, in AXES order: (rows, their area share) of the points with weight in it."""
+    w = bin_weights(N)
     for k in range(len(AXES)):
         sel = np.flatnonzero(w[:, k] > 0)
-        ps = None if point_size is None else np.asarray(point_size)[sel]
-        maps.append(build_brickmap(np.asarray(P)[sel], np.asarray(area)[sel] * w[sel, k],
-                                   np.asarray(radiance)[sel], finest_voxel, cube=cube,
-                                   point_size=ps))
-    return maps
+        yield sel, area[sel] * w[sel, k]

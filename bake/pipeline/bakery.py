@@ -1,4 +1,14 @@
-"""The bake: dice the reflected objects, shade the micropolygons, build the brickmap."""
+"""The bake: dice the reflected objects, shade the micropolygons, build the brickmap.
+
+Two paths give the same cache (up to summation order). In process (`keep_points`, or a bake
+of at most `CHUNK_POINTS` micropolygons): every micropolygon is diced, shaded and splatted at
+once. Streaming (larger bakes): the brickmap's bricks are found first, dicing chunk by chunk
+and keeping only each level's brick keys (`bake.cache.brickmap.StreamingBuild.mark`); the map
+is allocated from them; then each chunk is diced again, shaded and splatted into it, so the
+bake holds the map plus one chunk instead of every micropolygon (kitchen at 2.5 mm, 5.5M
+micropolygons: see `preview.bench.bake_memory`). Both use the root cube of what dicing can
+reach (`diced_bounds`, known before dicing) and shade each triangle range of `stream_blocks`
+from its own stream (`chunk_seed`), so no point's radiance depends on the chunking."""
 
 from __future__ import annotations
 
@@ -8,14 +18,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bake.cache.brickmap import Brickmap, build_brickmap, replace_points
+from bake.cache.brickmap import (
+    Brickmap,
+    StreamingBuild,
+    bounding_cube,
+    build_brickmap,
+    replace_points,
+)
 from bake.errors import BakeError
 from bake.pipeline.dice import (
     Micropolygons,
     baked_objects,
-    dice_scene,
+    chunk_blocks,
+    dice_blocks,
+    diced_bounds,
     micropolygon_counts,
     object_rates,
+    stream_blocks,
 )
 from bake.pipeline.fingerprint import cache_inputs
 from bake.pipeline.need import estimate_need, need_for_bake
@@ -42,6 +61,10 @@ MAX_POINTS = 1 << 25
 # on the kitchen (0.7x and 0.8x on potato and shiny) at 1.00-1.06x the RMSE. The viewer bakes
 # uniformly (need=None): its camera goes where the scene camera's reflections never looked.
 DEFAULT_NEED = "auto"
+# Micropolygons a streaming bake holds at once, and the size above which `bake_scene` streams
+# (module docstring). A chunk costs about 250 B a micropolygon while it is shaded and splatted
+# (its arrays, radiance, the sorted copies a splat makes), so 2^20 is ~0.25 GiB besides the map.
+CHUNK_POINTS = 1 << 20
 
 
 @dataclass
@@ -65,20 +88,35 @@ class BakeResult:
 
 
 def object_seed(scene, i) -> list:
-    """The shading stream of object i: its own, from the scene seed and its name, so re-shading
+    """The shading seed of object i: its own, from the scene seed and its name, so re-shading
     one object alone gives what a fresh bake gives it (no stream shared across objects)."""
     return [scene.seed, 0xBA4E, zlib.crc32(scene.objects[i].name.encode())]
 
 
+def chunk_seed(scene, i, first) -> list:
+    """The stream of object i's triangle range starting at triangle `first`
+    (`bake.pipeline.dice.stream_blocks`): the object's seed and that triangle, so a range's
+    random numbers do not depend on which other ranges a bake shades with it."""
+    return object_seed(scene, i) + [int(first)]
+
+
 def shade_points(scene, geometry, mp: Micropolygons, rows, arrivals, out, update=None):
-    """Shade micropolygons `rows` (indices, one object's or several) into out[rows], each
-    object from its own seeded stream, in batches that bound the shadow-ray arrays."""
+    """Shade micropolygons `rows` (indices in dice order, one object's or several) into
+    out[rows], each triangle range (`mp.stream`) from its own seeded stream (`chunk_seed`), in
+    batches that bound the shadow-ray arrays. The rows of a range must all be given together
+    (a range shaded in two calls would draw the same numbers twice)."""
     rung = scene.hit_lighting
-    obj = mp.surface.obj[rows]
+    rows = np.asarray(rows)
+    obj = mp.surface.obj[rows].astype(np.int64)
+    first = (mp.stream[rows] if mp.stream is not None else np.zeros(len(rows), np.int64))
+    key = (obj << 32) | first.astype(np.int64)
+    order = np.argsort(key, kind="stable")
+    cuts = np.flatnonzero(np.diff(key[order])) + 1
     done = 0
-    for i in np.unique(obj):
-        rng = np.random.default_rng(object_seed(scene, int(i)))
-        mine = rows[obj == i]
+    for group in np.split(order, cuts) if len(rows) else ():
+        i, t0 = int(obj[group[0]]), int(first[group[0]])
+        rng = np.random.default_rng(chunk_seed(scene, i, t0))
+        mine = rows[group]
         for s in range(0, len(mine), SHADE_BATCH):
             sl = mine[s:s + SHADE_BATCH]
             placed = mp.surface.subset(sl)
@@ -124,14 +162,14 @@ def radiance_camera_position(scene):
     return scene.camera.position
 
 
-def check_budget(scene, per_object, max_points=MAX_POINTS):
+def check_budget(scene, per_object, max_points=MAX_POINTS) -> int:
     """Refuse, before anything is diced, a bake whose micropolygons (`per_object`: an
     `object_rates` result) exceed `max_points`: a rate of 1e-5 on a 3 m plane used to ask
-    numpy for 1.31 TiB and die with a traceback."""
+    numpy for 1.31 TiB and die with a traceback. Returns the count."""
     counts = micropolygon_counts(scene, per_object)
     total = sum(counts.values())
     if total <= max_points:
-        return
+        return int(total)
     worst = scene.objects[max(counts, key=counts.get)].name
     where = str(scene.path) if scene.path is not None else "<scene>"
     raise BakeError(
@@ -178,34 +216,89 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
         need = None
     ids = need.objects if need is not None else None
     rates = object_rates(scene, rate, ids, need.rates if need is not None else None)
-    check_budget(scene, rates, max_points)
+    total = check_budget(scene, rates, max_points)
     geometry = geometry or Geometry(scene)
-    mp = dice_scene(scene, rate, ids, rates, progress=stage("dice"))
-    t1 = time.perf_counter()
+    blocks = stream_blocks(scene, rates)
+    finest = min(float(np.min(r)) for r in rates.values())
+    cube = bounding_cube(*diced_bounds(scene, rates), finest)
     eye = radiance_camera_position(scene)
-
     rung = scene.hit_lighting
     # Only the seed's rung bakes a view-dependent term, so only it needs a radiance camera.
+    ta = time.perf_counter()
     arrivals = (estimate_arrivals(scene, geometry, seed=scene.seed)
                 if rung == "radiance" and scene.radiance_camera.mode == "auto" else None)
-    radiance = np.zeros((len(mp), channels(rung, len(scene.lights))), np.float32)
-    shade_points(scene, geometry, mp, np.arange(len(mp)), arrivals, radiance, stage("shade"))
-    t2 = time.perf_counter()
-    finest = min(float(np.min(r)) for r in rates.values())
+    ta = time.perf_counter() - ta  # (counted as shading, which it is for)
     meta = {"scene": str(scene.path) if scene.path else None, "rate": rate,
             "hit_lighting": rung, "lights": len(scene.lights),
             "radiance_camera": (None if rung != "radiance" else "auto" if arrivals is not None
                                 else [float(x) for x in eye]),
-            "normal_bins": scene.normal_bins, "points": len(mp),
+            "normal_bins": scene.normal_bins, "points": total,
             "rates": {scene.objects[i].name: float(np.min(r)) for i, r in rates.items()},
             "need": need.summary(scene) if need is not None else None,
             # what the radiance depends on, for every reader's stale check (fingerprint)
             "rate_override": rate_override,
             "inputs": cache_inputs(scene, rate_override, need is not None)}
-    bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta, point_size=mp.size,
-                        normals=mp.surface.N, normal_bins=scene.normal_bins)
-    t3 = time.perf_counter()
-    return BakeResult(brickmap=bm, points=len(mp), need=need,
-                      seconds={"dice": t1 - t0, "shade": t2 - t1, "build": t3 - t2,
-                               "total": t3 - t0},
-                      baked=BakedPoints(mp, radiance, arrivals) if keep_points else None)
+    channels_ = channels(rung, len(scene.lights))
+    if keep_points or total <= CHUNK_POINTS:
+        mp = dice_blocks(scene, rates, blocks, stage("dice"))
+        t2 = time.perf_counter()
+        radiance = np.zeros((len(mp), channels_), np.float32)
+        shade_points(scene, geometry, mp, np.arange(len(mp)), arrivals, radiance,
+                     stage("shade"))
+        t3 = time.perf_counter()
+        bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta,
+                            point_size=mp.size, normals=mp.surface.N,
+                            normal_bins=scene.normal_bins, cube=cube)
+        seconds = {"dice": t2 - t0 - ta, "shade": t3 - t2 + ta,
+                   "build": time.perf_counter() - t3}
+        baked = BakedPoints(mp, radiance, arrivals) if keep_points else None
+    else:
+        bm, seconds = _bake_streaming(scene, geometry, rates, blocks, cube, finest, arrivals,
+                                      channels_, meta, stage)
+        seconds["shade"] += ta
+        seconds["dice"] += time.perf_counter() - t0 - sum(seconds.values())
+        baked = None
+    seconds["total"] = time.perf_counter() - t0
+    return BakeResult(brickmap=bm, points=total, need=need, seconds=seconds, baked=baked)
+
+
+def _bake_streaming(scene, geometry, rates, blocks, cube, finest, arrivals, nchannels, meta,
+                    stage):
+    """The streaming path (module docstring): two passes over chunks of at most `CHUNK_POINTS`
+    micropolygons (whole `stream_blocks` ranges), the map allocated between them. Returns the
+    map and its seconds: dice (both passes), shade, build (marks, allocation, splats)."""
+    chunks = chunk_blocks(blocks, CHUNK_POINTS)
+    build = StreamingBuild(cube, finest, scene.normal_bins)
+    sec = {"dice": 0.0, "shade": 0.0, "build": 0.0}
+    clock = [time.perf_counter()]
+
+    def lap(name):
+        now = time.perf_counter()
+        sec[name] += now - clock[0]
+        clock[0] = now
+
+    update = stage("dice")
+    for k, chunk in enumerate(chunks):
+        mp = dice_blocks(scene, rates, chunk)
+        lap("dice")
+        build.mark(mp.surface.P, mp.area, mp.size, mp.surface.N)
+        del mp
+        lap("build")
+        if update:
+            update(k + 1, len(chunks))
+    bm = build.allocate(nchannels, meta)
+    lap("build")
+    update, done, total = stage("shade"), 0, sum(b.count for b in blocks)
+    for chunk in chunks:
+        mp = dice_blocks(scene, rates, chunk)
+        lap("dice")
+        radiance = np.zeros((len(mp), nchannels), np.float32)
+        at = done
+        shade_points(scene, geometry, mp, np.arange(len(mp)), arrivals, radiance,
+                     update and (lambda d, _n, at=at: update(at + d, total)))
+        done += len(mp)
+        lap("shade")
+        build.splat(mp.surface.P, mp.area, radiance, mp.size, mp.surface.N)
+        del mp, radiance
+        lap("build")
+    return bm, sec

@@ -21,9 +21,13 @@ import numpy as np
 
 from bake.errors import SceneError
 from bake.render.geometry import Surface, shading_normal
-from bake.scene.detail import dent_height
+from bake.scene.detail import DENT_DEFAULTS, dent_height
 
 CHUNK_MICROPOLYGONS = 1 << 20
+# Micropolygons per shading stream (`stream_blocks`): the bake's shading batch, so a range is
+# shaded in one call; it fixes which random numbers each point gets, so changing it changes
+# the bake's noise (not its mean), and every bake path must use the same one.
+STREAM_BLOCK = 1 << 17
 
 
 @dataclass
@@ -36,6 +40,9 @@ class Micropolygons:
     # shadow and AO rays under the traced surface and darken half the dented points.
     base: np.ndarray | None = None
     base_Ng: np.ndarray | None = None  # (n,3) the undisplaced (traced) face normal there
+    # (n,) int32: the first triangle (in its object) of the range it was diced in, which
+    # names its shading stream (`stream_blocks`); None: one stream per object
+    stream: np.ndarray | None = None
 
     def __len__(self):
         return len(self.area)
@@ -78,30 +85,111 @@ def micropolygon_counts(scene, per_object) -> dict:
     """Micropolygons `dice_scene` would make, per object index, for `per_object` (an
     `object_rates` result), without dicing: the sum of n^2. Floats (inf for an absurd rate),
     so a budget can be checked before anything is allocated."""
-    counts = {}
-    for i, r in per_object.items():
-        o = scene.objects[i]
-        n = _steps(longest_edges(o.vertices[o.faces]), r)
-        with np.errstate(over="ignore"):  # past 1e308: inf, which any budget refuses
-            counts[i] = float(np.sum(n * n))
-    return counts
+    with np.errstate(over="ignore"):
+        return {i: float(np.sum(_triangle_counts(scene, i, r))) for i, r in per_object.items()}
 
 
-def dice_object(scene, index, rate) -> Micropolygons:
-    """Micropolygons of one object; `rate` is a number or one per triangle."""
+def _triangle_counts(scene, index, rate) -> np.ndarray:
+    """(k,) float micropolygons of each triangle of object `index` at `rate` (n^2)."""
     o = scene.objects[index]
-    tri = o.vertices[o.faces]
+    n = _steps(longest_edges(o.vertices[o.faces]), rate)
+    with np.errstate(over="ignore"):  # past 1e308: inf, which any budget refuses
+        return n * n
+
+
+@dataclass(frozen=True)
+class TriangleRange:
+    """Triangles [start, stop) of object `obj`, which make `count` micropolygons."""
+
+    obj: int
+    start: int
+    stop: int
+    count: int
+
+
+def stream_blocks(scene, per_object, block=None) -> list[TriangleRange]:
+    """Every object of `per_object` (an `object_rates` result) cut into consecutive triangle
+    ranges of at most `block` micropolygons (default `STREAM_BLOCK`), greedily from its first
+    triangle; a triangle of more than `block` is a range alone. The cut depends only on the
+    object, its rates and `block`: it is what names the shading streams (module docstring)."""
+    block = STREAM_BLOCK if block is None else int(block)
+    out = []
+    for i, r in per_object.items():
+        counts = _triangle_counts(scene, i, r)
+        ends = np.concatenate([[0.0], np.cumsum(counts)])  # exact: integers below 2^53
+        start = 0
+        while start < len(counts):
+            stop = int(np.searchsorted(ends, ends[start] + block, side="right")) - 1
+            stop = max(stop, start + 1)
+            out.append(TriangleRange(i, start, stop, int(ends[stop] - ends[start])))
+            start = stop
+    return out
+
+
+def chunk_blocks(blocks, budget) -> list[list[TriangleRange]]:
+    """Consecutive `blocks` grouped into chunks of at most `budget` micropolygons (a block
+    larger than that is a chunk alone): what a streaming bake holds in memory at once."""
+    chunks, current, held = [], [], 0
+    for b in blocks:
+        if current and held + b.count > budget:
+            chunks.append(current)
+            current, held = [], 0
+        current.append(b)
+        held += b.count
+    if current:
+        chunks.append(current)
+    return chunks
+
+
+def dice_blocks(scene, per_object, blocks, progress=None) -> Micropolygons:
+    """Micropolygons of the triangle ranges `blocks` (`stream_blocks` of `per_object`), in
+    order, each tagged with its stream (`Micropolygons.stream`)."""
+    parts = []
+    for k, b in enumerate(blocks):
+        parts.append(dice_range(scene, b.obj, per_object[b.obj], b.start, b.stop))
+        if progress:
+            progress(k + 1, len(blocks))
+    return _concat(parts)
+
+
+def diced_bounds(scene, object_ids):
+    """(lo, hi) of everything dicing `object_ids` can place, at any rate: their vertices,
+    grown by their dents' amplitude (a displaced corner moves at most that far along its unit
+    normal, and a centroid stays inside its corners' hull). The bake's root cube comes from
+    it, so it is known before anything is diced and is the same for every bake path."""
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for i in object_ids:
+        o = scene.objects[i]
+        m = o.material
+        grow = abs(float({**DENT_DEFAULTS, **m.dents}["amplitude"])) if m.dents else 0.0
+        lo = np.minimum(lo, o.vertices.min(axis=0) - grow)
+        hi = np.maximum(hi, o.vertices.max(axis=0) + grow)
+    return lo, hi
+
+
+def dice_object(scene, index, rate, block=None) -> Micropolygons:
+    """Micropolygons of one object; `rate` is a number or one per triangle; in the ranges of
+    `stream_blocks`, which the shading streams follow."""
+    return dice_blocks(scene, {index: rate}, stream_blocks(scene, {index: rate}, block))
+
+
+def dice_range(scene, index, rate, start, stop) -> Micropolygons:
+    """Micropolygons of triangles [start, stop) of object `index` (`rate`: a number or one per
+    triangle of the object), grouped by n, tagged with stream `start`."""
+    o = scene.objects[index]
+    tri = o.vertices[o.faces[start:stop]]
+    rate = np.broadcast_to(np.asarray(rate, np.float64), (len(o.faces),))[start:stop]
     ns = subdivisions(tri, rate)
-    rate = np.broadcast_to(np.asarray(rate, np.float64), (len(tri),))
     parts = []
     for n in np.unique(ns):
-        faces = np.flatnonzero(ns == n)
+        faces = start + np.flatnonzero(ns == n)
         per_chunk = max(1, CHUNK_MICROPOLYGONS // (n * n))
         template = _template(int(n))
         for s in range(0, len(faces), per_chunk):
             chunk = faces[s:s + per_chunk]
             mp = _dice_faces(o, index, chunk, template)
-            mp.size = np.repeat(rate[chunk], len(template))
+            mp.size = np.repeat(rate[chunk - start], len(template))
+            mp.stream = np.full(len(mp.area), start, np.int32)
             parts.append(mp)
     return _concat(parts)
 
@@ -137,12 +225,17 @@ def _dice_faces(o, index, faces, template):
 
 
 def _concat(parts):
+    if len(parts) == 1:
+        return parts[0]
     s = [p.surface for p in parts]
+    streams = None if any(p.stream is None for p in parts) else np.concatenate(
+        [p.stream for p in parts])
     return Micropolygons(
         Surface(*(np.concatenate([getattr(x, k) for x in s]) for k in ("P", "Ng", "N", "uv",
                                                                          "obj"))),
         np.concatenate([p.area for p in parts]), np.concatenate([p.size for p in parts]),
-        np.concatenate([p.base for p in parts]), np.concatenate([p.base_Ng for p in parts]))
+        np.concatenate([p.base for p in parts]), np.concatenate([p.base_Ng for p in parts]),
+        streams)
 
 
 def baked_objects(scene) -> list[int]:
@@ -172,7 +265,8 @@ def object_rates(scene, rate=None, object_ids=None, rates=None) -> dict:
 
 
 def dice_scene(scene, rate=None, object_ids=None, rates=None, progress=None) -> Micropolygons:
-    """Micropolygons of the objects `object_rates` names, each at its rate."""
+    """Micropolygons of the objects `object_rates` names, each at its rate (in the ranges of
+    `stream_blocks`)."""
     per_object = object_rates(scene, rate, object_ids, rates)
     parts = []
     for k, (i, r) in enumerate(per_object.items()):

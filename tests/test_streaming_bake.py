@@ -1,0 +1,127 @@
+"""The streaming bake (bake.pipeline.bakery, module docstring) against the in-process one.
+
+Both find the same root cube before dicing and shade every triangle range from its own stream,
+so with a chunk budget small enough to cut each object into several pieces the streaming
+cache must hold the in-process cache's bricks exactly and its sums up to summation order (and
+the float64 levels' one rounding per chunk), and a read on a chunk boundary must agree: a
+seam would show there first."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bake.cache.brickmap import lookup
+from bake.errors import BakeError
+from bake.pipeline import bakery, dice
+from bake.pipeline.bakery import bake_scene
+from bake.pipeline.dice import chunk_blocks, object_rates, stream_blocks
+from bake.pipeline.need import Need
+from bake.render.geometry import Geometry
+from bake.scene.load import scene_from_dict
+from tests.conftest import ball_on_floor
+
+BLOCK = 700  # micropolygons per shading stream: a few dozen ranges on this scene
+CHUNK = 6000  # micropolygons a streaming chunk holds: several chunks per object
+
+
+def _scene(mesh_dir, rung="material", bins=6):
+    d = ball_on_floor(mesh_dir)
+    d["scene"].update(rate=0.1, hit_lighting=rung, normal_bins=bins)
+    d["materials"]["ball"]["dents"] = {"amplitude": 0.01, "scale": 0.2}
+    return scene_from_dict(d, mesh_dir / "s.toml")
+
+
+@pytest.fixture
+def small_chunks(monkeypatch):
+    monkeypatch.setattr(dice, "STREAM_BLOCK", BLOCK)
+    monkeypatch.setattr(bakery, "CHUNK_POINTS", CHUNK)
+    marks = []
+
+    class Counting(bakery.StreamingBuild):
+        def mark(self, *args, **kwargs):
+            marks.append(len(args[0]))
+            return super().mark(*args, **kwargs)
+
+    monkeypatch.setattr(bakery, "StreamingBuild", Counting)
+    return marks
+
+
+def _same_map(a, b):
+    np.testing.assert_array_equal(a.origin, b.origin)
+    assert a.size == b.size and a.depth == b.depth and a.channels == b.channels
+    scale = max(float(np.abs(lv.data).max()) for lv in a.levels)
+    for la, lb in zip(a.levels, b.levels, strict=True):
+        np.testing.assert_array_equal(la.keys, lb.keys)
+        np.testing.assert_allclose(la.data, lb.data, rtol=2e-5, atol=2e-6 * scale)
+
+
+def _mixed_need(scene):
+    """A need of per-triangle rates (what `estimate_need` gives), finer than this scene's:
+    points of several sizes, some entering fewer levels."""
+    rates = {i: np.where(np.arange(len(o.faces)) % 3 == 0, 0.05, 0.12)
+             for i, o in enumerate(scene.objects)}
+    return Need(objects=list(rates), rates=rates)
+
+
+@pytest.mark.parametrize("rung, bins, need", [("material", 6, None), ("radiance", 0, None),
+                                              ("material", 6, "rates")])
+def test_streaming_equals_in_process(mesh_dir, small_chunks, rung, bins, need):
+    scene = _scene(mesh_dir, rung, bins)
+    geo = Geometry(scene)
+    need = _mixed_need(scene) if need else None
+    one = bake_scene(scene, geometry=geo, need=need, keep_points=True)  # in process
+    assert not small_chunks
+    streamed = bake_scene(scene, geometry=geo, need=need)
+    assert streamed.baked is None and streamed.points == one.points > 4 * CHUNK
+    assert len(small_chunks) >= 4 and sum(small_chunks) == one.points  # it did stream
+
+    # the chunks cut objects into pieces (a chunk starting inside an object)
+    rates = object_rates(scene, None, one.need.objects if one.need else None,
+                         one.need.rates if one.need else None)
+    chunks = chunk_blocks(stream_blocks(scene, rates), CHUNK)
+    inside = [c[0] for c in chunks if c[0].start > 0]
+    assert len(inside) >= 2, chunks
+
+    _same_map(one.brickmap, streamed.brickmap)
+    assert bool(one.brickmap.bins) == bool(bins)
+    for a, b in zip(one.brickmap.bins or (), streamed.brickmap.bins or (), strict=True):
+        _same_map(a, b)
+    assert one.brickmap.meta == streamed.brickmap.meta
+
+    # no seams: reads at the first micropolygons of chunks that start inside an object
+    mp = one.baked.micropolygons
+    rows = np.concatenate([np.flatnonzero((mp.surface.obj == r.obj) & (mp.stream == r.start))[:20]
+                           for r in inside])
+    P, N = mp.surface.P[rows], mp.surface.N[rows]
+    for r in (0.0, 2 * one.brickmap.voxel_size(one.brickmap.depth)):
+        ra, ca = lookup(one.brickmap, P, r, N=N)
+        rb, cb = lookup(streamed.brickmap, P, r, N=N)
+        assert np.all(ca > 0)
+        np.testing.assert_allclose(rb, ra, rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(cb, ca, rtol=1e-5, atol=1e-6)
+
+
+def test_streams_do_not_depend_on_chunking(mesh_dir, monkeypatch):
+    """Different chunk budgets, the same cache: the streams follow the triangle ranges."""
+    monkeypatch.setattr(dice, "STREAM_BLOCK", BLOCK)
+    scene = _scene(mesh_dir)
+    geo = Geometry(scene)
+    maps = []
+    for chunk in (3000, 9000):
+        monkeypatch.setattr(bakery, "CHUNK_POINTS", chunk)
+        maps.append(bake_scene(scene, geometry=geo).brickmap)
+    _same_map(*maps)
+
+
+def test_budget_refused_before_any_work(mesh_dir, monkeypatch):
+    monkeypatch.setattr(bakery, "CHUNK_POINTS", CHUNK)
+
+    def boom(*args, **kwargs):
+        raise AssertionError("diced or built before the budget check")
+
+    monkeypatch.setattr(bakery, "dice_blocks", boom)
+    monkeypatch.setattr(bakery, "StreamingBuild", boom)
+    monkeypatch.setattr(bakery, "Geometry", boom)
+    with pytest.raises(BakeError, match="over the budget of 1000 points"):
+        bake_scene(_scene(mesh_dir), max_points=1000)
