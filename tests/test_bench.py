@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from preview.bench import bake as bench_bake
+from preview.bench import bake_memory as bench_bake_memory
 from preview.bench import brickmap as bench_brickmap
 from preview.bench import hair as bench_hair
 from preview.bench import scaling as bench_scaling
@@ -197,3 +198,16 @@ def test_lookdev_bench_smoke(capsys):
     assert "rebaked ['potato']" in line and "of the full bake" in line
     err = float(line.rsplit(" ", 1)[1])
     assert err <= 1e-3
+
+
+def test_bake_memory(potato, capsys):
+    res = bench_bake_memory.main([str(potato), "--rates", "0.03", "--chunk", "2000"])
+    out = capsys.readouterr().out
+    machine_line(out)
+    assert "streaming chunk 2000 micropolygons" in out, out
+    assert [r["mode"] for r in res] == ["one-shot", "streaming"], res
+    assert res[0]["points"] == res[1]["points"] > 2000, res  # the streaming one streamed
+    for r in res:
+        assert finite_positive([r["peak_bytes"], r["seconds"], r["cache_bytes"]]), r
+        line = next(ln for ln in out.splitlines() if ln.startswith(r["mode"]))
+        assert len(numbers(line.split(None, 1)[1])) == 9, line
