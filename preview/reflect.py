@@ -16,6 +16,18 @@ kernel's filter radius. How lobes are sampled (and samples under the surface mir
 the kernels are written once, in `bake.render.lobes`.
 Reflection rays see only `reflected` objects (what the cache holds); misses see the
 environment.
+
+The pass runs over chunks of reflector pixels (`RAYS_PER_BATCH` rays, each chunk seeded by
+its number, so the chunking is part of the image). In a chunk every stage writes into arrays
+allocated once per render (`_Buffers`) and the next reads them: one kernel makes the lattice
+points, lobe directions and keep-above of all samples (`bake.render.lobes.sample_lobe`),
+embree traces them, one kernel sorts the rays into misses, cache reads (their filter radius
+and view footprint computed on the way) and shaded hits, the reads' hit surfaces are
+interpolated into a reused `Surface`, and one kernel averages each pixel's samples
+(`bake.render.reflect_kernels`). Numpy glue between the stages (owner and index arrays
+repeated per sample, `Surface.subset` copies, per-sample passes for h, r and the footprint)
+used to cost more than the cache read; `tests/test_reflect_fused.py` keeps that
+implementation as the reference the images must equal.
 """
 
 from __future__ import annotations
@@ -31,11 +43,19 @@ from bake.render.geometry import Geometry, Surface, reflection_geometry
 from bake.render.hit_lighting import at_hit, cache_rung
 from bake.render.lobes import (
     Lobe,
+    LobeBuffers,
     camera_rays,
     face_forward,
-    filter_radius,
     reflection_lobe,
     trace_lobe,
+)
+from bake.render.reflect_kernels import (
+    ALWAYS,
+    BY_SAMPLE,
+    KERNEL_CODES,
+    NEVER,
+    pixel_means,
+    split_hits,
 )
 from bake.render.shade import environment_radiance, shade, with_detail
 from bake.scene.types import Scene
@@ -152,11 +172,12 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     reflected = np.zeros((len(rpix), 3))
     per_batch = max(1, RAYS_PER_BATCH // samples)
     batches = list(range(0, len(rpix), per_batch))
+    buffers = _Buffers.empty(min(per_batch, len(rpix)), samples)
     for b, first in enumerate(batches):
         sl = slice(first, min(first + per_batch, len(rpix)))
         rng = np.random.default_rng([seed, b])
-        reflected[sl] = _reflect_batch(ctx, method, samples, brickmap, kernel, rs.subset(sl),
-                                       rwo[sl], lobe.subset(sl), rng, clock)
+        _reflect_batch(ctx, method, samples, brickmap, kernel, rs.subset(sl), rwo[sl],
+                       lobe.subset(sl), rng, clock, buffers, reflected[sl])
         if progress:
             progress(b + 1, len(batches))
     image[rpix] += lobe.reflectivity[:, None] * reflected
@@ -186,41 +207,90 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
                          - embree0})
 
 
-def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng, clock):
-    """Mean incoming radiance over s lobe samples for each point of a batch. `clock` sums the
-    wall seconds spent turning hits into radiance (`clock["lookup"]`)."""
-    k = len(surf)
-    ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((k, 2)))
-    rep, index, d, tan_theta, hits = ls.rep, ls.index, ls.d, ls.tan_theta, ls.hits
-    L = np.zeros((k * s, 3))
-    miss = ~hits.hit
-    L[miss] = environment_radiance(ctx.scene.environment, d[miss])
-    hs = ctx.reflected.hits_surface(hits)
-    hit = np.flatnonzero(hits.hit)
-    t0 = time.perf_counter()
-    if method == "traced":
-        # shaded as the bake shades its micropolygons: dents and scratches included
-        L[hit] = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs), -d[hit], rng,
-                       strata=(index[hit], s, rep[hit], k))
-    else:
+@dataclass
+class _Buffers:
+    """The fused pass's arrays for a chunk of up to `points` reflector pixels of `samples`
+    samples, allocated once per render and handed from stage to stage in every chunk: the
+    lobe samples (`LobeBuffers`), then `split_hits`'s buckets (`reflect_kernels`) and the
+    read hits' surface (`Geometry.surface_at`'s `out`). Each stage takes views of the first
+    rows it needs; nothing per sample is allocated between the trace and the cache read."""
 
-        # Sharp lobes (narrower than the reflector's trace_below) are traced and shaded, as
-        # the traced method does (same strata, same rng draws); the rest read the cache.
-        below = np.array([o.material.trace_below for o in ctx.scene.objects])[surf.obj]
-        sharp = np.degrees(np.arctan(tan_theta[hit])) < below[rep[hit]]
-        if sharp.any():
-            hit_s = hit[sharp]
-            L[hit_s] = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs.subset(sharp)),
-                             -d[hit_s], rng, strata=(index[hit_s], s, rep[hit_s], k))
-        soft = ~sharp
-        h = hits.t[hit[soft]] * np.einsum("ij,ij->i", d[hit[soft]], lobe.R[rep[hit[soft]]])
-        r = filter_radius(kernel, h, tan_theta[hit[soft]], s)
-        values, _coverage = lookup(brickmap, hs.P[soft], r, N=hs.N[soft])
+    lobe: LobeBuffers
+    bucket: np.ndarray  # (n,) uint8 scratch
+    moff: np.ndarray  # (points + 1,) int64: pixel j's misses, reads, shaded at [off[j], off[j+1])
+    roff: np.ndarray
+    soff: np.ndarray
+    miss_d: np.ndarray  # (n, 3) the misses' directions
+    read_prim: np.ndarray  # (n,) int64, read_u, read_v (n,) float32: the reads' hits
+    read_u: np.ndarray
+    read_v: np.ndarray
+    read_r: np.ndarray  # (n,) filter radius
+    read_tan_view: np.ndarray  # (n,) the ray's angular footprint r / h
+    read_wo: np.ndarray  # (n, 3) -d
+    read_surf: Surface  # (n,) the reads' hit points
+    shade_rows: np.ndarray  # (n,) int64 rows of the shaded samples
+
+    @classmethod
+    def empty(cls, points, samples):
+        n = points * samples
+        return cls(LobeBuffers.empty(points, samples), np.empty(n, np.uint8),
+                   *(np.empty(points + 1, np.int64) for _ in range(3)), np.empty((n, 3)),
+                   np.empty(n, np.int64), np.empty(n, np.float32), np.empty(n, np.float32),
+                   np.empty(n), np.empty(n), np.empty((n, 3)), Surface.empty(n),
+                   np.empty(n, np.int64))
+
+
+def _sharpness(scene, method, surf, lobe: Lobe):
+    """Per reflector point, which of its hits are traced and shaded instead of read
+    (`reflect_kernels.split_hits`' NEVER / ALWAYS / BY_SAMPLE), and its trace_below (deg).
+    Traced: all. Cached: lobes narrower than the reflector's trace_below. A cone's samples
+    all have its own tan(theta), so its points are decided here, with the same numpy
+    arithmetic the samples' test always used (a cone exactly at trace_below stays on its
+    side); a GGX sample's equivalent cone is its own, so `split_hits` decides per sample."""
+    below = np.array([o.material.trace_below for o in scene.objects], np.float64)[surf.obj]
+    if method == "traced":
+        return np.full(len(surf), ALWAYS, np.int8), below
+    cone_sharp = np.degrees(np.arctan(np.tan(lobe.theta))) < below
+    sharp = np.where(lobe.is_ggx, BY_SAMPLE, np.where(cone_sharp, ALWAYS, NEVER))
+    return sharp.astype(np.int8), below
+
+
+def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng, clock,
+                   buf: _Buffers, out):
+    """out (k,3) = the mean incoming radiance over s lobe samples for each point of a chunk.
+    Misses see the environment; hits are shaded (traced; cached lobes sharper than
+    trace_below, with the same strata and rng draws as the traced method) or read from the
+    cache (cached). `clock` sums the wall seconds spent turning hits into radiance
+    (`clock["lookup"]`)."""
+    k = len(surf)
+    n = k * s
+    ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((k, 2)), buf.lobe)
+    hits, d = ls.hits, ls.d
+    sharp, below = _sharpness(ctx.scene, method, surf, lobe)
+    moff, roff, soff = buf.moff[: k + 1], buf.roff[: k + 1], buf.soff[: k + 1]
+    split_hits(s, hits.prim, hits.u, hits.v, hits.t, d, lobe.R, ls.tan_theta, sharp, below,
+               KERNEL_CODES[kernel], buf.bucket[:n], moff, roff, soff, buf.miss_d,
+               buf.read_prim, buf.read_u, buf.read_v, buf.read_r, buf.read_tan_view,
+               buf.read_wo, buf.shade_rows)
+    n_miss, n_read, n_shade = int(moff[k]), int(roff[k]), int(soff[k])
+    miss_L = environment_radiance(ctx.scene.environment, buf.miss_d[:n_miss])
+    t0 = time.perf_counter()
+    shade_L = np.zeros((0, 3), np.float32)
+    if n_shade:
+        # shaded as the bake shades its micropolygons: dents and scratches included
+        rows = buf.shade_rows[:n_shade]
+        hs = ctx.reflected.surface_at(hits.prim[rows], hits.u[rows], hits.v[rows])
+        shade_L = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs), -d[rows], rng,
+                        strata=(rows % s, s, rows // s, k))
+    read_L = np.zeros((0, 3), np.float32)
+    if n_read:
+        hs = ctx.reflected.surface_at(buf.read_prim[:n_read], buf.read_u[:n_read],
+                                      buf.read_v[:n_read], out=buf.read_surf)
+        r = buf.read_r[:n_read]
+        read_L, _coverage = lookup(brickmap, hs.P, r, N=hs.N)
         if cache_rung(brickmap) == "material":  # the hit's material, for this ray's direction
             # the ray stands for a cone of directions, as wide (r / h) as the read's filter
-            tan_view = r / np.maximum(h, 1e-300)
-            values = at_hit(ctx.scene, with_detail(ctx.scene, hs.subset(soft)), -d[hit[soft]],
-                            values, tan_view=tan_view)
-        L[hit[soft]] = values[:, :3]
+            read_L = at_hit(ctx.scene, with_detail(ctx.scene, hs), buf.read_wo[:n_read],
+                            read_L, tan_view=buf.read_tan_view[:n_read])
     clock["lookup"] += time.perf_counter() - t0
-    return L.reshape(k, s, 3).mean(axis=1)
+    pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out)

@@ -30,6 +30,12 @@ class Surface:
     def __len__(self):
         return len(self.P)
 
+    @classmethod
+    def empty(cls, n) -> Surface:
+        """Uninitialized records for n points (a buffer for `Geometry.surface_at`'s `out`)."""
+        return cls(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 2)),
+                   np.empty(n, np.int32))
+
     def subset(self, mask):
         return Surface(self.P[mask], self.Ng[mask], self.N[mask], self.uv[mask], self.obj[mask])
 
@@ -65,17 +71,25 @@ class Geometry:
         self.FN = np.where(self.face_area[:, None] > 0, fn / safe, [0.0, 1.0, 0.0])
         self.tracer = Tracer(self.V, self.F, threads=threads)
 
-    def surface_at(self, prim, u, v) -> Surface:
-        """Surface records at barycentric (u, v) of triangles `prim` (u: vertex 1, v: vertex 2)."""
+    def surface_at(self, prim, u, v, out: Surface | None = None) -> Surface:
+        """Surface records at barycentric (u, v) of triangles `prim` (u: vertex 1, v: vertex 2).
+
+        `out`: a `Surface` of preallocated arrays at least len(prim) long (the reflection
+        pass reuses one for every chunk); the result is views of its first len(prim) rows."""
 
         prim = np.asarray(prim, np.int64)
         k = len(prim)
-        P, Ng, N, uv = (np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)),
-                        np.empty((k, 2)))
+        if out is None:
+            P, Ng, N, uv = (np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)),
+                            np.empty((k, 2)))
+            obj = self.tri_obj[prim]
+        else:
+            P, Ng, N, uv, obj = out.P[:k], out.Ng[:k], out.N[:k], out.uv[:k], out.obj[:k]
+            np.take(self.tri_obj, prim, out=obj)
         interpolate_surface(self.V, self.F, self.VN, self.UV, self.FN, prim,
                             np.asarray(u, np.float32), np.asarray(v, np.float32), _SMOOTH_COS,
                             P, Ng, N, uv)
-        return Surface(P=P, Ng=Ng, N=N, uv=uv, obj=self.tri_obj[prim])
+        return Surface(P=P, Ng=Ng, N=N, uv=uv, obj=obj)
 
     def hits_surface(self, hits: Hits) -> Surface:
         return self.surface_at(hits.prim[hits.hit], hits.u[hits.hit], hits.v[hits.hit])

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bake.render.geometry import Surface
-from bake.render.kernels import keep_above, lattice_points, lobe_directions
+from bake.render.reflect_kernels import KERNEL_CODES, filter_radii, lobe_samples
 from bake.render.sampling import reflect
 from bake.render.shade import with_detail
 from bake.render.trace import Hits
@@ -80,65 +80,92 @@ def reflection_lobe(scene, surf: Surface, wo, cone_deg=None) -> Lobe:
     below = _dot(R, surf.Ng) <= 0
     R[below] = reflect(R[below], surf.Ng[below])
     R /= np.linalg.norm(R, axis=1, keepdims=True)
-    is_ggx = np.array([mats[i].lobe == "ggx" for i in surf.obj], bool)
-    theta = np.radians(np.array([mats[i].cone if cone_deg is None else cone_deg
-                                 for i in surf.obj], np.float64))
-    alpha = np.array([mats[i].roughness for i in surf.obj], np.float64)
-    reflectivity = np.array([mats[i].reflectivity for i in surf.obj], np.float64)
+    # per object, then gathered by each point's object (one pass per field, not per point)
+    is_ggx = np.array([m.lobe == "ggx" for m in mats], bool)[surf.obj]
+    theta = np.radians(np.array([m.cone if cone_deg is None else cone_deg for m in mats],
+                                np.float64))[surf.obj]
+    alpha = np.array([m.roughness for m in mats], np.float64)[surf.obj]
+    reflectivity = np.array([m.reflectivity for m in mats], np.float64)[surf.obj]
     return Lobe(np.ascontiguousarray(R), is_ggx, theta, alpha, reflectivity)
 
 
-def sample_lobe(surf, wo, lobe: Lobe, xi, rep):
-    """Directions d (n,3) for the samples of points rep (n,) with lattice points xi (n,2),
-    and tan of the per-sample equivalent cone half-angle (see the module docstring): for a
-    GGX lobe that of the cone with the solid angle 1/pdf of the whole lobe; the kernel
-    divides by sqrt(s) (footprint) or s (paper) to share it among the samples."""
-    n = len(rep)
-    d, tan_theta = np.empty((n, 3)), np.empty(n)
-    lobe_directions(np.ascontiguousarray(lobe.R, np.float64), np.cos(lobe.theta),
-                    np.tan(lobe.theta), np.ascontiguousarray(surf.N, np.float64),
-                    np.ascontiguousarray(wo, np.float64), np.asarray(lobe.alpha, np.float64),
-                    np.asarray(lobe.is_ggx, np.bool_), np.asarray(rep, np.int64), xi, d,
-                    tan_theta)
-    keep_above(d, np.ascontiguousarray(surf.Ng), rep)
-    return d, tan_theta
+@dataclass
+class LobeBuffers:
+    """Preallocated outputs of `trace_lobe` for up to `points` points of `samples` samples
+    (the reflection pass reuses one for every chunk): directions, tan_theta and the owner of
+    each sample, rep = repeat(arange(points), samples), made once (any chunk's is a prefix)."""
+
+    d: np.ndarray
+    tan_theta: np.ndarray
+    rep: np.ndarray
+
+    @classmethod
+    def empty(cls, points, samples):
+        n = points * samples
+        return cls(np.empty((n, 3)), np.empty(n), np.repeat(np.arange(points), samples))
 
 
 @dataclass
 class LobeSamples:
-    """s lobe samples of each of k points, traced against the reflected geometry."""
+    """s lobe samples of each of k points, traced against the reflected geometry. Sample q
+    of point j is row j*s + q."""
 
     samples: int  # s
     rep: np.ndarray  # (k*s,) the point each sample belongs to
-    index: np.ndarray  # (k*s,) float: its index in the point's lattice (for strata)
     d: np.ndarray  # (k*s, 3) directions
-    tan_theta: np.ndarray  # (k*s,) per-sample equivalent cone (see sample_lobe)
+    tan_theta: np.ndarray  # (k*s,) per-sample equivalent cone (see the module docstring)
     hits: Hits  # the traced rays
 
 
-def trace_lobe(reflected, surf: Surface, wo, lobe: Lobe, samples: int, shifts) -> LobeSamples:
-    """The reflection samples of k points: a rank-1 lattice of `samples` points per point,
-    rotated by that point's `shifts` row (k,2) in [0,1)^2, mapped onto its lobe and traced
-    from the surface against `reflected` (a `Geometry`). The reflection pass, the pre-trace
-    and the viewer's probe all draw their samples here."""
+def sample_lobe(surf, wo, lobe: Lobe, samples: int, shifts, d=None, tan_theta=None):
+    """Directions d (k*s, 3) of `samples` samples of each of k points (a rank-1 lattice per
+    point, rotated by its `shifts` row (k,2) in [0,1)^2, mapped onto its lobe and kept above
+    its geometric surface), and tan of each sample's equivalent cone half-angle (see the
+    module docstring): for a GGX lobe that of the cone with the solid angle 1/pdf of the
+    whole lobe; the kernel divides by sqrt(s) (footprint) or s (paper) to share it among the
+    samples. One fused kernel (`bake.render.reflect_kernels.lobe_samples`) writes them into
+    `d` and `tan_theta` when given (at least k*s rows; views of their first k*s return)."""
     k, s = len(surf), int(samples)
-    rep = np.repeat(np.arange(k), s)
-    index = np.tile(np.arange(s, dtype=np.float64), k)
-    xi = np.empty((k * s, 2))
-    lattice_points(index, np.full(k * s, float(s)), np.repeat(shifts, s, axis=0), xi)
-    d, tan_theta = sample_lobe(surf, wo, lobe, xi, rep)
+    n = k * s
+    d = np.empty((n, 3)) if d is None else d[:n]
+    tan_theta = np.empty(n) if tan_theta is None else tan_theta[:n]
+
+    def f64(a):
+        return np.ascontiguousarray(a, np.float64)
+
+    lobe_samples(s, f64(shifts), f64(lobe.R), np.cos(lobe.theta), np.tan(lobe.theta),
+                 f64(surf.N), f64(surf.Ng), f64(wo), f64(lobe.alpha),
+                 np.ascontiguousarray(lobe.is_ggx, np.bool_), d, tan_theta)
+    return d, tan_theta
+
+
+def trace_lobe(reflected, surf: Surface, wo, lobe: Lobe, samples: int, shifts,
+               buffers: LobeBuffers | None = None) -> LobeSamples:
+    """The reflection samples of k points (`sample_lobe`), traced from the surface against
+    `reflected` (a `Geometry`). The reflection pass, the pre-trace and the viewer's probe all
+    draw their samples here. `buffers`: where to write them (see `LobeBuffers`)."""
+    k, s = len(surf), int(samples)
+    if buffers is None:
+        d, tan_theta = sample_lobe(surf, wo, lobe, s, shifts)
+        rep = np.repeat(np.arange(k), s)
+    else:
+        d, tan_theta = sample_lobe(surf, wo, lobe, s, shifts, buffers.d, buffers.tan_theta)
+        rep = buffers.rep[: k * s]
     hits = reflected.tracer.intersect(surf.P, d, normals=surf.Ng, index=rep)
-    return LobeSamples(s, rep, index, d, tan_theta, hits)
+    return LobeSamples(s, rep, d, tan_theta, hits)
 
 
 def filter_radius(kernel, h, tan_theta, s):
-    """The cache read's filter radius for hit distances h projected on the lobe axis."""
-    h = np.maximum(h, 0.0)
-    if kernel == "footprint":
-        return h * tan_theta / np.sqrt(s)
-    if kernel == "paper":
-        return np.sqrt(h * tan_theta / s)
-    raise ValueError(f"unknown kernel {kernel!r}")
+    """The cache read's filter radius for hit distances h projected on the lobe axis
+    (`bake.render.reflect_kernels.radius`, the one definition, applied elementwise)."""
+    if kernel not in KERNEL_CODES:
+        raise ValueError(f"unknown kernel {kernel!r}")
+    h, tan_theta = np.broadcast_arrays(np.asarray(h, np.float64),
+                                       np.asarray(tan_theta, np.float64))
+    out = np.empty(h.shape)
+    filter_radii(KERNEL_CODES[kernel], np.ascontiguousarray(h).ravel(),
+                 np.ascontiguousarray(tan_theta).ravel(), int(s), out.reshape(-1))
+    return out
 
 
 class PreTrace:

@@ -1,0 +1,195 @@
+"""numba kernels of the fused reflection pass: every per-sample step between the camera pass
+and the radiance of a reflection ray, as loops that write into arrays the caller allocated.
+
+Why a module of its own: numpy glue between the stages cost more than the stages (on the
+kitchen at 16 samples, `ndarray.repeat`, lattice points built from repeated index arrays,
+`ascontiguousarray` copies and `Surface.subset` copies together outweighed the cache read).
+A chunk of k reflector pixels with s samples each is one flat run of k*s rays, sample q of
+pixel j at row j*s + q, so no kernel here needs the `repeat(arange(k), s)` owner array, the
+lattice indices or the repeated shifts that numpy had to materialize: each recomputes them
+from its row. Three kernels, in pipeline order (`preview.reflect` calls them):
+
+- `lobe_samples`: lattice point, lobe direction and keep-above for every sample (what
+  `bake.render.kernels.lattice_points`, `lobe_directions` and `keep_above` do over
+  materialized arrays; `tests/test_reflect_fused.py` holds them bit-equal). Its per-sample
+  steps are inline functions (`lattice_point`, `lobe_direction`, `kept_above`) that those
+  three kernels can be written over.
+- `split_hits`: after the trace, each ray goes to one of three buckets, compacted in ray
+  order: misses (the environment), reads (the cache, with the filter radius `radius` and the
+  view footprint `r / h` computed on the way), shaded (traced, as the reference shades them).
+- `pixel_means`: each pixel's mean over its samples, summed from the three buckets.
+
+`radius` is the one definition of the cache read's filter radius; `bake.render.lobes.
+filter_radius` applies it to arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+from bake.render.kernels import _GOLDEN, _frame_dir
+
+# Filter kernels (`bake.scene.types.KERNELS`) as the kernels take them.
+KERNEL_CODES = {"footprint": 0, "paper": 1}
+
+# Per-pixel sharpness (`split_hits`): which of a pixel's hits are shaded rather than read.
+NEVER, ALWAYS, BY_SAMPLE = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def radius(code, h, tan_theta, s):
+    """The cache read's filter radius for hit distance h projected on the lobe axis (negative
+    h, a hit behind the axis's plane, reads as 0): footprint (code 0) h tan / sqrt(s), a
+    length; paper (code 1) sqrt(h tan / s), the seed's formula (see `bake.render.lobes`)."""
+    if h < 0.0:  # (NaN stays NaN, as np.maximum keeps it)
+        h = 0.0
+    if code == 0:
+        return h * tan_theta / math.sqrt(s)
+    return math.sqrt(h * tan_theta / s)
+
+
+@njit(parallel=True, cache=True)
+def filter_radii(code, h, tan_theta, s, out):
+    """out[i] = radius(code, h[i], tan_theta[i], s)."""
+    for i in prange(out.shape[0]):
+        out[i] = radius(code, h[i], tan_theta[i], s)
+
+
+@njit(cache=True, inline="always")
+def lattice_point(index, count, sx, sy):
+    """Point `index` of a `count`-point rank-1 lattice rotated by (sx, sy)
+    (`bake.render.sampling.lattice`)."""
+    x0 = (index + 0.5) / count + sx
+    x1 = index * _GOLDEN + sy
+    return x0 - math.floor(x0), x1 - math.floor(x1)
+
+
+@njit(cache=True, inline="always")
+def lobe_direction(R, cos_max, tan_cone, N, wo, alpha, is_ggx, j, x0, x1):
+    """The direction (x, y, z) that lattice point (x0, x1) maps to on point j's lobe, and the
+    tan of its equivalent cone: uniform in the cone (R[j], acos(cos_max[j])), tan_cone[j]; or
+    for a GGX point a half vector h ~ D(h)(n.h) around N[j] reflected, d = 2 (wo.h) h - wo,
+    with min(sqrt(1 / (pi pdf)), 4 alpha), pdf = D(h) (n.h) / (4 |wo.h|) of the sampled h
+    itself (see `bake.render.kernels.lobe_directions`, which documents why)."""
+    if not is_ggx[j]:
+        cos_t = 1.0 - x0 * (1.0 - cos_max[j])
+        x, y, z = _frame_dir(R[j, 0], R[j, 1], R[j, 2], cos_t, 2.0 * math.pi * x1)
+        return x, y, z, tan_cone[j]
+    a = max(alpha[j], 1e-4)
+    tan2 = a * a * x0 / max(1.0 - x0, 1e-12)
+    cos_t = 1.0 / math.sqrt(1.0 + tan2)
+    hx, hy, hz = _frame_dir(N[j, 0], N[j, 1], N[j, 2], cos_t, 2.0 * math.pi * x1)
+    ox, oy, oz = wo[j, 0], wo[j, 1], wo[j, 2]
+    woh = ox * hx + oy * hy + oz * hz
+    a2 = a * a
+    den = cos_t * cos_t * (a2 - 1.0) + 1.0
+    pdf = a2 / (math.pi * den * den) * cos_t / (4.0 * max(abs(woh), 1e-12))
+    return (2.0 * woh * hx - ox, 2.0 * woh * hy - oy, 2.0 * woh * hz - oz,
+            min(math.sqrt(1.0 / (math.pi * max(pdf, 1e-12))), 4.0 * a))
+
+
+@njit(cache=True, inline="always")
+def kept_above(x, y, z, Ng, j):
+    """(x, y, z) mirrored through the plane of the geometric normal Ng[j] when under it,
+    tilted off it when exactly tangent, and normalized (`bake.render.lobes`' module
+    docstring says why mirrored)."""
+    gx, gy, gz = Ng[j, 0], Ng[j, 1], Ng[j, 2]
+    dg = x * gx + y * gy + z * gz
+    if dg < 0:
+        x, y, z = x - 2.0 * dg * gx, y - 2.0 * dg * gy, z - 2.0 * dg * gz
+        dg = -dg
+    if dg <= 1e-9:
+        x, y, z = x + 1e-6 * gx, y + 1e-6 * gy, z + 1e-6 * gz
+    length = math.sqrt(x ** 2 + y ** 2 + z ** 2)
+    return x / length, y / length, z / length
+
+
+@njit(parallel=True, cache=True)
+def lobe_samples(s, shifts, R, cos_max, tan_cone, N, Ng, wo, alpha, is_ggx, d, tan_theta):
+    """Sample q of point j (row j*s + q): `lattice_point` q of s rotated by shifts[j], its
+    `lobe_direction` on j's lobe, `kept_above` j's geometric surface; tan_theta its
+    equivalent cone. The arithmetic is that of `kernels.lattice_points`, `lobe_directions`
+    and `keep_above`, in their order, so the directions are theirs to the bit (the tests
+    hold them so) and so is the image."""
+    fs = float(s)
+    for j in prange(shifts.shape[0]):
+        for q in range(s):
+            i = j * s + q
+            x0, x1 = lattice_point(float(q), fs, shifts[j, 0], shifts[j, 1])
+            x, y, z, tan_theta[i] = lobe_direction(R, cos_max, tan_cone, N, wo, alpha, is_ggx,
+                                                   j, x0, x1)
+            d[i, 0], d[i, 1], d[i, 2] = kept_above(x, y, z, Ng, j)
+
+
+@njit(parallel=True, cache=True)
+def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, bucket, moff, roff,
+               soff, miss_d, read_prim, read_u, read_v, read_r, read_tan_view, read_wo,
+               shade_rows):
+    """Sort the k*s traced rays (prim < 0: a miss) of k pixels into three buckets, each
+    compacted in ray order, pixel j's entries at [off[j], off[j+1]):
+    - misses: their directions, into miss_d;
+    - reads: the hit (prim, u, v), the filter radius r = radius(code, h, tan_theta, s) with
+      h = t (d . R[j]) the hit distance projected on the lobe axis, the footprint of the ray
+      r / h (`bake.render.hit_lighting.at_hit`'s tan_view), and wo = -d;
+    - shaded: the ray's row. sharp[j] says which of j's hits: NEVER, ALWAYS (the traced
+      method; a cone narrower than trace_below, decided by the caller per pixel), or
+      BY_SAMPLE: those whose equivalent cone is narrower than below_deg[j] degrees (GGX).
+    `bucket` (k*s,) is scratch: pass one sorts and counts, pass two fills."""
+    k = R.shape[0]
+    to_deg = 180.0 / math.pi
+    for j in prange(k):
+        nm = nr = ns = 0
+        for q in range(s):
+            i = j * s + q
+            if prim[i] < 0:
+                bucket[i] = 0
+                nm += 1
+            elif sharp[j] == ALWAYS or (sharp[j] == BY_SAMPLE
+                                         and math.atan(tan_theta[i]) * to_deg < below_deg[j]):
+                bucket[i] = 2
+                ns += 1
+            else:
+                bucket[i] = 1
+                nr += 1
+        moff[j + 1], roff[j + 1], soff[j + 1] = nm, nr, ns
+    moff[0] = roff[0] = soff[0] = 0
+    for j in range(k):
+        moff[j + 1] += moff[j]
+        roff[j + 1] += roff[j]
+        soff[j + 1] += soff[j]
+    for j in prange(k):
+        m, r, c = moff[j], roff[j], soff[j]
+        for q in range(s):
+            i = j * s + q
+            b = bucket[i]
+            if b == 0:
+                miss_d[m, 0], miss_d[m, 1], miss_d[m, 2] = d[i, 0], d[i, 1], d[i, 2]
+                m += 1
+            elif b == 2:
+                shade_rows[c] = i
+                c += 1
+            else:
+                read_prim[r], read_u[r], read_v[r] = prim[i], u[i], v[i]
+                h = t[i] * (d[i, 0] * R[j, 0] + d[i, 1] * R[j, 1] + d[i, 2] * R[j, 2])
+                rr = radius(code, h, tan_theta[i], s)
+                read_r[r] = rr
+                read_tan_view[r] = rr / max(h, 1e-300)
+                read_wo[r, 0], read_wo[r, 1], read_wo[r, 2] = -d[i, 0], -d[i, 1], -d[i, 2]
+                r += 1
+
+
+@njit(parallel=True, cache=True)
+def pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out):
+    """out[j] = (1/s) x the sum of pixel j's radiance over its three buckets (`split_hits`)."""
+    for j in prange(out.shape[0]):
+        for c in range(3):
+            acc = 0.0
+            for m in range(moff[j], moff[j + 1]):
+                acc += miss_L[m, c]
+            for m in range(roff[j], roff[j + 1]):
+                acc += read_L[m, c]
+            for m in range(soff[j], soff[j + 1]):
+                acc += shade_L[m, c]
+            out[j, c] = acc / s
