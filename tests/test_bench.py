@@ -171,7 +171,7 @@ def test_viewer(gl, potato, capsys):
     assert res["size"] == [96, 54] and res["refine_depth"] == 3 and res["refine_seconds"] > 0
     assert len(res["bricks"]) == 4 and all(n > 0 for n in res["bricks"]), res["bricks"]
     modes = res["frame_seconds"]
-    assert len(modes) == 14 and finite_positive(list(modes.values())), modes
+    assert len(modes) == 15 and finite_positive(list(modes.values())), modes
     assert {"beauty", "cache, moving", "cache, still", "spheres, moving",
             "bricks + voxels in slab"} <= set(modes)
     assert sum(res["voxels"]) > 0 and res["lattice"]["points"] > 0

@@ -36,6 +36,7 @@ def _scene(mesh_dir, rung="material", bins=6):
 def small_chunks(monkeypatch):
     monkeypatch.setattr(dice, "STREAM_BLOCK", BLOCK)
     monkeypatch.setattr(bakery, "CHUNK_POINTS", CHUNK)
+    monkeypatch.setattr(bakery, "STREAM_ABOVE", CHUNK)
     marks = []
 
     class Counting(bakery.StreamingBuild):
@@ -110,12 +111,14 @@ def test_streams_do_not_depend_on_chunking(mesh_dir, monkeypatch):
     maps = []
     for chunk in (3000, 9000):
         monkeypatch.setattr(bakery, "CHUNK_POINTS", chunk)
+        monkeypatch.setattr(bakery, "STREAM_ABOVE", chunk)
         maps.append(bake_scene(scene, geometry=geo).brickmap)
     _same_map(*maps)
 
 
 def test_budget_refused_before_any_work(mesh_dir, monkeypatch):
     monkeypatch.setattr(bakery, "CHUNK_POINTS", CHUNK)
+    monkeypatch.setattr(bakery, "STREAM_ABOVE", CHUNK)
 
     def boom(*args, **kwargs):
         raise AssertionError("diced or built before the budget check")

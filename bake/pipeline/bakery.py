@@ -1,7 +1,7 @@
 """The bake: dice the reflected objects, shade the micropolygons, build the brickmap.
 
 Two paths give the same cache (up to summation order). In process (`keep_points`, or a bake
-of at most `CHUNK_POINTS` micropolygons): every micropolygon is diced, shaded and splatted at
+of at most `STREAM_ABOVE` micropolygons): every micropolygon is diced, shaded and splatted at
 once. Streaming (larger bakes): the brickmap's bricks are found first, dicing chunk by chunk
 and keeping only each level's brick keys (`bake.cache.brickmap.StreamingBuild.mark`); the map
 is allocated from them; then each chunk is diced again, shaded and splatted into it, so the
@@ -65,6 +65,10 @@ DEFAULT_NEED = "auto"
 # (module docstring). A chunk costs about 250 B a micropolygon while it is shaded and splatted
 # (its arrays, radiance, the sorted copies a splat makes), so 2^20 is ~0.25 GiB besides the map.
 CHUNK_POINTS = 1 << 20
+# Streaming is about 20% slower (a second dicing pass, merging keys: kitchen 5 mm 13.2 against
+# 11.3 s, 2.5 mm 51 against 40 s), so it starts only where the one-shot bake's memory becomes
+# the problem: 2^23 micropolygons, about 4 GiB at the one-shot's 500 B a point.
+STREAM_ABOVE = 1 << 23
 
 
 @dataclass
@@ -239,7 +243,7 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
             "rate_override": rate_override,
             "inputs": cache_inputs(scene, rate_override, need is not None)}
     channels_ = channels(rung, len(scene.lights))
-    if keep_points or total <= CHUNK_POINTS:
+    if keep_points or total <= STREAM_ABOVE:
         mp = dice_blocks(scene, rates, blocks, stage("dice"))
         t2 = time.perf_counter()
         radiance = np.zeros((len(mp), channels_), np.float32)

@@ -1,5 +1,5 @@
 """Bake memory benchmark: peak resident memory and time against micropolygon count, for the
-streaming bake (the default above `bake.pipeline.bakery.CHUNK_POINTS` micropolygons) against
+streaming bake (the default above `bake.pipeline.bakery.STREAM_ABOVE` micropolygons) against
 the one-shot bake (every micropolygon diced, shaded and splatted at once).
 
 Rerun: `python -m preview.bench.bake_memory [SCENE] [--rates 0.005,0.0035,0.0025]`. Every
@@ -33,7 +33,8 @@ def _peak_bytes():
 def child(scene_path, rate, mode, chunk):
     """One bake in this process; its figures as a dict."""
     # one-shot: no bake is large enough to stream; streaming: the default budget (or --chunk)
-    bakery.CHUNK_POINTS = float("inf") if mode == "one-shot" else (chunk or bakery.CHUNK_POINTS)
+    bakery.STREAM_ABOVE = float("inf") if mode == "one-shot" else 0
+    bakery.CHUNK_POINTS = chunk or bakery.CHUNK_POINTS
     scene = load_scene(scene_path)
     bakery.bake_scene(scene, rate=rate * 8)  # kernels loaded (or compiled) first
     before = _peak_bytes()
