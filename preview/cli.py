@@ -16,7 +16,7 @@ from bake.scene.types import KERNELS
 from preview import demo, report, watch
 from preview.caches import add_hit_lighting_option, load_cache_for, with_hit_lighting
 from preview.images import write_image
-from preview.reflect import Context, render
+from preview.reflect import COMPONENTS, Context, render
 from preview.vct import render_vct
 from preview.viewer import commands
 
@@ -42,9 +42,10 @@ def cmd_render(args):
         result = render(ctx, args.method, args.samples, brickmap=brickmap, cone_deg=args.cone,
                         kernel=args.kernel, size=args.size, seed=args.seed,
                         progress=progress.stage("reflect"))
-    write_image(out, result.image)
+    image = result.component(args.component)
+    write_image(out, image)
     other = out.with_suffix(".png" if out.suffix.lower() == ".exr" else ".exr")
-    write_image(other, result.image)
+    write_image(other, image)
     summary = {"seconds": result.seconds, "rays": result.rays, "image": str(out),
                "rays_per_second": result.rays / max(result.seconds, 1e-9), **result.stats}
     if args.json:
@@ -75,6 +76,9 @@ def build_parser():
     r.add_argument("--samples", type=positive_int, required=True)
     r.add_argument("--cone", type=cone, default=None, help="override every cone half-angle (deg)")
     r.add_argument("--kernel", choices=KERNELS, default=None)
+    r.add_argument("--component", choices=COMPONENTS, default="all",
+                   help="reflected: reflectivity x the mean reflected radiance alone (0 off the "
+                        "reflectors), so methods compare without the reflectors' own shading")
     add_hit_lighting_option(r)
     r.add_argument("--cache", default=None)
     r.add_argument("--allow-stale", action="store_true",

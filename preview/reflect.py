@@ -144,6 +144,29 @@ class Render:
     seconds: float
     rays: int
     stats: dict = field(default_factory=dict)
+    # (H, W, 3) float32: reflectivity times the mean reflected radiance (0 off the reflectors),
+    # the term the methods differ in, without the reflectors' own shading
+    reflected: np.ndarray | None = None
+
+    def component(self, name: str) -> np.ndarray:
+        """COMPONENTS: the whole image, the reflection term alone, or the own shading alone."""
+        if name == "all":
+            return self.image
+        if name == "reflected":
+            return self.reflected
+        if name == "own":
+            return self.image - self.reflected
+        raise ValueError(f"component must be one of {COMPONENTS}, got {name!r}")
+
+
+COMPONENTS = ("all", "reflected", "own")
+
+
+def reflection_term(w, h, rpix, reflectivity, reflected) -> np.ndarray:
+    """(h, w, 3) float32 reflectivity x mean reflected radiance on the reflector pixels."""
+    term = np.zeros((w * h, 3))
+    term[rpix] = reflectivity[:, None] * reflected
+    return term.reshape(h, w, 3).astype(np.float32)
 
 
 def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=None,
@@ -187,6 +210,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     # What a single render costs: the camera pass as it cost when computed (reused or not:
     # `camera_pass_reused` says which), plus this render's reflection pass.
     return Render(image=image.reshape(h, w, 3).astype(np.float32), reflector=mask.reshape(h, w),
+                  reflected=reflection_term(w, h, rpix, lobe.reflectivity, reflected),
                   seconds=cp.seconds + reflect_seconds, rays=cp.rays + ctx.rays() - rays0,
                   stats={"method": method, "samples": samples, "kernel": kernel,
                          "hit_lighting": cache_rung(brickmap) if method == "cache" else None,

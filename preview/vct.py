@@ -72,7 +72,7 @@ from bake.render.hit_lighting import cache_rung
 from bake.render.lobes import face_forward, reflection_lobe
 from bake.render.sampling import reflect
 from bake.render.shade import environment_radiance
-from preview.reflect import Render
+from preview.reflect import Render, reflection_term
 
 STEP = 0.5  # step length in cone diameters
 START = 2.0  # start offset in finest voxels
@@ -228,6 +228,7 @@ def render_vct(ctx, samples=1, *, brickmap, cone_deg=None, size=None, step=STEP,
     mask[rpix] = True
     seconds = time.perf_counter() - start_clock
     return Render(image=image.reshape(h, w, 3).astype(np.float32), reflector=mask.reshape(h, w),
+                  reflected=reflection_term(w, h, rpix, lobe.reflectivity, reflected),
                   seconds=cp.seconds + seconds, rays=cp.rays,
                   stats={"method": "vct", "samples": samples, "step": step, "start": start,
                          "hit_lighting": cache_rung(brickmap),

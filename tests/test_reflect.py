@@ -151,3 +151,27 @@ def test_camera_pass_is_computed_once_per_scene_content(ball_scene_dict, mesh_di
     edited = render(ctx, "traced", 8, size=(32, 18), seed=4)
     assert not edited.stats["camera_pass_reused"]
     assert not np.array_equal(edited.image, again.image)
+
+
+def test_components_split_the_image(ball_scene_dict, mesh_dir, tmp_path):
+    """--component: the reflection term is 0 off the reflectors, own + reflected = all, and
+    the reflected term of a floor of reflectivity k scales with k."""
+    from preview.cli import main as preview_main
+    from preview.images import read_exr
+
+    r = traced(ball_scene_dict, mesh_dir / "s.toml", 4, size=(32, 18))
+    refl = r.component("reflected")
+    assert np.all(refl[~r.reflector] == 0) and refl[r.reflector].max() > 0
+    np.testing.assert_allclose(r.component("own") + refl, r.image, atol=1e-6)
+    d = copy.deepcopy(ball_scene_dict)
+    d["materials"]["floor"]["reflectivity"] = 0.4
+    half = traced(d, mesh_dir / "s.toml", 4, size=(32, 18))
+    np.testing.assert_allclose(half.component("reflected"), refl * 0.5, rtol=1e-5, atol=1e-7)
+    import tomli_w
+
+    scene = mesh_dir / "scene.toml"
+    scene.write_text(tomli_w.dumps(ball_scene_dict))
+    out = tmp_path / "refl.exr"
+    assert preview_main(["render", str(scene), "--method", "traced", "--samples", "4",
+                         "--size", "32x18", "--component", "reflected", "-o", str(out)]) == 0
+    np.testing.assert_allclose(read_exr(out), refl, atol=1e-6)
