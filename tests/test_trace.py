@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from bake.render.trace import Tracer, offset_ray_origin
+from bake.render.trace import CHUNK, Tracer, offset_ray_origin
 
 
 def plane(size=2.0, y=0.0):
@@ -91,3 +91,91 @@ def test_threaded_batches_match_single_thread_and_count_rays():
     a, b = one.intersect(o, d), many.intersect(o, d)
     assert np.array_equal(a.prim, b.prim) and np.array_equal(a.t, b.t)
     assert one.rays == many.rays == len(d)
+
+
+
+def reference_rays(tracer, origins, d, normals=None, index=None):
+    """The rays the tracer traces, by the definitions (the code path before the spawn kernel
+    and per-thread buffers): origins mapped to the local frame in numpy and offset by
+    `offset_ray_origin` along the normal on the side each ray leaves by; float32 directions."""
+    index = np.arange(len(d)) if index is None else index
+    p = tracer.to_local(origins[index])
+    if normals is not None:
+        n, d64 = normals[index], d.astype(np.float64)
+        dn = n[:, 0] * d64[:, 0] + n[:, 1] * d64[:, 1] + n[:, 2] * d64[:, 2]
+        p = offset_ray_origin(p, np.where(dn < 0, -1.0, 1.0)[:, None] * n)
+    return p, d.astype(np.float32)
+
+
+def reference_intersect(tracer, origins, d, normals=None, tmax=None, index=None):
+    """(t, prim, u, v) from one embree call over all the reference rays."""
+    p, d32 = reference_rays(tracer, origins, d, normals, index)
+    far = None if tmax is None else (np.broadcast_to(tmax, (len(d),)) / tracer.scale).astype(
+        np.float32)
+    res = tracer._scene.run(p, d32, dists=far, output=1)
+    return res["tfar"].astype(np.float64) * tracer.scale, res["primID"], res["u"], res["v"]
+
+
+def reference_occluded(tracer, origins, d, tmax, normals=None, index=None):
+    p, d32 = reference_rays(tracer, origins, d, normals, index)
+    far = (np.broadcast_to(tmax, (len(d),)) / tracer.scale).astype(np.float32)
+    far = np.minimum(far, np.float32(np.finfo(np.float32).max)) * np.float32(1 - 1e-5)
+    return tracer._scene.run(p, d32, dists=far, query="OCCLUDED") >= 0
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("scale,offset", [(1.0, 0.0), (1e3, 1e5)])
+def test_hits_bit_for_bit_the_reference_path(threads, scale, offset):
+    """intersect and occluded give the reference's t, prim, u, v and blocked bit for bit, on
+    random rays leaving a sphere and a plane through the scene's centre (local coordinates
+    near zero take the other offset), with and without normals, index, tmax, in batches of
+    several chunks with a ragged last one and smaller than one."""
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    pv, pf = plane(2.0, 0.0)
+    V = np.concatenate([sphere.vertices, pv]) * scale + offset
+    F = np.concatenate([sphere.faces, pf + len(sphere.vertices)])
+    FN = np.concatenate([sphere.face_normals, np.tile([0.0, 1.0, 0.0], (len(pf), 1))])
+    tracer = Tracer(V, F, threads)
+    rng = np.random.default_rng(4)
+    k = 2 * CHUNK + 123
+    face = rng.integers(0, len(F), k)
+    P = np.einsum("kv,kvx->kx", rng.dirichlet([1, 1, 1], k), V[F[face]])
+    N = FN[face]
+    d = rng.normal(size=(k, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    tmax = rng.uniform(0.0, 3.0, k) * scale
+    index = rng.integers(0, k, k)
+    for kw in ({}, {"normals": N}, {"normals": N, "index": index}, {"index": index},
+               {"normals": N, "tmax": tmax}, {"normals": N, "tmax": 1.5 * scale}):
+        for m in (k, 1000):
+            args = (P, d[:m]) if "index" in kw else (P[:m], d[:m])
+            kw_m = {key: (val[:m] if key == "index" or (key == "tmax" and np.ndim(val)) else
+                          val) for key, val in kw.items()}
+            hits = tracer.intersect(*args, **kw_m)
+            t, prim, u, v = reference_intersect(tracer, *args, **kw_m)
+            assert np.array_equal(hits.prim, prim) and np.array_equal(hits.hit, prim >= 0)
+            assert np.array_equal(hits.t, t), kw  # misses too: the unhit distance, scaled
+            h = hits.hit
+            assert 0 < h.sum() < m  # both hits and misses were compared
+            assert np.array_equal(hits.u[h], u[h]) and np.array_equal(hits.v[h], v[h])
+            far = kw_m.pop("tmax", np.inf)
+            blocked = tracer.occluded(*args, far, **kw_m)
+            assert np.array_equal(blocked, reference_occluded(tracer, *args, far, **kw_m))
+    # to the hit itself (a light on a surface): the stop just short of the target decides
+    hits = tracer.intersect(P, d, normals=N)
+    to_hit = np.where(hits.hit, hits.t, scale)
+    assert np.array_equal(tracer.occluded(P, d, to_hit, normals=N),
+                          reference_occluded(tracer, P, d, to_hit, normals=N))
+    # a float32 tmax divides in float32, a scalar one as its broadcast array would
+    for far in (np.float32(1.5 * scale), np.full(k, 1.5 * scale, np.float32)):
+        t, prim, _, _ = reference_intersect(tracer, P, d, N, tmax=far)
+        hits = tracer.intersect(P, d, normals=N, tmax=far)
+        assert np.array_equal(hits.t, t) and np.array_equal(hits.prim, prim)
+        assert np.array_equal(tracer.occluded(P, d, far, normals=N),
+                              reference_occluded(tracer, P, d, far, normals=N))
+    # float32 and strided inputs are read as the float64 arrays they equal
+    hits = tracer.intersect(P[::2], d[::2].astype(np.float32), normals=N[::2])
+    t, prim, _, _ = reference_intersect(tracer, P[::2], d[::2].astype(np.float32), N[::2])
+    assert np.array_equal(hits.t, t) and np.array_equal(hits.prim, prim)
+    empty = tracer.intersect(P[:0], d[:0], normals=N[:0])
+    assert len(empty.t) == len(empty.prim) == 0 and len(tracer.occluded(P[:0], d[:0], 1.0)) == 0

@@ -10,37 +10,95 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
-@njit(nogil=True, cache=True)
-def spawn_local(P, n, d, index, start, center, scale, use_normals, out, out_bits):
-    """out[i] = float32 local-frame origin of ray start + i, from P[index[start + i]], pushed
-    off the surface along +-n[index[...]] (the side its direction leaves by) by int(256 n)
-    float32 ULPs (Wächter and Binder); coordinates near zero move by n/65536 instead.
-    `out_bits` is `out` viewed as int32: the ULP step is an integer add on the float's bits,
-    as in the paper. Serial and GIL-free: the tracer runs it per chunk on its threads, next
-    to the embree calls."""
-    for i in range(out.shape[0]):
-        r = start + i
-        j = index[r]
-        side = 1.0
-        if use_normals:
-            dn = n[j, 0] * d[r, 0] + n[j, 1] * d[r, 1] + n[j, 2] * d[r, 2]
-            side = -1.0 if dn < 0 else 1.0
-        for c in range(3):
-            p = np.float32((P[j, c] - center[c]) / scale)
-            out[i, c] = p
-            if use_normals:
-                nc = side * n[j, c]
-                if abs(p) < 1.0 / 32.0:
-                    out[i, c] = np.float32(p + np.float32(nc) * np.float32(1.0 / 65536.0))
-                else:
-                    of_i = np.int32(np.float32(256.0) * np.float32(nc))
-                    b = out_bits[i, c]
-                    out_bits[i, c] = b - of_i if p < 0 else b + of_i
+@intrinsic
+def _float_bits(typingctx, x):
+    """The int32 whose bits are float32 x's (a register move, unlike an array view)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(32))
+    return types.int32(types.float32), codegen
+
+
+@njit(nogil=True, cache=True, inline="always")
+def _offset_bits(x, center, scale, nc, use_normals):
+    """The bits of world coordinate x in the local frame, moved off the surface by normal
+    component nc (float32, on the side the ray leaves by): int(256 nc) float32 ULPs (an
+    integer add on the float's bits, as in the paper), or nc/65536 within 1/32 of zero."""
+    p = np.float32((x - center) / scale)
+    if not use_normals:
+        return _float_bits(p)
+    of_i = np.int32(np.float32(256.0) * nc)
+    moved = np.int32(_float_bits(p) + (-of_i if p < 0 else of_i))
+    near = _float_bits(np.float32(p + nc * np.float32(1.0 / 65536.0)))
+    return near if abs(p) < 1.0 / 32.0 else moved
+
+
+@njit(nogil=True, cache=True, inline="always")
+def _spawn_ray(p0, p1, p2, n0, n1, n2, dn, c0, c1, c2, scale, use_normals):
+    side = -1.0 if use_normals and dn < 0 else 1.0
+    return (_offset_bits(p0, c0, scale, np.float32(side * n0), use_normals),
+            _offset_bits(p1, c1, scale, np.float32(side * n1), use_normals),
+            _offset_bits(p2, c2, scale, np.float32(side * n2), use_normals))
+
+
+@njit(nogil=True, cache=True, inline="always", error_model="numpy")
+def _spawn_rows(Pf, nf, df, index, start, c0, c1, c2, scale, use_normals, bits, d32):
+    """spawn_local's loops on flat arrays (df, bits, d32 from ray `start` on). Inlined with
+    use_normals a constant, so that each copy compiles without the other's branches: the
+    loads of n under a branch were gathers."""
+    m = bits.shape[0] // 3
+    if index.shape[0] > 0:
+        for i in range(m):
+            j, r = 3 * index[start + i], 3 * i
+            dn = nf[j] * df[r] + nf[j + 1] * df[r + 1] + nf[j + 2] * df[r + 2]
+            d32[r], d32[r + 1], d32[r + 2] = df[r], df[r + 1], df[r + 2]
+            bits[r], bits[r + 1], bits[r + 2] = _spawn_ray(
+                Pf[j], Pf[j + 1], Pf[j + 2], nf[j], nf[j + 1], nf[j + 2], dn, c0, c1, c2,
+                scale, use_normals)
+    else:
+        # The same rays with j = r, sliced so that every access is at a constant stride.
+        Pf, nf = Pf[3 * start:3 * (start + m)], nf[3 * start:3 * (start + m)]
+        for i in range(m):
+            r = 3 * i
+            dn = nf[r] * df[r] + nf[r + 1] * df[r + 1] + nf[r + 2] * df[r + 2]
+            d32[r], d32[r + 1], d32[r + 2] = df[r], df[r + 1], df[r + 2]
+            bits[r], bits[r + 1], bits[r + 2] = _spawn_ray(
+                Pf[r], Pf[r + 1], Pf[r + 2], nf[r], nf[r + 1], nf[r + 2], dn, c0, c1, c2,
+                scale, use_normals)
+
+
+# error_model="numpy": no zero-division check on `/ scale` (scale > 0), which would keep the
+# loop from vectorizing.
+@njit(nogil=True, cache=True, error_model="numpy")
+def spawn_local(P, n, d, index, start, center, scale, use_normals, out, out_bits,
+                out_d=None):
+    """out[i] = float32 local-frame origin of ray start + i, from P[index[start + i]] (an
+    empty `index`: from P[start + i]), pushed off the surface along +-n[same row] (the side
+    its direction d[start + i] leaves by) by int(256 n) float32 ULPs (Wächter and Binder);
+    coordinates near zero move by n/65536 instead. The origins are written as bits through
+    `out_bits`, `out` viewed as int32. `out_d`, if given, gets the rays' float32 directions:
+    d is read here anyway, and a second pass over it costs the tracer about 1% of a trace.
+    P, n, d: C-contiguous (k, 3) float64.
+    Serial and GIL-free: the tracer runs it per chunk on its threads, next to the embree
+    calls. The arrays are read flat and the per-ray work is on scalars (no array arguments
+    to helpers inside the loop, no bit views through memory) so that, without an index, the
+    loop vectorizes: about 3x faster than reading (k, 3) rows."""
+    m = out.shape[0]
+    bits = out_bits.reshape(-1)
+    d32 = np.empty(3 * m, np.float32) if out_d is None else out_d.reshape(-1)
+    Pf, nf, df = P.reshape(-1), n.reshape(-1), d.reshape(-1)[3 * start:3 * (start + m)]
+    if use_normals:
+        _spawn_rows(Pf, nf, df, index, start, center[0], center[1], center[2], scale, True,
+                    bits, d32)
+    else:
+        _spawn_rows(Pf, nf, df, index, start, center[0], center[1], center[2], scale, False,
+                    bits, d32)
 
 
 @njit(parallel=True, cache=True)

@@ -10,12 +10,16 @@ Conventions (written once, here):
   offset ("A Fast and Robust Method for Avoiding Self-Intersection", Ray Tracing Gems ch. 6),
   applied in the local frame along the geometric normal on the side the ray leaves by; no
   fixed epsilon anywhere.
-- embreex releases the GIL, so a batch is cut into chunks traced on a thread pool.
+- embreex releases the GIL, so a batch is cut into chunks traced on a thread pool. Each
+  chunk is made and consumed on its worker: origins spawned by a GIL-free numba kernel into
+  that thread's reused buffers, then embree, then its hit records written into slices of
+  the batch's outputs, so nothing per ray runs on the calling thread.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -33,6 +37,14 @@ CHUNK = 1 << 15
 _ORIGIN = 1.0 / 32.0
 _FLOAT_SCALE = 1.0 / 65536.0
 _INT_SCALE = 256.0
+
+# Occlusion distances: capped where float32 ends, and a relative step short of the target.
+_FLOAT32_MAX = np.float32(np.finfo(np.float32).max)
+_SHORT_OF_TARGET = np.float32(1 - 1e-5)
+
+# spawn_local reads an empty index as "ray i starts at origins[i]", and then vectorizes; an
+# np.arange would cost an array and the gathers through it.
+_NO_INDEX = np.empty(0, np.int64)
 
 
 def offset_ray_origin(p: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -62,6 +74,24 @@ class Hits:
     v: np.ndarray  # (k,) float32 barycentric of vertex 2
 
 
+class _Rays:
+    """One batch's rays as the spawn kernel reads them: contiguous float64, copied only where
+    the caller's arrays are not already."""
+
+    def __init__(self, origins, directions, normals, index):
+        self.P = np.ascontiguousarray(origins, dtype=np.float64)
+        self.d = np.ascontiguousarray(directions, dtype=np.float64)
+        self.use_normals = normals is not None
+        self.n = self.P if normals is None else np.ascontiguousarray(normals, dtype=np.float64)
+        self.index = _NO_INDEX if index is None else np.ascontiguousarray(index, np.int64)
+
+    def spawn(self, tracer, start, out, out_d=None):
+        """Local float32 origins of rays start .. start + len(out) into `out`, and their
+        float32 directions into `out_d` if given."""
+        spawn_local(self.P, self.n, self.d, self.index, start, tracer.center, tracer.scale,
+                    self.use_normals, out, out.view(np.int32), out_d)
+
+
 class Tracer:
     """One embree scene over a set of world-space triangles (a visibility set)."""
 
@@ -78,6 +108,7 @@ class Tracer:
         self._mesh = TriangleMesh(self._scene, local, self.faces)
         self.threads = threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        self._local = threading.local()  # per-thread chunk buffers (see _buffers)
         self.rays = 0  # rays traced so far, and wall seconds inside embree (for reports)
         self.seconds = 0.0
 
@@ -85,37 +116,75 @@ class Tracer:
     def to_local(self, p: np.ndarray) -> np.ndarray:
         return ((np.asarray(p, dtype=np.float64) - self.center) / self.scale).astype(np.float32)
 
-    def _spawner(self, origins, directions, normals, index):
-        """A function (start, stop) -> local float32 origins of those rays (see
-        kernels.spawn_local), to be called per chunk on the tracer's threads."""
-
-        origins = np.ascontiguousarray(origins, dtype=np.float64)
-        d = np.ascontiguousarray(directions, dtype=np.float64)
-        index = np.arange(len(d)) if index is None else np.ascontiguousarray(index, np.int64)
-        n = origins if normals is None else np.ascontiguousarray(normals, dtype=np.float64)
-
-        def spawn(start, stop):
-            out = np.empty((stop - start, 3), np.float32)
-            spawn_local(origins, n, d, index, start, self.center, self.scale,
-                        normals is not None, out, out.view(np.int32))
-            return out
-
-        return spawn
-
     def local_origins(self, origins, directions, normals=None, index=None):
         """All local float32 origins at once, offset as `intersect` and `occluded` spawn them
         (for a plain embree call over the same rays, as `preview.bench.trace` makes)."""
-        return self._spawner(origins, directions, normals, index)(0, len(directions))
+        out = np.empty((len(directions), 3), np.float32)
+        _Rays(origins, directions, normals, index).spawn(self, 0, out)
+        return out
 
-    def _map(self, fn, k):
+    def _buffers(self, m):
+        """The calling thread's chunk buffers, first m rows: local origins, float32
+        directions, embree's distances. Made once per thread and reused by every chunk and
+        call: fresh ones per chunk cost page faults and cache misses."""
+        buf = getattr(self._local, "buffers", None)
+        if buf is None:
+            buf = self._local.buffers = (np.empty((CHUNK, 3), np.float32),
+                                         np.empty((CHUNK, 3), np.float32),
+                                         np.empty(CHUNK, np.float32))
+        return buf[0][:m], buf[1][:m], buf[2][:m]
+
+    def _map(self, rays, trace):
+        """trace(s, e, origins, directions, dist) for consecutive chunks s..e of the batch,
+        each on a worker: its rays spawned there into that thread's buffers (`_buffers`), its
+        results written by `trace` into slices of the outputs. The calling thread only waits.
+        """
+        k = len(rays.d)
+        if k == 0:
+            return
+        # At most CHUNK rays a chunk, and as many chunks as a multiple of the threads, all
+        # of one size, so the threads finish together (61 chunks of 32768 on 2 threads left
+        # one chunk, 1.6% of the batch, on one thread alone).
+        n = -(-k // CHUNK)
+        if self._pool is not None and n > 1:
+            n = -(-n // self.threads) * self.threads
+        size = -(-k // n)
+
+        def chunk(s):
+            e = min(s + size, k)
+            o, d, dist = self._buffers(e - s)
+            rays.spawn(self, s, o, d)
+            trace(s, e, o, d, dist)
+
         t0 = time.perf_counter()
-        starts = range(0, k, CHUNK)
-        if self._pool is None or k <= CHUNK:
-            for s in starts:
-                fn(s)
+        if n == 1:
+            chunk(0)
+        elif self._pool is None:
+            for s in range(0, k, size):
+                chunk(s)
         else:
-            list(self._pool.map(fn, starts))
+            list(self._pool.map(chunk, range(0, k, size)))
         self.seconds += time.perf_counter() - t0
+
+    def _distances(self, tmax, k, stop_short):
+        """A function (s, e, out) writing rays s..e's tmax as float32 local-frame distances
+        into out (run per chunk on the workers); with `stop_short` (occlusion), capped at the
+        float32 maximum and stopped just short of the target, so that a light sitting on a
+        surface does not shadow itself. A scalar tmax is converted once: the same arithmetic
+        on one element, then filled."""
+
+        def convert(values, out):
+            out[:] = values / self.scale
+            if stop_short:
+                np.minimum(out, _FLOAT32_MAX, out=out)
+                out *= _SHORT_OF_TARGET
+
+        far = np.broadcast_to(tmax, (k,))
+        if np.ndim(tmax) == 0 and k:
+            value = np.empty(1, np.float32)
+            convert(far[:1], value)
+            return lambda s, e, out: out.fill(value[0])
+        return lambda s, e, out: convert(far[s:e], out)
 
     # -- queries ------------------------------------------------------------------------
     def intersect(self, origins, directions, normals=None, tmax=None, index=None) -> Hits:
@@ -123,40 +192,35 @@ class Tracer:
         `index`: ray i starts at origins[index[i]] (saves gathering per-sample copies)."""
         k = len(directions)
         self.rays += k
-        d = np.ascontiguousarray(directions, dtype=np.float32)
-        spawn = self._spawner(origins, directions, normals, index)
-        far = None if tmax is None else (np.broadcast_to(tmax, (k,)) / self.scale).astype(
-            np.float32)
-        prim, t = np.empty(k, np.int32), np.empty(k, np.float64)
+        rays = _Rays(origins, directions, normals, index)
+        far = None if tmax is None else self._distances(tmax, k, stop_short=False)
+        hit, prim, t = np.empty(k, bool), np.empty(k, np.int32), np.empty(k, np.float64)
         u, v = np.empty(k, np.float32), np.empty(k, np.float32)
 
-        def run(s):
-            e = min(s + CHUNK, k)
-            dist = None if far is None else np.ascontiguousarray(far[s:e])
-            res = self._scene.run(spawn(s, e), d[s:e], dists=dist, output=1)
-            prim[s:e], t[s:e], u[s:e], v[s:e] = res["primID"], res["tfar"], res["u"], res["v"]
+        def trace(s, e, o, d, dist):
+            if far is not None:
+                far(s, e, dist)
+            res = self._scene.run(o, d, dists=None if far is None else dist, output=1)
+            prim[s:e], u[s:e], v[s:e] = res["primID"], res["u"], res["v"]
+            np.greater_equal(res["primID"], 0, out=hit[s:e])
+            np.multiply(res["tfar"], self.scale, out=t[s:e], dtype=np.float64)
 
-        self._map(run, k)
-        t *= self.scale
-        return Hits(hit=prim >= 0, t=t, prim=prim, u=u, v=v)
+        self._map(rays, trace)
+        return Hits(hit=hit, t=t, prim=prim, u=u, v=v)
 
     def occluded(self, origins, directions, tmax, normals=None, index=None) -> np.ndarray:
         """True where something lies between each origin and `tmax` (world units) along its
         ray; `index` as for `intersect`."""
         k = len(directions)
         self.rays += k
-        d = np.ascontiguousarray(directions, dtype=np.float32)
-        spawn = self._spawner(origins, directions, normals, index)
-        far = (np.broadcast_to(tmax, (k,)) / self.scale).astype(np.float32)
-        # Stop just short of the target so a light sitting on a surface does not shadow itself.
-        far = np.minimum(far, np.float32(np.finfo(np.float32).max)) * np.float32(1 - 1e-5)
+        rays = _Rays(origins, directions, normals, index)
+        far = self._distances(tmax, k, stop_short=True)
         blocked = np.empty(k, bool)
 
-        def run(s):
-            e = min(s + CHUNK, k)
-            blocked[s:e] = self._scene.run(spawn(s, e), d[s:e],
-                                           dists=np.ascontiguousarray(far[s:e]),
-                                           query="OCCLUDED") >= 0
+        def trace(s, e, o, d, dist):
+            far(s, e, dist)
+            np.greater_equal(self._scene.run(o, d, dists=dist, query="OCCLUDED"), 0,
+                             out=blocked[s:e])
 
-        self._map(run, k)
+        self._map(rays, trace)
         return blocked

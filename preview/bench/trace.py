@@ -1,11 +1,14 @@
 """Ray throughput of `bake.render.trace.Tracer` (threaded batches) against a plain single-threaded
-embreex call over the same rays. Rerun: `python -m preview.bench.trace [SCENE] [--rays N]`."""
+embreex call over the same rays, and against those plain calls spread over the tracer's threads
+(embree's own scaling on the machine). Rerun: `python -m preview.bench.trace [SCENE] [--rays N]`."""
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -20,13 +23,16 @@ from bake.scene.load import load_scene
 DEFAULT = Path(__file__).resolve().parents[2] / "assets" / "kitchen.toml"
 
 
-def median_time(fn, repeats):
-    times = []
+def median_times(fns, repeats):
+    """{name: median wall seconds} of each function, the repeats interleaved (one call of
+    each in turn), so that a change in the machine's load reaches every column alike."""
+    times = {name: [] for name in fns}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: statistics.median(ts) for name, ts in times.items()}
 
 
 def main(argv=None):
@@ -52,35 +58,55 @@ def main(argv=None):
     plain = rtcs.EmbreeScene()
     TriangleMesh(plain, ((geo.V - tr.center) / tr.scale).astype(np.float32), geo.F)
 
-    def plain_loop():
-        for s in range(0, args.rays, CHUNK):
-            plain.run(o32[s:s + CHUNK], d32[s:s + CHUNK], output=1)
+    far = np.full(CHUNK, np.inf, np.float32)  # read, never written, by OCCLUDED
 
-    def plain_occluded():
-        far = np.full(CHUNK, np.inf, np.float32)
-        for s in range(0, args.rays, CHUNK):
-            e = min(s + CHUNK, args.rays)
+    def plain_chunk(s, query):
+        e = min(s + CHUNK, args.rays)
+        if query == "INTERSECT":
+            plain.run(o32[s:e], d32[s:e], output=1)
+        else:
             plain.run(o32[s:e], d32[s:e], dists=far[: e - s], query="OCCLUDED")
 
-    plain_loop()  # warm up both scenes (BVH build, first-touch)
-    tr.intersect(P[:1000], d[:1000], normals=Ng[:1000])
-    t_plain = median_time(plain_loop, args.repeats)
-    t_ours = median_time(lambda: tr.intersect(P, d, normals=Ng), args.repeats)
-    t_plain_occ = median_time(plain_occluded, args.repeats)
-    t_ours_occ = median_time(lambda: tr.occluded(P, d, np.inf, normals=Ng), args.repeats)
+    starts = range(0, args.rays, CHUNK)
+    pool = ThreadPoolExecutor(tr.threads)
+
+    def plain_loop(query="INTERSECT"):
+        for s in starts:
+            plain_chunk(s, query)
+
+    # the plain calls spread over the tracer's threads: embree's own scaling on this
+    # machine, what no threading of it can pass
+    def plain_threads(query="INTERSECT"):
+        list(pool.map(lambda s: plain_chunk(s, query), starts))
+
     one = Tracer(geo.V, geo.F, threads=1)  # the same engine on one thread: its own scaling
+    plain_loop()  # warm up the scenes (BVH build, first-touch, every thread's buffers)
+    tr.intersect(P, d, normals=Ng)
     one.intersect(P[:1000], d[:1000], normals=Ng[:1000])
-    t_one = median_time(lambda: one.intersect(P, d, normals=Ng), args.repeats)
-    t_one_occ = median_time(lambda: one.occluded(P, d, np.inf, normals=Ng), args.repeats)
+    load = os.getloadavg()
+    t = median_times({
+        "plain": plain_loop, "ours": lambda: tr.intersect(P, d, normals=Ng),
+        "one": lambda: one.intersect(P, d, normals=Ng), "threads": plain_threads,
+        "plain_occ": lambda: plain_loop("OCCLUDED"),
+        "ours_occ": lambda: tr.occluded(P, d, np.inf, normals=Ng),
+        "one_occ": lambda: one.occluded(P, d, np.inf, normals=Ng),
+        "threads_occ": lambda: plain_threads("OCCLUDED")}, args.repeats)
+    pool.shutdown()
     print(f"machine: {describe()}")
+    print("load average (1, 5, 15 min) before: {:.2f} {:.2f} {:.2f}; after: {:.2f} {:.2f} "
+          "{:.2f}".format(*load, *os.getloadavg()))
     print(f"scene: {args.scene}: {len(geo.F)} triangles; {args.rays} incoherent rays, "
-          f"median of {args.repeats}")
+          f"median of {args.repeats}, interleaved")
     print(f"{'query':<10} {'plain 1-thread Mrays/s':>24} {'bake.render.trace Mrays/s':>20} "
           f"{'speedup':>8} {'bake.render.trace 1-thread':>20} {'its scaling':>12}")
-    for name, a, b_, c in (("intersect", t_plain, t_ours, t_one),
-                           ("occluded", t_plain_occ, t_ours_occ, t_one_occ)):
+    for name, a, b_, c in (("intersect", t["plain"], t["ours"], t["one"]),
+                           ("occluded", t["plain_occ"], t["ours_occ"], t["one_occ"])):
         print(f"{name:<10} {args.rays / a / 1e6:>24.2f} {args.rays / b_ / 1e6:>20.2f} "
               f"{a / b_:>7.2f}x {args.rays / c / 1e6:>20.2f} {c / b_:>11.2f}x")
+    print(f"plain calls on {tr.threads} threads (embree's own scaling, the ceiling for "
+          f"threading it): intersect {args.rays / t['threads'] / 1e6:.2f} Mrays/s "
+          f"{t['plain'] / t['threads']:.2f}x, occluded {args.rays / t['threads_occ'] / 1e6:.2f}"
+          f" Mrays/s {t['plain_occ'] / t['threads_occ']:.2f}x")
     print("(bake.render.trace times include spawning origins in the local frame and the hit"
           " records; the plain call gets its float32 rays ready-made)")
 
