@@ -162,11 +162,20 @@ class Render:
 COMPONENTS = ("all", "reflected", "own")
 
 
-def reflection_term(w, h, rpix, reflectivity, reflected) -> np.ndarray:
-    """(h, w, 3) float32 reflectivity x mean reflected radiance on the reflector pixels."""
+def compose(cp: CameraPass, w, h, rpix, reflectivity, reflected, *, seconds, rays,
+            stats) -> Render:
+    """A method's Render: the camera pass's own shading plus reflectivity x the mean reflected
+    radiance on the reflector pixels `rpix`; `seconds` and `rays` are the reflection pass's,
+    to which the camera pass's recorded cost is added (what a single render costs, reused or
+    not)."""
     term = np.zeros((w * h, 3))
     term[rpix] = reflectivity[:, None] * reflected
-    return term.reshape(h, w, 3).astype(np.float32)
+    mask = np.zeros(w * h, bool)
+    mask[rpix] = True
+    return Render(image=(cp.image + term).reshape(h, w, 3).astype(np.float32),
+                  reflector=mask.reshape(h, w),
+                  reflected=term.reshape(h, w, 3).astype(np.float32),
+                  seconds=cp.seconds + seconds, rays=cp.rays + rays, stats=stats)
 
 
 def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=None,
@@ -186,7 +195,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     cp, reused = ctx.camera_pass(w, h)
     clock = {"lookup": 0.0}
     start, rays0, embree0 = time.perf_counter(), ctx.rays(), ctx.embree_seconds()
-    image, pix, surf, wo = cp.image.copy(), cp.pix, cp.surf, cp.wo
+    pix, surf, wo = cp.pix, cp.surf, cp.wo
     is_refl = scene.reflector_mask()[surf.obj]
     rpix = pix[is_refl]
     rwo = wo[is_refl]
@@ -203,32 +212,26 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
                        lobe.subset(sl), rng, clock, buffers, reflected[sl])
         if progress:
             progress(b + 1, len(batches))
-    image[rpix] += lobe.reflectivity[:, None] * reflected
-    mask = np.zeros(w * h, bool)
-    mask[rpix] = True
     reflect_seconds = time.perf_counter() - start
-    # What a single render costs: the camera pass as it cost when computed (reused or not:
-    # `camera_pass_reused` says which), plus this render's reflection pass.
-    return Render(image=image.reshape(h, w, 3).astype(np.float32), reflector=mask.reshape(h, w),
-                  reflected=reflection_term(w, h, rpix, lobe.reflectivity, reflected),
-                  seconds=cp.seconds + reflect_seconds, rays=cp.rays + ctx.rays() - rays0,
-                  stats={"method": method, "samples": samples, "kernel": kernel,
-                         "hit_lighting": cache_rung(brickmap) if method == "cache" else None,
-                         "reflector_pixels": int(len(rpix)),
-                         # the camera pass (primary rays and every pixel's own shading) is
-                         # the same work for both methods; the reflection pass is what differs
-                         "seconds_primary": cp.seconds, "camera_pass_reused": reused,
-                         "seconds_reflect": reflect_seconds,
-                         # Wall seconds inside embree calls (their worker threads run in
-                         # parallel: a call's wall time is their summed time over the threads)
-                         # and in turning hits into radiance (the cache read and the rung's
-                         # at-hit evaluation; for traced, the shading, its shadow and AO rays
-                         # included, so it overlaps the embree figure).
-                         "seconds_primary_in_embree": cp.seconds_in_embree,
-                         "seconds_reflect_in_embree": ctx.embree_seconds() - embree0,
-                         "seconds_reflect_in_lookup": clock["lookup"],
-                         "seconds_in_embree": cp.seconds_in_embree + ctx.embree_seconds()
-                         - embree0})
+    return compose(cp, w, h, rpix, lobe.reflectivity, reflected, seconds=reflect_seconds,
+                   rays=ctx.rays() - rays0,
+                   stats={"method": method, "samples": samples, "kernel": kernel,
+                          "hit_lighting": cache_rung(brickmap) if method == "cache" else None,
+                          "reflector_pixels": int(len(rpix)),
+                          # the camera pass (primary rays and every pixel's own shading) is
+                          # the same work for both methods; the reflection pass is what differs
+                          "seconds_primary": cp.seconds, "camera_pass_reused": reused,
+                          "seconds_reflect": reflect_seconds,
+                          # Wall seconds inside embree calls (their worker threads run in
+                          # parallel: a call's wall time is their summed time over the threads)
+                          # and in turning hits into radiance (the cache read and the rung's
+                          # at-hit evaluation; for traced, the shading, its shadow and AO rays
+                          # included, so it overlaps the embree figure).
+                          "seconds_primary_in_embree": cp.seconds_in_embree,
+                          "seconds_reflect_in_embree": ctx.embree_seconds() - embree0,
+                          "seconds_reflect_in_lookup": clock["lookup"],
+                          "seconds_in_embree": cp.seconds_in_embree + ctx.embree_seconds()
+                          - embree0})
 
 
 @dataclass

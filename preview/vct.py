@@ -72,7 +72,7 @@ from bake.render.hit_lighting import cache_rung
 from bake.render.lobes import face_forward, reflection_lobe
 from bake.render.sampling import reflect
 from bake.render.shade import environment_radiance
-from preview.reflect import Render, reflection_term
+from preview.reflect import Render, compose
 
 STEP = 0.5  # step length in cone diameters
 START = 2.0  # start offset in finest voxels
@@ -203,7 +203,6 @@ def render_vct(ctx, samples=1, *, brickmap, cone_deg=None, size=None, step=STEP,
         raise ValueError(f"image size must be positive, got {w}x{h}")
     cp, reused = ctx.camera_pass(w, h)
     start_clock = time.perf_counter()
-    image = cp.image.copy()
     is_refl = scene.reflector_mask()[cp.surf.obj]
     rpix, rwo = cp.pix[is_refl], cp.wo[is_refl]
     rs = face_forward(cp.surf.subset(is_refl), rwo)
@@ -223,16 +222,11 @@ def render_vct(ctx, samples=1, *, brickmap, cone_deg=None, size=None, step=STEP,
         if progress:
             progress(b + 1, len(batches))
     reflected = L.reshape(len(rpix), samples, 3).mean(axis=1)
-    image[rpix] += lobe.reflectivity[:, None] * reflected
-    mask = np.zeros(w * h, bool)
-    mask[rpix] = True
     seconds = time.perf_counter() - start_clock
-    return Render(image=image.reshape(h, w, 3).astype(np.float32), reflector=mask.reshape(h, w),
-                  reflected=reflection_term(w, h, rpix, lobe.reflectivity, reflected),
-                  seconds=cp.seconds + seconds, rays=cp.rays,
-                  stats={"method": "vct", "samples": samples, "step": step, "start": start,
-                         "hit_lighting": cache_rung(brickmap),
-                         "reflector_pixels": int(len(rpix)), "cones": int(len(d)),
-                         "steps": stats.get("steps", 0), "reads": stats.get("reads", 0),
-                         "seconds_primary": cp.seconds, "camera_pass_reused": reused,
-                         "seconds_reflect": seconds})
+    return compose(cp, w, h, rpix, lobe.reflectivity, reflected, seconds=seconds, rays=0,
+                   stats={"method": "vct", "samples": samples, "step": step, "start": start,
+                          "hit_lighting": cache_rung(brickmap),
+                          "reflector_pixels": int(len(rpix)), "cones": int(len(d)),
+                          "steps": stats.get("steps", 0), "reads": stats.get("reads", 0),
+                          "seconds_primary": cp.seconds, "camera_pass_reused": reused,
+                          "seconds_reflect": seconds})
