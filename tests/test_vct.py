@@ -191,3 +191,38 @@ def test_render_cli_cone_traces(tmp_path, mesh_dir, capsys):
     r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert r["method"] == "vct" and r["cones"] > 0 and out.exists()
     assert out.with_suffix(".exr").exists()
+
+
+def test_gl_and_cpu_reflection_terms_agree_as_pngs(tmp_path, mesh_dir, gl):
+    """`shot --mode reflections --component reflected` against `render --method vct
+    --component reflected` (the issue's check, small): 8-bit sRGB RMSE <= 0.02; and the own
+    component is the beauty frame's."""
+    import tomli_w
+    from PIL import Image
+
+    from bake.cli import main as bake_main
+    from preview.cli import main as preview_main
+    from tests.conftest import ball_on_floor
+
+    scene = mesh_dir / "scene.toml"
+    scene.write_text(tomli_w.dumps(ball_on_floor(mesh_dir)))
+    cache = tmp_path / "c.rcache"
+    assert bake_main([str(scene), "-o", str(cache), "--json"]) == 0
+    common = ["--cache", str(cache), "--size", "64x36", "--component", "reflected"]
+    assert preview_main(["shot", str(scene), "--mode", "reflections", *common,
+                         "-o", str(tmp_path / "gl.png")]) == 0
+    assert preview_main(["render", str(scene), "--method", "vct", "--samples", "1", *common,
+                         "-o", str(tmp_path / "cpu.png")]) == 0
+    a, b = (np.asarray(Image.open(tmp_path / n), float) / 255 for n in ("gl.png", "cpu.png"))
+    assert a.max() > 0.05  # there is a reflection term to compare
+    assert float(np.sqrt(np.mean((a - b) ** 2))) <= 0.02
+    assert preview_main(["shot", str(scene), "--mode", "reflections", "--cache", str(cache),
+                         "--size", "64x36", "--component", "own", "-o",
+                         str(tmp_path / "own.png")]) == 0
+    assert preview_main(["shot", str(scene), "--mode", "beauty", "--cache", str(cache),
+                         "--size", "64x36", "-o", str(tmp_path / "beauty.png")]) == 0
+    own = np.asarray(Image.open(tmp_path / "own.png"), int)
+    beauty = np.asarray(Image.open(tmp_path / "beauty.png"), int)
+    assert np.abs(own - beauty).max() <= 1
+    assert preview_main(["shot", str(scene), "--mode", "beauty", "--cache", str(cache),
+                         "--component", "reflected", "-o", str(tmp_path / "x.png")]) == 2

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from bake.args import cone, image_size, positive_int, positive_length
 from bake.cache.cachefile import load_brickmap
@@ -14,7 +17,8 @@ from bake.scene.load import load_scene
 from bake.scene.types import KERNELS
 from preview.caches import add_hit_lighting_option, load_cache_for, with_hit_lighting
 from preview.export import export_vtk
-from preview.images import write_png_bytes
+from preview.images import to_png_bytes_array, write_png_bytes
+from preview.reflect import COMPONENTS
 from preview.viewer.app import check_display, run
 from preview.viewer.modes import (
     AXES,
@@ -91,6 +95,9 @@ def register(sub):
     s = sub.add_parser("shot", help="render a viewer mode offscreen (EGL) to a PNG")
     _common(s, "exact")
     s.add_argument("--mode", choices=tuple(REGISTRY), required=True)
+    s.add_argument("--component", choices=COMPONENTS, default="all",
+                   help="reflections mode: the reflection term alone (reflected) or the own "
+                        "shading alone (own), to compare with render --component")
     s.add_argument("--probe", type=_parse_probe, default=None, help="spheres: reflector pixel X,Y")
     s.add_argument("--over", choices=("cache", "beauty"), default="cache",
                    help="bricks/spheres: what the overlay is drawn over")
@@ -126,7 +133,8 @@ def settings_from(args, mode):
                     channel=args.channel, probe=getattr(args, "probe", None),
                     over=getattr(args, "over", "cache"), seed=args.seed,
                     voxel_color=args.voxels, slice=args.slice, outlines=args.outlines,
-                    cache_read=args.cache_read).check()
+                    cache_read=args.cache_read,
+                    component=getattr(args, "component", "all")).check()
 
 
 def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=None):
@@ -144,10 +152,23 @@ def make_shot(ctx, scene, brickmap, settings, size, reflect_ctx=None, renderer=N
             0 <= settings.level <= brickmap.depth):
         raise BakeError(f"--level {settings.level} outside 0..{brickmap.depth}")
     mode.prepare_shot(r, settings, size, report, reflect_ctx)
-    image = r.shot(settings, size)
+    image = r.shot(settings, size) if settings.component == "all" else _component(r, settings,
+                                                                                 size)
     mode.finish_report(r, settings, report)
     report["frame"] = [image.shape[1], image.shape[0]]
     return image, report, r
+
+
+def _component(r, settings, size):
+    """The reflections mode's reflection term alone (its frame less beauty's, linear) or its
+    own shading alone (beauty's), encoded as the present pass encodes rgb."""
+    plain = replace(settings, hud=False, component="all")
+    r.draw(replace(plain, mode="beauty"), size)
+    own = r.read_linear()[..., :3]
+    if settings.component == "own":
+        return to_png_bytes_array(own, settings.exposure)
+    r.draw(plain, size)
+    return to_png_bytes_array(np.maximum(r.read_linear()[..., :3] - own, 0.0), settings.exposure)
 
 
 def cmd_shot(args):

@@ -28,7 +28,7 @@ import numpy as np
 
 from bake.errors import BakeError
 from bake.scene.types import KERNELS
-from preview.reflect import Context
+from preview.reflect import COMPONENTS, Context
 from preview.vct import STEP
 from preview.viewer.probe import auto_probe, probe_pixel
 from preview.viewer.sidebyside import CAPTION_HEIGHT, compare
@@ -421,6 +421,7 @@ class Settings:
     seed: int = 0
     cache_read: str = "exact"  # CACHE_READS; `preview shot` draws the still (exact) frame
     vct_step: float = STEP  # reflections: cone-march step, in cone diameters
+    component: str = "all"  # COMPONENTS (preview.reflect); reflections: the term alone or own
 
     def check(self):
         if self.mode not in REGISTRY:
@@ -441,6 +442,11 @@ class Settings:
             raise ValueError(f"cache read must be one of {CACHE_READS}, got {self.cache_read!r}")
         if self.samples < 1:
             raise ValueError(f"samples must be positive, got {self.samples}")
+        if self.component not in COMPONENTS:
+            raise ValueError(f"component must be one of {COMPONENTS}, got {self.component!r}")
+        if self.component != "all" and self.mode != "reflections":
+            raise ValueError("a component other than 'all' needs --mode reflections (the one "
+                             "mode that draws a reflection term)")
         if not self.vct_step > 0:
             raise ValueError(f"cone step must be positive, got {self.vct_step}")
         return self
