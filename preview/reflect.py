@@ -33,7 +33,7 @@ implementation as the reference the images must equal.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -61,12 +61,25 @@ from bake.render.shade import environment_radiance, shade, with_detail
 from bake.scene.types import Scene
 
 RAYS_PER_BATCH = 1 << 18
+# Material fields only the reflection pass reads: the camera pass (own shading) never does.
+REFLECTION_ONLY_FIELDS = ("reflectivity", "lobe", "cone", "roughness", "trace_below")
 OWN_LIGHT_SAMPLES = 8  # samples for the reflectors' own (non-reflected) shading
 OWN_AO_SAMPLES = 8
 
 
 def _dot(a, b):
     return np.einsum("ij,ij->i", a, b)
+
+
+def camera_pass_key(scene: Scene) -> str:
+    """The digest of what a camera pass reads: the scene less its materials'
+    `REFLECTION_ONLY_FIELDS`, so a reflector's lobe edit (the lookdev loop) keeps the pass."""
+    blank = {k: None for k in REFLECTION_ONLY_FIELDS}
+    mats = {id(m): replace(m, **blank) for m in
+            [*scene.materials.values(), *(o.material for o in scene.objects)]}
+    return digest(replace(scene, objects=[replace(o, material=mats[id(o.material)])
+                                          for o in scene.objects],
+                          materials={k: mats[id(m)] for k, m in scene.materials.items()}))
 
 
 @dataclass
@@ -113,8 +126,8 @@ class Context:
     def camera_pass(self, w, h) -> tuple[CameraPass, bool]:
         """The camera pass at w x h, and whether it was reused (computed by an earlier
         render of the same scene content). An edited scene (a material, a light) has another
-        digest, so it is never served a stale pass."""
-        key = (digest(self.scene), w, h)
+        key, so it is never served a stale pass; a lobe edit keeps it (`camera_pass_key`)."""
+        key = (camera_pass_key(self.scene), w, h)
         if key in self.camera_passes:
             return self.camera_passes[key], True
         scene = self.scene
