@@ -59,3 +59,47 @@ def test_usd_stage_units_axes_materials_lights(tmp_path):
     np.testing.assert_allclose(s.environment.color, 0.25)
     assert s.camera.fov == pytest.approx(math.degrees(2 * math.atan(24 / 100)))
     assert (s.camera.width, s.camera.height) == (720, 360)
+
+
+# ---- helpers the other USD tests share (tests/test_usd_*.py, tests/test_stale_cache.py) ----
+
+def add_mesh(stage, path, mesh):
+    """A UsdGeomMesh of a trimesh (triangles, per-vertex normals and st, float32 as USD
+    stores them); its transform is the caller's (xform ops)."""
+    from pxr import Sdf, UsdGeom, Vt
+
+    m = UsdGeom.Mesh.Define(stage, path)
+    m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(mesh.vertices, np.float32)))
+    m.CreateFaceVertexCountsAttr([3] * len(mesh.faces))
+    m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(mesh.faces, np.int32).ravel()))
+    m.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(mesh.vertex_normals, np.float32)))
+    m.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+    st = UsdGeom.PrimvarsAPI(m).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
+                                              UsdGeom.Tokens.vertex)
+    st.Set(Vt.Vec2fArray.FromNumpy(np.asarray(mesh.visual.uv, np.float32)))
+    return m
+
+
+def add_material(stage, path, diffuse, metallic=0.0, roughness=0.5, texture=None, bind=()):
+    """A UsdPreviewSurface material (diffuseColor from a UsdUVTexture of `texture` when
+    given), bound to the prims `bind`."""
+    from pxr import Gf, Sdf, UsdShade
+
+    mat = UsdShade.Material.Define(stage, path)
+    shader = UsdShade.Shader.Define(stage, f"{path}/surface")
+    shader.CreateIdAttr("UsdPreviewSurface")
+    color = shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f)
+    if texture is None:
+        color.Set(Gf.Vec3f(*diffuse))
+    else:
+        tex = UsdShade.Shader.Define(stage, f"{path}/texture")
+        tex.CreateIdAttr("UsdUVTexture")
+        tex.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(texture)
+        tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
+        color.ConnectToSource(tex.ConnectableAPI(), "rgb")
+    shader.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(metallic)
+    shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(roughness)
+    mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+    for prim in bind:
+        UsdShade.MaterialBindingAPI.Apply(prim).Bind(mat)
+    return mat

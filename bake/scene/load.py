@@ -11,19 +11,19 @@ from pathlib import Path
 import numpy as np
 
 from bake.errors import SceneError
-from bake.scene import detail, gltf, meshes, usd
-from bake.scene.fields import TableReader, check_params, material_named
+from bake.scene import gltf, meshes, usd
+from bake.scene.fields import TableReader, material_named
+from bake.scene.load_file import apply_prims, file_scene
 from bake.scene.load_groom import groom_objects
-from bake.scene.textures import TEXTURES, load_image, texture_defaults
+from bake.scene.load_material import read_material
+from bake.scene.textures import load_image
 from bake.scene.types import (
     HIT_LIGHTING,
     KERNELS,
     LIGHT_TYPES,
-    LOBES,
     Camera,
     Environment,
     Light,
-    Material,
     RadianceCamera,
     Scene,
     SceneObject,
@@ -61,8 +61,9 @@ def scene_from_dict(data: dict, path=None) -> Scene:
     base = Path(path).parent if path is not None else Path.cwd()
     top = TableReader(data, file, "")
     s = top.sub("scene")
-    rate = s.positive("rate", 0.01)
-    kernel = s.get("kernel", "footprint", str)
+    under = file_scene(s, base)  # [scene] usd / gltf: the file's scene, which this overrides
+    rate = s.positive("rate", under.rate if under else Scene.rate)
+    kernel = s.get("kernel", Scene.kernel, str)
     if kernel not in KERNELS:
         raise s.error("kernel", f"must be one of {KERNELS}, got {kernel!r}")
     hit_lighting = s.get("hit_lighting", Scene.hit_lighting, str)
@@ -76,19 +77,23 @@ def scene_from_dict(data: dict, path=None) -> Scene:
         raise s.error("normal_bins", f"must be 0 (off) or 6, got {normal_bins}")
     s.finish()
 
-    camera = _camera(top.sub("camera"))
+    # over a file, a table the TOML leaves out is the file's
+    keep = under is not None and "camera" not in data
+    camera = under.camera if keep else _camera(top.sub("camera"))
     radiance_camera = _radiance_camera(top.sub("radiance_camera"))
-    environment = _environment(top.sub("environment"), base)
+    keep = under is not None and "environment" not in data
+    environment = under.environment if keep else _environment(top.sub("environment"), base)
 
     lights_raw = top.get("lights", [])
     if not isinstance(lights_raw, list):
         raise top.error("lights", "must be an array of tables ([[lights]])")
-    lights = [_light(TableReader(t, file, f"lights[{i}]")) for i, t in enumerate(lights_raw)]
+    lights = (under.lights if under else []) + [
+        _light(TableReader(t, file, f"lights[{i}]")) for i, t in enumerate(lights_raw)]
 
     mats_raw = top.get("materials", {})
     if not isinstance(mats_raw, dict):
         raise top.error("materials", "must be a table of tables ([materials.NAME])")
-    materials = {name: _material(name, TableReader(t, file, f"materials.{name}"))
+    materials = {name: read_material(name, TableReader(t, file, f"materials.{name}"))
                  for name, t in mats_raw.items()}
 
     objs_raw = top.get("objects", [])
@@ -96,7 +101,9 @@ def scene_from_dict(data: dict, path=None) -> Scene:
         raise top.error("objects", "must be an array of tables ([[objects]])")
     objects = [_object(TableReader(t, file, f"objects[{i}]"), materials, base)
                for i, t in enumerate(objs_raw)]
-    objects = [o for o in objects if o is not None]
+    objects = (under.objects if under else []) + [o for o in objects if o is not None]
+    if "prims" in data:
+        apply_prims(top.get("prims"), objects, materials, file)
     grooms_raw = top.get("grooms", [])
     if not isinstance(grooms_raw, list):
         raise top.error("grooms", "must be an array of tables ([[grooms]])")
@@ -110,7 +117,8 @@ def scene_from_dict(data: dict, path=None) -> Scene:
         raise SceneError("the scene has no objects with triangles", file, "objects")
     return Scene(path=Path(path) if path else None, camera=camera,
                  radiance_camera=radiance_camera, lights=lights, environment=environment,
-                 objects=objects, materials=materials, rate=rate, kernel=kernel,
+                 objects=objects, materials={**(under.materials if under else {}), **materials},
+                 rate=rate, kernel=kernel,
                  ao_samples=ao_samples, ao_distance=ao_distance, seed=seed,
                  normal_bins=normal_bins, hit_lighting=hit_lighting)
 
@@ -194,65 +202,6 @@ def _light(r: TableReader) -> Light:
         light.samples = r.positive("samples", 16, int)
     r.finish()
     return light
-
-
-def _material(name: str, r: TableReader) -> Material:
-    m = Material(name=name)
-    m.color = r.vec("color", m.color)
-    tex = r.get("texture")
-    if tex is not None:
-        m.texture = _texture(tex, r)
-    m.emission = r.vec("emission", m.emission)
-    m.diffuse = r.get("diffuse", m.diffuse, float)
-    m.specular = r.get("specular", m.specular, float)
-    m.shininess = r.positive("shininess", m.shininess)
-    m.reflectivity = r.get("reflectivity", m.reflectivity, float)
-    for k in ("diffuse", "specular", "reflectivity"):
-        if getattr(m, k) < 0:
-            raise r.error(k, "must not be negative")
-    m.lobe = r.get("lobe", m.lobe, str)
-    if m.lobe not in LOBES:
-        raise r.error("lobe", f"must be one of {LOBES}, got {m.lobe!r}")
-    m.cone = r.get("cone", m.cone, float)
-    if not 0 <= m.cone < 90:
-        raise r.error("cone", f"half-angle must be in [0, 90) degrees, got {m.cone}")
-    m.roughness = r.get("roughness", m.roughness, float)
-    if not 0 <= m.roughness <= 1:
-        raise r.error("roughness", f"must be in [0, 1], got {m.roughness}")
-    m.trace_below = r.get("trace_below", m.trace_below, float)
-    if not 0 <= m.trace_below <= 90:
-        raise r.error("trace_below", f"must be in [0, 90] degrees, got {m.trace_below}")
-    for k in ("dents", "scratches"):
-        value = r.get(k)
-        if value is not None:
-
-            if not isinstance(value, dict):
-                raise r.error(k, "must be a table")
-            defaults = detail.DENT_DEFAULTS if k == "dents" else detail.SCRATCH_DEFAULTS
-            setattr(m, k, check_params(value, defaults, r.file, r.key(k)))
-    r.finish()
-    return m
-
-
-def _texture(tex, r: TableReader) -> dict:
-
-    key = r.key("texture")
-    if not isinstance(tex, dict) or "kind" not in tex:
-        raise SceneError("must be a table with a 'kind'", r.file, key)
-    kind = tex["kind"]
-    if not isinstance(kind, str) or kind not in TEXTURES:
-        raise SceneError(f"unknown texture kind {kind!r} (known: {', '.join(TEXTURES)})",
-                         r.file, f"{key}.kind")
-    params = {k: v for k, v in tex.items() if k != "kind"}
-    out = check_params(params, texture_defaults(kind), r.file, key)
-    if kind == "image":
-        base = Path(r.file).parent if r.file else Path.cwd()
-        out["file"] = str(base / out["file"])
-        if not Path(out["file"]).is_file():
-            raise SceneError(f"image {out['file']} does not exist", r.file, f"{key}.file")
-    out["kind"] = kind
-    return out
-
 
 
 def _object(r: TableReader, materials: dict, base: Path) -> SceneObject | None:

@@ -1,22 +1,27 @@
 """USD scenes (.usd, .usda, .usdc, .usdz; the optional extra `usd`: usd-core's pxr).
 
-A first reader, sharing the glTF reader's mapping (`bake.scene.gltf`): each UsdGeomMesh
-(faces fan-triangulated, `normals` or `primvars:normals` per vertex, `primvars:st`) placed
-by its world transform and handed to `bake.scene.meshes.to_scene_object`; a bound
-UsdPreviewSurface's diffuseColor, metallic, roughness and emissiveColor become the glTF
-metallic-roughness factors and go through `gltf.pbr_material`, so the two formats map
-materials the same way. Stage units: positions are scaled by metersPerUnit (the project
-works in metres) and a Z-up stage is turned Y-up. Lights: UsdLux intensity x 2^exposure x
-color is radiance, as the project's area lights take it: a RectLight is an area light
-(width along its X, height along Y, emitting along -Z), a SphereLight a point light of
-radiant intensity radiance x pi r^2 (its disc seen from afar), a DistantLight a
-directional light of that irradiance along -Z, a DomeLight the constant environment
-(its texture is ignored). Camera: the first UsdGeomCamera; fov = 2 atan(verticalAperture
-/ 2 focalLength).
+The stage is composed by pxr (sublayers, references, payloads, variants); a layer that
+does not parse or a composition error (a missing sublayer or reference) is one
+`SceneError` line naming the prim. `bake.scene.usd_walk` says which prims are drawn and
+where (instances and PointInstancers flattened, purposes, visibility); each drawn
+UsdGeomMesh (faces fan-triangulated, `normals` or `primvars:normals` per vertex,
+`primvars:st`) is handed to `bake.scene.meshes.to_scene_object`, triangulated once per
+prototype. A bound UsdPreviewSurface's diffuseColor (or the file of the UsdUVTexture
+feeding it), metallic, roughness and emissiveColor become the glTF metallic-roughness
+factors and go through `gltf.pbr_material`, so the two formats map materials the same way.
+Stage units: positions are scaled by metersPerUnit (the project works in metres) and a
+Z-up stage is turned Y-up. Lights: UsdLux intensity x 2^exposure x color is radiance, as
+the project's area lights take it: a RectLight is an area light (width along its X,
+height along Y, emitting along -Z), a SphereLight a point light of radiant intensity
+radiance x pi r^2 (its disc seen from afar), a DistantLight a directional light of that
+irradiance along -Z, a DomeLight the constant environment (its texture is ignored).
+Camera: the first UsdGeomCamera; fov = 2 atan(verticalAperture / 2 focalLength). Drawn
+prims of other types are named once in a log warning, by type.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -24,9 +29,10 @@ import numpy as np
 import trimesh
 
 from bake.errors import SceneError
-from bake.scene import gltf, meshes
+from bake.scene import gltf, meshes, usd_walk
 from bake.scene.types import Camera, Environment, Light, Material, RadianceCamera, Scene
 
+log = logging.getLogger(__name__)
 EXTENSIONS = ("usd", "usda", "usdc", "usdz")
 
 
@@ -36,48 +42,46 @@ def is_usd(path) -> bool:
 
 def _pxr():
     try:
-        from pxr import Gf, Usd, UsdGeom, UsdLux, UsdShade  # optional: the `usd` extra
+        from pxr import Tf, Usd, UsdGeom, UsdLux, UsdShade  # optional: the `usd` extra
     except ImportError:
         raise SceneError("USD scenes need the optional extra 'usd' (pip install "
                          "'radiance-cache-preview[usd]', which installs usd-core)") from None
-    return Gf, Usd, UsdGeom, UsdLux, UsdShade
+    return Tf, Usd, UsdGeom, UsdLux, UsdShade
 
 
 def load_usd(path) -> Scene:
     path = Path(path)
-    _, Usd, UsdGeom, UsdLux, UsdShade = _pxr()
+    Tf, Usd, UsdGeom, UsdLux, UsdShade = _pxr()
     if not path.is_file():
         raise SceneError("no such file", path)
-    try:
-        stage = Usd.Stage.Open(str(path))
-    except Exception as e:  # pxr raises Tf errors for unreadable layers
-        raise SceneError(f"cannot open USD stage: {str(e).strip().splitlines()[-1]}",
-                         path) from None
-    if stage is None:
-        raise SceneError("cannot open USD stage", path)
+    stage = _open(path, Tf, Usd)
     units = np.eye(4) * UsdGeom.GetStageMetersPerUnit(stage)
     units[3, 3] = 1.0
     if UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z:  # Z up -> Y up: -90 deg about X
         units = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1.0]]) @ units
-    cache = UsdGeom.XformCache()
-
-    def world(prim):  # USD matrices are row-vector: transpose to the project's columns
-        return units @ np.array(cache.GetLocalToWorldTransform(prim), np.float64).T
-
-    objects, materials, lights, env, camera = [], {}, [], np.zeros(3), None
-    for prim in stage.Traverse():
+    drawn, unsupported = usd_walk.walk(stage, Usd, UsdGeom)
+    if unsupported:  # once per stage, every type with its count and first paths
+        log.warning("%s: not read: %s", path, "; ".join(
+            f"{len(paths)} {kind} ({', '.join(paths[:3])}{', ...' if len(paths) > 3 else ''})"
+            for kind, paths in sorted(unsupported.items())))
+    objects, materials, lights, env, camera, shapes = [], {}, [], np.zeros(3), None, {}
+    for d in drawn:
+        prim, m = d.prim, units @ d.matrix
         if prim.IsA(UsdGeom.Mesh):
-            obj = _mesh(UsdGeom.Mesh(prim), world(prim), materials, UsdGeom, UsdShade, path)
-            if obj is not None:
+            if d.source not in shapes:  # one triangulation per prototype, however many uses
+                shapes[d.source] = _shape(UsdGeom.Mesh(prim), UsdGeom)
+            if shapes[d.source] is not None:
+                material = _material(prim, materials, UsdShade, path)
+                obj = meshes.to_scene_object(d.name, shapes[d.source], m, material, path,
+                                             d.name)
+                obj.reflector = material.reflectivity > 0
                 objects.append(obj)
-        elif prim.IsA(UsdGeom.Camera) and camera is None:
-            camera = _camera(UsdGeom.Camera(prim), world(prim))
-        elif prim.HasAPI(UsdLux.LightAPI) or prim.IsA(UsdLux.BoundableLightBase) or \
-                prim.IsA(UsdLux.NonboundableLightBase):
+        elif prim.IsA(UsdGeom.Camera):
+            camera = camera or _camera(UsdGeom.Camera(prim), m)
+        else:
             light = UsdLux.LightAPI(prim)
             radiance = (light.GetIntensityAttr().Get() * 2.0 ** light.GetExposureAttr().Get()
                         * np.asarray(light.GetColorAttr().Get(), np.float64))
-            m = world(prim)
             if prim.IsA(UsdLux.DomeLight):
                 env = env + radiance
             elif (made := _light(prim, UsdLux, radiance, m)) is not None:
@@ -91,8 +95,30 @@ def load_usd(path) -> Scene:
     return scene
 
 
-def _mesh(mesh, matrix, materials, UsdGeom, UsdShade, path):
-    """One UsdGeomMesh as a world-space SceneObject (faces fan-triangulated)."""
+def _open(path: Path, Tf, Usd):
+    """The composed stage, or one `SceneError` line: a layer that does not parse, or the
+    first composition error (a sublayer, reference or payload that is not there), named by
+    the prim it is on. pxr's own warnings are trapped: the error says it once."""
+    try:
+        with Tf.DiagnosticTrap() as trap:
+            stage = Usd.Stage.Open(str(path))
+            trap.Clear()
+    except Tf.ErrorException as e:  # a layer that does not parse, or cannot be read
+        first = str(e.args[0].commentary if e.args else e).strip().splitlines()
+        raise SceneError(f"cannot open USD stage: {first[0] if first else 'unknown error'}",
+                         path) from None
+    if stage is None:
+        raise SceneError("cannot open USD stage", path)
+    errors = stage.GetCompositionErrors()
+    if errors:
+        e = errors[0]
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        raise SceneError(f"{str(e).strip()}{more}", path, str(e.rootSite.path))
+    return stage
+
+
+def _shape(mesh, UsdGeom) -> trimesh.Trimesh | None:
+    """One UsdGeomMesh in its own space: faces fan-triangulated, per-vertex normals and st."""
     points = np.asarray(mesh.GetPointsAttr().Get() or [], np.float64)
     counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], np.int64)
     indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get() or [], np.int64)
@@ -112,17 +138,13 @@ def _mesh(mesh, matrix, materials, UsdGeom, UsdShade, path):
     st = primvars.GetPrimvar("st").Get() if primvars.HasPrimvar("st") else None
     uv = np.asarray(st, np.float64) if st is not None and len(st) == len(points) else \
         np.zeros((len(points), 2))
-    tm = trimesh.Trimesh(points, faces, process=False,
-                         visual=trimesh.visual.TextureVisuals(uv=uv), **kwargs)
-    name = str(mesh.GetPath())
-    material = _material(mesh.GetPrim(), materials, UsdShade, path)
-    obj = meshes.to_scene_object(name, tm, matrix, material, path, name)
-    obj.reflector = material.reflectivity > 0
-    return obj
+    return trimesh.Trimesh(points, faces, process=False,
+                           visual=trimesh.visual.TextureVisuals(uv=uv), **kwargs)
 
 
 def _material(prim, materials, UsdShade, path) -> Material:
-    """The bound UsdPreviewSurface through the glTF mapping (`gltf.pbr_material`)."""
+    """The bound UsdPreviewSurface through the glTF mapping (`gltf.pbr_material`); a
+    diffuseColor read from a UsdUVTexture is an `image` texture of its file."""
     bound, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
     if not bound:
         return Material(name=f"{prim.GetPath()}.default")
@@ -135,13 +157,46 @@ def _material(prim, materials, UsdShade, path) -> Material:
             v = i.Get() if i else None
             return default if v is None else v
 
-        color = [float(c) for c in value("diffuseColor", (0.18, 0.18, 0.18))]
+        texture = _texture(shader.GetInput("diffuseColor") if shader else None, UsdShade,
+                           path, key)
+        # under a texture the colour is the texture's; F0 of a metal then takes white, as
+        # a glTF material's default baseColorFactor
+        color = [1.0, 1.0, 1.0] if texture else \
+            [float(c) for c in value("diffuseColor", (0.18, 0.18, 0.18))]
         pbr = {"baseColorFactor": color + [1.0], "metallicFactor": float(value("metallic", 0.0)),
                "roughnessFactor": float(value("roughness", 0.5))}
         doc = {"name": key, "pbrMetallicRoughness": pbr,
                "emissiveFactor": [float(c) for c in value("emissiveColor", (0, 0, 0))]}
         materials[key] = gltf.pbr_material(doc, len(materials), {}, path)
+        materials[key].texture = texture
     return materials[key]
+
+
+def _texture(input_, UsdShade, path, key) -> dict | None:
+    """The image texture of a UsdUVTexture connected to `input_` (its `file`, resolved by
+    the stage's resolver; `sourceColorSpace` raw is linear, sRGB and auto decode as sRGB,
+    EXR is linear either way). Its st reader, wrap modes, scale and bias are not read:
+    textures are looked up by `primvars:st` and wrap."""
+    if input_ is None or not input_.HasConnectedSource():
+        return None
+    source = input_.GetConnectedSources()[0][0].source
+    tex = UsdShade.Shader(source.GetPrim())
+    if tex.GetIdAttr().Get() != "UsdUVTexture":
+        log.info("material %s: diffuseColor from a %s shader is not read", key,
+                 tex.GetIdAttr().Get())
+        return None
+    asset = tex.GetInput("file").Get() if tex.GetInput("file") else None
+    if asset is None or not asset.path:
+        return None
+    if asset.resolvedPath.endswith("]"):  # package[member]: no file for `image` to read
+        log.info("material %s: a texture inside a .usdz package is not read", key)
+        return None
+    if not asset.resolvedPath or not Path(asset.resolvedPath).is_file():
+        raise SceneError(f"texture image {asset.path} does not exist", path,
+                         f"{source.GetPath()}.inputs:file")
+    space = tex.GetInput("sourceColorSpace").Get() if tex.GetInput("sourceColorSpace") else None
+    return {"kind": "image", "file": asset.resolvedPath, "scale": [1.0, 1.0],
+            "srgb": space != "raw"}
 
 
 def _light(prim, UsdLux, radiance, m) -> Light | None:
