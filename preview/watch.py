@@ -35,9 +35,11 @@ import json
 import queue
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import watchfiles
 
 from bake.args import image_size, positive_int
@@ -46,11 +48,11 @@ from bake.errors import BakeError, SceneError, user_error_message
 from bake.pipeline.bakery import BakeResult, bake_scene, reshade_objects
 from bake.pipeline.fingerprint import cache_inputs
 from bake.progress import Progress
-from bake.scene.load import load_scene, tomllib
+from bake.scene.load import load_scene, scene_from_dict, tomllib
 from bake.scene.types import HIT_LIGHTING, Scene
 from preview.caches import with_hit_lighting
 from preview.images import write_image
-from preview.reflect import Context, render
+from preview.reflect import Context, Render, render
 
 
 def referenced_files(scene_path) -> list[Path]:
@@ -74,17 +76,30 @@ def referenced_files(scene_path) -> list[Path]:
     return out
 
 
+# The first frame after an edit: half the width and height at one sample, shown (written to
+# the PNG, printed on the progress line) before the full render. Potato 640x360 on 2 cores:
+# its camera pass is kept from the start (`Context.camera_pass`), so a reflector edit shows it
+# after the reload and a 320x180 reflection pass (preview.bench.lookdev prints the figure).
+COARSE_DIVISOR, COARSE_SAMPLES = 2, 1
+
+
 @dataclass
-class Update:
-    """One save's outcome, as `--json` prints it."""
+class Change:
+    """What a reload found and redid before rendering (`LookdevSession.reload`)."""
 
     change: str  # "initial", "render", "material", "rebake" or "error"
     rebaked: list | str  # object names re-shaded, "all", or []
     seconds_bake: float
-    seconds_render: float
-    image: str
-    cache: str | None
     error: str | None = None
+
+
+@dataclass
+class Update(Change):
+    """One save's outcome, as `--json` prints it."""
+
+    seconds_render: float = 0.0
+    image: str = ""
+    cache: str | None = None
 
     def to_dict(self) -> dict:
         d = {"change": self.change, "rebaked": self.rebaked, "seconds_bake": self.seconds_bake,
@@ -95,19 +110,44 @@ class Update:
 
 
 @dataclass
+class Frame:
+    """A frame handed to `on_frame` while a save is answered: the coarse one, then the
+    final one (`final`), and the wall seconds since the update began."""
+
+    render: Render
+    final: bool
+    seconds: float
+
+
+def coarse_size(size) -> tuple:
+    w, h = size
+    return max(1, w // COARSE_DIVISOR), max(1, h // COARSE_DIVISOR)
+
+
+def blow_up(image, size):
+    """A low-resolution image blown up (nearest) to `size` (w, h), to be shown in its place."""
+    w, h = size
+    ys = np.minimum(np.arange(h) * image.shape[0] // h, image.shape[0] - 1)
+    xs = np.minimum(np.arange(w) * image.shape[1] // w, image.shape[1] - 1)
+    return image[ys][:, xs]
+
+
+@dataclass
 class LookdevSession:
-    """The state `watch` keeps between saves: the scene, its geometry, the bake (with its
-    micropolygons) and the inputs the bake read."""
+    """The state `watch` and the viewer keep between saves: the scene, its geometry, the
+    bake (with its micropolygons) and the inputs the bake read. `reload` applies the change
+    rule (the module docstring); `watch` renders after it (`update`), the viewer redraws."""
 
     scene_path: Path
-    out_dir: Path
-    cache_path: Path | None
+    out_dir: Path | None = None
+    cache_path: Path | None = None
     size: tuple | None = None
     samples: int = 16
     method: str = "cache"
     seed: int = 0
     hit_lighting: str | None = None
     progress: Progress = field(default_factory=lambda: Progress(enabled=False))
+    rate: float | None = None  # the bake's rate override (`preview view --rate`)
     scene: Scene | None = None
     ctx: Context | None = None
     bake: BakeResult | None = None
@@ -117,63 +157,107 @@ class LookdevSession:
     def image_path(self) -> Path:
         return self.out_dir / f"{self.scene_path.stem}.png"
 
-    def _load(self) -> Scene:
-        return with_hit_lighting(load_scene(self.scene_path), self.hit_lighting)
+    def load(self, text=None) -> Scene:
+        """The scene file, or `text` in its place (the viewer's unsaved panel edits)."""
+        if text is None:
+            return with_hit_lighting(load_scene(self.scene_path), self.hit_lighting)
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise SceneError(f"not valid TOML: {e}", self.scene_path) from None
+        return with_hit_lighting(scene_from_dict(data, self.scene_path), self.hit_lighting)
 
     def _full_bake(self, scene: Scene) -> float:
         self.ctx = Context.build(scene)
         if self.method != "cache":
-            self.bake, self.inputs = None, cache_inputs(scene)
+            self.bake, self.inputs = None, cache_inputs(scene, self.rate)
             return 0.0
         # Uniform, as the viewer bakes: a need estimate is made for one camera and set of
         # lobes, and a lookdev session changes both (a lobe narrowed below what an estimate
         # diced for would read a cache coarser than a fresh bake's).
-        self.bake = bake_scene(scene, geometry=self.ctx.visible, need=None,
+        self.bake = bake_scene(scene, rate=self.rate, geometry=self.ctx.visible, need=None,
                                keep_points=True, progress=self.progress)
         self.inputs = dict(self.bake.brickmap.meta["inputs"])
         return float(self.bake.seconds["total"])
 
-    def _render_and_write(self, change, rebaked, seconds_bake) -> Update:
-        r = render(self.ctx, self.method, self.samples, size=self.size, seed=self.seed,
-                   brickmap=self.bake.brickmap if self.bake else None)
-        write_image(self.image_path, r.image)
-        write_image(self.image_path.with_suffix(".exr"), r.image)
-        cache = None
-        if self.bake is not None and self.cache_path is not None and seconds_bake > 0:
-            save_brickmap(self.cache_path, self.bake.brickmap)
-        if self.bake is not None and self.cache_path is not None:
-            cache = str(self.cache_path)
-        return Update(change, rebaked, seconds_bake, r.seconds, str(self.image_path), cache)
+    def _same_geometry(self, scene):
+        """A Context of `scene` over the current geometry, keeping the camera passes made so
+        far (`Context.camera_pass` serves only those the edit left valid)."""
+        return Context(scene, self.ctx.visible, self.ctx.reflected, self.ctx.camera_passes)
 
-    def initial(self) -> Update:
-        self.scene = self._load()
-        seconds = self._full_bake(self.scene)
-        return self._render_and_write("initial", "all", seconds)
+    def start(self, scene=None, brickmap=None) -> Change:
+        """The initial state: a bake of `scene` (default: the file's), or `brickmap` (a cache
+        read from disk, its micropolygons not kept: a material edit then rebakes)."""
+        self.scene = scene or self.load()
+        if brickmap is None:
+            return Change("initial", "all", self._full_bake(self.scene))
+        self.ctx = Context.build(self.scene)
+        self.bake = BakeResult(brickmap=brickmap, points=0)
+        self.inputs = dict(brickmap.meta.get("inputs") or {})
+        return Change("initial", [], 0.0)
 
-    def update(self) -> Update:
-        """Reload the scene and redo what its edit needs (see the module docstring)."""
+    def reload(self, text=None) -> Change:
+        """Reload the scene (the file, or `text`) and redo what its edit needs (the module
+        docstring); a scene that does not load keeps the last good state."""
         try:
-            scene = self._load()
+            scene = self.load(text)
         except (BakeError, OSError) as e:  # SceneError included: keep the last good state
-            return Update("error", [], 0.0, 0.0, str(self.image_path),
-                          str(self.cache_path) if self.bake else None, user_error_message(e))
+            return Change("error", [], 0.0, user_error_message(e))
         need = self.bake is not None and self.bake.need is not None
-        now = cache_inputs(scene, None, need)
+        now = cache_inputs(scene, self.rate, need)
         changed = {k for k in set(now) | set(self.inputs) if now.get(k) != self.inputs.get(k)}
         changed.discard("view")  # an estimate made for the old view: still right to read
         self.scene = scene
         if not changed:
-            self.ctx = Context(scene, self.ctx.visible, self.ctx.reflected)
-            return self._render_and_write("render", [], 0.0)
+            self.ctx = self._same_geometry(scene)
+            return Change("render", [], 0.0)
         names = sorted(k.split(" ", 1)[1] for k in changed if k.startswith("material "))
-        if self.bake is not None and len(names) == len(changed):
-            self.ctx = Context(scene, self.ctx.visible, self.ctx.reflected)
+        if self.bake is not None and self.bake.baked is not None and len(names) == len(changed):
+            self.ctx = self._same_geometry(scene)
             seconds = reshade_objects(scene, self.ctx.visible, self.bake, names)
             self.inputs = dict(now)
             self.bake.brickmap.meta["inputs"] = dict(now)
-            return self._render_and_write("material", names, seconds)
-        seconds = self._full_bake(scene)
-        return self._render_and_write("rebake", "all", seconds)
+            return Change("material", names, seconds)
+        return Change("rebake", "all", self._full_bake(scene))
+
+    # `watch`: render, write ----------------------------------------------------------------
+    def render(self, samples=None, size=None) -> Render:
+        return render(self.ctx, self.method, samples or self.samples, size=size or self.size,
+                      seed=self.seed, brickmap=self.bake.brickmap if self.bake else None)
+
+    def _render_and_write(self, change: Change, on_frame=None, started=None) -> Update:
+        """The coarse frame (PNG only: the EXR is the final radiance), then the final one."""
+        started = time.perf_counter() if started is None else started
+        full = self.size or (self.scene.camera.width, self.scene.camera.height)
+        coarse = self.render(COARSE_SAMPLES, coarse_size(full))
+        write_image(self.image_path, blow_up(coarse.image, full))
+        if on_frame:
+            on_frame(Frame(coarse, False, time.perf_counter() - started))
+        r = self.render()
+        write_image(self.image_path, r.image)
+        write_image(self.image_path.with_suffix(".exr"), r.image)
+        if on_frame:
+            on_frame(Frame(r, True, time.perf_counter() - started))
+        cache = None
+        if self.bake is not None and self.cache_path is not None and change.seconds_bake > 0:
+            save_brickmap(self.cache_path, self.bake.brickmap)
+        if self.bake is not None and self.cache_path is not None:
+            cache = str(self.cache_path)
+        return Update(change.change, change.rebaked, change.seconds_bake, None, r.seconds,
+                      str(self.image_path), cache)
+
+    def initial(self, on_frame=None) -> Update:
+        return self._render_and_write(self.start(), on_frame)
+
+    def update(self, on_frame=None) -> Update:
+        """Reload the file, redo what its edit needs, then the coarse and the final frame
+        (each to `on_frame(Frame)` as it is written)."""
+        started = time.perf_counter()
+        change = self.reload()
+        if change.error is not None:
+            return Update("error", [], 0.0, change.error, 0.0, str(self.image_path),
+                          str(self.cache_path) if self.bake else None)
+        return self._render_and_write(change, on_frame, started)
 
 
 def _watch_thread(paths, events: queue.Queue, stop: threading.Event):
@@ -197,37 +281,64 @@ def _watch_thread(paths, events: queue.Queue, stop: threading.Event):
     return t
 
 
+class SceneWatcher:
+    """The scene file and the files it names, watched (armed when made); `saved` waits for
+    the next batch of saves (those that arrived together count once), `follow` watches the
+    files a reloaded scene newly names. `watch` and the viewer both use it."""
+
+    def __init__(self, scene_path):
+        self.scene_path = Path(scene_path)
+        self.events, self._stop = queue.Queue(), threading.Event()
+        self.watched = referenced_files(self.scene_path)
+        _watch_thread(self.watched, self.events, self._stop)
+
+    def saved(self, timeout=0.5) -> bool:
+        try:
+            self.events.get(timeout=timeout)
+        except queue.Empty:
+            return False
+        while not self.events.empty():
+            self.events.get_nowait()
+        return True
+
+    def follow(self):
+        now = referenced_files(self.scene_path)
+        if set(now) - set(self.watched):  # the scene names a new file: watch it too
+            self._stop.set()
+            self._stop = threading.Event()
+            self.watched = now
+            _watch_thread(self.watched, self.events, self._stop)
+
+    def stop(self):
+        self._stop.set()
+
+
 def run_watch(session: LookdevSession, *, as_json=False, max_updates=None,
               out=sys.stdout, err=sys.stderr) -> int:
-    """The watch loop: an initial bake and render, then one update per save."""
-    events, stop = queue.Queue(), threading.Event()
-    watched = referenced_files(session.scene_path)
-    _watch_thread(watched, events, stop)
+    """The watch loop: an initial bake and render, then one update per save. Each coarse
+    frame goes to the progress line only (never a JSON object)."""
+    watcher = SceneWatcher(session.scene_path)
+
+    def on_frame(f: Frame):
+        if not f.final:
+            h, w = f.render.image.shape[:2]
+            session.progress.note(f"coarse frame {w}x{h}, {COARSE_SAMPLES} sample after "
+                                  f"{f.seconds:.2f} s; refining")
+
     done = 0
     try:
-        first = session.initial()
-        _emit(first, as_json, out, err)
+        _emit(session.initial(on_frame), as_json, out, err)
         done += 1
         while max_updates is None or done < max_updates:
-            try:
-                events.get(timeout=0.5)
-            except queue.Empty:
+            if not watcher.saved():
                 continue
-            while not events.empty():  # saves that arrived together: one update
-                events.get_nowait()
-            upd = session.update()
-            _emit(upd, as_json, out, err)
+            _emit(session.update(on_frame), as_json, out, err)
             done += 1
-            now = referenced_files(session.scene_path)
-            if set(now) - set(watched):  # the scene names a new file: watch it too
-                stop.set()
-                stop = threading.Event()
-                watched = now
-                _watch_thread(watched, events, stop)
+            watcher.follow()
     except KeyboardInterrupt:
         pass
     finally:
-        stop.set()
+        watcher.stop()
     return 0
 
 

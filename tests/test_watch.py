@@ -100,3 +100,40 @@ def test_watch_redoes_only_what_each_save_needs(mesh_dir):
     assert "Traceback" not in err and err.count("error:") == 1
     leftovers = [p.name for p in out.iterdir() if p.name.startswith(".") or ".tmp" in p.name]
     assert not leftovers  # nothing half-written
+
+
+def test_a_reflector_edit_shows_a_coarse_frame_first_then_the_full_render(mesh_dir):
+    """After a save the session hands over a coarse frame (half size, one sample, over the
+    camera pass it kept) before the final one; the final equals a fresh full render of the
+    edited scene, the coarse a fresh render at the coarse size and sample count."""
+    from PIL import Image
+
+    from preview.images import to_png_bytes_array
+    from preview.watch import COARSE_SAMPLES, LookdevSession, coarse_size
+
+    scene_file = mesh_dir / "scene.toml"
+    d = ball_on_floor(mesh_dir)
+    _save(scene_file, d)
+    session = LookdevSession(scene_file, mesh_dir / "out", None, size=SIZE, samples=SAMPLES)
+    session.initial()
+    before = read_exr(session.image_path.with_suffix(".exr"))
+    d["materials"]["floor"]["cone"] = 25.0
+    _save(scene_file, d)
+    frames = []
+    u = session.update(on_frame=frames.append)
+    assert u.change == "render" and [f.final for f in frames] == [False, True]
+    coarse, final = frames[0].render, frames[1].render
+    small = coarse_size(SIZE)
+    assert coarse.image.shape[:2] == small[::-1] and coarse.stats["samples"] == COARSE_SAMPLES
+    assert coarse.stats["camera_pass_reused"] and final.stats["camera_pass_reused"]
+    scene = scene_from_dict(copy.deepcopy(d), scene_file)
+    ctx = Context.build(scene)
+    bm = bake_scene(scene, geometry=ctx.visible).brickmap
+    want = render(ctx, "cache", SAMPLES, brickmap=bm, size=SIZE, seed=0).image
+    assert float(np.sqrt(np.mean((final.image - want) ** 2))) <= 1e-6
+    want_coarse = render(ctx, "cache", COARSE_SAMPLES, brickmap=bm, size=small, seed=0).image
+    assert float(np.sqrt(np.mean((coarse.image - want_coarse) ** 2))) <= 1e-6
+    assert np.abs(want - before).max() > 1e-3  # the edit shows (the test could tell)
+    # on disk the final frame replaced the coarse one
+    png = np.asarray(Image.open(u.image).convert("RGB"))
+    assert np.array_equal(png, to_png_bytes_array(want))

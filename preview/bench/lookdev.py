@@ -4,6 +4,10 @@ Times what `preview watch` does after a save, on a copy of the scene: the initia
 uniform) bake, a reflector edit (its cone widened: re-render only), and a reflected object's
 material edit (its colour: that object re-shaded alone), each against a fresh bake and render
 of the edited scene (RMSE of linear radiance) and the re-shade against the full bake's time.
+For each edit it prints the first (coarse) frame's time from the save (the reload, what the
+edit needs redone, the coarse render: `preview.watch.COARSE_*`) and the final frame's; the
+reflector edit is repeated (`--repeats`, cone widened each time) and every figure printed, as
+the machine's other load makes single timings noisy.
 """
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ def main(argv=None):
                                                      "(default: the first material with a cone)")
     p.add_argument("--size", type=image_size, default=(640, 360))
     p.add_argument("--samples", type=positive_int, default=16)
+    p.add_argument("--repeats", type=positive_int, default=3, help="reflector edits timed")
     args = p.parse_args(argv)
     print(f"machine: {describe()}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -78,17 +83,22 @@ def main(argv=None):
             m.pop("texture", None)
             m["color"] = [0.2, 0.7, 0.3]
 
-        for label, change in ((f"reflector {refl}: cone x1.5", cone),
-                              (f"material of {args.object}: colour", colour)):
+        edits = [(f"reflector {refl}: cone x1.5", cone)] * args.repeats
+        for label, change in edits + [(f"material of {args.object}: colour", colour)]:
             _edit(path, change)
+            frames = []
             t0 = time.perf_counter()
-            u = session.update()
+            u = session.update(on_frame=frames.append)
             wall = time.perf_counter() - t0
             err = _fresh_rmse(session, Path(u.image).with_suffix(".exr"))
             share = f", {u.seconds_bake / full:.1%} of the full bake" if u.seconds_bake else ""
+            first = frames[0]
+            h, w = first.render.image.shape[:2]
             print(f"{label}: {u.change}, rebaked {u.rebaked}, bake {u.seconds_bake:.3f} s"
-                  f"{share}, render {u.seconds_render:.2f} s, first frame {wall:.2f} s; "
-                  f"RMSE against a fresh bake {err:.2e}")
+                  f"{share}; first (coarse {w}x{h}, s={first.render.stats['samples']}, camera "
+                  f"pass {'reused' if first.render.stats['camera_pass_reused'] else 'made'}) "
+                  f"frame {first.seconds:.2f} s after the save, final {wall:.2f} s; RMSE "
+                  f"against a fresh bake {err:.2e}")
     return 0
 
 
