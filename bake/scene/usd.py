@@ -102,6 +102,9 @@ def _open(path: Path, Tf, Usd):
     try:
         with Tf.DiagnosticTrap() as trap:
             stage = Usd.Stage.Open(str(path))
+            # a layer still open in this process (a stage not yet collected) is reused by
+            # Open as it was read: re-read any that changed on disk since (a sublayer edit)
+            stage.Reload()
             trap.Clear()
     except Tf.ErrorException as e:  # a layer that does not parse, or cannot be read
         first = str(e.args[0].commentary if e.args else e).strip().splitlines()

@@ -56,55 +56,67 @@ def _columns(gf_matrix) -> np.ndarray:
     return np.array(gf_matrix, np.float64).T
 
 
+@dataclass
+class _Walk:
+    """The walk's state, passed along (not closed over: closures calling each other would
+    be a reference cycle holding the stage, and with it its layers, past the load)."""
+
+    stage: object
+    Usd: object
+    UsdGeom: object
+    cache: object
+    drawn: list
+    unsupported: dict
+
+
 def walk(stage, Usd, UsdGeom) -> tuple[list[Drawn], dict[str, list[str]]]:
     """The drawn prims of `stage` in traversal order, and the unsupported ones by type."""
-    cache = UsdGeom.XformCache()
-    drawn, unsupported = [], {}
-    predicate = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
+    w = _Walk(stage, Usd, UsdGeom, UsdGeom.XformCache(), [], {})
+    _visit(w, stage.GetPseudoRoot(), None, None)
+    return w.drawn, w.unsupported
 
-    def visit(root, place, prefix):
-        """Walk `root`'s subtree; `place(prim)` is its world matrix. Names: the prim path,
-        or under a point instance `prefix` and the path below the prototype's parent."""
-        base = root.GetParent().GetPath() if prefix else None
-        it = iter(Usd.PrimRange(root, predicate))
-        for prim in it:
-            if _hidden(prim, UsdGeom):
-                it.PruneChildren()
-                continue
-            kind = str(prim.GetTypeName())
-            path = prim.GetPath()
-            name = f"{prefix}/{path.MakeRelativePath(base)}" if prefix else str(path)
-            if prim.IsA(UsdGeom.PointInstancer):
-                instances(UsdGeom.PointInstancer(prim), place(prim), name)
-                it.PruneChildren()  # its prototypes are drawn through it, not in place
-            elif kind in READ_TYPES:
-                source = prim.GetPrimInPrototype() if prim.IsInstanceProxy() else prim
-                drawn.append(Drawn(prim, place(prim), name, str(source.GetPath())))
-            elif kind not in GROUP_TYPES and prim.IsA(UsdGeom.Imageable):
-                unsupported.setdefault(kind, []).append(name)
 
-    def instances(pi, world, name):
-        protos = pi.GetPrototypesRel().GetForwardedTargets()
-        time = Usd.TimeCode.Default()
-        xforms = pi.ComputeInstanceTransformsAtTime(
-            time, time, UsdGeom.PointInstancer.IncludeProtoXform,
-            UsdGeom.PointInstancer.IgnoreMask)
-        indices = pi.GetProtoIndicesAttr().Get() or []
-        mask = pi.ComputeMaskAtTime(time) or [True] * len(indices)
-        for i, (x, k) in enumerate(zip(xforms or [], indices, strict=False)):
-            if not mask[i] or not 0 <= k < len(protos):
-                continue
-            proto = stage.GetPrimAtPath(protos[k])
-            if not proto:
-                continue
-            instance = world @ _columns(x)
+def _visit(w: _Walk, root, instance, prefix):
+    """Walk `root`'s subtree. World matrices: the stage's, or under a point instance
+    `instance` times the transform relative to the prototype root (whose own transform is
+    in `instance`: IncludeProtoXform). Names: the prim path, or `prefix` and the path below
+    the prototype's parent."""
+    UsdGeom = w.UsdGeom
+    base = root.GetParent().GetPath() if prefix else None
 
-            def place(prim, proto=proto, instance=instance):
-                # the prototype root's own transform is in `x` (IncludeProtoXform)
-                return instance @ _columns(cache.ComputeRelativeTransform(prim, proto)[0])
+    def place(prim):
+        if instance is None:
+            return _columns(w.cache.GetLocalToWorldTransform(prim))
+        return instance @ _columns(w.cache.ComputeRelativeTransform(prim, root)[0])
 
-            visit(proto, place, f"{name}[{i}]")
+    it = iter(w.Usd.PrimRange(root, w.Usd.TraverseInstanceProxies(w.Usd.PrimDefaultPredicate)))
+    for prim in it:
+        if _hidden(prim, UsdGeom):
+            it.PruneChildren()
+            continue
+        kind = str(prim.GetTypeName())
+        path = prim.GetPath()
+        name = f"{prefix}/{path.MakeRelativePath(base)}" if prefix else str(path)
+        if prim.IsA(UsdGeom.PointInstancer):
+            _instances(w, UsdGeom.PointInstancer(prim), place(prim), name)
+            it.PruneChildren()  # its prototypes are drawn through it, not in place
+        elif kind in READ_TYPES:
+            source = prim.GetPrimInPrototype() if prim.IsInstanceProxy() else prim
+            w.drawn.append(Drawn(prim, place(prim), name, str(source.GetPath())))
+        elif kind not in GROUP_TYPES and prim.IsA(UsdGeom.Imageable):
+            w.unsupported.setdefault(kind, []).append(name)
 
-    visit(stage.GetPseudoRoot(), lambda prim: _columns(cache.GetLocalToWorldTransform(prim)),
-          None)
-    return drawn, unsupported
+
+def _instances(w: _Walk, pi, world, name):
+    """Each unmasked instance of a PointInstancer: its prototype's subtree, placed."""
+    PI = w.UsdGeom.PointInstancer
+    protos = pi.GetPrototypesRel().GetForwardedTargets()
+    time = w.Usd.TimeCode.Default()
+    xforms = pi.ComputeInstanceTransformsAtTime(time, time, PI.IncludeProtoXform,
+                                                PI.IgnoreMask) or []
+    indices = pi.GetProtoIndicesAttr().Get() or []
+    mask = pi.ComputeMaskAtTime(time) or [True] * len(indices)
+    for i, (x, k) in enumerate(zip(xforms, indices, strict=False)):
+        proto = w.stage.GetPrimAtPath(protos[k]) if 0 <= k < len(protos) else None
+        if mask[i] and proto:
+            _visit(w, proto, world @ _columns(x), f"{name}[{i}]")
