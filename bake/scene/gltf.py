@@ -30,10 +30,15 @@ Mapping (README, "glTF and USD scenes", is the user's copy of these tables):
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import json
 import logging
 import math
+import os
 import struct
+import tempfile
+import urllib.parse
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +46,7 @@ import trimesh
 from trimesh.util import unique_name
 
 from bake.errors import SceneError
+from bake.files import atomic_write
 from bake.scene import meshes
 from bake.scene.types import Camera, Environment, Light, Material, RadianceCamera, Scene
 
@@ -52,6 +58,10 @@ DIELECTRIC_F0 = 0.04  # glTF's fixed specular reflectance of non-metals (IOR 1.5
 RATE_DIVISIONS = 256  # default dicing rate: the scene's extent / this
 CAMERA_ROWS = 360  # glTF gives no resolution, only an aspect ratio
 EXTENSIONS = ("gltf", "glb")
+# Where embedded images become files (by content: loads of one file share them; per user,
+# so another user's folder of the same name is not written into)
+_USER = getattr(os, "getuid", lambda: 0)()
+EMBEDDED_DIR = Path(tempfile.gettempdir()) / f"radiance-cache-preview-{_USER}" / "images"
 
 
 def is_gltf(path) -> bool:
@@ -71,7 +81,7 @@ def load_gltf(path) -> Scene:
         raise SceneError(f"cannot load glTF: {e}", path) from None
     try:
         return _scene(doc, tscene, path)
-    except (KeyError, IndexError, TypeError, ValueError, AttributeError) as e:
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError, struct.error) as e:
         # a structurally broken file trimesh still loaded (a bad index, a wrong type)
         raise SceneError(f"malformed glTF: {type(e).__name__} {e}", path) from None
 
@@ -162,20 +172,55 @@ def pbr_material(m: dict, index: int, doc: dict, path: Path) -> Material:
 
 
 def _base_texture(m: dict, pbr: dict, doc: dict, path: Path) -> dict | None:
-    """baseColorTexture as an `image` texture of its file; embedded images (a .glb's buffer,
-    a data: URI) have no file for the image texture to read and fingerprint: the material
-    keeps its factor, with a log line."""
+    """baseColorTexture as an `image` texture of its file. An embedded image (a .glb's
+    buffer, a data: URI) is written once to a file named by its content
+    (`embedded_image`), so it is read, wrapped and fingerprinted like any image file."""
     ref = pbr.get("baseColorTexture")
     if ref is None:
         return None
     tex = doc["textures"][ref["index"]]
     img = doc["images"][tex["source"]]
     uri = img.get("uri")
-    if not uri or uri.startswith("data:"):
-        log.info("material %s: an embedded base colour image is not read (its factor is "
-                 "used)", m.get("name"))
-        return None
-    return {"kind": "image", "file": str(path.parent / uri), "scale": [1.0, 1.0], "srgb": True}
+    file = embedded_image(doc, img, path) if not uri or uri.startswith("data:") else \
+        path.parent / uri
+    return {"kind": "image", "file": str(file), "scale": [1.0, 1.0], "srgb": True}
+
+
+def embedded_image(doc: dict, img: dict, path: Path) -> Path:
+    """An embedded image's bytes (a bufferView of the .glb's BIN chunk or of a buffer, or
+    a data: URI) in `EMBEDDED_DIR`/<sha256>.<ext>: the same bytes, the same file."""
+    if img.get("uri"):
+        data = _data_uri(img["uri"])
+    else:
+        view = doc["bufferViews"][img["bufferView"]]
+        start = view.get("byteOffset", 0)
+        data = _buffer(doc, view["buffer"], path)[start:start + view["byteLength"]]
+    ext = {"image/png": ".png", "image/jpeg": ".jpg"}.get(img.get("mimeType"), ".png")
+    out = EMBEDDED_DIR / f"{hashlib.sha256(data).hexdigest()}{ext}"
+    if not out.is_file():
+        atomic_write(out, lambda tmp: Path(tmp).write_bytes(data))
+    return out
+
+
+def _data_uri(uri: str) -> bytes:
+    head, _, payload = uri.partition(",")
+    return base64.b64decode(payload) if head.endswith(";base64") else \
+        urllib.parse.unquote_to_bytes(payload)
+
+
+def _buffer(doc: dict, index: int, path: Path) -> bytes:
+    """Buffer `index`: a file beside the scene, a data: URI, or (no uri) the .glb's BIN
+    chunk, the one after the JSON chunk (each chunk: length, type, data)."""
+    uri = doc["buffers"][index].get("uri")
+    if uri:
+        return _data_uri(uri) if uri.startswith("data:") else (path.parent / uri).read_bytes()
+    data = path.read_bytes()
+    json_length = struct.unpack_from("<I", data, 12)[0]
+    at = 20 + json_length
+    length, kind = struct.unpack_from("<I4s", data, at)
+    if kind != b"BIN\x00":
+        raise ValueError("the .glb has no BIN chunk")
+    return data[at + 8:at + 8 + length]
 
 
 def _primitive_materials(doc: dict) -> dict:
