@@ -10,12 +10,14 @@ import copy
 
 import pytest
 import tomli_w
+from PIL import Image
 
 from bake.cache.cachefile import load_brickmap, save_brickmap
 from bake.cli import main as bake_main
 from bake.errors import BakeError
 from bake.pipeline.bakery import bake_scene
 from bake.pipeline.fingerprint import cache_inputs, compare
+from bake.scene.generators import plane, sphere
 from bake.scene.load import scene_from_dict
 from preview.caches import check_cache, load_cache_for
 from preview.cli import main as preview_main
@@ -130,3 +132,74 @@ def test_rate_override_is_compared_as_baked(ball_scene):
     ball_scene.rate = 0.04
     with pytest.raises(BakeError, match="stale cache.*settings"):
         check_cache(bm2, ball_scene, "x", note=lambda _: None)
+
+
+def _usd_set(folder):
+    """root.usda: a sublayer geo.usda (a textured floor and a ball referenced from
+    ball.usda) under a distant light and a camera."""
+    from pxr import Gf, Usd, UsdGeom, UsdLux
+
+    from tests.test_usd import add_material, add_mesh  # here: that module needs pxr
+
+    Image.new("RGB", (4, 4), (200, 120, 60)).save(folder / "tile.png")
+    ball = Usd.Stage.CreateNew(str(folder / "ball.usda"))
+    ball.SetDefaultPrim(UsdGeom.Xform.Define(ball, "/ball").GetPrim())
+    m = add_mesh(ball, "/ball/geo", sphere(radius=0.4, subdivisions=8))
+    UsdGeom.Xformable(m).AddTranslateOp().Set(Gf.Vec3d(0.0, 0.0, 0.0))
+    ball.GetRootLayer().Save()
+    geo = Usd.Stage.CreateNew(str(folder / "geo.usda"))
+    floor = add_mesh(geo, "/set/floor", plane(width=3.0, depth=3.0, subdivisions=2))
+    add_material(geo, "/set/tile", None, 0.0, 0.2, texture="tile.png", bind=[floor.GetPrim()])
+    prim = geo.DefinePrim("/set/ball", "Xform")
+    prim.GetReferences().AddReference("ball.usda")
+    UsdGeom.Xformable(prim).AddTranslateOp().Set(Gf.Vec3d(0.0, 0.5, 0.0))
+    geo.GetRootLayer().Save()
+    root = Usd.Stage.CreateNew(str(folder / "root.usda"))
+    root.GetRootLayer().subLayerPaths.append("geo.usda")
+    sun = UsdLux.DistantLight.Define(root, "/set/sun")
+    sun.CreateIntensityAttr(2.0)
+    UsdGeom.Xformable(sun).AddRotateXOp().Set(-60.0)
+    cam = UsdGeom.Camera.Define(root, "/set/cam")
+    UsdGeom.Xformable(cam).AddTranslateOp().Set(Gf.Vec3d(0.0, 1.0, 4.0))
+    root.GetRootLayer().Save()
+    return folder / "root.usda"
+
+
+def test_editing_a_file_the_stage_references_makes_the_cache_stale(tmp_path, capsys):
+    """The sublayer, the referenced file and the texture are read by content through the
+    composed stage: an edit in any of them is caught, an undo makes the cache current."""
+    pytest.importorskip("pxr")
+    scene = _usd_set(tmp_path)
+    cache = tmp_path / "set.rcache"
+    assert bake_main([str(scene), "-o", str(cache), "--rate", "0.1", "--need", "all"]) == 0
+    render = ["render", str(scene), "--method", "cache", "--samples", "2", "--cache",
+              str(cache), "--size", "16x9", "-o", str(tmp_path / "r.png")]
+    assert preview_main(render) == 0
+    capsys.readouterr()
+
+    def retouch(name, old, new):
+        path = tmp_path / name
+        text = path.read_text()
+        assert old in text
+        path.write_text(text.replace(old, new))
+
+    png = (tmp_path / "tile.png").read_bytes()
+    edits = [  # (edit, undo, the part named stale)
+        (lambda: retouch("geo.usda", "xformOp:translate = (0, 0.5, 0)",
+                         "xformOp:translate = (0, 0.6, 0)"),
+         lambda: retouch("geo.usda", "xformOp:translate = (0, 0.6, 0)",
+                         "xformOp:translate = (0, 0.5, 0)"), "object /set/ball/geo"),
+        (lambda: retouch("ball.usda", "translate = (0, 0, 0)", "translate = (0.1, 0, 0)"),
+         lambda: retouch("ball.usda", "translate = (0.1, 0, 0)", "translate = (0, 0, 0)"),
+         "object /set/ball/geo"),
+        (lambda: Image.new("RGB", (4, 4), (10, 200, 60)).save(tmp_path / "tile.png"),
+         lambda: (tmp_path / "tile.png").write_bytes(png), "material /set/floor"),
+    ]
+    for edit, undo, part in edits:
+        edit()
+        assert preview_main(render) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "stale cache" in err and part in err, err
+        undo()
+        assert preview_main(render) == 0, capsys.readouterr().err
+        capsys.readouterr()

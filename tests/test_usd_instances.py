@@ -198,3 +198,16 @@ def test_missing_reference_sublayer_and_bad_syntax_are_one_line(tmp_path, capfd)
     bad.write_text('#usda 1.0\ndef Xform "set" { garbage }\n')
     err = _refused(bad, capfd)
     assert "bad.usda: cannot open USD stage" in err and ":2:" in err  # the line it broke on
+
+
+def test_missing_texture_is_one_line(tmp_path, capfd):
+    from pxr import Usd
+
+    path = tmp_path / "tex.usda"
+    stage = Usd.Stage.CreateNew(str(path))
+    floor = add_mesh(stage, "/set/floor", plane())
+    add_material(stage, "/set/tile", None, texture="gone.png", bind=[floor.GetPrim()])
+    stage.GetRootLayer().Save()
+    err = _refused(path, capfd)
+    assert "tex.usda: [/set/tile/texture.inputs:file]: texture image gone.png does not exist" \
+        in err, err

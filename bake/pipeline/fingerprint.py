@@ -17,6 +17,11 @@ part, stored in the cache's metadata (``meta["inputs"]``):
   normal bins, and the radiance camera's mode (and position, or the scene camera's for
   ``scene``).
 
+Every part is hashed from the scene as loaded, so for a USD stage it covers what the
+composed stage reads from its sublayers, references and payloads, and an image texture's
+file by content (a UsdUVTexture's, a glTF's, an embedded one's): an edit there that changes
+what the bake reads makes the cache stale, one that does not (a comment) leaves it current.
+
 A reflector's lobe, cone, roughness, reflectivity or `trace_below`, and the camera, are not
 among them: the cache does not change with them. Two bake options do read them, through a
 low-sample pre-trace from the camera (the auto radiance camera's arrival directions and
