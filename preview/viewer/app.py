@@ -4,6 +4,11 @@ Each frame is `Renderer.draw` + `Renderer.present` into the window's framebuffer
 code `preview shot` runs into an offscreen one. Side-by-side comparisons run in a worker
 thread (`sidebyside.Progressive`) and refine while the window keeps drawing.
 
+With hot reload (`hot_reload.HotReload`, the default of `preview view`), each frame first
+takes a finished reload (a save, or a panel edit: `edits`) into the renderer; the panel shows
+the editors and the last reload's line (the error of a broken save, over the last good
+scene), and the side-by-side restarts on the new scene, coarse first, then refining.
+
 What differs between modes (their widgets, panel lines, clicks, the state a frame needs)
 is asked of the mode (`modes.REGISTRY`); what a key does is looked up in `modes.KEYMAP`,
 the table the `h` help is printed from.
@@ -20,6 +25,7 @@ from bake.pipeline.bakery import bake_scene
 from bake.scene.load import load_scene
 from preview.images import write_png_bytes
 from preview.reflect import Context
+from preview.viewer import edits
 from preview.viewer.modes import (
     CACHE_READS,
     CHANNELS,
@@ -53,6 +59,8 @@ class ViewerWindow(mglw.WindowConfig):
     brickmap = None
     initial = None
     smoke = None  # (screenshot path, frames, orbit) for the test: draw, screenshot, close
+    hot_reload = None  # hot_reload.HotReload of the scene, or None (no reload)
+    script = None  # script(app) -> bool, run each frame until False (`scripted`: tests)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -72,7 +80,10 @@ class ViewerWindow(mglw.WindowConfig):
         # read in a worker thread (`on_render`), so a drag finds it ready.
         self.last_view = self._view_key()
         self.last_motion = -STILL_AFTER
-        self.reflect_ctx = Context.build(self.scene)
+        self.hot = self.hot_reload
+        self.editors = edits.editors()
+        self.reflect_ctx = (self.hot.session.ctx if self.hot is not None
+                            else Context.build(self.scene))
         self.progressive = None
         self.progressive_key = None
         self.show_help = False
@@ -85,7 +96,13 @@ class ViewerWindow(mglw.WindowConfig):
         """Show the worker's latest comparison of `panel`-sized images (a new worker when
         the panel size or the settings it depends on changed)."""
         s = self.settings
-        key = (tuple(panel), s.samples, s.cone, s.kernel, s.seed)
+        if self.hot is not None and self.hot.busy.is_set():
+            if self.progressive is not None:  # a bake shares the cores (and the map): wait
+                self.progressive.cancel()
+                self.progressive = self.progressive_key = None
+            return
+        loads = self.hot.loads if self.hot is not None else 0
+        key = (tuple(panel), s.samples, s.cone, s.kernel, s.seed, loads)
         if key != self.progressive_key:
             if self.progressive is not None:
                 self.progressive.cancel()
@@ -127,7 +144,17 @@ class ViewerWindow(mglw.WindowConfig):
             self.last_view, self.last_motion = view, now
         self.renderer.moving = now - self.last_motion < STILL_AFTER
 
+    def take_reload(self):
+        """A reload finished since the last frame: draw its scene from now on."""
+        if self.hot is None or self.hot.poll(self.renderer) is None:
+            return
+        session = self.hot.session
+        self.scene = session.scene
+        self.brickmap = session.bake.brickmap if session.bake is not None else None
+        self.reflect_ctx = session.ctx
+
     def on_render(self, time_s, frametime):
+        self.take_reload()
         if self.smoke and self.smoke[2]:
             self.renderer.camera.orbit(self.smoke[2], 0.0)
         t0 = time.perf_counter()
@@ -163,6 +190,8 @@ class ViewerWindow(mglw.WindowConfig):
         if self.smoke and self.frames >= self.smoke[1]:
             self._screenshot(self.smoke[0])
             self.wnd.close()
+        if self.script is not None and not self.script(self):  # after the frame: it may
+            self.wnd.close()  # screenshot what was just drawn
 
     def _screenshot(self, path):
 
@@ -214,6 +243,10 @@ class ViewerWindow(mglw.WindowConfig):
             imgui.text(f"frame {np.median(self.frame_ms):.1f} ms")
         for line in mode.panel_lines(self):
             imgui.text(line)
+        for editor in self.editors:
+            editor.controls(self, imgui)
+        if self.hot is not None and self.hot.status:
+            imgui.text_wrapped(self.hot.status)
         if self.status:
             imgui.text(self.status)
         imgui.text("h: shortcuts")
@@ -288,19 +321,22 @@ class ViewerWindow(mglw.WindowConfig):
     def on_close(self):
         if self.progressive is not None:
             self.progressive.cancel()
+        if self.hot is not None:
+            self.hot.close()
 
 
-def _window_class(scene, brickmap, settings, size, smoke=None):
-    attrs = {"scene": scene, "brickmap": brickmap, "initial": settings, "smoke": smoke}
+def _window_class(scene, brickmap, settings, size, smoke=None, hot=None, script=None):
+    attrs = {"scene": scene, "brickmap": brickmap, "initial": settings, "smoke": smoke,
+             "hot_reload": hot, "script": staticmethod(script) if script else None}
     if size is not None:
         attrs["window_size"] = tuple(size)
     return type("PreviewWindow", (ViewerWindow,), attrs)
 
 
-def run(scene, brickmap, settings=None, size=None, backend="pyglet"):
-    """Open the window (blocks until it closes)."""
+def run(scene, brickmap, settings=None, size=None, backend="pyglet", hot=None):
+    """Open the window (blocks until it closes); hot: its `HotReload`, or None."""
 
-    cls = _window_class(scene, brickmap, settings or Settings(), size)
+    cls = _window_class(scene, brickmap, settings or Settings(), size, hot=hot)
     try:
         mglw.run_window_config(cls, args=["--window", backend])
     except Exception as e:
@@ -332,4 +368,14 @@ def smoke(scene_path, screenshot, frames=4, rate=0.02, mode="bricks", size=(640,
     bm = bake_scene(scene, rate=rate).brickmap
     settings = Settings(mode=mode, cache_read="auto")  # as `preview view` starts
     cls = _window_class(scene, bm, settings, size, smoke=(str(screenshot), frames, orbit))
+    mglw.run_window_config(cls, args=["--window", "pyglet"])
+
+
+def scripted(hot, script, mode="beauty", size=(640, 360)):
+    """Open the window on `hot`'s session (started), run `script(app)` before each frame
+    until it returns False, then close (the Xvfb test of hot reload and panel saves)."""
+
+    session = hot.session
+    bm = session.bake.brickmap if session.bake is not None else None
+    cls = _window_class(session.scene, bm, Settings(mode=mode), size, hot=hot, script=script)
     mglw.run_window_config(cls, args=["--window", "pyglet"])

@@ -20,6 +20,7 @@ from preview.export import export_vtk
 from preview.images import to_png_bytes_array, write_png_bytes
 from preview.reflect import COMPONENTS
 from preview.viewer.app import check_display, run
+from preview.viewer.hot_reload import HotReload
 from preview.viewer.modes import (
     AXES,
     CACHE_READS,
@@ -30,6 +31,7 @@ from preview.viewer.modes import (
 )
 from preview.viewer.offscreen import create_context
 from preview.viewer.renderer import Renderer
+from preview.watch import LookdevSession, SceneWatcher
 
 
 def _parse_slice(text):
@@ -108,6 +110,9 @@ def register(sub):
     _common(v, "auto")
     v.add_argument("--mode", choices=tuple(REGISTRY), default=None,
                    help="default: reflections (cone traced) with a cache, else beauty")
+    v.add_argument("--no-watch", dest="watch", action="store_false",
+                   help="do not reload on saves of the scene or the files it names (and no "
+                        "panel edits)")
     v.set_defaults(func=cmd_view)
     e = sub.add_parser("export", help="write a cache for ParaView (VTK)")
     e.add_argument("cache")
@@ -208,18 +213,38 @@ def cmd_shot(args):
               f"RMSE {c['rmse']:.5f}")
 
 
+def start_hot_reload(scene_path, scene, cache=None, rate=None, hit_lighting=None,
+                     allow_stale=False, samples=16, seed=0, quiet=False):
+    """The viewer's lookdev session on `scene`, started (its bake, or the `cache` file read:
+    a material edit then rebakes, the file keeping no micropolygons), its files watched from
+    before the bake on."""
+    watcher = SceneWatcher(scene_path)
+    session = LookdevSession(Path(scene_path), samples=samples, seed=seed, rate=rate,
+                             hit_lighting=hit_lighting,
+                             progress=Progress(enabled=False if quiet else None))
+    bm = load_cache_for(cache, scene, allow_stale=allow_stale) if cache is not None else None
+    session.start(scene, brickmap=bm)
+    return HotReload(session, watcher)
+
+
 def cmd_view(args):
 
     check_display()
     scene = with_hit_lighting(load_scene(args.scene), args.hit_lighting)
-    bm = load_or_bake(scene, args.cache, args.rate, allow_stale=args.allow_stale)
+    hot = None
+    if args.watch:
+        hot = start_hot_reload(args.scene, scene, args.cache, args.rate, args.hit_lighting,
+                               args.allow_stale, args.samples, args.seed)
+        bm = hot.session.bake.brickmap
+    else:
+        bm = load_or_bake(scene, args.cache, args.rate, allow_stale=args.allow_stale)
     # The window opens on the cache's own view, reflections cone traced through it.
     mode = args.mode or ("reflections" if bm is not None else "beauty")
     try:
         settings = settings_from(args, mode)
     except ValueError as e:
         raise BakeError(str(e)) from None
-    run(scene, bm, settings, size=args.size)
+    run(scene, bm, settings, size=args.size, hot=hot)
 
 
 def cmd_export(args):

@@ -123,6 +123,12 @@ class BrickOutlines:
         """Line segments drawn for a level."""
         return self._buffer(level)[1]
 
+    def release(self):
+        for x in (*self._vaos.values(), *self._progs.values(),
+                  *(buf for buf, _ in self._buffers.values() if buf is not None)):
+            x.release()
+        self._vaos, self._progs, self._buffers = {}, {}, {}
+
     def draw(self, view_projection, level=None, slice_=None, encoding=None):
         """level None: all levels, coloured by level. slice_: only what lies in the slab.
         encoding: (exposure, channel) to write display values (`glsl.set_encoding`)."""

@@ -16,6 +16,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from bake.digest import digest
 from preview.images import srgb_encode
 from preview.viewer import glsl, mesh
 from preview.viewer.camera import OrbitCamera
@@ -42,19 +43,14 @@ SCENE_PROGRAMS = {"beauty": ("scene.vert.glsl", "beauty.frag.glsl"),
 class Renderer:
     def __init__(self, ctx, scene, brickmap=None):
 
-        self.ctx, self.scene, self.brickmap = ctx, scene, brickmap
-        self.camera = OrbitCamera.from_scene(scene)
-        rows, objs = mesh.scene_vertices(scene)
-        self.vbo = ctx.buffer(rows.tobytes())
-        self._rows_obj = objs  # each vertex's object (the reflections mode's lobes)
-        self._reflections = None  # (cone override, program, vertex array, buffers)
-        self.n_vertices = len(rows)
+        self.ctx = ctx
+        self.scene = self.brickmap = None
+        self.vbo = None
         self._scene_programs = {}  # (name, encoded) -> (program, vertex array)
-        self.gpu_bm = self.outlines = self.lattice = None
-        if brickmap is not None:
-            self.gpu_bm = GpuBrickmap(ctx, brickmap)
-            self.outlines = BrickOutlines(ctx, brickmap)
-            self.lattice = Lattice(ctx, brickmap, rows[:, :3], rows[:, 3:6])
+        self._reflections = None  # (cone override, program, vertex array, buffers)
+        self.gpu_bm = self.outlines = self.lattice = self._voxels = None
+        self.load(scene, brickmap)
+        self.camera = OrbitCamera.from_scene(scene)
         self.moving = False  # the window sets it while the camera moves ("auto" cache read)
         self.probe_overlay = ProbeOverlay(ctx)
         self.images = ImageLayer(ctx)
@@ -65,10 +61,42 @@ class Renderer:
         self._panels = None  # (comparison, textures) uploaded
         self._fbo = None
         self._display_fbo = None
-        self._voxels = None
-        self._drawn = None  # what the float frame holds: `frame_key` of the last draw
-        self._displayed = None  # what the display frame holds
         self.frames_drawn = 0  # draws that did not reuse the frame
+
+    def load(self, scene, brickmap=None, brickmap_changed=True):
+        """Show `scene` and `brickmap` (the lookdev loop's reload: `hot_reload`): the
+        triangles and their material values, the lights, the reflectors' lobes are made
+        again; the map's textures, outlines, lattice and voxel points only when the map
+        changed (`brickmap_changed`: a re-shade edits it in place). The camera is kept unless
+        the scene's own camera changed (an edit of the file's camera is a move to it)."""
+        old = self.scene
+        for prog, vao in self._scene_programs.values():
+            vao.release()
+            prog.release()
+        self._scene_programs = {}
+        if self._reflections is not None:
+            for x in self._reflections[1:]:
+                x.release()
+            self._reflections = None
+        if self.vbo is not None:
+            self.vbo.release()
+        if brickmap_changed or brickmap is not self.brickmap:
+            for x in (self.gpu_bm, self.outlines, self.lattice, self._voxels):
+                if x is not None:
+                    x.release()
+            self.gpu_bm = self.outlines = self.lattice = self._voxels = None
+        self.scene, self.brickmap = scene, brickmap
+        rows, objs = mesh.scene_vertices(scene)
+        self.vbo = self.ctx.buffer(rows.tobytes())
+        self._rows_obj = objs  # each vertex's object (the reflections mode's lobes)
+        self.n_vertices = len(rows)
+        if brickmap is not None and self.gpu_bm is None:
+            self.gpu_bm = GpuBrickmap(self.ctx, brickmap)
+            self.outlines = BrickOutlines(self.ctx, brickmap)
+            self.lattice = Lattice(self.ctx, brickmap, rows[:, :3], rows[:, 3:6])
+        if old is not None and digest(old.camera) != digest(scene.camera):
+            self.camera = OrbitCamera.from_scene(scene)
+        self._drawn = self._displayed = None  # what the frames hold is out of date
 
     def voxel_points(self):
         """The voxel points (built on first use: a pass over every brick's weights)."""
