@@ -72,6 +72,8 @@ def referenced_files(scene_path) -> list[Path]:
             names.append(tex.get("file"))
     env = data.get("environment")
     names.append(env.get("image") if isinstance(env, dict) else None)
+    sc = data.get("scene")  # a TOML over a USD stage or glTF file: that file (not its layers)
+    names += [sc.get(k) for k in ("usd", "gltf")] if isinstance(sc, dict) else []
     out += [(base / n).resolve() for n in names if isinstance(n, str) and (base / n).is_file()]
     return out
 

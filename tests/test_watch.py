@@ -137,3 +137,11 @@ def test_a_reflector_edit_shows_a_coarse_frame_first_then_the_full_render(mesh_d
     # on disk the final frame replaced the coarse one
     png = np.asarray(Image.open(u.image).convert("RGB"))
     assert np.array_equal(png, to_png_bytes_array(want))
+
+
+def test_a_toml_over_a_usd_stage_watches_the_stage_too():
+    from preview.watch import referenced_files
+
+    assets = Path(__file__).resolve().parents[1] / "assets"
+    watched = referenced_files(assets / "potato_usd.toml")
+    assert watched == [(assets / "potato_usd.toml").resolve(), (assets / "potato.usda").resolve()]
