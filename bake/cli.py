@@ -1,5 +1,5 @@
-"""`bake SCENE.toml [-o CACHE] [--rate R] [--need all|auto] [--max-points N] [--json]`: build a
-scene's radiance cache."""
+"""`bake SCENE.toml [-o CACHE] [--rate R] [--need all|auto] [--max-points N]
+[--dask ADDRESS|local[:N]] [--json]`: build a scene's radiance cache."""
 
 from __future__ import annotations
 
@@ -29,6 +29,10 @@ def main(argv=None):
     p.add_argument("--max-points", type=whole_count, default=None, metavar="N",
                    help="refuse a bake of more micropolygons than this (default: "
                         "bake.pipeline.bakery.MAX_POINTS, 2^25, about 12.5 GiB)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS|local[:N]",
+                   help="run the bake's chunks as dask.distributed tasks: on the scheduler at "
+                        "ADDRESS (tcp://host:8786, tls://...), or on N local worker "
+                        "processes listening on 127.0.0.1 (default: one per core)")
     p.add_argument("--json", action="store_true", help="print one JSON object, no progress")
     args = p.parse_args(argv)
     from bake.cache.cachefile import save_brickmap
@@ -37,12 +41,20 @@ def main(argv=None):
     from bake.scene.load import load_scene
 
     try:
+        if args.dask is not None:  # a malformed address fails before the scene loads
+            from bake.pipeline.distributed import bake_on_dask, dask_client, parse_address
+
+            parse_address(args.dask)
         scene = load_scene(args.scene)
         out = Path(args.output) if args.output else default_cache_path(args.scene)
-        need = args.need or DEFAULT_NEED
-        result = bake_scene(scene, rate=args.rate, need="auto" if need == "auto" else None,
-                            progress=Progress(enabled=False if args.json else None),
-                            max_points=args.max_points or MAX_POINTS)
+        need = "auto" if (args.need or DEFAULT_NEED) == "auto" else None
+        options = dict(rate=args.rate, need=need, max_points=args.max_points or MAX_POINTS,
+                       progress=Progress(enabled=False if args.json else None))
+        if args.dask is not None:
+            with dask_client(args.dask) as client:
+                result = bake_on_dask(scene, client, **options)
+        else:
+            result = bake_scene(scene, **options)
         save_brickmap(out, result.brickmap)
     except (BakeError, OSError) as e:
         print(f"bake: error: {user_error_message(e)}", file=sys.stderr)

@@ -37,15 +37,15 @@ def small_chunks(monkeypatch):
     monkeypatch.setattr(dice, "STREAM_BLOCK", BLOCK)
     monkeypatch.setattr(bakery, "CHUNK_POINTS", CHUNK)
     monkeypatch.setattr(bakery, "STREAM_ABOVE", CHUNK)
-    marks = []
+    splats = []
 
     class Counting(bakery.StreamingBuild):
-        def mark(self, *args, **kwargs):
-            marks.append(len(args[0]))
-            return super().mark(*args, **kwargs)
+        def splat(self, *args, **kwargs):
+            splats.append(len(args[0]))
+            return super().splat(*args, **kwargs)
 
     monkeypatch.setattr(bakery, "StreamingBuild", Counting)
-    return marks
+    return splats
 
 
 def _same_map(a, b):

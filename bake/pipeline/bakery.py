@@ -2,13 +2,14 @@
 
 Two paths give the same cache (up to summation order). In process (`keep_points`, or a bake
 of at most `STREAM_ABOVE` micropolygons): every micropolygon is diced, shaded and splatted at
-once. Streaming (larger bakes): the brickmap's bricks are found first, dicing chunk by chunk
-and keeping only each level's brick keys (`bake.cache.brickmap.StreamingBuild.mark`); the map
-is allocated from them; then each chunk is diced again, shaded and splatted into it, so the
-bake holds the map plus one chunk instead of every micropolygon (kitchen at 2.5 mm, 5.5M
-micropolygons: see `preview.bench.bake_memory`). Both use the root cube of what dicing can
-reach (`diced_bounds`, known before dicing) and shade each triangle range of `stream_blocks`
-from its own stream (`chunk_seed`), so no point's radiance depends on the chunking."""
+once. Streaming (larger bakes): the candidate bricks are covered from the triangles at their
+dicing rates before anything is diced (`bake.cache.streaming.StreamingBuild`), then each
+chunk of `CHUNK_POINTS` is diced once, shaded and splatted, and the bricks no point reached
+are dropped, so the bake holds the map plus one chunk instead of every micropolygon
+(`preview.bench.bake_memory`). `bake.pipeline.distributed` runs the same chunks as Dask
+tasks. All share `plan_bake`: the root cube of what dicing can reach (`diced_bounds`, known
+before dicing) and a stream per triangle range of `stream_blocks` (`chunk_seed`), so no
+point's radiance depends on the chunking."""
 
 from __future__ import annotations
 
@@ -18,18 +19,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bake.cache.brickmap import (
-    Brickmap,
-    StreamingBuild,
-    bounding_cube,
-    build_brickmap,
-    replace_points,
-)
+from bake.cache.brickmap import Brickmap, bounding_cube, build_brickmap, replace_points
+from bake.cache.streaming import StreamingBuild
 from bake.errors import BakeError
 from bake.pipeline.dice import (
     Micropolygons,
     baked_objects,
     chunk_blocks,
+    cover_triangles,
     dice_blocks,
     diced_bounds,
     micropolygon_counts,
@@ -61,13 +58,13 @@ MAX_POINTS = 1 << 25
 # on the kitchen (0.7x and 0.8x on potato and shiny) at 1.00-1.06x the RMSE. The viewer bakes
 # uniformly (need=None): its camera goes where the scene camera's reflections never looked.
 DEFAULT_NEED = "auto"
-# Micropolygons a streaming bake holds at once, and the size above which `bake_scene` streams
-# (module docstring). A chunk costs about 250 B a micropolygon while it is shaded and splatted
-# (its arrays, radiance, the sorted copies a splat makes), so 2^20 is ~0.25 GiB besides the map.
-CHUNK_POINTS = 1 << 20
-# Streaming is about 20% slower (a second dicing pass, merging keys: kitchen 5 mm 13.2 against
-# 11.3 s, 2.5 mm 51 against 40 s), so it starts only where the one-shot bake's memory becomes
-# the problem: 2^23 micropolygons, about 4 GiB at the one-shot's 500 B a point.
+# Micropolygons a streaming bake (or a Dask task) holds at once. A chunk costs about 500 B a
+# micropolygon while it is diced, shaded and splatted (its arrays, the dicing temporaries,
+# radiance, the sorted copies a splat makes): 2^17, one shading stream, is ~60 MiB besides the
+# map (README, "Streaming bake", for the measured peaks).
+CHUNK_POINTS = 1 << 17
+# The size above which `bake_scene` streams (module docstring): 2^23 micropolygons, about
+# 4 GiB at the one-shot's 500 B a point. (README, "Streaming bake", for its time.)
 STREAM_ABOVE = 1 << 23
 
 
@@ -191,16 +188,33 @@ def _size(nbytes):
         nbytes /= 1024
 
 
-def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
-               max_points=MAX_POINTS, keep_points=False) -> BakeResult:
-    """Dice, shade and build. `need`: a `bake.pipeline.need.Need` (dice only its objects, at its
-    rates) or "auto" (estimate it first; its time counts in the bake's total). A bake of more
-    than `max_points` micropolygons is refused (`check_budget`), as is a scene with nothing
-    reflected (`baked_objects`), both before the slow steps."""
+@dataclass
+class BakePlan:
+    """Everything a bake decides before dicing (`plan_bake`): what to dice at which rates
+    (`rates`, cut into `blocks`, the shading streams), the root cube, the radiance camera's
+    arrivals, the cache's channels and metadata. The streaming and Dask bakes share it."""
 
-    t0 = time.perf_counter()
+    scene: object
+    geometry: Geometry
+    need: object
+    rates: dict
+    blocks: list
+    cube: tuple
+    finest: float
+    arrivals: object
+    channels: int
+    meta: dict
+    points: int
+    seconds_arrivals: float
+
+
+def plan_bake(scene, rate=None, geometry=None, progress=None, need=None,
+              max_points=MAX_POINTS) -> BakePlan:
+    """The bake's decisions (`BakePlan`). `need`: a `bake.pipeline.need.Need` (dice only its
+    objects, at its rates) or "auto" (estimate it first). A bake of more than `max_points`
+    micropolygons is refused (`check_budget`), as is a scene with nothing reflected
+    (`baked_objects`), both before the slow steps."""
     rate_override, rate = rate, rate or scene.rate
-    stage = progress.stage if progress else (lambda label: None)
     baked_objects(scene)
     estimated = need == "auto"
     if estimated:
@@ -222,16 +236,14 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
     rates = object_rates(scene, rate, ids, need.rates if need is not None else None)
     total = check_budget(scene, rates, max_points)
     geometry = geometry or Geometry(scene)
-    blocks = stream_blocks(scene, rates)
     finest = min(float(np.min(r)) for r in rates.values())
-    cube = bounding_cube(*diced_bounds(scene, rates), finest)
     eye = radiance_camera_position(scene)
     rung = scene.hit_lighting
     # Only the seed's rung bakes a view-dependent term, so only it needs a radiance camera.
     ta = time.perf_counter()
     arrivals = (estimate_arrivals(scene, geometry, seed=scene.seed)
                 if rung == "radiance" and scene.radiance_camera.mode == "auto" else None)
-    ta = time.perf_counter() - ta  # (counted as shading, which it is for)
+    ta = time.perf_counter() - ta
     meta = {"scene": str(scene.path) if scene.path else None, "rate": rate,
             "hit_lighting": rung, "lights": len(scene.lights),
             "radiance_camera": (None if rung != "radiance" else "auto" if arrivals is not None
@@ -242,67 +254,87 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
             # what the radiance depends on, for every reader's stale check (fingerprint)
             "rate_override": rate_override,
             "inputs": cache_inputs(scene, rate_override, need is not None)}
-    channels_ = channels(rung, len(scene.lights))
-    if keep_points or total <= STREAM_ABOVE:
-        mp = dice_blocks(scene, rates, blocks, stage("dice"))
+    return BakePlan(scene, geometry, need, rates, stream_blocks(scene, rates),
+                    bounding_cube(*diced_bounds(scene, rates), finest), finest, arrivals,
+                    channels(rung, len(scene.lights)), meta, total, ta)
+
+
+def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
+               max_points=MAX_POINTS, keep_points=False) -> BakeResult:
+    """Dice, shade and build (`plan_bake` says what): in process, or streaming above
+    `STREAM_ABOVE` micropolygons unless `keep_points` (module docstring)."""
+    t0 = time.perf_counter()
+    stage = progress.stage if progress else (lambda label: None)
+    plan = plan_bake(scene, rate, geometry, progress, need, max_points)
+    ta = plan.seconds_arrivals
+    if keep_points or plan.points <= STREAM_ABOVE:
+        mp = dice_blocks(scene, plan.rates, plan.blocks, stage("dice"))
         t2 = time.perf_counter()
-        radiance = np.zeros((len(mp), channels_), np.float32)
-        shade_points(scene, geometry, mp, np.arange(len(mp)), arrivals, radiance,
+        radiance = np.zeros((len(mp), plan.channels), np.float32)
+        shade_points(scene, plan.geometry, mp, np.arange(len(mp)), plan.arrivals, radiance,
                      stage("shade"))
         t3 = time.perf_counter()
-        bm = build_brickmap(mp.surface.P, mp.area, radiance, finest, meta=meta,
+        bm = build_brickmap(mp.surface.P, mp.area, radiance, plan.finest, meta=plan.meta,
                             point_size=mp.size, normals=mp.surface.N,
-                            normal_bins=scene.normal_bins, cube=cube)
+                            normal_bins=scene.normal_bins, cube=plan.cube)
         seconds = {"dice": t2 - t0 - ta, "shade": t3 - t2 + ta,
                    "build": time.perf_counter() - t3}
-        baked = BakedPoints(mp, radiance, arrivals) if keep_points else None
+        baked = BakedPoints(mp, radiance, plan.arrivals) if keep_points else None
     else:
-        bm, seconds = _bake_streaming(scene, geometry, rates, blocks, cube, finest, arrivals,
-                                      channels_, meta, stage)
+        bm, seconds = _bake_streaming(plan, stage)
         seconds["shade"] += ta
         seconds["dice"] += time.perf_counter() - t0 - sum(seconds.values())
         baked = None
     seconds["total"] = time.perf_counter() - t0
-    return BakeResult(brickmap=bm, points=total, need=need, seconds=seconds, baked=baked)
+    return BakeResult(brickmap=bm, points=plan.points, need=plan.need, seconds=seconds,
+                      baked=baked)
 
 
-def _bake_streaming(scene, geometry, rates, blocks, cube, finest, arrivals, nchannels, meta,
-                    stage):
-    """The streaming path (module docstring): two passes over chunks of at most `CHUNK_POINTS`
-    micropolygons (whole `stream_blocks` ranges), the map allocated between them. Returns the
-    map and its seconds: dice (both passes), shade, build (marks, allocation, splats)."""
-    chunks = chunk_blocks(blocks, CHUNK_POINTS)
-    build = StreamingBuild(cube, finest, scene.normal_bins)
-    sec = {"dice": 0.0, "shade": 0.0, "build": 0.0}
-    clock = [time.perf_counter()]
+def covered_build(plan: BakePlan) -> StreamingBuild:
+    """A `StreamingBuild` over the plan's cube, covered by every triangle it dices (at its
+    rate) and allocated: ready for its chunks' splats or partial sums."""
+    build = StreamingBuild(plan.cube, plan.finest, plan.scene.normal_bins)
+    for i, r in plan.rates.items():
+        corners, grow, size, bins = cover_triangles(plan.scene, i, r)
+        build.cover(corners, grow, size, bins if plan.scene.normal_bins else None)
+    build.allocate(plan.channels, plan.meta)
+    return build
 
-    def lap(name):
-        now = time.perf_counter()
-        sec[name] += now - clock[0]
-        clock[0] = now
 
-    update = stage("dice")
-    for k, chunk in enumerate(chunks):
-        mp = dice_blocks(scene, rates, chunk)
-        lap("dice")
-        build.mark(mp.surface.P, mp.area, mp.size, mp.surface.N)
-        del mp
-        lap("build")
-        if update:
-            update(k + 1, len(chunks))
-    bm = build.allocate(nchannels, meta)
-    lap("build")
-    update, done, total = stage("shade"), 0, sum(b.count for b in blocks)
-    for chunk in chunks:
-        mp = dice_blocks(scene, rates, chunk)
-        lap("dice")
-        radiance = np.zeros((len(mp), nchannels), np.float32)
+def chunk_radiance(plan: BakePlan, chunk, update=None, seconds=None):
+    """Dice and shade one chunk (a list of `stream_blocks` ranges): (micropolygons, radiance);
+    the time each took is added to `seconds` ("dice", "shade") when given."""
+    t0 = time.perf_counter()
+    mp = dice_blocks(plan.scene, plan.rates, chunk)
+    t1 = time.perf_counter()
+    radiance = np.zeros((len(mp), plan.channels), np.float32)
+    shade_points(plan.scene, plan.geometry, mp, np.arange(len(mp)), plan.arrivals, radiance,
+                 update)
+    if seconds is not None:
+        seconds["dice"] = seconds.get("dice", 0.0) + t1 - t0
+        seconds["shade"] = seconds.get("shade", 0.0) + time.perf_counter() - t1
+    return mp, radiance
+
+
+def _bake_streaming(plan: BakePlan, stage):
+    """The streaming path (module docstring): the bricks covered from the triangles, then
+    each chunk of at most `CHUNK_POINTS` micropolygons (whole `stream_blocks` ranges) diced,
+    shaded and splatted once. Returns the map and its seconds (build: cover, allocation,
+    splats, compaction)."""
+    t0 = time.perf_counter()
+    build = covered_build(plan)
+    sec = {"dice": 0.0, "shade": 0.0, "build": time.perf_counter() - t0}
+    update, done = stage("bake"), 0
+    for chunk in chunk_blocks(plan.blocks, CHUNK_POINTS):
         at = done
-        shade_points(scene, geometry, mp, np.arange(len(mp)), arrivals, radiance,
-                     update and (lambda d, _n, at=at: update(at + d, total)))
+        mp, radiance = chunk_radiance(
+            plan, chunk, update and (lambda d, _n, at=at: update(at + d, plan.points)), sec)
+        t2 = time.perf_counter()
         done += len(mp)
-        lap("shade")
         build.splat(mp.surface.P, mp.area, radiance, mp.size, mp.surface.N)
         del mp, radiance
-        lap("build")
+        sec["build"] += time.perf_counter() - t2
+    t3 = time.perf_counter()
+    bm = build.finish()
+    sec["build"] += time.perf_counter() - t3
     return bm, sec

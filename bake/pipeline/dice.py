@@ -19,8 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bake.cache.normal_bins import AXES
 from bake.errors import SceneError
-from bake.render.geometry import Surface, shading_normal
+from bake.render.geometry import _SMOOTH_COS, Surface, shading_normal
 from bake.scene.detail import DENT_DEFAULTS, dent_height
 
 CHUNK_MICROPOLYGONS = 1 << 20
@@ -165,6 +166,42 @@ def diced_bounds(scene, object_ids):
         lo = np.minimum(lo, o.vertices.min(axis=0) - grow)
         hi = np.maximum(hi, o.vertices.max(axis=0) + grow)
     return lo, hi
+
+
+def cover_triangles(scene, index, rate):
+    """What dicing object `index` at `rate` (a number or one per triangle) can reach, per
+    triangle, for `bake.cache.streaming.StreamingBuild.cover`: its corners (k, 3, 3), how far
+    dents may move its micropolygons off it (k,), their size (k,), and the normal bins
+    (`bake.cache.normal_bins.AXES`) their shading normals may fall in (k, 6) (a bin whose
+    axis a normal has no positive component along gets no weight)."""
+    o = scene.objects[index]
+    corners = o.vertices[o.faces]
+    m = o.material
+    amplitude = abs(float({**DENT_DEFAULTS, **m.dents}["amplitude"])) if m.dents else 0.0
+    size = np.broadcast_to(np.asarray(rate, np.float64), (len(o.faces),))
+    return corners, np.full(len(o.faces), amplitude), size, _normal_bins(o, corners)
+
+
+def _normal_bins(o, corners):
+    """(k, 6): the bins an undiced triangle's micropolygon normals may fall in. Undented, a
+    normal is the normalized interpolation of the vertex normals (a convex combination:
+    positive along an axis only where a vertex normal is, exactly, in floating point too), or
+    the face normal where `shading_normal` falls back to it, which needs an interpolated
+    normal within SMOOTH_COS of the face normal's cone: impossible where every unit vertex
+    normal has N.Ng above it (a convex combination of them is no longer than 1). The face
+    normal's rounding gets 1e-9. Dented micropolygons tilt their faces: every bin."""
+    face = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    length = np.linalg.norm(face, axis=1, keepdims=True)
+    Ng = face / np.where(length > 0, length, 1.0)
+    vn = o.normals[o.faces]  # (k, 3 vertices, 3)
+    vlen = np.linalg.norm(vn, axis=2)
+    unit = np.all(np.abs(vlen - 1) < 1e-6, axis=1)
+    cos = np.einsum("kvx,kx->kv", vn, Ng).min(axis=1)
+    fallback = ~unit | (cos <= _SMOOTH_COS + 1e-6)
+    bins = (vn @ AXES.T).max(axis=1) > 0
+    bins |= fallback[:, None] & (Ng @ AXES.T > -1e-9)
+    bins |= (length == 0) | bool(o.material.dents)
+    return bins
 
 
 def dice_object(scene, index, rate, block=None) -> Micropolygons:
