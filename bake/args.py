@@ -55,3 +55,14 @@ def whole_count(text):
     if not (value >= 1 and value < float("inf") and value.is_integer()):
         raise argparse.ArgumentTypeError(f"must be a positive whole number, got {text!r}")
     return int(value)
+
+
+def count(text):
+    """A whole number >= 0 (0 turns a feature off)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text!r}")
+    return value

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from bake.args import cone, image_size, positive_int
+from bake.args import cone, count, image_size, positive_int
 from bake.errors import BakeError, user_error_message
 from bake.pipeline.bakery import DEFAULT_NEED, bake_scene
 from bake.progress import Progress
@@ -41,7 +41,7 @@ def cmd_render(args):
     else:
         result = render(ctx, args.method, args.samples, brickmap=brickmap, cone_deg=args.cone,
                         kernel=args.kernel, size=args.size, seed=args.seed,
-                        progress=progress.stage("reflect"))
+                        progress=progress.stage("reflect"), reuse_neighbours=args.reuse)
     image = result.component(args.component)
     write_image(out, image)
     other = out.with_suffix(".png" if out.suffix.lower() == ".exr" else ".exr")
@@ -80,6 +80,9 @@ def build_parser():
                    help="reflected: reflectivity x the mean reflected radiance alone (0 off the "
                         "reflectors), so methods compare without the reflectors' own shading")
     add_hit_lighting_option(r)
+    r.add_argument("--reuse", type=count, default=None,
+                   help="neighbours whose samples each reflector pixel reuses (0: none; "
+                        "default: the cache method reuses, traced does not)")
     r.add_argument("--cache", default=None)
     r.add_argument("--allow-stale", action="store_true",
                    help="read a cache whose scene changed since the bake (warns)")

@@ -54,11 +54,13 @@ from bake.render.reflect_kernels import (
     BY_SAMPLE,
     KERNEL_CODES,
     NEVER,
+    keep_samples,
     pixel_means,
     split_hits,
 )
 from bake.render.shade import environment_radiance, shade, with_detail
 from bake.scene.types import Scene
+from preview.reuse import NEIGHBOURS, SharedSamples, reuse
 
 RAYS_PER_BATCH = 1 << 18
 # Material fields only the reflection pass reads: the camera pass (own shading) never does.
@@ -191,9 +193,17 @@ def compose(cp: CameraPass, w, h, rpix, reflectivity, reflected, *, seconds, ray
                   seconds=cp.seconds + seconds, rays=cp.rays + rays, stats=stats)
 
 
+def default_reuse(method: str) -> int:
+    """Neighbours whose samples each pixel reuses (`preview.reuse`) unless told: the cache
+    method's default; none for the traced reference."""
+    return NEIGHBOURS if method == "cache" else 0
+
+
 def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=None,
-           kernel=None, size=None, seed=0, progress=None) -> Render:
-    """Render the scene's camera view with reflections traced ('traced') or cached ('cache')."""
+           kernel=None, size=None, seed=0, progress=None, reuse_neighbours=None) -> Render:
+    """Render the scene's camera view with reflections traced ('traced') or cached ('cache').
+    `reuse_neighbours`: how many neighbouring pixels' samples each pixel reuses (None: the
+    method's `default_reuse`; 0: none)."""
     if method not in ("traced", "cache"):
         raise ValueError(f"method must be 'traced' or 'cache', got {method!r}")
     if samples < 1:
@@ -218,19 +228,26 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     per_batch = max(1, RAYS_PER_BATCH // samples)
     batches = list(range(0, len(rpix), per_batch))
     buffers = _Buffers.empty(min(per_batch, len(rpix)), samples)
+    neighbours = default_reuse(method) if reuse_neighbours is None else int(reuse_neighbours)
+    kept = SharedSamples(len(rpix) if neighbours > 0 else 0, samples)
     for b, first in enumerate(batches):
         sl = slice(first, min(first + per_batch, len(rpix)))
         rng = np.random.default_rng([seed, b])
         _reflect_batch(ctx, method, samples, brickmap, kernel, rs.subset(sl), rwo[sl],
-                       lobe.subset(sl), rng, clock, buffers, reflected[sl])
+                       lobe.subset(sl), rng, clock, buffers, reflected[sl],
+                       kept if neighbours > 0 else None, first)
         if progress:
             progress(b + 1, len(batches))
+    if neighbours > 0:
+        reflected = reuse(reflected, kept, samples, rpix, w, h, rs, rwo, lobe,
+                          neighbours=neighbours, seed=seed)
     reflect_seconds = time.perf_counter() - start
     return compose(cp, w, h, rpix, lobe.reflectivity, reflected, seconds=reflect_seconds,
                    rays=ctx.rays() - rays0,
                    stats={"method": method, "samples": samples, "kernel": kernel,
                           "hit_lighting": cache_rung(brickmap) if method == "cache" else None,
                           "reflector_pixels": int(len(rpix)),
+                          "reuse_neighbours": neighbours,
                           # the camera pass (primary rays and every pixel's own shading) is
                           # the same work for both methods; the reflection pass is what differs
                           "seconds_primary": cp.seconds, "camera_pass_reused": reused,
@@ -296,12 +313,13 @@ def _sharpness(scene, method, surf, lobe: Lobe):
 
 
 def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng, clock,
-                   buf: _Buffers, out):
+                   buf: _Buffers, out, kept: SharedSamples | None = None, first=0):
     """out (k,3) = the mean incoming radiance over s lobe samples for each point of a chunk.
     Misses see the environment; hits are shaded (traced; cached lobes sharper than
     trace_below, with the same strata and rng draws as the traced method) or read from the
     cache (cached). `clock` sums the wall seconds spent turning hits into radiance
-    (`clock["lookup"]`)."""
+    (`clock["lookup"]`). `kept`: where the first samples of each point are kept for spatial
+    reuse (the chunk's points start at row `first` of it)."""
     k = len(surf)
     n = k * s
     ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((k, 2)), buf.lobe)
@@ -334,3 +352,9 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng, 
                             read_L, tan_view=buf.read_tan_view[:n_read])
     clock["lookup"] += time.perf_counter() - t0
     pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out)
+    if kept is not None:
+        m = kept.shared
+        rows = slice(first * m, (first + k) * m)
+        keep_samples(s, m, kept.stride, buf.bucket[:n], moff, miss_L, roff, read_L, soff, shade_L,
+                     np.ascontiguousarray(surf.P), d, hits.t, kept.X[rows], kept.miss[rows],
+                     kept.L[rows])

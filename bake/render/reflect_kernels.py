@@ -193,3 +193,38 @@ def pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out):
             for m in range(soff[j], soff[j + 1]):
                 acc += shade_L[m, c]
             out[j, c] = acc / s
+
+
+@njit(parallel=True, cache=True)
+def keep_samples(s, m, stride, bucket, moff, miss_L, roff, read_L, soff, shade_L, P, d, t, X,
+                 miss, L):
+    """Every `stride`-th of each pixel's s samples (m of them), for spatial reuse
+    (`preview.reuse`): their radiance L (k*m, 3) gathered back from the three buckets
+    (`split_hits`), whether each missed, and X: the hit point P[j] + t d, or a miss's
+    direction d. Pixel j's rows: [j*m, (j+1)*m). A stride, not the first m: the first m
+    points of an s-point lattice cover only m/s of its first axis (a band of the lobe)."""
+    for j in prange(moff.shape[0] - 1):
+        a, b, c = moff[j], roff[j], soff[j]
+        for q in range(s):
+            i = j * s + q
+            kind = bucket[i]
+            if kind == 0:
+                v0, v1, v2 = miss_L[a, 0], miss_L[a, 1], miss_L[a, 2]
+                a += 1
+            elif kind == 2:
+                v0, v1, v2 = shade_L[c, 0], shade_L[c, 1], shade_L[c, 2]
+                c += 1
+            else:
+                v0, v1, v2 = read_L[b, 0], read_L[b, 1], read_L[b, 2]
+                b += 1
+            if q % stride != 0:
+                continue
+            o = j * m + q // stride
+            L[o, 0], L[o, 1], L[o, 2] = v0, v1, v2
+            miss[o] = kind == 0
+            if kind == 0:
+                X[o, 0], X[o, 1], X[o, 2] = d[i, 0], d[i, 1], d[i, 2]
+            else:
+                X[o, 0] = P[j, 0] + t[i] * d[i, 0]
+                X[o, 1] = P[j, 1] + t[i] * d[i, 1]
+                X[o, 2] = P[j, 2] + t[i] * d[i, 2]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from bake.args import image_size, positive_int
+from bake.args import count, image_size, positive_int
 from bake.progress import Progress
 from bake.scene.types import HIT_LIGHTING
 from preview.report.markdown import print_summary
@@ -47,7 +47,8 @@ def cmd_report(args):
     report = run_report(args.scene, args.output, size=args.size, samples=args.samples,
                         reference_samples=args.reference_samples, repeats=args.repeats,
                         seed=args.seed, progress=progress, hit_lighting=args.hit_lighting,
-                        rungs=args.rungs, hard_cases=args.hard_cases)
+                        rungs=args.rungs, hard_cases=args.hard_cases,
+                        reuse_neighbours=args.reuse)
     if args.json:
         print(json.dumps(report))
     else:
@@ -74,4 +75,7 @@ def register(sub):
                         f"{','.join(HIT_LIGHTING)})")
     p.add_argument("--hard-cases", action="store_true",
                    help="add the 'Hard cases' section (the paper's known errors, ~1 min)")
+    p.add_argument("--reuse", type=count, default=None,
+                   help="neighbours whose samples each cached pixel reuses (0: none; default "
+                        "the cache method's, preview.reuse); traced rows never reuse")
     p.set_defaults(func=cmd_report)

@@ -87,6 +87,16 @@ def rungs_markdown(rv) -> list[str]:
     return lines
 
 
+def _reuse_line(rows) -> str:
+    """How the cache rows reused their neighbours' samples (`preview.reuse`)."""
+    counts = sorted({r.reuse_neighbours for r in rows if r.method == "cache"})
+    if counts in ([], [0]):
+        return "- Spatial reuse: none (each pixel averages its own samples)."
+    return (f"- Spatial reuse (cache rows): each reflector pixel also weighs the samples of "
+            f"up to {', '.join(map(str, counts))} neighbouring pixels (pairwise MIS, "
+            f"`preview.reuse`); traced rows average their own samples only.")
+
+
 def markdown(report) -> str:
     m, ref, b, c, sp = (report["machine"], report["reference"], report["bake"], report["claim"],
                         report["speedup"])
@@ -110,6 +120,7 @@ def markdown(report) -> str:
         f"by all {report['camera_pass']['rows_reusing_it']} rows; each row counts its cost. "
         f"Errors on the "
         f"{next(iter(rows)).reflector_pixels:,} reflector pixels only.",
+        _reuse_line(rows),
         "",
         f"**Bake** (one run per hit-lighting rung): "
         f"{'; '.join(_bake_line(r, rb) for r, rb in b['by_rung'].items())}.",

@@ -44,6 +44,8 @@ class ReportRow:
     rmse: float  # of linear radiance
     flip: float  # of the sRGB image
     reflector_pixels: int
+    # neighbours whose samples each pixel reused (`preview.reuse`); 0 for traced rows
+    reuse_neighbours: int = 0
 
     @property
     def curve_key(self) -> tuple[str, str | None, str | None]:
@@ -60,7 +62,8 @@ class ReportRow:
 
     @classmethod
     def from_dict(cls, d: dict) -> ReportRow:
-        return cls(**{name: d[name] for name in ROW_FIELDS})
+        # (reports written before a field existed read it at its default)
+        return cls(**{name: d[name] for name in ROW_FIELDS if name in d})
 
 
 # Every row of report["rows"] (and of report.json) has exactly these keys, in this order.

@@ -79,7 +79,8 @@ def _row(method, kernel, hit_lighting, samples, r, runs, bake_seconds, ref, mask
                      seconds_reflect=r.stats["seconds_reflect_median"],
                      seconds_with_bake=sec + bake_seconds if method == "cache" else sec,
                      rays=int(r.rays), rmse=rmse(ref, r.image, mask),
-                     flip=flip(ref, r.image, mask), reflector_pixels=int(mask.sum()))
+                     flip=flip(ref, r.image, mask), reflector_pixels=int(mask.sum()),
+                     reuse_neighbours=int(r.stats.get("reuse_neighbours", 0)))
 
 
 def _swept_rungs(rungs, hit_lighting, scene_rung) -> tuple[tuple[str, ...], str]:
@@ -108,13 +109,15 @@ def _bake_info(bake) -> dict:
 def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
                reference_samples=DEFAULT_REFERENCE_SAMPLES, repeats=1, seed=0, progress=None,
                bake=None, kernels=KERNELS, hit_lighting=None, rungs=HIT_LIGHTING,
-               hard_cases=False) -> dict:
+               hard_cases=False, reuse_neighbours=None) -> dict:
     """Run the sweep and write report.md/json and the figures into out_dir; returns the dict.
 
     `scene` is a path or a loaded Scene; `bake` an existing BakeResult to reuse for the rung
     its map holds (its recorded seconds are reported), the other rungs are baked here;
     `hit_lighting` the rung the claim is made for (default: the scene's); `rungs` those
-    swept (default: all)."""
+    swept (default: all); `reuse_neighbours` the cache rows' spatial reuse (None: the cache
+    method's default; traced rows never reuse: they are the curve the cache is measured
+    against)."""
 
     t_start = time.perf_counter()
     if not isinstance(scene, (str, os.PathLike)):
@@ -176,7 +179,8 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
         label = f"{method}{'/' + k if k else ''}{'/' + r if r else ''} {s}"
         r_img, runs = _timed(ctx, method, s, repeats,
                              brickmap=bakes[r].brickmap if method == "cache" else None,
-                             kernel=k, size=size, seed=seed, progress=stage(label))
+                             kernel=k, size=size, seed=seed, progress=stage(label),
+                             reuse_neighbours=reuse_neighbours if method == "cache" else 0)
         rows.add(_row(method, k, r, s, r_img, runs,
                       bake_seconds[r] if method == "cache" else 0.0, ref, mask))
         if (method, k, r, s) in (("cache", kernel, rung, CACHE_SAMPLES),

@@ -1,0 +1,191 @@
+"""Spatial reuse of reflection samples (`preview.reuse`): the estimator's formula on
+hand-made samples, exactness on a constant-radiance scene, the kept samples, and that reuse
+lowers the error of a 16-sample cached render against the traced reference without moving
+its mean (a ball touching a glossy floor: contacts, silhouettes and misses)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import preview.reflect as reflect_module
+from bake.pipeline.bakery import bake_scene
+from bake.render.geometry import Surface
+from bake.render.lobes import Lobe
+from bake.scene.load import scene_from_dict
+from preview.metrics import rmse
+from preview.reflect import Context, render
+from preview.reuse import SharedSamples, disk_offsets, reuse
+from tests.conftest import ball_on_floor
+
+SIZE = (64, 36)
+
+
+def _plane_pixels(n, obj=None):
+    """n pixels in a row on the plane y = 0, 1 cm apart, seen from above, each with a 20 deg
+    cone around +y."""
+    P = np.zeros((n, 3))
+    P[:, 0] = 0.01 * np.arange(n)
+    up = np.tile([0.0, 1.0, 0.0], (n, 1))
+    surf = Surface(P, up.copy(), up.copy(), np.zeros((n, 2)),
+                   np.zeros(n, np.int32) if obj is None else np.asarray(obj, np.int32))
+    lobe = Lobe(up.copy(), np.zeros(n, bool), np.full(n, np.radians(20.0)), np.zeros(n),
+                np.ones(n))
+    return surf, up.copy(), lobe
+
+
+def test_estimator_on_hand_made_samples():
+    """Two pixels 1 cm apart of a 2x1 image, s = 4 samples each, all kept, all misses.
+    Pixel 0's own samples (radiance 1) and three of pixel 1's (2, 3, 4) lie inside both
+    cones (equal densities p), pixel 1's last (100) outside both. Pairwise MIS with K = 1:
+    a shared direction weighs n p / (n p + n p) = 1/2 for each technique, so
+        L_0 = [1 - (1/4) sum_own (1/2) 1 + (2 + 3 + 4) / 8] / [1 - 4/8 + 3/8] = 13/7,
+    normalised by the weights' sum; pixel 1's own outside sample is not in its lobe (kept
+    whole) and pixel 0's reuse of it weighs 0."""
+    surf, wo, lobe = _plane_pixels(2)
+    kept = SharedSamples(2, samples=4, shared=4)
+    kept.miss[:] = True
+    inside = np.array([0.1, 1.0, 0.0]) / np.linalg.norm([0.1, 1.0, 0.0])
+    outside = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    kept.X[:] = inside
+    kept.X[4 + 3] = outside
+    kept.L[:4] = [1.0, 0, 0]
+    kept.L[4:8] = [[2.0, 0, 0], [3.0, 0, 0], [4.0, 0, 0], [100.0, 0, 0]]
+    mean = np.array([[1.0, 0, 0], [109.0 / 4, 0, 0]])
+    out = reuse(mean, kept, 4, np.array([0, 1]), 2, 1, surf, wo, lobe, neighbours=4,
+                radius=1.0)
+    assert out[0, 0] == pytest.approx(13.0 / 7.0, rel=1e-12)
+    assert out[1, 0] == pytest.approx((109.0 / 4 - 9.0 / 8 + 4.0 / 8) / (1 - 3 / 8 + 4 / 8),
+                                      rel=1e-12)
+
+
+def test_constant_radiance_reads_back_exactly():
+    """Whatever the weights (jittered normals, GGX and cone lobes, hits at random distances,
+    misses), samples that all carry the same radiance give it back to rounding."""
+    rng = np.random.default_rng(7)
+    w, h, s = 12, 9, 8
+    k = w * h
+    surf, wo, lobe = _plane_pixels(k)
+    surf.P[:, 0], surf.P[:, 2] = 0.01 * (np.arange(k) % w), 0.01 * (np.arange(k) // w)
+    N = surf.N + 0.05 * rng.normal(size=(k, 3))
+    surf = Surface(surf.P, surf.Ng, N / np.linalg.norm(N, axis=1, keepdims=True), surf.uv,
+                   surf.obj)
+    wo = np.array([0.0, 0.8, 0.6])[None].repeat(k, 0)
+    lobe = Lobe(lobe.R, rng.random(k) < 0.5, lobe.theta, np.full(k, 0.3), lobe.reflectivity)
+    kept = SharedSamples(k, samples=s)
+    d = np.array([0.0, 1.0, 0.0]) + 0.2 * rng.normal(size=(k * s, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    kept.miss[:] = rng.random(k * s) < 0.3
+    dist = rng.uniform(0.5, 2.0, k * s)[:, None]
+    kept.X[:] = np.where(kept.miss[:, None], d, np.repeat(surf.P, s, axis=0) + dist * d)
+    c = np.array([0.3, 0.5, 0.7])
+    kept.L[:] = c
+    out = reuse(np.tile(c, (k, 1)), kept, s, np.arange(k), w, h, surf, wo, lobe)
+    np.testing.assert_allclose(out, np.tile(c, (k, 1)), rtol=1e-6)
+
+
+def test_no_reuse_across_objects_or_without_neighbours():
+    surf, wo, lobe = _plane_pixels(2, obj=[0, 1])
+    kept = SharedSamples(2, samples=4, shared=4)
+    kept.miss[:] = True
+    kept.X[:] = [0.0, 1.0, 0.0]
+    kept.L[:] = 7.0
+    mean = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    out = reuse(mean, kept, 4, np.array([0, 1]), 2, 1, surf, wo, lobe, neighbours=4)
+    np.testing.assert_array_equal(out, mean)
+    out = reuse(mean, kept, 4, np.array([0, 1]), 2, 1, surf, wo, lobe, neighbours=0)
+    np.testing.assert_array_equal(out, mean)
+
+
+def test_disk_offsets_are_the_disks_pixels():
+    off = disk_offsets(3.0)
+    r2 = (off ** 2).sum(axis=1)
+    assert (r2 > 0).all() and (r2 <= 9).all()
+    assert len(off) == 28 == len(np.unique(off, axis=0))  # the 29 pixels of r <= 3, less 0
+    assert sorted(map(tuple, disk_offsets(1.0))) == [(-1, 0), (0, -1), (0, 1), (1, 0)]
+
+
+def test_environment_alone_reads_back_exactly(mesh_dir):
+    """A glossy floor under a constant sky and nothing else: every ray misses into the same
+    radiance, with reuse or without."""
+    d = ball_on_floor(mesh_dir)
+    d["objects"] = d["objects"][:1]
+    d["camera"]["resolution"] = list(SIZE)
+    scene = scene_from_dict(d, mesh_dir / "sky.toml")
+    ctx = Context.build(scene)
+    bm = bake_scene(scene, rate=0.1, geometry=ctx.visible).brickmap
+    reused = render(ctx, "cache", 16, brickmap=bm, size=SIZE)
+    assert reused.stats["reuse_neighbours"] > 0
+    m = reused.reflector
+    expect = 0.8 * np.array([0.3, 0.35, 0.4], np.float32)  # reflectivity x the sky
+    np.testing.assert_allclose(reused.reflected[m], np.broadcast_to(expect, (m.sum(), 3)),
+                               rtol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def ball(tmp_path_factory):
+    import trimesh
+
+    mesh_dir = tmp_path_factory.mktemp("reuse")
+    trimesh.creation.box(extents=[4.0, 0.1, 4.0]).export(mesh_dir / "floor.obj")
+    trimesh.creation.icosphere(subdivisions=3, radius=0.5).export(mesh_dir / "ball.obj")
+    d = ball_on_floor(mesh_dir)
+    d["camera"]["resolution"] = list(SIZE)
+    scene = scene_from_dict(d, mesh_dir / "ball.toml")
+    ctx = Context.build(scene)
+    bm = bake_scene(scene, rate=0.02, geometry=ctx.visible).brickmap
+    ref = render(ctx, "traced", 256, size=SIZE, seed=99)
+    return ctx, bm, ref
+
+
+def test_kept_samples_are_the_pixels_samples(ball, monkeypatch):
+    """With every sample kept (s = SHARED), the kept radiance averages to each pixel's own
+    mean, and the kept hits lie on the reflected geometry (the ball, or the floor)."""
+    ctx, bm, _ = ball
+    seen = {}
+
+    def capture(mean, kept, *args, **kw):
+        seen.update(mean=mean.copy(), kept=kept)
+        return mean
+
+    monkeypatch.setattr(reflect_module, "reuse", capture)
+    render(ctx, "cache", 16, brickmap=bm, size=SIZE, seed=4)
+    kept, mean = seen["kept"], seen["mean"]
+    assert kept.shared == 16
+    np.testing.assert_allclose(kept.L.reshape(-1, 16, 3).mean(axis=1), mean, rtol=1e-5,
+                               atol=1e-6)
+    hit = ~kept.miss
+    assert hit.any() and kept.miss.any()
+    X = kept.X[hit]
+    on_ball = np.abs(np.linalg.norm(X - [0.0, 0.5, 0.0], axis=1) - 0.5) < 0.01
+    on_floor = np.abs(X[:, 1]) < 1e-3
+    assert (on_ball | on_floor).all()
+    np.testing.assert_allclose(np.linalg.norm(kept.X[kept.miss], axis=1), 1.0, rtol=1e-9)
+
+
+def test_reuse_lowers_the_error_and_keeps_the_mean(ball):
+    """Against the traced reference (256 samples): reuse lowers the RMSE of the 16-sample
+    cached render, and averaged over seeds it stays where the plain cache is (its bias is
+    small next to the noise it removes)."""
+    ctx, bm, ref = ball
+    m = ref.reflector
+    seeds = range(4)
+    plain = [render(ctx, "cache", 16, brickmap=bm, size=SIZE, seed=s, reuse_neighbours=0)
+             for s in seeds]
+    reused = [render(ctx, "cache", 16, brickmap=bm, size=SIZE, seed=s) for s in seeds]
+    e_plain = np.mean([rmse(ref.image, r.image, m) for r in plain])
+    e_reused = np.mean([rmse(ref.image, r.image, m) for r in reused])
+    assert e_reused < 0.8 * e_plain, (e_reused, e_plain)
+    mean_plain = np.mean([r.image for r in plain], axis=0)
+    mean_reused = np.mean([r.image for r in reused], axis=0)
+    noise = np.sqrt(np.var([r.image for r in plain], axis=0, ddof=1)[m].mean())
+    assert rmse(mean_plain, mean_reused, m) < 0.5 * noise
+
+
+def test_same_seed_same_image(ball):
+    ctx, bm, _ = ball
+    a = render(ctx, "cache", 8, brickmap=bm, size=SIZE, seed=5)
+    b = render(ctx, "cache", 8, brickmap=bm, size=SIZE, seed=5)
+    c = render(ctx, "cache", 8, brickmap=bm, size=SIZE, seed=6)
+    np.testing.assert_array_equal(a.image, b.image)
+    assert not np.array_equal(a.image, c.image)
