@@ -11,10 +11,11 @@ needs the optional aspectRatio and places a camera as if it were a root node).
 Mapping (README, "glTF and USD scenes", is the user's copy of these tables):
 
 - material: colour = baseColorFactor (linear), or an `image` texture of baseColorTexture's
-  file (sRGB); diffuse = 1 - metallic; F0 = 0.04 (1 - metallic) + mean(baseColorFactor)
-  metallic (a metal's reflectance is its base colour, here its mean: the project's
-  reflectivity is one number) is the Blinn-Phong
-  `specular` and, on reflectors, the `reflectivity`; lobe "ggx" with alpha = roughness^2;
+  file (sRGB; an embedded image is first written to a file named by its content);
+  diffuse = 1 - metallic; F0 = 0.04 (1 - metallic) + mean(baseColorFactor) metallic (a
+  metal's reflectance is its base colour, here its mean: the project's reflectivity is one
+  number) is the Blinn-Phong `specular` and, on reflectors, the `reflectivity`; lobe "ggx"
+  with alpha = roughness^2;
   shininess = 2 / alpha^2 - 2 (the Blinn-Phong exponent of the same lobe width, Walter et
   al. 2007), clamped to [1, 10^4]; emission = emissiveFactor x emissive_strength.
 - a reflector is a material with metallic > 0 or roughness < `REFLECTOR_ROUGHNESS`; every
