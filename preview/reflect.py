@@ -239,8 +239,12 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
         if progress:
             progress(b + 1, len(batches))
     if neighbours > 0:
+        # cached pixels whose every ray is shaded (lobes sharper than trace_below) stay as
+        # the traced reference has them (asked of the traced method, every pixel reuses)
+        eligible = _sharpness(scene, method, rs, lobe)[0] != ALWAYS \
+            if method == "cache" else None
         reflected = reuse(reflected, kept, samples, rpix, w, h, rs, rwo, lobe,
-                          neighbours=neighbours, seed=seed)
+                          neighbours=neighbours, seed=seed, eligible=eligible)
     reflect_seconds = time.perf_counter() - start
     return compose(cp, w, h, rpix, lobe.reflectivity, reflected, seconds=reflect_seconds,
                    rays=ctx.rays() - rays0,

@@ -122,15 +122,36 @@ def _density(j, p, x0, x1, x2, is_miss, P, Ng, R, cos_max, N, wo, alpha, is_ggx)
     return _lobe_pdf(e0, e1, e2, j, R, cos_max, N, wo, alpha, is_ggx) * jac
 
 
+@njit(cache=True, inline="always")
+def _canonical_weight(p, i, K, nc, m, chosen, X, miss, P, Ng, R, cos_max, N, wo, alpha,
+                      is_ggx):
+    """w_c of p's own kept sample i: (1/K) sum over its K chosen neighbours q of
+    nc p_c / (m p_q + nc p_c); 1 for a sample outside what its lobe's pdf says (mirrored
+    under the surface), which no neighbour can take."""
+    pc = _density(p, p, X[i, 0], X[i, 1], X[i, 2], miss[i], P, Ng, R, cos_max, N, wo, alpha,
+                  is_ggx)
+    if pc <= 0.0:
+        return 1.0
+    w = 0.0
+    for a in range(K):
+        pq = _density(chosen[p, a], p, X[i, 0], X[i, 1], X[i, 2], miss[i], P, Ng, R, cos_max,
+                      N, wo, alpha, is_ggx)
+        w += nc * pc / (m * pq + nc * pc)
+    return w / K
+
+
 @njit(parallel=True, cache=True)
 def _reuse(width, height, px, py, index, P, Ng, N, R, wo, cos_max, alpha, is_ggx, obj, s,
-           shared, X, miss, L, offsets, seed, spread, nearest, baseline, canonical, mean,
-           chosen, out):
+           shared, X, miss, L, offsets, seed, spread, nearest, baseline, canonical, eligible,
+           mean, chosen, wc, out):
     k = px.shape[0]
     n_off = offsets.shape[0]
     budget = chosen.shape[1]
     m = float(shared)
     for p in prange(k):
+        out[p, 0], out[p, 1], out[p, 2] = mean[p, 0], mean[p, 1], mean[p, 2]
+        if not eligible[p]:
+            continue
         # this pixel's neighbours: `budget` consecutive offsets of the (shuffled) disk, from
         # a start hashed from its position and the seed; distinct, so none counts twice
         h = splitmix64(np.uint64(py[p] * width + px[p]) * np.uint64(0x9E3779B97F4A7C15)
@@ -143,7 +164,7 @@ def _reuse(width, height, px, py, index, P, Ng, N, R, wo, cos_max, alpha, is_ggx
             if qx < 0 or qy < 0 or qx >= width or qy >= height:
                 continue
             q = index[qy * width + qx]
-            if q < 0 or q == p or obj[q] != obj[p]:
+            if q < 0 or q == p or not eligible[q] or obj[q] != obj[p]:
                 continue
             if N[q, 0] * N[p, 0] + N[q, 1] * N[p, 1] + N[q, 2] * N[p, 2] < _COS_NORMALS:
                 continue
@@ -159,12 +180,11 @@ def _reuse(width, height, px, py, index, P, Ng, N, R, wo, cos_max, alpha, is_ggx
                 continue
             chosen[p, K] = q
             K += 1
-        out[p, 0], out[p, 1], out[p, 2] = mean[p, 0], mean[p, 1], mean[p, 2]
         if K == 0:
             continue
         # pairwise MIS: n_c p_c / K against each neighbour's n_i p_i (module docstring)
         nc = canonical / K
-        a0, a1, a2, wsum = mean[p, 0], mean[p, 1], mean[p, 2], 1.0
+        a0 = a1 = a2 = wsum = 0.0
         # the neighbours' samples: sum_i sum_j (1/K) p_c L / (m p_i + nc p_c)
         for a in range(K):
             q = chosen[p, a]
@@ -180,21 +200,23 @@ def _reuse(width, height, px, py, index, P, Ng, N, R, wo, cos_max, alpha, is_ggx
                     continue
                 f = pc / (K * (m * pi + nc * pc))
                 a0, a1, a2, wsum = a0 + f * L[i, 0], a1 + f * L[i, 1], a2 + f * L[i, 2], wsum + f
-        # the own samples keep w_c = (1/K) sum_i nc p_c / (m p_i + nc p_c) of their weight:
-        # own mean - (1/m) sum_kept (1 - w_c) L (all s samples keep the mean's strata)
+        # the own samples keep w_c = (1/K) sum_q nc p_c / (m p_q + nc p_c) of their weight.
+        # All s of them are in the mean, only the kept m are known one by one: the mean
+        # weighs their average w_c and the kept ones add their deviation from it, so the
+        # strata of all s stay whole (exactly (1/s) sum w_c L when all are kept)
+        wbar = 0.0
         for t in range(shared):
             i = p * shared + t
-            pc = _density(p, p, X[i, 0], X[i, 1], X[i, 2], miss[i], P, Ng, R, cos_max, N,
-                          wo, alpha, is_ggx)
-            if pc <= 0.0:  # mirrored under the surface: outside what the lobe's pdf says
-                continue
-            wc = 0.0
-            for a in range(K):
-                pi = _density(chosen[p, a], p, X[i, 0], X[i, 1], X[i, 2], miss[i], P, Ng, R,
-                              cos_max, N, wo, alpha, is_ggx)
-                wc += nc * pc / (m * pi + nc * pc)
-            f = (1.0 - wc / K) / m
-            a0, a1, a2, wsum = a0 - f * L[i, 0], a1 - f * L[i, 1], a2 - f * L[i, 2], wsum - f
+            wc[p, t] = _canonical_weight(p, i, K, nc, m, chosen, X, miss, P, Ng, R, cos_max,
+                                         N, wo, alpha, is_ggx)
+            wbar += wc[p, t]
+        wbar /= m
+        a0, a1, a2, wsum = a0 + wbar * mean[p, 0], a1 + wbar * mean[p, 1], \
+            a2 + wbar * mean[p, 2], wsum + wbar
+        for t in range(shared):
+            i = p * shared + t
+            f = (wc[p, t] - wbar) / m
+            a0, a1, a2 = a0 + f * L[i, 0], a1 + f * L[i, 1], a2 + f * L[i, 2]
         # normalised by the weights' sum (1 in expectation): a constant reads back exactly
         if wsum > 1e-6:
             out[p, 0], out[p, 1], out[p, 2] = a0 / wsum, a1 / wsum, a2 / wsum
@@ -237,10 +259,13 @@ class SharedSamples:
 
 
 def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, *,
-          neighbours=NEIGHBOURS, radius=RADIUS, baseline=None, seed=0):
+          neighbours=NEIGHBOURS, radius=RADIUS, baseline=None, seed=0, eligible=None):
     """Each reflector pixel's mean reflected radiance (k,3) with its neighbours' samples
     reused (the module docstring); `mean` is its own s samples' mean, `rpix` the pixels
-    (flat, row-major), `surf`/`wo`/`lobe` their surface, view and lobe records."""
+    (flat, row-major), `surf`/`wo`/`lobe` their surface, view and lobe records; `eligible`
+    (k,) bool, the pixels that take part (default all): a pixel whose rays are all traced
+    and shaded (a lobe sharper than its trace_below) keeps its own mean, as the traced
+    reference has it."""
     k = len(rpix)
     out = np.empty((k, 3))
     if k == 0 or neighbours <= 0 or samples.shared == 0:
@@ -262,5 +287,7 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
            samples.X, samples.miss, samples.L, disk_offsets(radius),
            int(seed) & 0xFFFFFFFF, spread, nearest,
            float(BASELINE if baseline is None else baseline), canonical_count(s),
-           f64(mean, np.float64), np.empty((k, int(neighbours)), np.int64), out)
+           np.ones(k, np.bool_) if eligible is None else f64(eligible, np.bool_),
+           f64(mean, np.float64), np.empty((k, int(neighbours)), np.int64),
+           np.empty((k, samples.shared)), out)
     return out
