@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bake.cache import streaming
 from bake.cache.brickmap import lookup
 from bake.errors import BakeError
 from bake.pipeline import bakery, dice
@@ -128,3 +129,28 @@ def test_budget_refused_before_any_work(mesh_dir, monkeypatch):
     monkeypatch.setattr(bakery, "Geometry", boom)
     with pytest.raises(BakeError, match="over the budget of 1000 points"):
         bake_scene(_scene(mesh_dir), max_points=1000)
+
+
+def test_triangle_box_test_never_misses_an_overlap():
+    """The cover's separating-axis test against points sampled on the triangle: a triangle
+    with a point inside the cube must be found overlapping it (a miss would drop that brick's
+    weight); one whose every point is far from the cube must not."""
+    rng = np.random.default_rng(3)
+    uv = rng.random((4000, 2))
+    uv = np.where(uv.sum(axis=1, keepdims=True) > 1, 1 - uv, uv)
+    hits = misses = 0
+    for _ in range(3000):
+        v = rng.normal(size=(3, 3)) * rng.choice([0.05, 0.5, 2.0])
+        c, h = rng.normal(size=3) * 0.5, float(rng.choice([0.05, 0.3, 1.0]))
+        pts = v[0] + uv[:, :1] * (v[1] - v[0]) + uv[:, 1:] * (v[2] - v[0])
+        inside = np.all(np.abs(pts - c) <= h, axis=1).any()
+        found = streaming._tri_box(v, c[0], c[1], c[2], h)
+        if inside:
+            assert found, (v, c, h)
+            hits += 1
+        # (points on the triangle at most ~2% of its size apart: 4000 samples)
+        gap = np.max(np.abs(pts - c), axis=1).min() - h
+        if gap > 0.05 * np.ptp(v, axis=0).max():
+            assert not found, (v, c, h, gap)
+            misses += 1
+    assert hits > 300 and misses > 300, (hits, misses)

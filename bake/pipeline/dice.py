@@ -65,6 +65,23 @@ def _template(n):
     return np.concatenate([ups, dns])
 
 
+def _lattice(n):
+    """The n-subdivision's grid points (m, 3 barycentric weights, computed as `_template`
+    computes its corners) and each sub-triangle's corners as indices into them (n*n, 3): a
+    grid point is a corner of up to six sub-triangles, so it is placed and displaced once."""
+    i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+    on = (i + j) <= n
+    a, b = i[on], j[on]
+    index = np.full((n + 1, n + 1), -1)
+    index[a, b] = np.arange(len(a))
+    weights = np.stack([1 - a / n - b / n, a / n, b / n], axis=-1)
+    iu, ju = np.nonzero((np.add.outer(np.arange(n), np.arange(n))) <= n - 1)
+    idn, jdn = np.nonzero((np.add.outer(np.arange(n), np.arange(n))) <= n - 2)
+    ups = np.stack([index[iu, ju], index[iu + 1, ju], index[iu, ju + 1]], axis=1)
+    dns = np.stack([index[idn + 1, jdn], index[idn + 1, jdn + 1], index[idn, jdn + 1]], axis=1)
+    return weights, np.concatenate([ups, dns])
+
+
 def longest_edges(tri):
     """(k,) longest edge of each triangle of tri (k, 3, 3)."""
     return np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).max(axis=1)
@@ -221,29 +238,30 @@ def dice_range(scene, index, rate, start, stop) -> Micropolygons:
     for n in np.unique(ns):
         faces = start + np.flatnonzero(ns == n)
         per_chunk = max(1, CHUNK_MICROPOLYGONS // (n * n))
-        template = _template(int(n))
+        template, lattice = _template(int(n)), _lattice(int(n))
         for s in range(0, len(faces), per_chunk):
             chunk = faces[s:s + per_chunk]
-            mp = _dice_faces(o, index, chunk, template)
+            mp = _dice_faces(o, index, chunk, template, lattice)
             mp.size = np.repeat(rate[chunk - start], len(template))
             mp.stream = np.full(len(mp.area), start, np.int32)
             parts.append(mp)
     return _concat(parts)
 
 
-def _dice_faces(o, index, faces, template):
+def _dice_faces(o, index, faces, template, lattice):
     f = o.faces[faces]
-    # corners: (faces, sub, 3 corners, xyz) from barycentric weights of the three vertices.
-    P = np.einsum("scv,fvx->fscx", template, o.vertices[f])
-    Nv = np.einsum("scv,fvx->fscx", template, o.normals[f])
-    Nv /= np.maximum(np.linalg.norm(Nv, axis=-1, keepdims=True), 1e-300)
-    base = P.reshape(-1, 3, 3).mean(axis=1)
+    # grid points (faces, m, xyz) from barycentric weights of the three vertices, displaced
+    # once each; then every sub-triangle's corners (faces * sub, 3 corners, xyz) from them
+    weights, corner = lattice
+    G = np.einsum("mv,fvx->fmx", weights, o.vertices[f])
+    base = G[:, corner].reshape(-1, 3, 3).mean(axis=1)
     m = o.material
     if m.dents is not None:
-
-        h = dent_height(P.reshape(-1, 3), **m.dents).reshape(P.shape[:-1])
-        P = P + h[..., None] * Nv
-    P = P.reshape(-1, 3, 3)
+        Nv = np.einsum("mv,fvx->fmx", weights, o.normals[f])
+        Nv /= np.maximum(np.linalg.norm(Nv, axis=-1, keepdims=True), 1e-300)
+        h = dent_height(G.reshape(-1, 3), **m.dents).reshape(G.shape[:-1])
+        G = G + h[..., None] * Nv
+    P = G[:, corner].reshape(-1, 3, 3)
     cross = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
     length = np.linalg.norm(cross, axis=1)
     area = 0.5 * length
