@@ -21,7 +21,8 @@ from numba.extending import register_jitable
 _MASK = (1 << 64) - 1
 # Large odd constants: multiplying lattice coordinates by distinct ones before XOR-ing them
 # keeps neighbouring cells from sharing hash inputs; splitmix64's finalizer then avalanches.
-_P = (np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9))
+HASH_PRIMES = (0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9)
+_P = tuple(np.uint64(p) for p in HASH_PRIMES)
 _CHUNK = 1 << 17  # points per batch: bounds temporary memory (Worley makes (n, 27, 3) arrays)
 
 # Fixed gradient tables (unit vectors), indexed by the low hash bits. Unit length gives the
@@ -33,15 +34,25 @@ _G3 /= np.linalg.norm(_G3, axis=1, keepdims=True)
 _a = _rng.permutation(256) * (2.0 * np.pi / 256.0)
 _G2 = np.stack([np.cos(_a), np.sin(_a)], axis=1)
 del _rng, _a
+GRADIENTS_3D, GRADIENTS_2D = _G3, _G2  # public names: the viewer's GLSL reads the same tables
+
+
+# splitmix64's finalizer: xor-shift by SHIFTS[k], then multiply by MULTIPLIERS[k] (k = 0, 1),
+# then a last xor-shift. Module constants so the viewer's GLSL copy is generated from them.
+SPLITMIX_SHIFTS = (30, 27, 31)
+SPLITMIX_MULTIPLIERS = (0xBF58476D1CE4E5B9, 0x94D049BB133111EB)
+_S0, _S1, _S2 = (np.uint64(s) for s in SPLITMIX_SHIFTS)
+_M0, _M1 = (np.uint64(m) for m in SPLITMIX_MULTIPLIERS)
+SUB_SEED_MULTIPLIER = 0x632BE59BD9B4E019  # sub_seed's stream step (a large odd constant)
 
 
 @register_jitable
 def splitmix64(h):
     """splitmix64's finalizer (Steele, Lea, Flood 2014): avalanches uint64 bits. The one
     definition: numpy uint64 arrays from Python, uint64 scalars inside numba kernels."""
-    h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return h ^ (h >> np.uint64(31))
+    h = (h ^ (h >> _S0)) * _M0
+    h = (h ^ (h >> _S1)) * _M1
+    return h ^ (h >> _S2)
 
 
 def _mix_py(x: int) -> int:
@@ -51,7 +62,7 @@ def _mix_py(x: int) -> int:
 
 def sub_seed(seed: int, k: int) -> int:
     """A derived seed for the k-th independent stream of `seed` (octaves, texture layers)."""
-    return _mix_py(_mix_py(int(seed)) + 0x632BE59BD9B4E019 * (int(k) + 1))
+    return _mix_py(_mix_py(int(seed)) + SUB_SEED_MULTIPLIER * (int(k) + 1))
 
 
 def _mix(h: np.ndarray) -> np.ndarray:
