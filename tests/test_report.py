@@ -14,6 +14,7 @@ import shutil
 import stat
 from pathlib import Path
 
+import numpy as np
 import pytest
 import tomli_w
 
@@ -58,11 +59,15 @@ def test_report_has_every_field(tiny):
     for row in rep["rows"]:
         for key in R.ROW_FIELDS:
             assert key in row, key
-        assert row["seconds"] > 0 and row["rays"] > 0
+        assert row["seconds"] > 0
+        # every row counts the shared camera pass's rays; cones march, they cast no more
+        extra = row["rays"] - rep["camera_pass"]["rays"]
+        assert (extra == 0 if row["method"] == "vct" else extra > 0), row
         assert math.isfinite(row["rmse"]) and 0 <= row["flip"] <= 1
         assert len(row["seconds_runs"]) == rep["repeats"]
-        if row["method"] == "cache":  # each rung's rows carry that rung's own bake
+        if row["method"] != "traced":  # each rung's rows carry that rung's own bake
             assert row["hit_lighting"] in R.HIT_LIGHTING
+            assert (row["kernel"] is None) == (row["method"] == "vct")
             assert row["seconds_with_bake"] == pytest.approx(
                 row["seconds"] + rep["bake"]["by_rung"][row["hit_lighting"]]["seconds"]["total"])
         else:
@@ -85,6 +90,8 @@ def test_sweep_covers_methods_kernels_rungs_and_the_papers_pair(tiny):
     for s in (1, 4, R.CACHE_SAMPLES):
         expected |= {("cache", default_kernel, rung, s) for rung in R.HIT_LIGHTING}
         expected |= {("cache", k, default_rung, s) for k in R.KERNELS}
+    # cone tracing on the claim's rung, at the asked sub-cone counts
+    expected |= {("vct", None, default_rung, s) for s in (1, 4)}
     assert have == expected
     assert len(have) == len(rep["rows"])
 
@@ -120,6 +127,50 @@ def test_every_rung_is_baked_and_compared(tiny):
         assert rv["speedup"][rv["default"]][metric] == rep["speedup"][metric]
     best = max(R.HIT_LIGHTING, key=lambda rung: rv["speedup"][rung]["rmse"]["bake_reused"])
     assert rv["faster"] == best
+
+
+def test_cone_tracing_rows_measured_plotted_and_tabled(tiny):
+    """vct rows: their error is that of a fresh cone-traced render against the reference
+    (the same numbers, not just a number); they are a curve of the plot, rows of the table,
+    and the "Cone tracing" section's ratios are theirs over cache@16's and traced@64's."""
+    from bake.pipeline.bakery import DEFAULT_NEED, bake_scene
+    from preview.metrics import rmse
+    from preview.reflect import Context
+    from preview.vct import render_vct
+
+    scene, out, rep = tiny
+    rows = R.Rows.from_dicts(rep["rows"])
+    rung = rep["claim"]["hit_lighting"]
+    vct = rows.curve("vct", None, rung)
+    assert [v.samples for v in vct] == [1, 4]
+    with np.load(rep["reference"]["path"]) as z:
+        ref, mask = z["image"], z["reflector"]
+    bm = bake_scene(scene, need=DEFAULT_NEED).brickmap  # as the report bakes it (deterministic)
+    fresh = render_vct(Context.build(scene), 1, brickmap=bm, size=SIZE)
+    assert vct[0].rmse == pytest.approx(rmse(ref, fresh.image, mask), rel=1e-6)
+    assert vct[0].seconds_with_bake == pytest.approx(
+        vct[0].seconds + rep["bake"]["by_rung"][rung]["seconds"]["total"])
+
+    ct = rep["cone_tracing"]
+    c = rows["cache", rep["claim"]["kernel"], rung, R.CACHE_SAMPLES]
+    t = rows["traced", None, None, R.TRACED_SAMPLES]
+    assert [e["samples"] for e in ct["rows"]] == [1, 4]
+    for e, v in zip(ct["rows"], vct, strict=True):
+        for name, o in (("cache", c), ("traced", t)):
+            got = e["against"][name]
+            assert got["ratio"]["rmse"] == pytest.approx(v.rmse / o.rmse)
+            assert got["ratio"]["time"] == pytest.approx(v.seconds / o.seconds)
+            assert ("rmse" in got["wins"]) == (v.rmse < o.rmse)
+
+    md = (out / "report.md").read_text()
+    assert f"| vct |  | {rung} | 1 |" in md and f"| vct |  | {rung} | 4 |" in md
+    assert "## Cone tracing" in md
+    fig = R.draw_error_vs_time(rep)
+    ax = fig.axes[0]
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    assert f"vct ({rung})" in lines and f"vct ({rung}) + bake" in lines
+    x, y = lines[f"vct ({rung})"].get_data()
+    assert list(x) == [v.seconds for v in vct] and list(y) == [v.rmse for v in vct]
 
 
 def test_traced_error_falls_with_samples(tiny):

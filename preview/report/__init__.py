@@ -1,13 +1,15 @@
 """Speed against error: ``preview report SCENE [-o DIR] [--json]``.
 
-For each sample count of the sweep, the scene is rendered ray-traced and from the cache
-(on every hit-lighting rung, ``radiance`` and ``material``, with the scene's filter kernel,
-and with the other kernel on the scene's rung); each render is timed (wall clock, median of
-``--repeats`` runs) and compared on the reflector pixels with a high-sample traced reference
-(``preview.metrics``: RMSE of linear radiance, FLIP of the sRGB image). Each rung's bake is
-timed on its own and the cache's time is given with and without it (a bake is reused across
-looks and frames). The paper's comparison, the cache at 16 samples against tracing at 64,
-is always part of the sweep, and is made for the scene's rung and kernel.
+For each sample count of the sweep, the scene is rendered ray-traced and from the cache (on
+every hit-lighting rung, ``radiance`` and ``material``, with the scene's filter kernel, and
+with the other kernel on the scene's rung) and cone traced through the scene's rung's map
+(``preview.vct``, one cone per lobe and sub-cones up to 16); each render is timed (wall
+clock, median of ``--repeats`` runs) and compared on the reflector pixels with a high-sample
+traced reference (``preview.metrics``: RMSE of linear radiance, FLIP of the sRGB image).
+Each rung's bake is timed on its own and the cache's time is given with and without it (a
+bake is reused across looks and frames). The paper's comparison, the cache at 16 samples
+against tracing at 64, is always part of the sweep, and is made for the scene's rung and
+kernel.
 
 Outputs in DIR: ``report.md``, ``report.json``, ``error_vs_time.png``, ``side_by_side.png``
 and the cached ``reference-*.npz`` (with an EXR of it for looking at).
@@ -19,7 +21,8 @@ The package's modules, each importing only those above it:
 - `digest`: the reference's cache key, the scene's content and the code that renders it
 - `reference`: the traced reference, rendered once and kept on disk
 - `machine`: the machine a report ran on
-- `analysis`: the paper's claim, the speedup at equal error, the closer kernel and rung
+- `analysis`: the paper's claim, the speedup at equal error, the closer kernel and rung,
+  cone tracing against cache@16 and traced@64
 - `markdown`: ``report.md`` and the terminal summary
 - `plots`: ``error_vs_time.png`` and ``side_by_side.png``
 - `run`: the sweep itself (render, time, measure) and writing the report

@@ -19,6 +19,11 @@ what they bake and what a read costs, so they are also compared on speed against
 traced-equivalent speedup at equal error of each rung's cache@16, as above, the same yardstick
 for all of them (higher: the rung buys more error reduction per second).
 
+*Cone tracing* (`"method": "vct"` rows): each sub-cone count's error and time next to the
+claim's cache@16 and traced@64, as ratios (error over theirs, time over theirs; the
+reflection pass alone too, since the camera pass is the same in all three), and the same
+traced-equivalent speedup at equal error; `wins` names what it beats each of them on.
+
 Everything here is arithmetic on `preview.report.rows.Rows`; nothing renders or writes.
 """
 
@@ -192,3 +197,27 @@ def rmse_stalls(rows: Rows) -> list[tuple[int, int]]:
     traced = rows.curve("traced", None, None)
     return [(a.samples, b.samples) for a, b in zip(traced, traced[1:], strict=False)
             if b.rmse >= a.rmse]
+
+
+def compare_cone_tracing(rows: Rows, kernel, hit_lighting, bake_seconds) -> dict:
+    """The vct rows (rung `hit_lighting`) against cache@16 (`kernel`, the same rung) and
+    traced@64: per sub-cone count, the errors and times, their ratios to the two, the
+    speedup at equal error, and where it wins (`wins`: lower "rmse", "flip", shorter
+    "time", "reflection_pass" than each). Empty `rows` list when the sweep has no vct row."""
+    c = rows.find("cache", kernel, hit_lighting, CACHE_SAMPLES)
+    t = rows.find("traced", None, None, TRACED_SAMPLES)
+    others = {name: row for name, row in (("cache", c), ("traced", t)) if row}
+    out = []
+    for v in rows.curve("vct", None, hit_lighting):
+        entry = {"samples": v.samples, "rmse": v.rmse, "flip": v.flip, "seconds": v.seconds,
+                 "seconds_reflect": v.seconds_reflect, "against": {}}
+        for name, o in others.items():
+            ratios = {"rmse": v.rmse / max(o.rmse, 1e-300), "flip": v.flip / max(o.flip, 1e-300),
+                      "time": v.seconds / o.seconds,
+                      "reflection_pass": v.seconds_reflect / max(o.seconds_reflect, 1e-300)}
+            entry["against"][name] = {"samples": o.samples, "ratio": ratios,
+                                      "wins": [k for k, x in ratios.items() if x < 1.0]}
+        entry["speedup"] = speedup_at_equal_error(rows, v, bake_seconds)
+        out.append(entry)
+    return {"hit_lighting": hit_lighting, "cache_kernel": kernel,
+            "cache_samples": CACHE_SAMPLES, "traced_samples": TRACED_SAMPLES, "rows": out}

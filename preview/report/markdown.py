@@ -1,10 +1,11 @@
 """The report as text: ``report.md`` and the summary printed on the terminal.
 
-The table has a row per (method, kernel, hit-lighting rung, samples), the rung in a column of
-its own; a section says which rung is closer to the reference and which wins on speed against
-error. The text and the summary are made from the report's dict alone (what ``report.json``
-holds), never from the run that produced it, so a saved report can be written out again.
-Numbers are rounded for reading (`fmt`); the JSON keeps them whole.
+The table has a row per (method, kernel, hit-lighting rung, samples), the rung in a column
+of its own; a section says which rung is closer to the reference and which wins on speed
+against error; another sets the cone-traced rows beside cache@16 and traced@64. The text and
+the summary are made from the report's dict alone (what ``report.json`` holds), never from
+the run that produced it, so a saved report can be written out again. Numbers are rounded
+for reading (`fmt`); the JSON keeps them whole.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ def markdown_table(report) -> str:
              "| time + bake (s) | rays | RMSE | FLIP |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in Rows.from_dicts(report["rows"]):
-        with_bake = fmt(r.seconds_with_bake) if r.method == "cache" else ""
+        with_bake = fmt(r.seconds_with_bake) if r.uses_bake else ""
         lines.append(f"| {r.method} | {r.kernel or ''} | {r.hit_lighting or ''} | {r.samples} | "
                      f"{fmt(r.seconds)} | {fmt(r.seconds_reflect)} | {with_bake} | "
                      f"{fmt(r.rays)} | "
@@ -84,6 +85,32 @@ def rungs_markdown(rv) -> list[str]:
         lines += ["", f"**{rv['faster']}** wins on speed against error (the larger speedup at "
                   f"equal RMSE with the bake reused); with the bake: "
                   f"**{rv['faster_with_bake']}**."]
+    return lines
+
+
+def cone_tracing_markdown(ct) -> list[str]:
+    """The "Cone tracing" section (`preview.report.analysis.compare_cone_tracing`): each
+    sub-cone count's error and time as multiples of cache@16's and traced@64's."""
+    if not ct or not ct["rows"]:
+        return []
+    lines = ["## Cone tracing", "",
+             f"`preview.vct` marches the {ct['hit_lighting']} map (no rays; samples are "
+             f"sub-cones per lobe), against cache@{ct['cache_samples']} "
+             f"({ct['cache_kernel']}, the same map) and traced@{ct['traced_samples']}: "
+             f"multiples of their RMSE, FLIP, time and reflection-pass time (below 1: vct "
+             f"wins).", "",
+             "| sub-cones | RMSE | FLIP | time (s) | reflection pass (s) | vs cache: RMSE, FLIP, "
+             "time, pass | vs traced: RMSE, FLIP, time, pass | traced's time at equal RMSE |",
+             "|---:|---:|---:|---:|---:|---|---|---:|"]
+    for e in ct["rows"]:
+        vs = [", ".join(f"{fmt(x)}x" for x in e["against"][n]["ratio"].values())
+              if n in e["against"] else "-" for n in ("cache", "traced")]
+        sp = e["speedup"]["rmse"]
+        at = (f"{fmt(sp['traced_seconds_at_equal_error'])} s"
+              f"{' (extrapolated)' * sp['extrapolated']}")
+        lines.append(f"| {e['samples']} | {e['rmse']:.4g} | {e['flip']:.4g} | "
+                     f"{fmt(e['seconds'])} | {fmt(e['seconds_reflect'])} | {vs[0]} | {vs[1]} "
+                     f"| {at} |")
     return lines
 
 
@@ -179,12 +206,15 @@ def markdown(report) -> str:
             f"RMSE is {kv['geometric_mean_rmse_ratio_paper_over_footprint']:.3g}x footprint's "
             "(geometric mean).")
     lines += ["", *rungs_markdown(report["rungs"])]
+    ct = cone_tracing_markdown(report.get("cone_tracing"))
+    if ct:
+        lines += ["", *ct]
     lines += [
         "",
         "## Files",
         "",
         "- `error_vs_time.png`: error against time, log-log, one curve per method, kernel "
-        "and hit-lighting rung; dashed: the cache with its rung's bake time added.",
+        "and hit-lighting rung; dashed: the cache (and vct) with its rung's bake time added.",
         f"- `side_by_side.png`: cache@{c['cache_samples']} ({c['kernel']}, "
         f"{c['hit_lighting']}) | traced@{c['traced_samples']} | "
         f"FLIP error map of cache@{c['cache_samples']} against the reference | reference.",

@@ -1,14 +1,15 @@
 """The report's figures: ``error_vs_time.png`` and ``side_by_side.png``.
 
 *Error against time* is log-log, one curve per method, kernel and hit-lighting rung (the
-cache's also dashed with its own rung's bake time added), each point labelled with its sample
-count; a curve's colour is fixed by its kernel and rung (`curve_color`), so the same curve
-looks the same in every report, and one legend beside both panels names them. Its time axis
-spans anything from a fraction of a decade to several, and matplotlib's default log ticks
-then label minor ticks in scientific notation ("2x10^0 3x10^0 4x10^0 ..."), which run into
-one unreadable row. So the time axis gets few major ticks in plain numbers (`time_axis`): one
-per decade (or per few decades) on a wide axis, 1-2-5 steps on a narrower one, round numbers
-evenly spaced on a very narrow one, and no labels on minor ticks.
+cache's and the cone tracer's, `vct`, also dashed with its own rung's bake time added), each
+point labelled with its sample count; a curve's colour is fixed by its kernel and rung
+(`curve_color`), so the same curve looks the same in every report, and one legend beside
+both panels names them. Its time axis spans anything from a fraction of a decade to several,
+and matplotlib's default log ticks then label minor ticks in scientific notation ("2x10^0
+3x10^0 4x10^0 ..."), which run into one unreadable row. So the time axis gets few major
+ticks in plain numbers (`time_axis`): one per decade (or per few decades) on a wide axis,
+1-2-5 steps on a narrower one, round numbers evenly spaced on a very narrow one, and no
+labels on minor ticks.
 
 *Side by side*: cache@16 (the claim's kernel and rung) | traced@64 | FLIP error map of
 cache@16 against the reference | the reference, labelled with their errors; small images are
@@ -30,6 +31,7 @@ from preview.metrics import flip_map, rmse
 from preview.report.rows import CACHE_SAMPLES, TRACED_SAMPLES, Rows
 
 TRACED_COLOR = "tab:blue"
+VCT_COLOR = "black"  # one map per report is cone traced (the claim's rung)
 # The cache's curves, rung by rung, kernel by kernel (the seed's radiance rung keeps the
 # colours the kernels had before there were rungs).
 CACHE_COLORS = ("tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
@@ -47,16 +49,20 @@ def _pyplot():
 
 
 def curve_color(method, kernel, hit_lighting) -> str:
-    """The colour of one curve: traced's, or the cache's for its rung and kernel."""
+    """The colour of one curve: traced's, vct's, or the cache's for its rung and kernel."""
     if method == "traced":
         return TRACED_COLOR
+    if method == "vct":
+        return VCT_COLOR
     i = HIT_LIGHTING.index(hit_lighting) * len(KERNELS) + KERNELS.index(kernel)
     return CACHE_COLORS[i % len(CACHE_COLORS)]
 
 
 def curve_name(method, kernel, hit_lighting) -> str:
-    """A curve's legend: "traced", or "cache (footprint, radiance)"."""
-    return method if method == "traced" else f"cache ({kernel}, {hit_lighting})"
+    """A curve's legend: "traced", "cache (footprint, radiance)" or "vct (radiance)"."""
+    if method == "traced":
+        return method
+    return f"vct ({hit_lighting})" if method == "vct" else f"cache ({kernel}, {hit_lighting})"
 
 
 def time_axis(ax):
@@ -90,7 +96,7 @@ def draw_error_vs_time(report):
             for r, x, y in zip(cur, t, e, strict=True):
                 ax.annotate(str(r.samples), (x, y), fontsize=7,
                             textcoords="offset points", xytext=(3, 3), color=color)
-            if key[0] == "cache":
+            if key[0] != "traced":
                 ax.plot([r.seconds_with_bake for r in cur], e, "s--", color=color, alpha=0.6,
                         ms=4, label=f"{name} + bake")
         c = report["claim"]

@@ -12,6 +12,9 @@ A cache row says which hit-lighting rung its map held (`bake.render.hit_lighting
 cached read returns at a reflection hit); the rung is part of the key because the same
 kernel at the same sample count is a different render, with its own bake, on each rung.
 Traced rows shade at the hit with rays and hold no rung (None), as they hold no kernel.
+Cone-traced rows (`"method": "vct"`, `preview.vct`) march the cache's map: no kernel (None),
+the rung their map holds, `samples` the sub-cones per lobe, no rays past the camera pass's,
+and their time with the bake as the cache's, since they read the same bake.
 
 The paper's comparison (the cache at 16 samples against tracing at 64, its Fig. 1) is part
 of every sweep; its sample counts live here because both the sweep (which rows to run) and
@@ -30,17 +33,19 @@ class ReportRow:
     """One render of the sweep: its timings (wall clock, seconds) and its error against the
     reference on the reflector pixels."""
 
-    method: str  # "cache" or "traced"
-    kernel: str | None  # the cache's filter kernel; None for traced
-    hit_lighting: str | None  # the cache's rung (bake.scene.types.HIT_LIGHTING); None for traced
-    samples: int
+    method: str  # "cache", "traced" or "vct"
+    kernel: str | None  # the cache's filter kernel; None for traced and vct
+    # the rung of the map read (bake.scene.types.HIT_LIGHTING): cache and vct; None for traced
+    hit_lighting: str | None
+    samples: int  # lobe samples; vct: sub-cones per lobe
     seconds: float  # median wall time of the whole render
     seconds_runs: list[float]  # every run's wall time
     # the reflection pass alone: the camera pass (primary rays, every pixel's own shading) is
     # the same work in both methods and not what the cache speeds up
     seconds_reflect: float
-    seconds_with_bake: float  # the cache's time with its own rung's bake; traced: `seconds`
-    rays: int
+    # cache and vct: the time with its own rung's bake; traced: `seconds`
+    seconds_with_bake: float
+    rays: int  # every ray cast, the camera pass's included (vct: those alone)
     rmse: float  # of linear radiance
     flip: float  # of the sRGB image
     reflector_pixels: int
@@ -55,6 +60,11 @@ class ReportRow:
     @property
     def key(self) -> tuple[str, str | None, str | None, int]:
         return (*self.curve_key, self.samples)
+
+    @property
+    def uses_bake(self) -> bool:
+        """Whether the row reads a bake (cache, vct): its time with the bake is its own."""
+        return self.method != "traced"
 
     def to_dict(self) -> dict:
         """The row as report.json holds it."""

@@ -12,11 +12,15 @@ Every hit-lighting rung (DESIGN.md, "Hit lighting: a ladder, measured") is its o
 a copy of the scene with only `hit_lighting` changed, and its own rows. The sweep is the
 requested sample counts for tracing; for the cache, every rung with the default kernel and
 every other kernel on the default rung only, so the kernel comparison stays without
-multiplying the sweep by the kernels; plus the paper's pair (cache@16, traced@64) whatever was
-asked, since the claim and the speedup are defined on it. The claim is made for the scene's
-kernel and rung (the rung can be named instead), or for the first swept where the scene's is
-not swept. `run_report` returns the report as a dict with `REPORT_FIELDS` (what
-``report.json`` holds) and writes the files into the output folder.
+multiplying the sweep by the kernels; plus the paper's pair (cache@16, traced@64) whatever
+was asked, since the claim and the speedup are defined on it. The claim is made for the
+scene's kernel and rung (the rung can be named instead), or for the first swept where the
+scene's is not swept. Cone tracing (`preview.vct`) reads the claim's rung's map: its rows
+are that rung's sub-cone counts up to `VCT_MAX_SUB_CONES` among those asked (1, one cone per
+lobe, always), placed with the others on the plot and in the table, and compared with
+cache@16 and traced@64 in ``report["cone_tracing"]``. `run_report` returns the report as a
+dict with `REPORT_FIELDS` (what ``report.json`` holds) and writes the files into the output
+folder.
 """
 
 from __future__ import annotations
@@ -38,20 +42,38 @@ from preview.hard_cases import markdown as hard_cases_markdown
 from preview.hard_cases import run_hard_cases
 from preview.metrics import flip, rmse
 from preview.reflect import Context, render
-from preview.report.analysis import claim_and_speedup, compare_kernels, compare_rungs
+from preview.report.analysis import (
+    claim_and_speedup,
+    compare_cone_tracing,
+    compare_kernels,
+    compare_rungs,
+)
 from preview.report.digest import scene_hash
 from preview.report.machine import machine_info
 from preview.report.markdown import markdown
 from preview.report.plots import plot_error_vs_time, side_by_side
 from preview.report.reference import DEFAULT_REFERENCE_SAMPLES, reference_image
 from preview.report.rows import CACHE_SAMPLES, TRACED_SAMPLES, ReportRow, Rows
+from preview.vct import render_vct
 
 DEFAULT_SAMPLES = (1, 4, 16, 64, 256)
+# Sub-cones cost a march each and narrow every read (finer levels, more steps): past 16 a vct
+# row costs more than cache@16 for no gain measured (README, "Cone tracing").
+VCT_MAX_SUB_CONES = 16
 
 # Every report (and report.json) has these keys; every row of report["rows"] has ROW_FIELDS.
 REPORT_FIELDS = ("scene", "scene_hash", "size", "seed", "samples", "repeats", "machine",
                  "reference", "bake", "rows", "kernels", "rungs", "claim", "speedup", "files",
-                 "camera_pass", "seconds")
+                 "camera_pass", "seconds", "cone_tracing")
+
+
+def _render(ctx, method, samples, *, brickmap, kernel, size, seed, progress, reuse_neighbours):
+    """One render of a row: the ray methods (`preview.reflect.render`) or the cone march
+    (`preview.vct.render_vct`: no kernel, seed or reuse; its samples are sub-cones)."""
+    if method == "vct":
+        return render_vct(ctx, samples, brickmap=brickmap, size=size, progress=progress)
+    return render(ctx, method, samples, brickmap=brickmap, kernel=kernel, size=size, seed=seed,
+                  progress=progress, reuse_neighbours=reuse_neighbours)
 
 
 def _timed(ctx, method, samples, repeats, **kw):
@@ -62,7 +84,7 @@ def _timed(ctx, method, samples, repeats, **kw):
 
     first, runs, reflect = None, [], []
     for _ in range(repeats):
-        r = render(ctx, method, samples, **kw)
+        r = _render(ctx, method, samples, **kw)
         runs.append(r.seconds)
         reflect.append(r.stats["seconds_reflect"])
         if first is None:
@@ -77,7 +99,7 @@ def _row(method, kernel, hit_lighting, samples, r, runs, bake_seconds, ref, mask
     return ReportRow(method=method, kernel=kernel, hit_lighting=hit_lighting, samples=samples,
                      seconds=sec, seconds_runs=runs,
                      seconds_reflect=r.stats["seconds_reflect_median"],
-                     seconds_with_bake=sec + bake_seconds if method == "cache" else sec,
+                     seconds_with_bake=sec + bake_seconds if method != "traced" else sec,
                      rays=int(r.rays), rmse=rmse(ref, r.image, mask),
                      flip=flip(ref, r.image, mask), reflector_pixels=int(mask.sum()),
                      reuse_neighbours=int(r.stats.get("reuse_neighbours", 0)))
@@ -166,6 +188,7 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
     render(ctx, "traced", 1, size=size, seed=seed)
     for r in rungs:
         render(ctx, "cache", 1, brickmap=bakes[r].brickmap, kernel=kernel, size=size, seed=seed)
+    render_vct(ctx, 1, brickmap=bakes[rung].brickmap, size=size)
     # The camera pass again, warm: every row reuses it and counts what it cost here.
     ctx.camera_passes.clear()
     camera_pass = ctx.camera_pass(*size)[0]
@@ -174,15 +197,17 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
     for k in kernels:
         for r in rungs if k == kernel else (rung,):
             plan += [("cache", k, r, s) for s in sorted(set(samples) | {CACHE_SAMPLES})]
+    plan += [("vct", None, rung, s)
+             for s in sorted({s for s in samples if s <= VCT_MAX_SUB_CONES} | {1})]
     rows, images = Rows(), {}
     for method, k, r, s in plan:
         label = f"{method}{'/' + k if k else ''}{'/' + r if r else ''} {s}"
         r_img, runs = _timed(ctx, method, s, repeats,
-                             brickmap=bakes[r].brickmap if method == "cache" else None,
+                             brickmap=bakes[r].brickmap if r else None,
                              kernel=k, size=size, seed=seed, progress=stage(label),
                              reuse_neighbours=reuse_neighbours if method == "cache" else 0)
         rows.add(_row(method, k, r, s, r_img, runs,
-                      bake_seconds[r] if method == "cache" else 0.0, ref, mask))
+                      bake_seconds[r] if r else 0.0, ref, mask))
         if (method, k, r, s) in (("cache", kernel, rung, CACHE_SAMPLES),
                                  ("traced", None, None, TRACED_SAMPLES)):
             images[method] = r_img.image
@@ -200,7 +225,8 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
               "speedup": speedup, "files": files,
               "camera_pass": {"seconds": camera_pass.seconds, "rays": camera_pass.rays,
                               "rows_reusing_it": len(plan)},
-              "seconds": None}
+              "seconds": None,
+              "cone_tracing": compare_cone_tracing(rows, kernel, rung, bake_seconds[rung])}
 
     plot_error_vs_time(report, out / "error_vs_time.png")
     side_by_side(images["cache"], images["traced"], ref, mask, out / "side_by_side.png",
