@@ -216,7 +216,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     if w < 1 or h < 1:
         raise ValueError(f"image size must be positive, got {w}x{h}")
     cp, reused = ctx.camera_pass(w, h)
-    clock = {"lookup": 0.0}
+    clock = {"lookup": 0.0, "reuse": 0.0}
     start, rays0, embree0 = time.perf_counter(), ctx.rays(), ctx.embree_seconds()
     pix, surf, wo = cp.pix, cp.surf, cp.wo
     is_refl = scene.reflector_mask()[surf.obj]
@@ -243,8 +243,10 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
         # the traced reference has them (asked of the traced method, every pixel reuses)
         eligible = _sharpness(scene, method, rs, lobe)[0] != ALWAYS \
             if method == "cache" else None
+        t0 = time.perf_counter()
         reflected = reuse(reflected, kept, samples, rpix, w, h, rs, rwo, lobe,
                           neighbours=neighbours, seed=seed, eligible=eligible)
+        clock["reuse"] = time.perf_counter() - t0
     reflect_seconds = time.perf_counter() - start
     return compose(cp, w, h, rpix, lobe.reflectivity, reflected, seconds=reflect_seconds,
                    rays=ctx.rays() - rays0,
@@ -264,6 +266,8 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
                           "seconds_primary_in_embree": cp.seconds_in_embree,
                           "seconds_reflect_in_embree": ctx.embree_seconds() - embree0,
                           "seconds_reflect_in_lookup": clock["lookup"],
+                          # spatial reuse of the samples (`preview.reuse`), after the pass
+                          "seconds_reflect_in_reuse": clock["reuse"],
                           "seconds_in_embree": cp.seconds_in_embree + ctx.embree_seconds()
                           - embree0})
 

@@ -60,90 +60,75 @@ FULL_WEIGHT_BELOW = 16  # samples: see `neighbour_weight`
 BASELINE = 0.5  # largest |P_p - P_q| over (lobe tan x nearest hit distance)
 
 
+# Each point's record as the kernels read it, one row of G (k, 19): its position, geometric
+# and shading normals, lobe axis, view direction, then the lobe: cos of the cone's half-angle
+# and 1 / its solid angle (a cone), or GGX's alpha^2 (GGX: G[j, _GGX] = 1).
+_P, _NG, _N, _R, _WO = 0, 3, 6, 9, 12
+_COS, _INV_OMEGA, _A2, _GGX = 15, 16, 17, 18
+
+
 @njit(cache=True, inline="always")
-def _lobe_pdf(d0, d1, d2, j, R, cos_max, N, wo, alpha, is_ggx):
-    """Solid-angle pdf of direction d in point j's lobe (`bake.render.sampling`'s cone and
-    ggx_reflect_pdf)."""
-    if not is_ggx[j]:
-        if d0 * R[j, 0] + d1 * R[j, 1] + d2 * R[j, 2] < cos_max[j]:
+def _pdf(G, j, d0, d1, d2):
+    """Solid-angle pdf of unit direction d in point j's lobe (`bake.render.sampling`'s cone
+    and ggx_reflect_pdf)."""
+    if G[j, _GGX] == 0.0:
+        if d0 * G[j, _R] + d1 * G[j, _R + 1] + d2 * G[j, _R + 2] < G[j, _COS]:
             return 0.0
-        return 1.0 / (2.0 * math.pi * max(1.0 - cos_max[j], 1e-12))
-    hx, hy, hz = wo[j, 0] + d0, wo[j, 1] + d1, wo[j, 2] + d2
+        return G[j, _INV_OMEGA]
+    hx, hy, hz = G[j, _WO] + d0, G[j, _WO + 1] + d1, G[j, _WO + 2] + d2
     hl = math.sqrt(hx * hx + hy * hy + hz * hz)
     if hl < 1e-12:
         return 0.0
-    hx, hy, hz = hx / hl, hy / hl, hz / hl
-    cos_h = hx * N[j, 0] + hy * N[j, 1] + hz * N[j, 2]
+    cos_h = (hx * G[j, _N] + hy * G[j, _N + 1] + hz * G[j, _N + 2]) / hl
     if cos_h <= 0.0:
         return 0.0
-    woh = max(wo[j, 0] * hx + wo[j, 1] * hy + wo[j, 2] * hz, 1e-12)
-    a2 = max(alpha[j], 1e-4) ** 2
+    woh = max((G[j, _WO] * hx + G[j, _WO + 1] * hy + G[j, _WO + 2] * hz) / hl, 1e-12)
+    a2 = G[j, _A2]
     den = cos_h * cos_h * (a2 - 1.0) + 1.0
     return a2 / (math.pi * den * den) * cos_h / (4.0 * woh)
 
 
 @njit(parallel=True, cache=True)
-def _nearest_hits(P, X, miss, shared, out):
-    """out[j]: the distance to point j's nearest kept hit (inf when all its kept samples
-    missed)."""
-    for j in prange(out.shape[0]):
+def _own_densities(G, X, miss, shared, src, dist, nearest):
+    """Per kept sample i of point j: src[i], its density in j's own lobe (0 when its
+    direction is outside what the lobe's pdf says: mirrored under the surface), and dist[i],
+    |x - P_j| (0 for a miss); per point, nearest[j], its nearest kept hit (inf: none)."""
+    for j in prange(G.shape[0]):
         best = np.inf
         for t in range(shared):
             i = j * shared + t
-            if not miss[i]:
-                v0, v1, v2 = X[i, 0] - P[j, 0], X[i, 1] - P[j, 1], X[i, 2] - P[j, 2]
-                best = min(best, math.sqrt(v0 * v0 + v1 * v1 + v2 * v2))
-        out[j] = best
+            if miss[i]:
+                e0, e1, e2 = X[i, 0], X[i, 1], X[i, 2]
+                dist[i] = 0.0
+            else:
+                e0, e1, e2 = X[i, 0] - G[j, _P], X[i, 1] - G[j, _P + 1], X[i, 2] - G[j, _P + 2]
+                length = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                dist[i] = length
+                best = min(best, length)
+                length = max(length, 1e-300)
+                e0, e1, e2 = e0 / length, e1 / length, e2 / length
+            src[i] = _pdf(G, j, e0, e1, e2)
+        nearest[j] = best
 
 
 @njit(cache=True, inline="always")
-def _density(j, p, x0, x1, x2, is_miss, P, Ng, R, cos_max, N, wo, alpha, is_ggx):
-    """The density with which point j's lobe sends a ray to the hit point x (a miss: the
-    direction x), as a density over the directions seen from point p: pdf_j(d_j) times
-    |x - P_p|^2 / |x - P_j|^2 (p == j: its own pdf). 0 where the reconnection is refused
-    (parallax too large, x under p's surface), so every technique's density and the weights
-    built on it refuse the same rays."""
-    if is_miss:
-        e0, e1, e2 = x0, x1, x2
-        d0, d1, d2 = x0, x1, x2
-        jac = 1.0
-    else:
-        v0, v1, v2 = x0 - P[j, 0], x1 - P[j, 1], x2 - P[j, 2]
-        lj = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-        u0, u1, u2 = x0 - P[p, 0], x1 - P[p, 1], x2 - P[p, 2]
-        lp = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-        if lj <= 0.0 or lp <= 0.0 or lp > _PARALLAX * lj or lj > _PARALLAX * lp:
-            return 0.0
-        e0, e1, e2 = v0 / lj, v1 / lj, v2 / lj
-        d0, d1, d2 = u0 / lp, u1 / lp, u2 / lp
-        jac = (lp * lp) / (lj * lj)
-    if d0 * Ng[p, 0] + d1 * Ng[p, 1] + d2 * Ng[p, 2] <= 0.0:
-        return 0.0
-    return _lobe_pdf(e0, e1, e2, j, R, cos_max, N, wo, alpha, is_ggx) * jac
-
-
-@njit(cache=True, inline="always")
-def _canonical_weight(p, i, K, nc, m, chosen, X, miss, P, Ng, R, cos_max, N, wo, alpha,
-                      is_ggx):
-    """w_c of p's own kept sample i: (1/K) sum over its K chosen neighbours q of
-    nc p_c / (m p_q + nc p_c); 1 for a sample outside what its lobe's pdf says (mirrored
-    under the surface), which no neighbour can take."""
-    pc = _density(p, p, X[i, 0], X[i, 1], X[i, 2], miss[i], P, Ng, R, cos_max, N, wo, alpha,
-                  is_ggx)
-    if pc <= 0.0:
-        return 1.0
-    w = 0.0
-    for a in range(K):
-        pq = _density(chosen[p, a], p, X[i, 0], X[i, 1], X[i, 2], miss[i], P, Ng, R, cos_max,
-                      N, wo, alpha, is_ggx)
-        w += nc * pc / (m * pq + nc * pc)
-    return w / K
+def _seen_from(G, j, i, X, miss, dist):
+    """Kept sample i (of some point) reconnected to point j: the unit direction from P_j,
+    and |x - P_j|^2 / |x - the sample's own point|^2, the change of solid-angle measure
+    (0: refused, the two distances too unequal; a miss: its direction, ratio 1)."""
+    if miss[i]:
+        return X[i, 0], X[i, 1], X[i, 2], 1.0
+    u0, u1, u2 = X[i, 0] - G[j, _P], X[i, 1] - G[j, _P + 1], X[i, 2] - G[j, _P + 2]
+    lj = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    lo = dist[i]
+    if lj <= 0.0 or lo <= 0.0 or lj > _PARALLAX * lo or lo > _PARALLAX * lj:
+        return 0.0, 0.0, 0.0, 0.0
+    return u0 / lj, u1 / lj, u2 / lj, (lj * lj) / (lo * lo)
 
 
 @njit(parallel=True, cache=True)
-def _reuse(width, height, px, py, index, P, Ng, N, R, wo, cos_max, alpha, is_ggx, obj, s,
-           shared, X, miss, L, offsets, seed, spread, nearest, baseline, canonical, eligible,
-           mean, chosen, wc, out):
+def _reuse(width, height, px, py, index, G, obj, shared, X, miss, L, src, dist, nearest,
+           offsets, seed, spread, baseline, canonical, eligible, mean, chosen, wc, out):
     k = px.shape[0]
     n_off = offsets.shape[0]
     budget = chosen.shape[1]
@@ -166,10 +151,12 @@ def _reuse(width, height, px, py, index, P, Ng, N, R, wo, cos_max, alpha, is_ggx
             q = index[qy * width + qx]
             if q < 0 or q == p or not eligible[q] or obj[q] != obj[p]:
                 continue
-            if N[q, 0] * N[p, 0] + N[q, 1] * N[p, 1] + N[q, 2] * N[p, 2] < _COS_NORMALS:
+            if (G[q, _N] * G[p, _N] + G[q, _N + 1] * G[p, _N + 1]
+                    + G[q, _N + 2] * G[p, _N + 2]) < _COS_NORMALS:
                 continue
-            ex, ey, ez = P[q, 0] - P[p, 0], P[q, 1] - P[p, 1], P[q, 2] - P[p, 2]
-            off_plane = abs(ex * Ng[p, 0] + ey * Ng[p, 1] + ez * Ng[p, 2])
+            ex, ey = G[q, _P] - G[p, _P], G[q, _P + 1] - G[p, _P + 1]
+            ez = G[q, _P + 2] - G[p, _P + 2]
+            off_plane = abs(ex * G[p, _NG] + ey * G[p, _NG + 1] + ez * G[p, _NG + 2])
             apart2 = ex * ex + ey * ey + ez * ez
             if off_plane * off_plane > apart2 - off_plane * off_plane:
                 continue
@@ -190,26 +177,40 @@ def _reuse(width, height, px, py, index, P, Ng, N, R, wo, cos_max, alpha, is_ggx
             q = chosen[p, a]
             for t in range(shared):
                 i = q * shared + t
-                pc = _density(p, p, X[i, 0], X[i, 1], X[i, 2], miss[i], P, Ng, R, cos_max,
-                              N, wo, alpha, is_ggx)
+                if src[i] <= 0.0:
+                    continue
+                d0, d1, d2, jac = _seen_from(G, p, i, X, miss, dist)
+                if jac <= 0.0 or d0 * G[p, _NG] + d1 * G[p, _NG + 1] + d2 * G[p, _NG + 2] <= 0.0:
+                    continue
+                pc = _pdf(G, p, d0, d1, d2)
                 if pc <= 0.0:
                     continue
-                pi = _density(q, p, X[i, 0], X[i, 1], X[i, 2], miss[i], P, Ng, R, cos_max,
-                              N, wo, alpha, is_ggx)
-                if pi <= 0.0:
-                    continue
-                f = pc / (K * (m * pi + nc * pc))
+                f = pc / (K * (m * src[i] * jac + nc * pc))
                 a0, a1, a2, wsum = a0 + f * L[i, 0], a1 + f * L[i, 1], a2 + f * L[i, 2], wsum + f
-        # the own samples keep w_c = (1/K) sum_q nc p_c / (m p_q + nc p_c) of their weight.
-        # All s of them are in the mean, only the kept m are known one by one: the mean
-        # weighs their average w_c and the kept ones add their deviation from it, so the
-        # strata of all s stay whole (exactly (1/s) sum w_c L when all are kept)
+        # the own samples keep w_c = (1/K) sum_q nc p_c / (m p_q + nc p_c) of their weight
+        # (1 for one outside what its lobe's pdf says, which no neighbour can take). All s
+        # of them are in the mean, only the kept m are known one by one: the mean weighs
+        # their average w_c and the kept ones add their deviation from it, so the strata of
+        # all s stay whole (exactly (1/s) sum w_c L when all are kept)
         wbar = 0.0
         for t in range(shared):
             i = p * shared + t
-            wc[p, t] = _canonical_weight(p, i, K, nc, m, chosen, X, miss, P, Ng, R, cos_max,
-                                         N, wo, alpha, is_ggx)
-            wbar += wc[p, t]
+            pc = src[i]
+            w = 1.0
+            if pc > 0.0:
+                w = 0.0
+                for a in range(K):
+                    q = chosen[p, a]
+                    e0, e1, e2, jac = _seen_from(G, q, i, X, miss, dist)
+                    pq = 0.0
+                    if jac > 0.0 and (e0 * G[q, _NG] + e1 * G[q, _NG + 1]
+                                      + e2 * G[q, _NG + 2]) > 0.0:
+                        # q's density there, over p's directions: pdf_q / (the ratio for q)
+                        pq = _pdf(G, q, e0, e1, e2) / jac
+                    w += nc * pc / (m * pq + nc * pc)
+                w /= K
+            wc[p, t] = w
+            wbar += w
         wbar /= m
         a0, a1, a2, wsum = a0 + wbar * mean[p, 0], a1 + wbar * mean[p, 1], \
             a2 + wbar * mean[p, 2], wsum + wbar
@@ -272,22 +273,26 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
         out[:] = mean
         return out
     index = np.full(width * height, -1, np.int64)
-    P = np.ascontiguousarray(surf.P, np.float64)
-    nearest = np.empty(k)
-    _nearest_hits(P, samples.X, samples.miss, samples.shared, nearest)
+    index[rpix] = np.arange(k)
+    G = np.empty((k, 19))
+    for col, field in ((_P, surf.P), (_NG, surf.Ng), (_N, surf.N), (_R, lobe.R), (_WO, wo)):
+        G[:, col:col + 3] = field
+    cos_max = np.cos(lobe.theta)
+    G[:, _COS] = cos_max
+    G[:, _INV_OMEGA] = 1.0 / (2.0 * np.pi * np.maximum(1.0 - cos_max, 1e-12))
+    G[:, _A2] = np.maximum(lobe.alpha, 1e-4) ** 2
+    G[:, _GGX] = lobe.is_ggx
+    n = k * samples.shared
+    src, dist, nearest = np.empty(n), np.empty(n), np.empty(k)
+    _own_densities(G, samples.X, samples.miss, samples.shared, src, dist, nearest)
     # the lobe's angular half-width as a tangent: the cone's, or about 2 alpha for GGX
     spread = np.where(lobe.is_ggx, 2.0 * lobe.alpha, np.tan(lobe.theta))
-    index[rpix] = np.arange(k)
-    f64 = np.ascontiguousarray
     _reuse(int(width), int(height), (rpix % width).astype(np.int64),
-           (rpix // width).astype(np.int64), index, P,
-           f64(surf.Ng, np.float64), f64(surf.N, np.float64), f64(lobe.R, np.float64),
-           f64(wo, np.float64), np.cos(lobe.theta), f64(lobe.alpha, np.float64),
-           f64(lobe.is_ggx, np.bool_), f64(surf.obj, np.int64), int(s), samples.shared,
-           samples.X, samples.miss, samples.L, disk_offsets(radius),
-           int(seed) & 0xFFFFFFFF, spread, nearest,
-           float(BASELINE if baseline is None else baseline), canonical_count(s),
-           np.ones(k, np.bool_) if eligible is None else f64(eligible, np.bool_),
-           f64(mean, np.float64), np.empty((k, int(neighbours)), np.int64),
+           (rpix // width).astype(np.int64), index, G,
+           np.ascontiguousarray(surf.obj, np.int64), samples.shared, samples.X, samples.miss,
+           samples.L, src, dist, nearest, disk_offsets(radius), int(seed) & 0xFFFFFFFF,
+           spread, float(BASELINE if baseline is None else baseline), canonical_count(s),
+           np.ones(k, np.bool_) if eligible is None else np.ascontiguousarray(eligible, np.bool_),
+           np.ascontiguousarray(mean, np.float64), np.empty((k, int(neighbours)), np.int64),
            np.empty((k, samples.shared)), out)
     return out
