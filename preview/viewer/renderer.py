@@ -19,6 +19,7 @@ import numpy as np
 from bake.digest import digest
 from preview.images import srgb_encode
 from preview.viewer import glsl, mesh
+from preview.viewer.beauty import BeautySurfaces
 from preview.viewer.camera import OrbitCamera
 from preview.viewer.gpu_brickmap import GpuBrickmap
 from preview.viewer.gpu_vct import object_lobes, set_march
@@ -34,8 +35,7 @@ from preview.viewer.overlays import (
 )
 from preview.viewer.sidebyside import CAPTION_HEIGHT
 
-SCENE_PROGRAMS = {"beauty": ("scene.vert.glsl", "beauty.frag.glsl"),
-                  "cache": ("scene.vert.glsl", "cache.frag.glsl"),
+SCENE_PROGRAMS = {"cache": ("scene.vert.glsl", "cache.frag.glsl"),
                   "depth": ("scene.vert.glsl", "depth.frag.glsl"),
                   "lattice": ("cache_lattice.vert.glsl", "cache_lattice.frag.glsl")}
 
@@ -45,7 +45,7 @@ class Renderer:
 
         self.ctx = ctx
         self.scene = self.brickmap = None
-        self.vbo = None
+        self.vbo = self.beauty = None
         self._scene_programs = {}  # (name, encoded) -> (program, vertex array)
         self._reflections = None  # (cone override, program, vertex array, buffers)
         self.gpu_bm = self.outlines = self.lattice = self._voxels = None
@@ -79,6 +79,7 @@ class Renderer:
                 x.release()
             self._reflections = None
         if self.vbo is not None:
+            self.beauty.release()
             self.vbo.release()
         if brickmap_changed or brickmap is not self.brickmap:
             for x in (self.gpu_bm, self.outlines, self.lattice, self._voxels):
@@ -89,6 +90,7 @@ class Renderer:
         rows, objs = mesh.scene_vertices(scene)
         self.vbo = self.ctx.buffer(rows.tobytes())
         self._rows_obj = objs  # each vertex's object (the reflections mode's lobes)
+        self.beauty = BeautySurfaces(self.ctx, scene, self.vbo, objs)
         self.n_vertices = len(rows)
         if brickmap is not None and self.gpu_bm is None:
             self.gpu_bm = GpuBrickmap(self.ctx, brickmap)
@@ -112,9 +114,6 @@ class Renderer:
             defines = {**(glsl.ENCODE if encoded else {}),
                        **(self.gpu_bm.defines if self.gpu_bm is not None else {})}
             prog = glsl.program(self.ctx, *SCENE_PROGRAMS[name], defines=defines)
-            if name == "beauty":
-                for uniform, value in mesh.light_uniforms(self.scene).items():
-                    prog[uniform].value = value
             self._scene_programs[key] = (prog, self._scene_vao(prog))
         return self._scene_programs[key]
 
@@ -283,11 +282,7 @@ class Renderer:
         ctx.enable(ctx.DEPTH_TEST)
         ctx.disable(ctx.CULL_FACE | ctx.BLEND)
         if surface == "beauty":
-            prog, vao = self.scene_program("beauty", encoded)
-            prog["view_projection"].write(vpb)
-            prog["eye"].value = tuple(float(x) for x in self.camera.position)
-            glsl.set_encoding(prog, encoding)
-            vao.render(ctx.TRIANGLES)
+            self.beauty.draw(frame.vp, self.camera.position, encoding)
         elif self.uses_lattice(settings):
             lvl, radius = self.cache_read_args(settings)
             self.lattice.update(lvl, radius)

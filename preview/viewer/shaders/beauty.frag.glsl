@@ -1,6 +1,15 @@
 // Beauty: the bake.render.shade model without shadows or reflections: emission, Lambert +
-// normalized Blinn-Phong per light, and albedo * environment (unoccluded) for the sky.
+// normalized Blinn-Phong per light, and albedo * environment (unoccluded) for the sky. Per
+// fragment, as the renderer's camera pass has it at a hit: the shading normal interpolated
+// from the vertex normals (the face normal where it strays past SMOOTH_COS:
+// bake.render.geometry), bumped by the object's dents and scratches (detail.glsl), faced
+// towards the eye by the face normal; the albedo is the texture at the fragment's uv and P
+// (textures.glsl), or the vertex's for an untextured object.
 #include "encode.glsl"
+#include "noise.glsl"
+#include "material.glsl"
+#include "textures.glsl"
+#include "detail.glsl"
 #define MAX_LIGHTS 8
 #define PI 3.141592653589793
 uniform vec3 eye;
@@ -11,17 +20,24 @@ uniform vec3 light_color[MAX_LIGHTS];   // colour * intensity (area: * area)
 uniform vec4 light_params[MAX_LIGHTS];  // kind (0 point, 1 spot, 2 directional, 3 area), cos inner, cos outer
 uniform vec3 env_color;
 in vec3 v_pos;
-in vec3 v_normal;
 in vec3 v_albedo;
 in vec3 v_emission;
 in vec2 v_spec;
+in vec2 v_uv;
+in vec3 v_vnormal;
+flat in vec3 v_face_normal;
 out vec4 frag;
 
 void main() {
     vec3 wo = normalize(eye - v_pos);
-    vec3 n = normalize(v_normal);
-    if (dot(n, wo) < 0.0) n = -n;  // shade the side facing the eye, as bake.render.shade does
-    vec3 L = v_emission + v_albedo * env_color;
+    vec3 ng = v_face_normal;
+    float len = length(v_vnormal);
+    vec3 n = len > 0.0 ? v_vnormal / len : ng;
+    if (!(dot(n, ng) >= SMOOTH_COS)) n = ng;
+    n = perturb_normal(v_pos, n);
+    if (dot(ng, wo) < 0.0) n = -n;  // the side facing the eye, as bake.render.shade's face_forward
+    vec3 albedo = material_albedo(v_uv, v_pos, v_albedo);
+    vec3 L = v_emission + albedo * env_color;
     for (int i = 0; i < n_lights; ++i) {
         int kind = int(light_params[i].x);
         vec3 l;
@@ -46,7 +62,7 @@ void main() {
         E *= max(dot(n, l), 0.0);
         vec3 h = normalize(l + wo);
         float spec = v_spec.x * (v_spec.y + 8.0) / (8.0 * PI) * pow(max(dot(n, h), 0.0), v_spec.y);
-        L += (v_albedo / PI + spec) * E;
+        L += (albedo / PI + spec) * E;
     }
     frag = FRAME_OUT(vec4(L, 1.0));
 }
