@@ -226,3 +226,27 @@ def test_gl_and_cpu_reflection_terms_agree_as_pngs(tmp_path, mesh_dir, gl):
     assert np.abs(own - beauty).max() <= 1
     assert preview_main(["shot", str(scene), "--mode", "beauty", "--cache", str(cache),
                          "--component", "reflected", "-o", str(tmp_path / "x.png")]) == 2
+
+
+def test_cone_buffer_upsampled_follows_the_every_pixel_frame(gl, ball_baked):
+    """One cone per 2x2 or 4x4 pixels (`Settings.vct_scale`), joint-bilateral upsampled: the
+    reflection term stays close to the every-pixel frame (the one held against the CPU
+    march), nothing changes off the reflectors, and each frame is its own (a larger scale
+    is a coarser term, not the same one)."""
+    scene, bm = ball_baked
+    frames = {}
+    for scale in (1, 2, 4):
+        s = Settings(mode="reflections", hud=False, component="reflected", vct_scale=scale)
+        img, _, _ = make_shot(gl, scene, bm, s, (128, 72))
+        frames[scale] = np.asarray(img, float) / 255
+    ctx = Context.build(scene)
+    reflector = render_vct(ctx, 1, brickmap=bm, size=(128, 72)).reflector
+    full = frames[1]
+    assert full[reflector].max() > 0.05 and not full[~reflector].any()
+    for scale in (2, 4):
+        f = frames[scale]
+        assert not f[~reflector].any()  # the term only on reflector pixels
+        assert float(np.sqrt(np.mean((f - full) ** 2))) <= 0.02
+        assert np.abs(f - full).max() > 0  # it is another (coarser) frame
+    with pytest.raises(ValueError, match="positive integer"):
+        Settings(mode="reflections", vct_scale=0).check()

@@ -15,6 +15,11 @@ of the cache, after building them once (`voxel_build_seconds`); side-by-side: th
 the first progressive frame and to the final one (both methods, `--samples`), in the worker
 thread as the window runs it.
 
+``--reflections``: only beauty and the reflections mode at one cone per 1, 2 and 4 pixels
+squared (`Settings.vct_scale`; `preview view` opens at 4), each timed `--repeat` times
+(the machine is shared: the spread is part of the figure), with the load average before
+and after; the cone term's own cost is the frame's less beauty's.
+
 ``--refine-depth D``: a cache with many more bricks over the same surfaces: the reflected
 objects resampled with about one point per finest voxel of depth D, each carrying the
 loaded cache's read there, rebuilt to depth D (the kitchen at D = 8 has about 150k bricks).
@@ -24,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -120,6 +126,9 @@ def main(argv=None, ctx=None):
     p.add_argument("--refine-depth", type=int, default=None,
                    help="rebuild the cache to this depth first (many more bricks)")
     p.add_argument("--no-side-by-side", dest="side_by_side", action="store_false")
+    p.add_argument("--reflections", action="store_true",
+                   help="only beauty and the reflections mode at 1, 2, 4 pixels per cone")
+    p.add_argument("--repeat", type=int, default=3, help="--reflections: timings per case")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     ctx = ctx or create_context()
@@ -139,6 +148,8 @@ def main(argv=None, ctx=None):
            "bricks": bm.brick_counts(), "upload_seconds": upload,
            "refine_depth": args.refine_depth, "refine_seconds": refine_seconds,
            "gpu_bytes": renderer.gpu_bm.nbytes, "frame_seconds": {}}
+    if args.reflections:
+        return reflections_report(reflections_bench(ctx, renderer, size, args, out), args.json)
     pixel = auto_probe(rctx, size)
     renderer.probe = probe_pixel(rctx, pixel, size, args.samples, brickmap=bm)
     blend = bm.voxel_size(bm.depth - 0.5)
@@ -201,6 +212,45 @@ def main(argv=None, ctx=None):
     out["side_by_side"] = {"panel": list(panel), "samples": args.samples,
                            "first_frame_seconds": first, "final_seconds": final}
     return report(out, args.json)
+
+
+VCT_SCALES = (1, 2, 4)
+
+
+def reflections_bench(ctx, renderer, size, args, out):
+    """Beauty and the reflections mode at each of VCT_SCALES: `--repeat` medians of
+    `--frames` frames each, the load average around them."""
+    cases = {"beauty": Settings(mode="beauty", hud=False)}
+    cases.update({f"reflections, 1 cone per {s}x{s} px": Settings(mode="reflections", hud=False,
+                                                                  vct_scale=s)
+                  for s in VCT_SCALES})
+    out["load_before"] = list(os.getloadavg())
+    out["frame_seconds_runs"] = {}
+    for name, s in cases.items():
+        runs = [time_frames(ctx, renderer, s, size, args.frames, False)
+                for _ in range(args.repeat)]
+        out["frame_seconds_runs"][name] = runs
+        out["frame_seconds"][name] = float(np.median(runs))
+    out["load_after"] = list(os.getloadavg())
+    return out
+
+
+def reflections_report(out, as_json=False):
+    """Print what `reflections_bench` measured (or its JSON); returns it."""
+    if as_json:
+        print(json.dumps(out))
+        return out
+    m, (w, h) = out["machine"], out["size"]
+    print(f"machine: {m['cpu']}, {m['cores']} cores; {m['gl']}; load average "
+          f"{' '.join(f'{x:.1f}' for x in out['load_before'])} before, "
+          f"{' '.join(f'{x:.1f}' for x in out['load_after'])} after")
+    print(f"scene {out['scene']} at {w}x{h}")
+    beauty = out["frame_seconds"]["beauty"]
+    for name, sec in out["frame_seconds"].items():
+        runs = ", ".join(f"{1e3 * x:.0f}" for x in out["frame_seconds_runs"][name])
+        term = "" if name == "beauty" else f"  (cone term {1e3 * (sec - beauty):.0f} ms)"
+        print(f"  {name:36s} {1e3 * sec:8.1f} ms  {1 / sec:6.2f} fps  [runs {runs} ms]{term}")
+    return out
 
 
 def report(out, as_json=False):

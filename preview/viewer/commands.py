@@ -26,6 +26,7 @@ from preview.viewer.modes import (
     CACHE_READS,
     CHANNELS,
     REGISTRY,
+    VIEW_VCT_SCALE,
     VOXEL_COLORS,
     Settings,
 )
@@ -244,6 +245,7 @@ def cmd_view(args):
         settings = settings_from(args, mode)
     except ValueError as e:
         raise BakeError(str(e)) from None
+    settings.vct_scale = VIEW_VCT_SCALE  # live: one cone per few pixels (shots trace each)
     run(scene, bm, settings, size=args.size, hot=hot)
 
 

@@ -26,7 +26,8 @@ def object_lobes(scene, cone_deg=None):
 
 def set_march(prog, scene, step=STEP, start=START):
     """The march's uniforms (vct.glsl)."""
-    prog["vct_step"].value = float(step)
+    if "vct_step" in prog:  # (a program whose march the compiler dropped has none)
+        prog["vct_step"].value = float(step)
     if "vct_start" in prog:
         prog["vct_start"].value = float(start)
     if "vct_env" in prog:
@@ -59,3 +60,98 @@ def cone_trace(ctx, gpu_bm, scene, O, D, tan_half, Ng=None, step=STEP, start=STA
         b.release()
     prog.release()
     return res
+
+
+class ReflectionPass:
+    """The reflections mode's term, drawn over the beauty pass (`shaders/reflections.*`).
+
+    scale 1: one cone per fragment. scale S > 1: one cone per S x S pixels, traced into a
+    float buffer of the frame's size / S (the scene's depth drawn there first, so occluded
+    reflector texels are not traced), then each frame fragment takes a joint bilateral
+    upsample of it (bilinear weights times distance similarity: the term does not bleed
+    across silhouettes; a fragment with no texel of its own surface traces its own cone).
+    The march costs per cone, so S = 2 and 4 cut it 4 and 16 times; what is lost is detail
+    finer than S pixels, which cones wider than a few degrees blur away anyway."""
+
+    def __init__(self, ctx, gpu_bm, scene, vertex_rows, vertex_obj, cone_deg):
+        self.ctx, self.gpu_bm, self.scene, self.cone = ctx, gpu_bm, scene, cone_deg
+        lobes = object_lobes(scene, cone_deg)[vertex_obj]
+        keep = np.flatnonzero(lobes[:, 0] > 0)
+        data = np.ascontiguousarray(np.c_[vertex_rows[keep, :6], lobes[keep]], np.float32)
+        self.vbo = ctx.buffer(data.tobytes())
+        self.programs, self.vaos = {}, {}
+        self.buffer = None  # (fbo, texture, depth) at the size last drawn
+
+    def _vao(self, kind):
+        """kind: "plain", "buffer" (VCT_BUFFER) or "upsample" (VCT_UPSAMPLE)."""
+        if kind not in self.vaos:
+            defines = dict(self.gpu_bm.defines)
+            if kind != "plain":
+                defines[f"VCT_{kind.upper()}"] = 1
+            prog = glsl.program(self.ctx, "reflections.vert.glsl", "reflections.frag.glsl",
+                                defines=defines)
+            self.programs[kind] = prog
+            self.vaos[kind] = self.ctx.vertex_array(
+                prog, [(self.vbo, "3f 3f 2f", "in_pos", "in_normal", "in_lobe")])
+        return self.programs[kind], self.vaos[kind]
+
+    def _prepare(self, kind, vp, eye, step):
+        prog, vao = self._vao(kind)
+        self.gpu_bm.bind(prog)
+        set_march(prog, self.scene, step)
+        prog["view_projection"].write(vp.T.astype("f4").tobytes())
+        prog["eye"].value = tuple(float(x) for x in eye)
+        return prog, vao
+
+    def _target(self, size):
+        if self.buffer is None or self.buffer[1].size != size:
+            self._release_buffer()
+            tex = self.ctx.texture(size, 4, dtype="f4")
+            tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+            depth = self.ctx.depth_renderbuffer(size)
+            self.buffer = (self.ctx.framebuffer([tex], depth), tex, depth)
+        return self.buffer
+
+    def draw(self, fbo, vp, eye, step, scale, depth_vao, depth_prog):
+        """Add the term into `fbo` (bound, its viewport set, beauty's depth in it); `depth_vao`
+        and `depth_prog` draw every scene triangle's depth (the buffer's occluders)."""
+        ctx = self.ctx
+        viewport = ctx.viewport
+        if scale > 1:
+            size = (max(1, -(-viewport[2] // scale)), max(1, -(-viewport[3] // scale)))
+            buf, tex, _ = self._target(size)
+            buf.use()
+            buf.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            ctx.enable(ctx.DEPTH_TEST)
+            depth_prog["view_projection"].write(vp.T.astype("f4").tobytes())
+            depth_vao.render(ctx.TRIANGLES)
+            ctx.depth_func = "<="
+            _, vao = self._prepare("buffer", vp, eye, step)
+            vao.render(ctx.TRIANGLES)
+            fbo.use()
+            ctx.viewport = viewport
+            prog, vao = self._prepare("upsample", vp, eye, step)
+            tex.use(location=7)  # (the atlas and table take the first units: gpu_brickmap)
+            prog["vct_buffer"].value = 7
+            prog["vct_scale"].value = int(scale)
+            prog["vct_origin"].value = (float(viewport[0]), float(viewport[1]))
+        else:
+            prog, vao = self._prepare("plain", vp, eye, step)
+        ctx.enable(ctx.DEPTH_TEST | ctx.BLEND)
+        ctx.depth_func = "<="
+        ctx.blend_func = ctx.ONE, ctx.ONE, ctx.ZERO, ctx.ONE
+        vao.render(ctx.TRIANGLES)
+        ctx.depth_func = "<"
+        ctx.disable(ctx.DEPTH_TEST | ctx.BLEND)
+
+    def _release_buffer(self):
+        if self.buffer is not None:
+            for x in self.buffer:
+                x.release()
+            self.buffer = None
+
+    def release(self):
+        self._release_buffer()
+        for x in (*self.vaos.values(), *self.programs.values(), self.vbo):
+            x.release()
+        self.vaos, self.programs = {}, {}

@@ -368,7 +368,8 @@ class Reflections(Mode):
     """The scene shaded as beauty shades it, plus on reflector fragments reflectivity times
     the radiance cone traced through the brickmap along the mirror direction
     (`shaders/vct.glsl`, the copy of `preview.vct.cone_trace`): the cone of the material (or
-    `Settings.cone`), marched in steps of `Settings.vct_step` cone diameters."""
+    `Settings.cone`), marched in steps of `Settings.vct_step` cone diameters, one cone per
+    `Settings.vct_scale` squared pixels (`preview view` opens at VIEW_VCT_SCALE)."""
 
     name = "reflections"
     opaque = False  # the reflection term is added (blended) in linear values
@@ -388,13 +389,17 @@ class Reflections(Mode):
         if r.brickmap is None:
             return ["no cache: beauty only"]
         cone = "material cones" if settings.cone is None else f"cone {settings.cone:g} deg"
-        return [f"cone traced: {cone}, step {settings.vct_step:g} diameter"]
+        per = "" if settings.vct_scale == 1 else f", 1 cone per {settings.vct_scale}^2 px"
+        return [f"cone traced: {cone}, step {settings.vct_step:g} diameter{per}"]
 
     def controls(self, app, imgui):
-        """The march's step, in cone diameters."""
+        """The march's step, in cone diameters, and the cone buffer's scale."""
         s = app.settings
         _, s.vct_step = imgui.slider_float("cone step", s.vct_step, 0.1, 2.0, "%.2f")
+        _, s.vct_scale = imgui.slider_int("pixels per cone", s.vct_scale, 1, 8)
 
+
+VIEW_VCT_SCALE = 4  # `preview view`'s pixels per cone (README, "Cone tracing": frame times)
 
 # Name -> mode, in the order of the window's mode menu, its number keys and `--mode`.
 REGISTRY = {m.name: m for m in (Beauty(), Cache(), Bricks(), Spheres(), SideBySide(),
@@ -421,6 +426,8 @@ class Settings:
     seed: int = 0
     cache_read: str = "exact"  # CACHE_READS; `preview shot` draws the still (exact) frame
     vct_step: float = STEP  # reflections: cone-march step, in cone diameters
+    # reflections: one cone per vct_scale x vct_scale pixels, upsampled (1: every pixel)
+    vct_scale: int = 1
     component: str = "all"  # COMPONENTS (preview.reflect); reflections: the term alone or own
 
     def check(self):
@@ -449,6 +456,9 @@ class Settings:
                              "mode that draws a reflection term)")
         if not self.vct_step > 0:
             raise ValueError(f"cone step must be positive, got {self.vct_step}")
+        if not (isinstance(self.vct_scale, int) and self.vct_scale >= 1):
+            raise ValueError(f"cone buffer scale must be a positive integer, got "
+                             f"{self.vct_scale!r}")
         return self
 
 

@@ -22,7 +22,7 @@ from preview.viewer import glsl, mesh
 from preview.viewer.beauty import BeautySurfaces
 from preview.viewer.camera import OrbitCamera
 from preview.viewer.gpu_brickmap import GpuBrickmap
-from preview.viewer.gpu_vct import object_lobes, set_march
+from preview.viewer.gpu_vct import ReflectionPass
 from preview.viewer.lattice import Lattice
 from preview.viewer.modes import CHANNELS, REGISTRY, Frame, Settings
 from preview.viewer.overlays import (
@@ -47,7 +47,7 @@ class Renderer:
         self.scene = self.brickmap = None
         self.vbo = self.beauty = None
         self._scene_programs = {}  # (name, encoded) -> (program, vertex array)
-        self._reflections = None  # (cone override, program, vertex array, buffers)
+        self._reflections = None  # gpu_vct.ReflectionPass (for one cone override)
         self.gpu_bm = self.outlines = self.lattice = self._voxels = None
         self.load(scene, brickmap)
         self.camera = OrbitCamera.from_scene(scene)
@@ -75,8 +75,7 @@ class Renderer:
             prog.release()
         self._scene_programs = {}
         if self._reflections is not None:
-            for x in self._reflections[1:]:
-                x.release()
+            self._reflections.release()
             self._reflections = None
         if self.vbo is not None:
             self.beauty.release()
@@ -313,34 +312,20 @@ class Renderer:
     def draw_reflections(self, frame):
         """Add reflectivity times the cone-traced radiance (shaders/vct.glsl) over the
         reflector fragments already drawn (beauty): the same triangles, depth equal, blended
-        ONE, ONE into the float frame's rgb, its alpha kept."""
+        ONE, ONE into the float frame's rgb, its alpha kept; one cone per
+        `Settings.vct_scale` squared pixels (`gpu_vct.ReflectionPass`)."""
         if self.brickmap is None:
             return
-        ctx, s = self.ctx, frame.settings
-        if self._reflections is None or self._reflections[0] != s.cone:
+        s = frame.settings
+        if self._reflections is None or self._reflections.cone != s.cone:
             if self._reflections is not None:
-                for x in self._reflections[2:]:
-                    x.release()
-            prog = (self._reflections[1] if self._reflections is not None else
-                    glsl.program(ctx, "reflections.vert.glsl", "reflections.frag.glsl",
-                                 defines=self.gpu_bm.defines))
-            lobes = object_lobes(self.scene, s.cone)[self._rows_obj]
-            keep = np.flatnonzero(lobes[:, 0] > 0)
-            rows = np.frombuffer(self.vbo.read(), np.float32).reshape(-1, 14)[keep]
-            vbo = ctx.buffer(np.ascontiguousarray(np.c_[rows[:, :6], lobes[keep]]).tobytes())
-            vao = ctx.vertex_array(prog, [(vbo, "3f 3f 2f", "in_pos", "in_normal", "in_lobe")])
-            self._reflections = (s.cone, prog, vao, vbo)
-        _, prog, vao, _ = self._reflections
-        self.gpu_bm.bind(prog)
-        set_march(prog, self.scene, s.vct_step)
-        prog["view_projection"].write(frame.vp.T.astype("f4").tobytes())
-        prog["eye"].value = tuple(float(x) for x in self.camera.position)
-        ctx.enable(ctx.DEPTH_TEST | ctx.BLEND)
-        ctx.depth_func = "<="
-        ctx.blend_func = ctx.ONE, ctx.ONE, ctx.ZERO, ctx.ONE
-        vao.render(ctx.TRIANGLES)
-        ctx.depth_func = "<"
-        ctx.disable(ctx.DEPTH_TEST | ctx.BLEND)
+                self._reflections.release()
+            rows = np.frombuffer(self.vbo.read(), np.float32).reshape(-1, 14)
+            self._reflections = ReflectionPass(self.ctx, self.gpu_bm, self.scene, rows,
+                                               self._rows_obj, s.cone)
+        depth, depth_vao = self.scene_program("depth")
+        self._reflections.draw(frame.fbo, frame.vp, self.camera.position, s.vct_step,
+                               s.vct_scale, depth_vao, depth)
 
     @contextmanager
     def overlay_pass(self, frame):
