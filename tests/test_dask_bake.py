@@ -71,10 +71,21 @@ def _always_fails(shipped, chunk):
 def test_dask_local2_equals_in_process(scene_file, tmp_path, monkeypatch, capsys):
     marker = tmp_path / "failed"
     monkeypatch.setattr(bake_dask, "_chunk_sums", _fails_once(marker))
+    addresses = []
+    original = bake_dask.bake_on_dask
+
+    def spy(scene, client, **kwargs):
+        addresses.append(client.scheduler.address)
+        addresses.extend(client.scheduler_info()["workers"])
+        return original(scene, client, **kwargs)
+
+    monkeypatch.setattr(bake_dask, "bake_on_dask", spy)
     out = tmp_path / "dask.rcache"
     assert bake_main([str(scene_file), "-o", str(out), "--rate", RATE, "--need", "all",
                       "--dask", "local:2", "--json"]) == 0, capsys.readouterr().err
     assert marker.exists()  # a task failed and Dask ran it again
+    # local: the scheduler and both workers on the loopback interface only
+    assert len(addresses) == 3 and all(a.startswith("tcp://127.0.0.1:") for a in addresses)
     scene = load_scene(scene_file)
     chunks = dice.chunk_blocks(dice.stream_blocks(scene, dice.object_rates(scene, 0.08)),
                                bakery.CHUNK_POINTS)

@@ -96,8 +96,8 @@ class StreamingBuild:
             _splat(self._maps[m], Pm, am, pl, rm, _use64(len(Pm), self._maps[m]))
 
     def add(self, partial):
-        """Add partial sums (`partial_sums` of a map built from some of the points over
-        this root cube): the reduction of a bake split into tasks."""
+        """Add partial sums (`partial` of a build over this root cube from some of the
+        points: per map, per level, (keys, data)): the reduction of a bake split into tasks."""
         for bm, levels in zip(self._maps, partial, strict=True):
             for lv, (keys, data) in zip(bm.levels, levels, strict=True):
                 if not len(keys):
@@ -107,6 +107,12 @@ class StreamingBuild:
                         at, len(lv.keys) - 1)] != keys):
                     raise ValueError("partial sums hold a brick outside the covered set")
                 lv.data[at] += data
+
+    def partial(self) -> list:
+        """Per map, per level, (keys, data) of the bricks that received weight so far,
+        copied: what a Dask task returns for its chunk (and `add` takes)."""
+        return [[(lv.keys[k], lv.data[k]) for lv in bm.levels
+                 for k in [_has_weight(lv.data)]] for bm in self._maps]
 
     def finish(self) -> Brickmap:
         """The map (with its bins) of the bricks that received weight: module docstring."""
@@ -135,11 +141,6 @@ class StreamingBuild:
             if normals is None:
                 raise ValueError("a build with normal bins needs normals")
             yield from _bin_shares(area, normals)
-
-
-def partial_sums(bm: Brickmap) -> list:
-    """A map's (and its bins') per-level (keys, data): what `StreamingBuild.add` adds."""
-    return [[(lv.keys, lv.data) for lv in m.levels] for m in [bm, *(bm.bins or ())]]
 
 
 def _over(flat, maps_keys, origin, size, meta):

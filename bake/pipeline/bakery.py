@@ -290,12 +290,16 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
                       baked=baked)
 
 
-def covered_build(plan: BakePlan) -> StreamingBuild:
+def covered_build(plan: BakePlan, blocks=None) -> StreamingBuild:
     """A `StreamingBuild` over the plan's cube, covered by every triangle it dices (at its
-    rate) and allocated: ready for its chunks' splats or partial sums."""
+    rate; or only those of `blocks`, `stream_blocks` ranges) and allocated: ready for its
+    chunks' splats or partial sums."""
     build = StreamingBuild(plan.cube, plan.finest, plan.scene.normal_bins)
-    for i, r in plan.rates.items():
-        corners, grow, size, bins = cover_triangles(plan.scene, i, r)
+    ranges = [(i, slice(None)) for i in plan.rates] if blocks is None else [
+        (b.obj, slice(b.start, b.stop)) for b in blocks]
+    for i, rows in ranges:
+        corners, grow, size, bins = (x[rows] for x in cover_triangles(plan.scene, i,
+                                                                       plan.rates[i]))
         build.cover(corners, grow, size, bins if plan.scene.normal_bins else None)
     build.allocate(plan.channels, plan.meta)
     return build

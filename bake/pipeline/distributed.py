@@ -5,8 +5,9 @@ partial maps add up. The client plans the bake (`bake.pipeline.bakery.plan_bake`
 the rates, the shading streams, the root cube) and covers the candidate bricks from the
 triangles (`covered_build`); the plan, scene included, is scattered to every worker once.
 Each task dices and shades one chunk (`chunk_radiance`, the streaming bake's own chunks and
-seeded streams) and returns that chunk's partial brick sums (`build_brickmap` over the plan's
-cube, as `partial_sums`), which the client adds into its map as they arrive and drops. The
+seeded streams), splats it into a map covered by its own triangles and returns the bricks
+that received weight (`StreamingBuild.partial`), which the client adds into its map as they
+arrive and drops. The
 cache is therefore the streaming bake's up to summation order. Embree's scene cannot be
 pickled, so each worker builds its `Geometry` from the scattered scene once and keeps it for
 every later task of the bake.
@@ -26,8 +27,6 @@ import time
 from contextlib import contextmanager
 from dataclasses import replace
 
-from bake.cache.brickmap import build_brickmap
-from bake.cache.streaming import partial_sums
 from bake.errors import BakeError
 from bake.pipeline import bakery
 from bake.pipeline.bakery import BakeResult, chunk_radiance, covered_build, plan_bake
@@ -64,8 +63,13 @@ def dask_client(address):
         workers = value or os.cpu_count() or 1
         # Each worker shades with numba and Embree threads of its own: share the cores.
         threads = str(max(1, (os.cpu_count() or 1) // workers))
+        # Every listening socket on the loopback interface: the scheduler and workers, and
+        # the HTTP servers (health, metrics) each starts even without a dashboard, which
+        # otherwise listen on every interface.
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=None,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                               worker_dashboard_address="127.0.0.1:0",
                                env={"NUMBA_NUM_THREADS": threads, "BAKE_TRACE_THREADS": threads})
         with cluster, Client(cluster) as client:
             yield client
@@ -93,7 +97,7 @@ def bake_on_dask(scene, client, rate=None, geometry=None, progress=None, need=No
     futures = [client.submit(_chunk_sums, shipped, chunk, key=f"bake-chunk-{k}-{token}",
                              retries=retries, pure=False) for k, chunk in enumerate(chunks)]
     update = progress.stage("bake (dask)") if progress else None
-    done, add, work = 0, 0.0, {"dice": 0.0, "shade": 0.0}
+    done, add, work = 0, 0.0, {"dice": 0.0, "shade": 0.0, "sums": 0.0}
     try:
         for future, (count, partial, sec) in as_completed(futures, with_results=True):
             ta = time.perf_counter()
@@ -116,8 +120,10 @@ def bake_on_dask(scene, client, rate=None, geometry=None, progress=None, need=No
     bm = build.finish()
     t3 = time.perf_counter()
     # dice and shade ran on the workers: their seconds summed over the tasks, not wall clock
+    # (sums: the tasks' partial maps; tasks: wall clock from the first submit to the last add)
     seconds = {"dice": work["dice"], "shade": work["shade"] + plan.seconds_arrivals,
-               "build": t1 - t0 + add + t3 - t2, "tasks": t2 - t1, "total": t3 - t0}
+               "sums": work["sums"], "build": t1 - t0 + add + t3 - t2, "tasks": t2 - t1,
+               "total": t3 - t0}
     return BakeResult(brickmap=bm, points=plan.points, need=plan.need, seconds=seconds)
 
 
@@ -131,7 +137,11 @@ def _chunk_sums(shipped, chunk):
     plan = _WORKER[token]
     sec = {}
     mp, radiance = chunk_radiance(plan, chunk, seconds=sec)
-    bm = build_brickmap(mp.surface.P, mp.area, radiance, plan.finest, cube=plan.cube,
-                        point_size=mp.size, normals=mp.surface.N,
-                        normal_bins=plan.scene.normal_bins)
-    return len(mp), partial_sums(bm), sec
+    t0 = time.perf_counter()
+    build = covered_build(plan, chunk)  # the chunk's own bricks, as the client covers them
+    build.splat(mp.surface.P, mp.area, radiance, mp.size, mp.surface.N)
+    count = len(mp)
+    del mp, radiance
+    partial = build.partial()
+    sec["sums"] = time.perf_counter() - t0
+    return count, partial, sec
