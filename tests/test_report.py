@@ -165,6 +165,7 @@ def test_cone_tracing_rows_measured_plotted_and_tabled(tiny):
     md = (out / "report.md").read_text()
     assert f"| vct |  | {rung} | 1 |" in md and f"| vct |  | {rung} | 4 |" in md
     assert "## Cone tracing" in md
+    assert (out / "cone_tracing.png").stat().st_size > 0 and "cone_tracing.png" in md
     fig = R.draw_error_vs_time(rep)
     ax = fig.axes[0]
     lines = {ln.get_label(): ln for ln in ax.get_lines()}

@@ -218,6 +218,8 @@ def markdown(report) -> str:
         f"- `side_by_side.png`: cache@{c['cache_samples']} ({c['kernel']}, "
         f"{c['hit_lighting']}) | traced@{c['traced_samples']} | "
         f"FLIP error map of cache@{c['cache_samples']} against the reference | reference.",
+        "- `cone_tracing.png`: vct (one cone per lobe) | cache@16 | FLIP error map of vct "
+        "against the reference | reference.",
         f"- `report.json`: every figure here. Report run: {fmt(report['seconds'])} s.",
         "",
     ]

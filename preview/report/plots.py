@@ -131,18 +131,21 @@ def plot_error_vs_time(report, path):
 
 def side_by_side(cache_img, traced_img, reference, mask, path, *, kernel="footprint",
                  hit_lighting="radiance", cache_samples=CACHE_SAMPLES,
-                 traced_samples=TRACED_SAMPLES):
-    """cache | traced | FLIP heatmap (cache against the reference) | reference, labelled."""
+                 traced_samples=TRACED_SAMPLES, first=None, second=None):
+    """cache | traced | FLIP heatmap (cache against the reference) | reference, labelled.
+    `first`, `second`: other names for the first two panels (the cone-tracing figure:
+    vct@1 | cache@16 | FLIP(vct, reference) | reference)."""
     plt = _pyplot()
     h, w = reference.shape[:2]
     heat = flip_map(reference, cache_img, mask)
+    first = first or f"{curve_name('cache', kernel, hit_lighting)} @ {cache_samples}"
+    second = second or f"traced @ {traced_samples}"
     panels = [
-        (srgb_encode(cache_img), None, f"{curve_name('cache', kernel, hit_lighting)} "
-         f"@ {cache_samples}  "
-         f"RMSE {rmse(reference, cache_img, mask):.3g}"),
-        (srgb_encode(traced_img), None, f"traced @ {traced_samples}  "
-         f"RMSE {rmse(reference, traced_img, mask):.3g}"),
-        (heat, "magma", f"FLIP(cache, reference), mean {heat[mask].mean():.3g}"),
+        (srgb_encode(cache_img), None, f"{first}  RMSE {rmse(reference, cache_img, mask):.3g}"),
+        (srgb_encode(traced_img), None,
+         f"{second}  RMSE {rmse(reference, traced_img, mask):.3g}"),
+        (heat, "magma", f"FLIP({first.split(' @')[0].split(' (')[0]}, reference), mean "
+         f"{heat[mask].mean():.3g}"),
         (srgb_encode(reference), None, "reference (traced)"),
     ]
     scale = max(1, math.ceil(320 / w))  # small images are enlarged so the labels fit

@@ -51,7 +51,7 @@ from preview.report.analysis import (
 from preview.report.digest import scene_hash
 from preview.report.machine import machine_info
 from preview.report.markdown import markdown
-from preview.report.plots import plot_error_vs_time, side_by_side
+from preview.report.plots import curve_name, plot_error_vs_time, side_by_side
 from preview.report.reference import DEFAULT_REFERENCE_SAMPLES, reference_image
 from preview.report.rows import CACHE_SAMPLES, TRACED_SAMPLES, ReportRow, Rows
 from preview.vct import render_vct
@@ -211,11 +211,14 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
         if (method, k, r, s) in (("cache", kernel, rung, CACHE_SAMPLES),
                                  ("traced", None, None, TRACED_SAMPLES)):
             images[method] = r_img.image
+        if (method, s) == ("vct", 1):
+            images["vct"] = r_img.image
 
     claim, speedup = claim_and_speedup(rows, bake_seconds[rung], kernel, rung)
     files = {"markdown": str(out / "report.md"), "json": str(out / "report.json"),
              "plot": str(out / "error_vs_time.png"),
-             "side_by_side": str(out / "side_by_side.png"), "reference": ref_info["path"]}
+             "side_by_side": str(out / "side_by_side.png"),
+             "cone_tracing": str(out / "cone_tracing.png"), "reference": ref_info["path"]}
     report = {"scene": str(scene_obj.path) if scene_obj.path else None, "scene_hash": digest,
               "size": list(size), "seed": seed, "samples": list(samples), "repeats": repeats,
               "machine": machine_info(), "reference": ref_info,
@@ -231,6 +234,10 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
     plot_error_vs_time(report, out / "error_vs_time.png")
     side_by_side(images["cache"], images["traced"], ref, mask, out / "side_by_side.png",
                  kernel=kernel, hit_lighting=rung)
+    # where cone tracing errs (README, "Cone tracing": own plane, contacts, leaks)
+    side_by_side(images["vct"], images["cache"], ref, mask, out / "cone_tracing.png",
+                 first=f"vct ({rung}) @ 1 cone",
+                 second=f"{curve_name('cache', kernel, rung)} @ {CACHE_SAMPLES}")
     if hard_cases:  # the paper's known errors, before and after (preview.hard_cases)
         report["hard_cases"] = run_hard_cases(size=(160, 90), progress=note)
     report["seconds"] = time.perf_counter() - t_start
