@@ -10,10 +10,10 @@ each level down to the one its dicing rate feeds, is a candidate. The map is all
 the candidates in anonymous memory that the system zeroes on first touch (`_lazy_zeros`),
 so candidates no point reaches cost address space, not memory. Chunks are then diced once,
 shaded and splatted (`splat`), or their partial sums added (`add`, the Dask bake's
-reduction), and `finish` moves the bricks that received weight down over the empty ones, in
-order, and gives the rest back to the system. The result holds exactly the bricks a build
-of all the points finds (`build_brickmap` keeps a brick iff some point gives it weight) with
-the same sums up to summation order.
+reduction), and `finish` copies the bricks that received weight, in order, into a map of
+their own, giving the candidates' memory back as it goes (`_compact`). The result holds
+exactly the bricks a build of all the points finds (`build_brickmap` keeps a brick iff some
+point gives it weight) with the same sums up to summation order.
 
 Precision: a build sums a level in float64 where points are many per voxel, rounding once;
 here each chunk's float64 sums are rounded into the map's float32 once per chunk (`_splat`),
@@ -41,7 +41,7 @@ from bake.cache.brickmap import (
 from bake.cache.grid import pack_keys
 from bake.cache.normal_bins import AXES, BIN_COUNTS
 
-_MOVE_BLOCK = 256  # bricks moved per copy while compacting: bounds the temporary
+_MOVE_BLOCK = 256  # bricks copied between two give-backs of pages while compacting
 
 
 class StreamingBuild:
@@ -179,27 +179,37 @@ def _has_weight(data):
 
 
 def _compact(flat, src):
-    """Move bricks `src` (increasing) of `flat` down to its first len(src) slots, in order,
-    and give the pages behind them back; returns the first len(src) bricks (a view)."""
-    brick = flat[0].nbytes if len(flat) else 0
+    """Bricks `src` (increasing) of `flat`, in order, in a new lazily zeroed array: 4 KiB
+    pieces that are all zero (voxels no point reached) are not written, so they stay
+    unbacked there too, and `flat`'s pages behind each block read are given back as it goes,
+    so the two together hold about what `flat` held."""
+    out = _lazy_zeros((len(src),) + flat.shape[1:])
     mem = flat.base if isinstance(flat.base, mmap.mmap) else None
-    page = mmap.PAGESIZE
+    brick, page, done = flat[0].nbytes if len(flat) else 0, mmap.PAGESIZE, 0
+    rows, dst = flat.reshape(len(flat), -1), out.reshape(len(src), -1)
     for s in range(0, len(src), _MOVE_BLOCK):
-        part = src[s:s + _MOVE_BLOCK]
-        if part[-1] != s + len(part) - 1:  # not already in place (dst <= src, brick by
-            # brick: a block never overwrites a brick it has still to read)
-            flat[s:s + len(part)] = flat[part]
-        if mem is not None and s + _MOVE_BLOCK < len(src):
-            # everything between the bricks written and the next one to read is garbage now
-            lo = -(-(s + len(part)) * brick // page) * page
-            hi = int(src[s + _MOVE_BLOCK]) * brick // page * page
-            if hi > lo:
-                mem.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
-    if mem is not None:
-        lo = -(-len(src) * brick // page) * page
-        if len(mem) > lo:
-            mem.madvise(mmap.MADV_DONTNEED, lo, len(mem) - lo)
-    return flat[:len(src)]
+        _copy_nonzero(rows, src[s:s + _MOVE_BLOCK], dst, s)
+        if mem is not None:  # every brick before the next one to read is copied or empty
+            upto = (int(src[s + _MOVE_BLOCK]) if s + _MOVE_BLOCK < len(src) else len(flat))
+            upto = min(upto * brick // page * page, len(mem))
+            if upto > done:
+                mem.madvise(mmap.MADV_DONTNEED, done, upto - done)
+                done = upto
+    return out
+
+
+@njit(cache=True)
+def _copy_nonzero(rows, src, dst, at):
+    """dst[at + k] = rows[src[k]], piece by piece of 1024 floats, skipping all-zero pieces
+    (dst is zero there already, and a read of an untouched page does not back it)."""
+    for k in range(src.shape[0]):
+        a, b = rows[src[k]], dst[at + k]
+        for p0 in range(0, a.shape[0], 1024):
+            p1 = min(p0 + 1024, a.shape[0])
+            for i in range(p0, p1):
+                if a[i] != 0.0:
+                    b[p0:p1] = a[p0:p1]
+                    break
 
 
 @njit(cache=True, inline="always")

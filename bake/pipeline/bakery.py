@@ -63,9 +63,11 @@ DEFAULT_NEED = "auto"
 # radiance, the sorted copies a splat makes): 2^17, one shading stream, is ~60 MiB besides the
 # map (README, "Streaming bake", for the measured peaks).
 CHUNK_POINTS = 1 << 17
-# The size above which `bake_scene` streams (module docstring): 2^23 micropolygons, about
-# 4 GiB at the one-shot's 500 B a point. (README, "Streaming bake", for its time.)
-STREAM_ABOVE = 1 << 23
+# The size above which `bake_scene` streams (module docstring): 2^20 micropolygons. Streaming
+# costs the same time as the one-shot bake within a shared machine's noise (kitchen, 1.45M to
+# 5.5M micropolygons: README, "Streaming bake") at a third of its peak, so it starts where
+# the one-shot's dicing arrays begin to outweigh a typical cache (~0.5 GiB at 500 B a point).
+STREAM_ABOVE = 1 << 20
 
 
 @dataclass

@@ -93,8 +93,10 @@ def main(argv=None):
           f"{args.rung or load_scene(args.scene).hit_lighting}, streaming chunk "
           f"{args.chunk or bakery.CHUNK_POINTS} micropolygons; peak = ru_maxrss of a fresh "
           f"process (Dask: the client's); load average {os.getloadavg()[0]:.2f} at start")
-    print(f"{'mode':<10} {'rate':>8} {'points':>10} {'peak MiB':>9} {'cache MiB':>9} "
-          f"{'B/point':>8} {'seconds':>8} {'dice':>6} {'shade':>6} {'build':>6}")
+    print("warm MiB: the peak before the measured bake (after the kernels' warm-up bake)")
+    print(f"{'mode':<10} {'rate':>8} {'points':>10} {'peak MiB':>9} {'warm MiB':>9} "
+          f"{'cache MiB':>9} {'B/point':>8} {'seconds':>8} {'dice':>6} {'shade':>6} "
+          f"{'build':>6}")
     results = []
     for rate in rates:
         for mode in [m for _ in range(args.repeat) for m in modes]:
@@ -102,7 +104,8 @@ def main(argv=None):
             results.append(r)
             st = r["stages"]
             print(f"{mode:<10} {rate:>8.4g} {r['points']:>10} {r['peak_bytes'] / 2**20:>9.0f} "
-                  f"{r['cache_bytes'] / 2**20:>9.0f} {r['peak_bytes'] / r['points']:>8.0f} "
+                  f"{r['warm_peak_bytes'] / 2**20:>9.0f} {r['cache_bytes'] / 2**20:>9.0f} "
+                  f"{r['peak_bytes'] / r['points']:>8.0f} "
                   f"{r['seconds']:>8.2f} {st['dice']:>6.2f} {st['shade']:>6.2f} "
                   f"{st['build']:>6.2f}", flush=True)
     return results
