@@ -158,7 +158,7 @@ def test_proxy_guide_and_invisible_prims_do_not_appear(tmp_path, caplog):
     # unsupported prims, each to be named once
     UsdGeom.Cube.Define(stage, "/set/cube_a")
     UsdGeom.Cube.Define(stage, "/set/cube_b")
-    UsdLux.DiskLight.Define(stage, "/set/disk")
+    UsdLux.CylinderLight.Define(stage, "/set/tube")
     stage.GetRootLayer().Save()
 
     with caplog.at_level(logging.INFO, logger="bake.scene.usd"):
@@ -172,7 +172,7 @@ def test_proxy_guide_and_invisible_prims_do_not_appear(tmp_path, caplog):
     notes = [r.getMessage().split("not read: ")[1] for r in caplog.records
              if "not read: " in r.getMessage()]
     assert len(notes) == 1 and notes[0].count("Cube") == 1, notes
-    assert notes[0] == "2 Cube (/set/cube_a, /set/cube_b); 1 DiskLight (/set/disk)"
+    assert notes[0] == "2 Cube (/set/cube_a, /set/cube_b); 1 CylinderLight (/set/tube)"
 
 
 def _refused(path, capfd):

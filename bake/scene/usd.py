@@ -10,11 +10,10 @@ prototype. A bound UsdPreviewSurface's diffuseColor (or the file of the UsdUVTex
 feeding it), metallic, roughness and emissiveColor become the glTF metallic-roughness
 factors and go through `gltf.pbr_material`, so the two formats map materials the same way.
 Stage units: positions are scaled by metersPerUnit (the project works in metres) and a
-Z-up stage is turned Y-up. Lights: UsdLux intensity x 2^exposure x color is radiance, as
-the project's area lights take it: a RectLight is an area light (width along its X,
-height along Y, emitting along -Z), a SphereLight a point light of radiant intensity
-radiance x pi r^2 (its disc seen from afar), a DistantLight a directional light of that
-irradiance along -Z, a DomeLight the constant environment (its texture is ignored).
+Z-up stage is turned Y-up. Lights (`bake.scene.usd_lights`): UsdLux intensity x
+2^exposure x color is radiance; RectLight and DiskLight are area lights (a disc as the
+square of its area), SphereLight a point light, DistantLight a directional one, DomeLight
+the environment (its lat-long texture resampled into the project's frame).
 Camera: the first UsdGeomCamera; fov = 2 atan(verticalAperture / 2 focalLength). Drawn
 prims of other types are named once in a log warning, by type.
 """
@@ -29,8 +28,8 @@ import numpy as np
 import trimesh
 
 from bake.errors import SceneError
-from bake.scene import gltf, meshes, usd_walk
-from bake.scene.types import Camera, Environment, Light, Material, RadianceCamera, Scene
+from bake.scene import gltf, meshes, usd_lights, usd_walk
+from bake.scene.types import Camera, Environment, Material, RadianceCamera, Scene
 
 log = logging.getLogger(__name__)
 EXTENSIONS = ("usd", "usda", "usdc", "usdz")
@@ -65,6 +64,7 @@ def load_usd(path) -> Scene:
             f"{len(paths)} {kind} ({', '.join(paths[:3])}{', ...' if len(paths) > 3 else ''})"
             for kind, paths in sorted(unsupported.items())))
     objects, materials, lights, env, camera, shapes = [], {}, [], np.zeros(3), None, {}
+    sky = None  # the textured domes' image, radiance applied
     for d in drawn:
         prim, m = d.prim, units @ d.matrix
         if prim.IsA(UsdGeom.Mesh):
@@ -78,18 +78,22 @@ def load_usd(path) -> Scene:
                 objects.append(obj)
         elif prim.IsA(UsdGeom.Camera):
             camera = camera or _camera(UsdGeom.Camera(prim), m)
-        else:
-            light = UsdLux.LightAPI(prim)
-            radiance = (light.GetIntensityAttr().Get() * 2.0 ** light.GetExposureAttr().Get()
-                        * np.asarray(light.GetColorAttr().Get(), np.float64))
-            if prim.IsA(UsdLux.DomeLight):
+        elif prim.IsA(UsdLux.DomeLight):
+            radiance = usd_lights.radiance(prim, UsdLux)
+            image = usd_lights.dome_image(prim, UsdLux, m, path,
+                                          None if sky is None else sky.shape[:2])
+            if image is None:
                 env = env + radiance
-            elif (made := _light(prim, UsdLux, radiance, m)) is not None:
-                lights.append(made)
+            else:  # textured domes are summed on the first one's grid, radiance applied
+                sky = image * radiance if sky is None else sky + image * radiance
+        elif (made := usd_lights.light(prim, UsdLux, m)) is not None:
+            lights.append(made)
     if not objects:
         raise SceneError("the stage has no meshes with triangles", path)
+    environment = Environment(color=env) if sky is None else \
+        Environment(color=np.ones(3), image=(sky + env).astype(np.float32))
     scene = Scene(path=path, camera=None, radiance_camera=RadianceCamera(), lights=lights,
-                  environment=Environment(color=env), objects=objects, materials=materials)
+                  environment=environment, objects=objects, materials=materials)
     scene.rate = scene.extent / gltf.RATE_DIVISIONS
     scene.camera = camera or gltf.default_camera(scene, path)
     return scene
@@ -200,29 +204,6 @@ def _texture(input_, UsdShade, path, key) -> dict | None:
     space = tex.GetInput("sourceColorSpace").Get() if tex.GetInput("sourceColorSpace") else None
     return {"kind": "image", "file": asset.resolvedPath, "scale": [1.0, 1.0],
             "srgb": space != "raw"}
-
-
-def _light(prim, UsdLux, radiance, m) -> Light | None:
-    color = radiance / max(float(radiance.max()), 1e-300)
-    scale = float(radiance.max())
-    down = m[:3, :3] @ np.array([0.0, 0.0, -1.0])
-    if prim.IsA(UsdLux.RectLight):
-        r = UsdLux.RectLight(prim)
-        w, h = r.GetWidthAttr().Get(), r.GetHeightAttr().Get()
-        u, v = m[:3, 0] * w, m[:3, 1] * h
-        corner = m[:3, 3] - 0.5 * (u + v)
-        if np.dot(np.cross(u, v), down) < 0:  # emit along -Z: order the edges so u x v is
-            u, v = v, u
-        return Light(type="area", color=color, intensity=scale, position=corner, u=u, v=v,
-                     name=str(prim.GetPath()))
-    if prim.IsA(UsdLux.SphereLight):
-        r = UsdLux.SphereLight(prim).GetRadiusAttr().Get() * np.linalg.norm(m[:3, 0])
-        return Light(type="point", color=color, intensity=scale * math.pi * r * r,
-                     position=m[:3, 3].copy(), name=str(prim.GetPath()))
-    if prim.IsA(UsdLux.DistantLight):
-        return Light(type="directional", color=color, intensity=scale,
-                     direction=down / np.linalg.norm(down), name=str(prim.GetPath()))
-    return None
 
 
 def _camera(cam, m) -> Camera:

@@ -16,7 +16,7 @@ cameras), each with its world matrix and a unique name:
   renderer's choice); visibility `invisible` hides the prim and everything below it. Both
   are inherited, so the walk prunes at the prim that says so.
 
-Prims that are drawn but not read (a `Cube`, `BasisCurves`, a `DiskLight`, ...) are
+Prims that are drawn but not read (a `Cube`, `BasisCurves`, a `CylinderLight`, ...) are
 returned by type, for the reader's one log line.
 """
 
@@ -28,8 +28,8 @@ import numpy as np
 
 # Typed, drawable prims the reader turns into something; an imageable prim of any other
 # type is reported as unsupported (grouping prims are not drawable and not reported).
-READ_TYPES = ("Mesh", "Camera", "PointInstancer", "RectLight", "SphereLight", "DistantLight",
-              "DomeLight")
+READ_TYPES = ("Mesh", "Camera", "PointInstancer", "RectLight", "DiskLight", "SphereLight",
+              "DistantLight", "DomeLight")
 GROUP_TYPES = ("", "Xform", "Scope")
 HIDDEN_PURPOSES = ("proxy", "guide")
 
