@@ -4,6 +4,7 @@ or says why not, which argparse prints as a usage error."""
 from __future__ import annotations
 
 import argparse
+import re
 
 
 def image_size(text):
@@ -66,3 +67,13 @@ def count(text):
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be 0 or more, got {text!r}")
     return value
+
+
+PRIM_PATH = re.compile(r"(/[A-Za-z_]\w*(\[\d+\])?)+")
+
+
+def prim_path(text):
+    """An absolute USD prim path (`/set/cam`; a point instance's `/set/rigs[2]/cam`)."""
+    if not PRIM_PATH.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"expected a prim path such as /set/cam, got {text!r}")
+    return text

@@ -1,5 +1,5 @@
 """`bake SCENE.toml [-o CACHE] [--rate R] [--need all|auto] [--max-points N]
-[--dask ADDRESS|local[:N]] [--json]`: build a scene's radiance cache."""
+[--dask ADDRESS|local[:N]] [--camera /PRIM/PATH] [--json]`: build a scene's radiance cache."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from bake.args import positive_length, whole_count
+from bake.args import positive_length, prim_path, whole_count
 from bake.errors import BakeError, user_error_message
 
 
@@ -33,6 +33,8 @@ def main(argv=None):
                    help="run the bake's chunks as dask.distributed tasks: on the scheduler at "
                         "ADDRESS (tcp://host:8786, tls://...), or on N local worker "
                         "processes listening on 127.0.0.1 (default: one per core)")
+    p.add_argument("--camera", type=prim_path, default=None, metavar="/PRIM/PATH",
+                   help="the UsdGeomCamera to view a USD stage through (default: its first camera)")
     p.add_argument("--json", action="store_true", help="print one JSON object, no progress")
     args = p.parse_args(argv)
     from bake.cache.cachefile import save_brickmap
@@ -45,7 +47,7 @@ def main(argv=None):
             from bake.pipeline.distributed import bake_on_dask, dask_client, parse_address
 
             parse_address(args.dask)
-        scene = load_scene(args.scene)
+        scene = load_scene(args.scene, args.camera)
         out = Path(args.output) if args.output else default_cache_path(args.scene)
         need = "auto" if (args.need or DEFAULT_NEED) == "auto" else None
         options = dict(rate=args.rate, need=need, max_points=args.max_points or MAX_POINTS,

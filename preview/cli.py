@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from bake.args import cone, count, image_size, positive_int
+from bake.args import cone, count, image_size, positive_int, prim_path
 from bake.errors import BakeError, user_error_message
 from bake.pipeline.bakery import DEFAULT_NEED, bake_scene
 from bake.progress import Progress
@@ -30,7 +30,7 @@ def cmd_render(args):
     if out.suffix.lower() not in (".exr", ".png"):
         raise BakeError(f"{out}: the image must end in .exr or .png")
     progress = Progress(enabled=False if args.json else None)
-    scene = with_hit_lighting(load_scene(args.scene), args.hit_lighting)
+    scene = with_hit_lighting(load_scene(args.scene, args.camera), args.hit_lighting)
     ctx = Context.build(scene)
     brickmap = None
     if args.method in ("cache", "vct"):
@@ -88,6 +88,8 @@ def build_parser():
                    help="read a cache whose scene changed since the bake (warns)")
     r.add_argument("--size", type=image_size, default=None)
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--camera", type=prim_path, default=None, metavar="/PRIM/PATH",
+                   help="the UsdGeomCamera to view a USD stage through (default: its first camera)")
     r.add_argument("-o", "--output", required=True)
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_render)

@@ -35,14 +35,18 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 
-def load_scene(path) -> Scene:
+def load_scene(path, camera: str | None = None) -> Scene:
     """The scene of a TOML file, a glTF file (.gltf, .glb: `bake.scene.gltf`) or a USD stage
-    (`bake.scene.usd`), by the file's extension: every command takes its scene through here."""
+    (`bake.scene.usd`), by the file's extension: every command takes its scene through here.
+    `camera`: a UsdGeomCamera's prim path (`--camera`), the view instead of the stage's first
+    camera (and of a TOML's `[camera]` over the stage); only a USD stage has one."""
     path = Path(path)
     if gltf.is_gltf(path):
+        if camera is not None:
+            raise SceneError(f"--camera {camera}: picks a USD camera, and this is glTF", path)
         return gltf.load_gltf(path)
     if usd.is_usd(path):
-        return usd.load_usd(path)
+        return usd.load_usd(path, camera)
     try:
         text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
@@ -53,15 +57,16 @@ def load_scene(path) -> Scene:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"not valid TOML: {e}", path) from None
-    return scene_from_dict(data, path)
+    return scene_from_dict(data, path, camera)
 
 
-def scene_from_dict(data: dict, path=None) -> Scene:
+def scene_from_dict(data: dict, path=None, camera: str | None = None) -> Scene:
     file = path
     base = Path(path).parent if path is not None else Path.cwd()
     top = TableReader(data, file, "")
     s = top.sub("scene")
-    under = file_scene(s, base)  # [scene] usd / gltf: the file's scene, which this overrides
+    # [scene] usd / gltf: the file's scene, which this overrides (and `camera`, its view)
+    under = file_scene(s, base, camera)
     rate = s.positive("rate", under.rate if under else Scene.rate)
     kernel = s.get("kernel", Scene.kernel, str)
     if kernel not in KERNELS:
@@ -79,7 +84,9 @@ def scene_from_dict(data: dict, path=None) -> Scene:
 
     # over a file, a table the TOML leaves out is the file's
     keep = under is not None and "camera" not in data
-    camera = under.camera if keep else _camera(top.sub("camera"))
+    view = under.camera if keep else _camera(top.sub("camera"))
+    if camera is not None:  # --camera: the stage's camera it names, over a [camera] (read)
+        view = under.camera
     radiance_camera = _radiance_camera(top.sub("radiance_camera"))
     keep = under is not None and "environment" not in data
     environment = under.environment if keep else _environment(top.sub("environment"), base)
@@ -115,7 +122,7 @@ def scene_from_dict(data: dict, path=None) -> Scene:
     top.finish()
     if not objects:
         raise SceneError("the scene has no objects with triangles", file, "objects")
-    return Scene(path=Path(path) if path else None, camera=camera,
+    return Scene(path=Path(path) if path else None, camera=view,
                  radiance_camera=radiance_camera, lights=lights, environment=environment,
                  objects=objects, materials={**(under.materials if under else {}), **materials},
                  rate=rate, kernel=kernel,

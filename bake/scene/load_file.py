@@ -32,10 +32,13 @@ from bake.scene.types import Scene, SceneObject
 OBJECT_KEYS = ("path", "reflected", "reflector", "rate", "material")
 
 
-def file_scene(s: TableReader, base: Path) -> Scene | None:
+def file_scene(s: TableReader, base: Path, camera: str | None = None) -> Scene | None:
     """The scene of the file `[scene] usd` or `gltf` names (relative to the TOML's folder),
-    or None when it names none."""
+    or None when it names none. `camera`: a USD camera's prim path (`--camera`)."""
     given = [k for k in ("usd", "gltf") if k in s.table]
+    if camera is not None and given != ["usd"]:
+        raise SceneError(f"--camera {camera}: picks a camera of the USD stage `[scene] usd` "
+                         "names, and this scene names none", s.file)
     if not given:
         return None
     if len(given) > 1:
@@ -48,7 +51,7 @@ def file_scene(s: TableReader, base: Path) -> Scene | None:
         raise s.error(key, f"{name!r} is not a .{', .'.join(kinds)} file")
     if not path.is_file():
         raise s.error(key, f"{path} does not exist")
-    return usd.load_usd(path) if key == "usd" else gltf.load_gltf(path)
+    return usd.load_usd(path, camera) if key == "usd" else gltf.load_gltf(path)
 
 
 def apply_prims(raw, objects: list[SceneObject], materials: dict, file):

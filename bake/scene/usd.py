@@ -48,7 +48,9 @@ def _pxr():
     return Tf, Usd, UsdGeom, UsdLux, UsdShade
 
 
-def load_usd(path) -> Scene:
+def load_usd(path, camera: str | None = None) -> Scene:
+    """The stage's scene; `camera`: the prim path of the UsdGeomCamera to view it through
+    (`--camera`; default the first drawn camera in traversal order)."""
     path = Path(path)
     Tf, Usd, UsdGeom, UsdLux, UsdShade = _pxr()
     if not path.is_file():
@@ -63,7 +65,7 @@ def load_usd(path) -> Scene:
         log.warning("%s: not read: %s", path, "; ".join(
             f"{len(paths)} {kind} ({', '.join(paths[:3])}{', ...' if len(paths) > 3 else ''})"
             for kind, paths in sorted(unsupported.items())))
-    objects, materials, lights, env, camera, shapes = [], {}, [], np.zeros(3), None, {}
+    objects, materials, lights, env, cameras, shapes = [], {}, [], np.zeros(3), {}, {}
     sky = None  # the textured domes' image, radiance applied
     for d in drawn:
         prim, m = d.prim, units @ d.matrix
@@ -77,7 +79,7 @@ def load_usd(path) -> Scene:
                 obj.reflector = material.reflectivity > 0
                 objects.append(obj)
         elif prim.IsA(UsdGeom.Camera):
-            camera = camera or _camera(UsdGeom.Camera(prim), m)
+            cameras[d.name] = _camera(UsdGeom.Camera(prim), m)
         elif prim.IsA(UsdLux.DomeLight):
             radiance = usd_lights.radiance(prim, UsdLux)
             image = usd_lights.dome_image(prim, UsdLux, m, path,
@@ -95,8 +97,24 @@ def load_usd(path) -> Scene:
     scene = Scene(path=path, camera=None, radiance_camera=RadianceCamera(), lights=lights,
                   environment=environment, objects=objects, materials=materials)
     scene.rate = scene.extent / gltf.RATE_DIVISIONS
-    scene.camera = camera or gltf.default_camera(scene, path)
+    if camera is not None:
+        scene.camera = _chosen(stage, cameras, camera, path)
+    else:
+        scene.camera = next(iter(cameras.values()), None) or gltf.default_camera(scene, path)
     return scene
+
+
+def _chosen(stage, cameras: dict, camera: str, path):
+    """The drawn camera named `camera`, or one `SceneError` line saying why there is none."""
+    if camera in cameras:
+        return cameras[camera]
+    # INSTANCER[i]/... names a point instance's camera, not a prim of the stage
+    prim = stage.GetPrimAtPath(camera) if "[" not in camera else None
+    why = ("no prim there" if not prim else
+           f"a {prim.GetTypeName() or 'typeless prim'}, not a Camera" if prim.GetTypeName()
+           != "Camera" else "hidden (invisible, or of purpose proxy or guide)")
+    names = ", ".join(cameras) or "none"
+    raise SceneError(f"--camera {camera}: {why} (the stage's cameras: {names})", path)
 
 
 def _open(path: Path, Tf, Usd):

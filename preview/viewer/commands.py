@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bake.args import cone, image_size, positive_int, positive_length
+from bake.args import cone, image_size, positive_int, positive_length, prim_path
 from bake.cache.cachefile import load_brickmap
 from bake.errors import BakeError
 from bake.pipeline.bakery import bake_scene
@@ -104,6 +104,8 @@ def register(sub):
     s.add_argument("--probe", type=_parse_probe, default=None, help="spheres: reflector pixel X,Y")
     s.add_argument("--over", choices=("cache", "beauty"), default="cache",
                    help="bricks/spheres: what the overlay is drawn over")
+    s.add_argument("--camera", type=prim_path, default=None, metavar="/PRIM/PATH",
+                   help="the UsdGeomCamera to view a USD stage through (default: its first camera)")
     s.add_argument("-o", "--output", required=True)
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_shot)
@@ -183,7 +185,7 @@ def cmd_shot(args):
     if out.suffix.lower() != ".png":
         raise BakeError(f"{out}: a shot is written as .png")
     ctx = create_context()
-    scene = with_hit_lighting(load_scene(args.scene), args.hit_lighting)
+    scene = with_hit_lighting(load_scene(args.scene, args.camera), args.hit_lighting)
     size = args.size or (scene.camera.width, scene.camera.height)
     needs_cache = REGISTRY[args.mode].needs_cache
     bm = (load_or_bake(scene, args.cache, args.rate, quiet=args.json,
