@@ -8,7 +8,8 @@ UsdGeomMesh (faces fan-triangulated, `normals` or `primvars:normals` per vertex,
 `primvars:st`) is handed to `bake.scene.meshes.to_scene_object`, triangulated once per
 prototype. A bound UsdPreviewSurface's diffuseColor (or the file of the UsdUVTexture
 feeding it), metallic, roughness and emissiveColor become the glTF metallic-roughness
-factors and go through `gltf.pbr_material`, so the two formats map materials the same way.
+factors and go through `gltf.pbr_material`, so the two formats map materials the same way
+(the specular workflow's specularColor, and opacity's one log line: `_material`).
 Stage units: positions are scaled by metersPerUnit (the project works in metres) and a
 Z-up stage is turned Y-up. Lights (`bake.scene.usd_lights`): UsdLux intensity x
 2^exposure x color is radiance; RectLight and DiskLight are area lights (a disc as the
@@ -67,13 +68,14 @@ def load_usd(path, camera: str | None = None) -> Scene:
             for kind, paths in sorted(unsupported.items())))
     objects, materials, lights, env, cameras, shapes = [], {}, [], np.zeros(3), {}, {}
     sky = None  # the textured domes' image, radiance applied
+    see_through = []  # materials whose opacity is not read
     for d in drawn:
         prim, m = d.prim, units @ d.matrix
         if prim.IsA(UsdGeom.Mesh):
             if d.source not in shapes:  # one triangulation per prototype, however many uses
                 shapes[d.source] = _shape(UsdGeom.Mesh(prim), UsdGeom)
             if shapes[d.source] is not None:
-                material = _material(prim, materials, UsdShade, path)
+                material = _material(prim, materials, UsdShade, path, see_through)
                 obj = meshes.to_scene_object(d.name, shapes[d.source], m, material, path,
                                              d.name)
                 obj.reflector = material.reflectivity > 0
@@ -92,6 +94,9 @@ def load_usd(path, camera: str | None = None) -> Scene:
             lights.append(made)
     if not objects:
         raise SceneError("the stage has no meshes with triangles", path)
+    if see_through:  # once per stage
+        log.warning("%s: opacity is not read (surfaces are opaque): %s", path,
+                    ", ".join(see_through[:3]) + (", ..." if len(see_through) > 3 else ""))
     environment = Environment(color=env) if sky is None else \
         Environment(color=np.ones(3), image=(sky + env).astype(np.float32))
     scene = Scene(path=path, camera=None, radiance_camera=RadianceCamera(), lights=lights,
@@ -167,9 +172,13 @@ def _shape(mesh, UsdGeom) -> trimesh.Trimesh | None:
                            visual=trimesh.visual.TextureVisuals(uv=uv), **kwargs)
 
 
-def _material(prim, materials, UsdShade, path) -> Material:
+def _material(prim, materials, UsdShade, path, see_through) -> Material:
     """The bound UsdPreviewSurface through the glTF mapping (`gltf.pbr_material`); a
-    diffuseColor read from a UsdUVTexture is an `image` texture of its file."""
+    diffuseColor read from a UsdUVTexture is an `image` texture of its file. The specular
+    workflow (`useSpecularWorkflow` 1) takes F0 = mean(specularColor) with the whole
+    diffuseColor diffuse; metallic is then unused, and specularColor is unused otherwise
+    (as the UsdPreviewSurface spec says). A material whose opacity is below 1, or fed by a
+    texture, is added to `see_through` (the reader's one log line)."""
     bound, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
     if not bound:
         return Material(name=f"{prim.GetPath()}.default")
@@ -194,7 +203,27 @@ def _material(prim, materials, UsdShade, path) -> Material:
                "emissiveFactor": [float(c) for c in value("emissiveColor", (0, 0, 0))]}
         materials[key] = gltf.pbr_material(doc, len(materials), {}, path)
         materials[key].texture = texture
+        if int(value("useSpecularWorkflow", 0)) == 1:
+            spec = np.asarray(value("specularColor", (0, 0, 0)), np.float64)
+            if (spec < 0).any():
+                raise SceneError("specularColor must not be negative", path, key)
+            _specular_workflow(materials[key], spec, float(value("roughness", 0.5)))
+        opacity = shader.GetInput("opacity") if shader else None
+        alpha = opacity.Get() if opacity else None
+        if opacity and (opacity.HasConnectedSource() or alpha is not None and alpha < 1.0):
+            see_through.append(key)
     return materials[key]
+
+
+def _specular_workflow(m: Material, specular_color, roughness):
+    """UsdPreviewSurface's specular workflow over the glTF mapping's material: the project's
+    specular weight is one number, so F0 = mean(specularColor) (its tint is not kept);
+    diffuse 1 (diffuseColor is the diffuse albedo itself); a reflector when roughness is
+    below `REFLECTOR_ROUGHNESS` or F0 above the dielectric 0.04, as a metal would be."""
+    f0 = float(np.mean(specular_color))
+    m.diffuse, m.specular = 1.0, f0
+    reflector = roughness < gltf.REFLECTOR_ROUGHNESS or f0 > gltf.DIELECTRIC_F0
+    m.reflectivity = f0 if reflector else 0.0
 
 
 def _texture(input_, UsdShade, path, key) -> dict | None:
