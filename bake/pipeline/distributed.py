@@ -21,6 +21,7 @@ raises `BakeError` here before any file is written, so the cache on disk stays a
 
 from __future__ import annotations
 
+import logging
 import os
 import secrets
 import time
@@ -54,6 +55,7 @@ def parse_address(text):
 def dask_client(address):
     """A dask.distributed Client for `address` (`parse_address`), closed on exit."""
     try:
+        import dask
         from dask.distributed import Client, LocalCluster
     except ImportError as e:
         raise BakeError(f"bake --dask needs dask.distributed (pip install -e '.[dask]'): "
@@ -63,14 +65,24 @@ def dask_client(address):
         workers = value or os.cpu_count() or 1
         # Each worker shades with numba and Embree threads of its own: share the cores.
         threads = str(max(1, (os.cpu_count() or 1) // workers))
+        # The workers' environment, before they start: numba's and Embree's threads share
+        # the cores; and no MALLOC_TRIM_THRESHOLD_ (Dask sets one, which also turns off
+        # glibc's adaptive mmap threshold, so every large numpy temporary is mapped and
+        # faulted in afresh: the same chunk diced and shaded 2x slower in a worker).
+        environ = "distributed.nanny.pre-spawn-environ."
+        spawn = {environ + "MALLOC_TRIM_THRESHOLD_": None, environ + "NUMBA_NUM_THREADS": threads,
+                 environ + "OMP_NUM_THREADS": threads, environ + "BAKE_TRACE_THREADS": threads}
         # Every listening socket on the loopback interface: the scheduler and workers, and
         # the HTTP servers (health, metrics) each starts even without a dashboard, which
         # otherwise listen on every interface.
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                               worker_dashboard_address="127.0.0.1:0",
-                               env={"NUMBA_NUM_THREADS": threads, "BAKE_TRACE_THREADS": threads})
+        with dask.config.set(spawn):
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                worker_dashboard_address="127.0.0.1:0",
+                # a failed task's exception reaches this client, which names it in one
+                # line: no worker log (with its traceback) besides
+                silence_logs=logging.CRITICAL)
         with cluster, Client(cluster) as client:
             yield client
         return
