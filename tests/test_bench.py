@@ -210,4 +210,4 @@ def test_bake_memory(potato, capsys):
     for r in res:
         assert finite_positive([r["peak_bytes"], r["seconds"], r["cache_bytes"]]), r
         line = next(ln for ln in out.splitlines() if ln.startswith(r["mode"]))
-        assert len(numbers(line.split(None, 1)[1])) == 9, line
+        assert len(numbers(line.split(None, 1)[1])) == 10, line  # (with the warm peak)
