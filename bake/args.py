@@ -17,14 +17,18 @@ def image_size(text):
     return w, h
 
 
-def positive_int(text):
+def _int_at_least(text, least, what):
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    if value < least:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {value}")
     return value
+
+
+def positive_int(text):
+    return _int_at_least(text, 1, "positive")
 
 
 def cone(text):
@@ -60,13 +64,7 @@ def whole_count(text):
 
 def count(text):
     """A whole number >= 0 (0 turns a feature off)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text!r}")
-    return value
+    return _int_at_least(text, 0, "0 or more")
 
 
 PRIM_PATH = re.compile(r"(/[A-Za-z_]\w*(\[\d+\])?)+")

@@ -189,3 +189,14 @@ def test_same_seed_same_image(ball):
     c = render(ctx, "cache", 8, brickmap=bm, size=SIZE, seed=6)
     np.testing.assert_array_equal(a.image, b.image)
     assert not np.array_equal(a.image, c.image)
+
+
+def test_reuse_option_refuses_a_negative_count(capsys):
+    from preview.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["render", "assets/potato.toml", "--method", "cache", "--samples", "4",
+              "--reuse", "-1", "-o", "never.png"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].endswith("argument --reuse: must be 0 or more, got -1")
