@@ -9,6 +9,7 @@ the workers by value."""
 
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
@@ -68,7 +69,15 @@ def _always_fails(shipped, chunk):
     return bake_dask._chunk_sums(shipped, chunk)
 
 
+# what a local cluster must not change in the client's process: the nanny writes its
+# workers' environment there too, and numba refuses a NUMBA_NUM_THREADS changed after its
+# threads started (every later parallel kernel of the process raised)
+CLIENT_ENVIRON = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                  "OPENBLAS_NUM_THREADS", "MALLOC_TRIM_THRESHOLD_")
+
+
 def test_dask_local2_equals_in_process(scene_file, tmp_path, monkeypatch, capsys):
+    environ = {k: os.environ.get(k) for k in CLIENT_ENVIRON}
     marker = tmp_path / "failed"
     monkeypatch.setattr(bake_dask, "_chunk_sums", _fails_once(marker))
     addresses = []
@@ -103,6 +112,7 @@ def test_dask_local2_equals_in_process(scene_file, tmp_path, monkeypatch, capsys
     img = [render(ctx, "cache", 4, brickmap=m, size=(64, 36)).image for m in (ref, ours)]
     assert float(np.abs(img[0]).max()) > 0.01
     assert float(np.sqrt(np.mean((img[0] - img[1]) ** 2))) <= 1e-4
+    assert {k: os.environ.get(k) for k in CLIENT_ENVIRON} == environ
 
 
 def test_a_task_failing_for_good_leaves_the_old_cache(scene_file, tmp_path, monkeypatch,

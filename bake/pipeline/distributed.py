@@ -28,6 +28,8 @@ import time
 from contextlib import contextmanager
 from dataclasses import replace
 
+import numba
+
 from bake.errors import BakeError
 from bake.pipeline import bakery
 from bake.pipeline.bakery import BakeResult, chunk_radiance, covered_build, plan_bake
@@ -63,15 +65,16 @@ def dask_client(address):
     kind, value = parse_address(address)
     if kind == "local":
         workers = value or os.cpu_count() or 1
-        # Each worker shades with numba and Embree threads of its own: share the cores.
-        threads = str(max(1, (os.cpu_count() or 1) // workers))
-        # The workers' environment, before they start: numba's and Embree's threads share
-        # the cores; and no MALLOC_TRIM_THRESHOLD_ (Dask sets one, which also turns off
-        # glibc's adaptive mmap threshold, so every large numpy temporary is mapped and
-        # faulted in afresh: the same chunk diced and shaded 2x slower in a worker).
+        # The workers' environment, before they start: no MALLOC_TRIM_THRESHOLD_ (Dask sets
+        # one, which also turns off glibc's adaptive mmap threshold, so every large numpy
+        # temporary is mapped and faulted in afresh: the same chunk diced and shaded 2x
+        # slower in a worker). No thread counts either (Dask sets OMP, MKL and OpenBLAS's to
+        # 1): the nanny writes this environment into the client's own process too, where a
+        # changed NUMBA_NUM_THREADS stops numba once its threads run and the others outlive
+        # the bake; the tasks set their threads themselves (`_worker_threads`).
         environ = "distributed.nanny.pre-spawn-environ."
-        spawn = {environ + "MALLOC_TRIM_THRESHOLD_": None, environ + "NUMBA_NUM_THREADS": threads,
-                 environ + "OMP_NUM_THREADS": threads, environ + "BAKE_TRACE_THREADS": threads}
+        spawn = {environ + k: None for k in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS",
+                                             "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
         # Every listening socket on the loopback interface: the scheduler and workers, and
         # the HTTP servers (health, metrics) each starts even without a dashboard, which
         # otherwise listen on every interface.
@@ -104,7 +107,8 @@ def bake_on_dask(scene, client, rate=None, geometry=None, progress=None, need=No
     build = covered_build(plan)
     t1 = time.perf_counter()
     token = secrets.token_hex(8)
-    shipped = client.scatter((token, replace(plan, geometry=None)), broadcast=True)
+    shipped = client.scatter((token, replace(plan, geometry=None), _worker_threads(client)),
+                             broadcast=True)
     chunks = chunk_blocks(plan.blocks, bakery.CHUNK_POINTS)
     futures = [client.submit(_chunk_sums, shipped, chunk, key=f"bake-chunk-{k}-{token}",
                              retries=retries, pure=False) for k, chunk in enumerate(chunks)]
@@ -139,12 +143,22 @@ def bake_on_dask(scene, client, rate=None, geometry=None, progress=None, need=No
     return BakeResult(brickmap=bm, points=plan.points, need=plan.need, seconds=seconds)
 
 
+def _worker_threads(client):
+    """Threads each worker shades and traces with: a local cluster's workers share this
+    machine's cores; a remote cluster's use their own machine's (None)."""
+    cluster = getattr(client, "cluster", None)
+    if cluster is None or not getattr(cluster, "workers", None):
+        return None
+    return max(1, (os.cpu_count() or 1) // len(cluster.workers))
+
+
 def _chunk_sums(shipped, chunk):
     """A task, on a worker: (micropolygons, partial brick sums, seconds) of one chunk."""
-    token, plan = shipped
+    token, plan, threads = shipped
     if token not in _WORKER:
         _WORKER.clear()  # a worker keeps one bake's Geometry at a time
-        threads = int(os.environ.get("BAKE_TRACE_THREADS", "0")) or None
+        if threads:
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         _WORKER[token] = replace(plan, geometry=Geometry(plan.scene, threads=threads))
     plan = _WORKER[token]
     sec = {}
