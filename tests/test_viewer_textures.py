@@ -16,12 +16,13 @@ from test_viewer import _grow, _settings, dump
 from bake.render.shade import material_arrays
 from bake.scene import noise
 from bake.scene.detail import SCRATCH_DEFAULTS, perturb_normal
-from bake.scene.load import load_scene
+from bake.scene.load import load_scene, scene_from_dict
 from bake.scene.textures import evaluate_texture
 from bake.scene.types import Material
 from preview.reflect import Context
 from preview.viewer import textures_gl
 from preview.viewer.renderer import Renderer
+from tests.conftest import ball_on_floor
 
 ROOT = Path(__file__).resolve().parents[1]
 KITCHEN = ROOT / "assets" / "kitchen.toml"
@@ -227,3 +228,26 @@ def test_beauty_is_closer_to_own_shading(gl, path, region, bound):
                      difference=np.abs(frame - own))
         pytest.fail(f"{path.stem} {region or 'image'}: RMSE {rmse:.4f} against own shading, "
                     f"bound {bound}; see {where}")
+
+
+def test_fragment_detail_off_draws_the_corners(gl, mesh_dir):
+    """`Settings.fragment_detail` off: the kitchen's beauty is the corners' look again,
+    farther from the CPU's own shading than the bound the per-fragment frame meets (BOUNDS);
+    a scene with no texture and no dents draws the same frame either way."""
+    w, h = SHOT
+    scene = load_scene(KITCHEN)
+    own = Context.build(scene).camera_pass(w, h)[0].image.reshape(h, w, 3)
+    r = Renderer(gl, scene)
+    frames = {}
+    for detail in (True, False):
+        r.draw(_settings(mode="beauty", fragment_detail=detail), SHOT)
+        frames[detail] = r.read_linear()[..., :3]
+    err = {d: float(np.sqrt(np.mean((f - own) ** 2))) for d, f in frames.items()}
+    bound = BOUNDS[0][2]
+    assert err[True] < bound < err[False], err
+    plain = scene_from_dict(ball_on_floor(mesh_dir), mesh_dir / "plain.toml")
+    r = Renderer(gl, plain)
+    for detail in (True, False):
+        r.draw(_settings(mode="beauty", fragment_detail=detail), SHOT)
+        frames[detail] = r.read_linear()[..., :3]
+    np.testing.assert_allclose(frames[False], frames[True], atol=1e-6)

@@ -45,12 +45,16 @@ class BeautySurfaces:
             image = None if o.hair is not None else textures_gl.image_texture(ctx, o.material)
             self.draws.append((first, count, ctx.buffer(block), image))
         self.defines = {**textures_gl.defines(), "SMOOTH_COS": repr(_SMOOTH_COS)}
-        self._programs = {}  # encoded -> (program, vertex array)
+        self._programs = {}  # (encoded, detail) -> (program, vertex array)
 
-    def program(self, encoded=False):
-        """(program, vertex array); encoded: fragments write display values (glsl.ENCODE)."""
-        if encoded not in self._programs:
-            defines = {**self.defines, **(glsl.ENCODE if encoded else {})}
+    def program(self, encoded=False, detail=True):
+        """(program, vertex array); encoded: fragments write display values (glsl.ENCODE);
+        detail: textures and bump per fragment (a compile-time switch: a software
+        rasteriser runs both sides of a uniform branch)."""
+        key = (encoded, detail)
+        if key not in self._programs:
+            defines = {**self.defines, **(glsl.ENCODE if encoded else {}),
+                       "FRAGMENT_DETAIL": int(bool(detail))}
             prog = glsl.program(self.ctx, "beauty.vert.glsl", "beauty.frag.glsl",
                                 defines=defines)
             for uniform, value in mesh.light_uniforms(self.scene).items():
@@ -59,15 +63,20 @@ class BeautySurfaces:
             fmt = " ".join(f if a in prog else f"{f[0]}x4" for f, a in
                            zip(mesh.LAYOUT.split(), mesh.ATTRIBUTES, strict=True))
             used = [a for a in mesh.ATTRIBUTES if a in prog]
+            surface_fmt = " ".join(f if a in prog else f"{f[0]}x4" for f, a in
+                                   zip(mesh.SURFACE_LAYOUT.split(), mesh.SURFACE_ATTRIBUTES,
+                                       strict=True))
+            surface_used = [a for a in mesh.SURFACE_ATTRIBUTES if a in prog]
             vao = self.ctx.vertex_array(prog, [
-                (self.vbo, fmt, *used),
-                (self.surface_vbo, mesh.SURFACE_LAYOUT, *mesh.SURFACE_ATTRIBUTES)])
-            self._programs[encoded] = (prog, vao)
-        return self._programs[encoded]
+                (self.vbo, fmt, *used), (self.surface_vbo, surface_fmt, *surface_used)])
+            self._programs[key] = (prog, vao)
+        return self._programs[key]
 
-    def draw(self, view_projection, eye, encoding):
-        """Every object with its own material, depth-tested (the caller's state)."""
-        prog, vao = self.program(encoding is not None)
+    def draw(self, view_projection, eye, encoding, fragment_detail=True):
+        """Every object with its own material, depth-tested (the caller's state);
+        `fragment_detail`: textures and bump per fragment, else at the corners
+        (`Settings.fragment_detail`)."""
+        prog, vao = self.program(encoding is not None, fragment_detail)
         prog["view_projection"].write(np.asarray(view_projection).T.astype("f4").tobytes())
         prog["eye"].value = tuple(float(x) for x in eye)
         glsl.set_encoding(prog, encoding)

@@ -165,7 +165,9 @@ def _cache_status(r, settings, own):
 
 
 class Beauty(Mode):
-    """The scene shaded by its lights (no cache: the reference for the eye)."""
+    """The scene shaded by its lights (no cache: the reference for the eye), its textures and
+    dents per fragment unless `Settings.fragment_detail` is off (the corners' material: a
+    cheaper frame on a software rasteriser)."""
 
     name = "beauty"
     needs_cache = False
@@ -173,6 +175,11 @@ class Beauty(Mode):
 
     def surface(self, settings):
         return "beauty"
+
+    def controls(self, app, imgui):
+        s = app.settings
+        _, s.fragment_detail = imgui.checkbox("textures and bump per fragment",
+                                              s.fragment_detail)
 
 
 class Cache(Mode):
@@ -429,6 +436,8 @@ class Settings:
     # reflections: one cone per vct_scale x vct_scale pixels, upsampled (1: every pixel)
     vct_scale: int = 1
     component: str = "all"  # COMPONENTS (preview.reflect); reflections: the term alone or own
+    # beauty surfaces: textures and bump per fragment (off: at the triangles' corners)
+    fragment_detail: bool = True
 
     def check(self):
         if self.mode not in REGISTRY:

@@ -281,7 +281,8 @@ class Renderer:
         ctx.enable(ctx.DEPTH_TEST)
         ctx.disable(ctx.CULL_FACE | ctx.BLEND)
         if surface == "beauty":
-            self.beauty.draw(frame.vp, self.camera.position, encoding)
+            self.beauty.draw(frame.vp, self.camera.position, encoding,
+                             settings.fragment_detail)
         elif self.uses_lattice(settings):
             lvl, radius = self.cache_read_args(settings)
             self.lattice.update(lvl, radius)

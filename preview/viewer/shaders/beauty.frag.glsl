@@ -13,6 +13,9 @@
 #define MAX_LIGHTS 8
 #define PI 3.141592653589793
 uniform vec3 eye;
+// FRAGMENT_DETAIL (defined by preview/viewer/beauty.py): textures and dents/scratches per
+// fragment; 0: the material at the triangles' corners and the smooth normal, a cheaper frame
+// (a define, not a uniform: llvmpipe runs both sides of a uniform branch)
 uniform int n_lights;
 uniform vec3 light_pos[MAX_LIGHTS];
 uniform vec3 light_dir[MAX_LIGHTS];     // the way light travels; area: its emitting normal
@@ -34,9 +37,13 @@ void main() {
     float len = length(v_vnormal);
     vec3 n = len > 0.0 ? v_vnormal / len : ng;
     if (!(dot(n, ng) >= SMOOTH_COS)) n = ng;
+#if FRAGMENT_DETAIL
     n = perturb_normal(v_pos, n);
-    if (dot(ng, wo) < 0.0) n = -n;  // the side facing the eye, as bake.render.shade's face_forward
     vec3 albedo = material_albedo(v_uv, v_pos, v_albedo);
+#else
+    vec3 albedo = v_albedo;
+#endif
+    if (dot(ng, wo) < 0.0) n = -n;  // the side facing the eye, as bake.render.shade's face_forward
     vec3 L = v_emission + albedo * env_color;
     for (int i = 0; i < n_lights; ++i) {
         int kind = int(light_params[i].x);
