@@ -230,19 +230,19 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     buffers = _Buffers.empty(min(per_batch, len(rpix)), samples)
     neighbours = default_reuse(method) if reuse_neighbours is None else int(reuse_neighbours)
     kept = SharedSamples(len(rpix) if neighbours > 0 else 0, samples)
+    sharp, below = _sharpness(scene, method, rs, lobe)
     for b, first in enumerate(batches):
         sl = slice(first, min(first + per_batch, len(rpix)))
         rng = np.random.default_rng([seed, b])
         _reflect_batch(ctx, method, samples, brickmap, kernel, rs.subset(sl), rwo[sl],
-                       lobe.subset(sl), rng, clock, buffers, reflected[sl],
+                       lobe.subset(sl), sharp[sl], below[sl], rng, clock, buffers, reflected[sl],
                        kept if neighbours > 0 else None, first)
         if progress:
             progress(b + 1, len(batches))
     if neighbours > 0:
         # cached pixels whose every ray is shaded (lobes sharper than trace_below) stay as
         # the traced reference has them (asked of the traced method, every pixel reuses)
-        eligible = _sharpness(scene, method, rs, lobe)[0] != ALWAYS \
-            if method == "cache" else None
+        eligible = sharp != ALWAYS if method == "cache" else None
         t0 = time.perf_counter()
         reflected = reuse(reflected, kept, samples, rpix, w, h, rs, rwo, lobe,
                           neighbours=neighbours, seed=seed, eligible=eligible)
@@ -320,9 +320,10 @@ def _sharpness(scene, method, surf, lobe: Lobe):
     return sharp.astype(np.int8), below
 
 
-def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng, clock,
-                   buf: _Buffers, out, kept: SharedSamples | None = None, first=0):
-    """out (k,3) = the mean incoming radiance over s lobe samples for each point of a chunk.
+def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp, below,
+                   rng, clock, buf: _Buffers, out, kept: SharedSamples | None = None, first=0):
+    """out (k,3) = the mean incoming radiance over s lobe samples for each point of a chunk;
+    `sharp`, `below`: the chunk's rows of `_sharpness` (computed once per render).
     Misses see the environment; hits are shaded (traced; cached lobes sharper than
     trace_below, with the same strata and rng draws as the traced method) or read from the
     cache (cached). `clock` sums the wall seconds spent turning hits into radiance
@@ -332,7 +333,6 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, rng, 
     n = k * s
     ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((k, 2)), buf.lobe)
     hits, d = ls.hits, ls.d
-    sharp, below = _sharpness(ctx.scene, method, surf, lobe)
     moff, roff, soff = buf.moff[: k + 1], buf.roff[: k + 1], buf.soff[: k + 1]
     split_hits(s, hits.prim, hits.u, hits.v, hits.t, d, lobe.R, ls.tan_theta, sharp, below,
                KERNEL_CODES[kernel], buf.bucket[:n], moff, roff, soff, buf.miss_d,

@@ -56,7 +56,7 @@ SHARED = 16  # samples per pixel offered to its neighbours (bounds the memory: k
 RADIUS = 3.0  # pixels: the disk the neighbours come from
 _COS_NORMALS = math.cos(math.radians(25.0))
 _PARALLAX = 1.25  # largest ratio of the two reconnection distances
-FULL_WEIGHT_BELOW = 16  # samples: see `neighbour_weight`
+FULL_WEIGHT_BELOW = 16  # samples: see `canonical_count`
 BASELINE = 0.5  # largest |P_p - P_q| over (lobe tan x nearest hit distance)
 
 
