@@ -106,6 +106,11 @@ def cone_trace(bm, scene, O, D, tan_half, *, step=STEP, start=START, opacity=OPA
     active = np.flatnonzero(np.all(np.isfinite(O) & np.isfinite(D), axis=1))
     if cache_rung(bm) not in ("radiance", "material"):
         raise ValueError(f"unknown hit-lighting rung {cache_rung(bm)!r}")
+    if Ng is not None:
+        # The own-plane fade (module docstring) never opens for a cone with D.Ng <= PLANE_REACH
+        # tan_half: such a cone sees the environment alone, with no read (`fade_opens`).
+        DNg = _dot(D, Ng)
+        active = active[fade_opens(DNg[active], tan_half[active])]
     steps = reads = 0
     while len(active):
         P = O[active] + t[active, None] * D[active]
@@ -114,16 +119,24 @@ def cone_trace(bm, scene, O, D, tan_half, *, step=STEP, start=START, opacity=OPA
         if not len(active):
             break
         r = t[active] * tan_half[active]
-        values, cov = lookup(bm, P, np.maximum(r, 0.5 * v))
+        if Ng is not None:  # the reflector's own plane: faded out within a read's reach
+            fade = np.clip(t[active] * DNg[active] / (PLANE_REACH * np.maximum(r, v)) - 1.0,
+                           0.0, 1.0)
+            # (a read the fade zeroes is skipped: it adds nothing. The fade never falls
+            # again as t grows, so these are the march's first steps.)
+            read = np.flatnonzero(fade > 0.0)
+        else:
+            fade, read = None, slice(None)
+        values, cov = lookup(bm, P[read], np.maximum(r[read], 0.5 * v))
         value = values[:, :3].astype(np.float64)  # rgb, or a material map's D
         cov = np.clip(cov.astype(np.float64), 0.0, 1.0)
-        if Ng is not None:  # the reflector's own plane: faded out within a read's reach
-            reach = PLANE_REACH * np.maximum(r, v)
-            cov *= np.clip(t[active] * _dot(D[active], Ng[active]) / reach - 1.0, 0.0, 1.0)
-        w = (1.0 - alpha[active]) * cov
-        rgb[active] += w[:, None] * value
-        alpha[active] += w
-        steps, reads = steps + 1, reads + len(active)
+        if fade is not None:
+            cov *= fade[read]
+        hit = active[read]
+        w = (1.0 - alpha[hit]) * cov
+        rgb[hit] += w[:, None] * value
+        alpha[hit] += w
+        steps, reads = steps + 1, reads + len(hit)
         t[active] += step * np.maximum(2.0 * r, v)
         active = active[alpha[active] <= opacity]
     # opaque cones: what they met fills their last percent; the others see the environment
@@ -136,6 +149,14 @@ def cone_trace(bm, scene, O, D, tan_half, *, step=STEP, start=START, opacity=OPA
         stats["steps"] = stats.get("steps", 0) + steps
         stats["reads"] = stats.get("reads", 0) + reads
     return rgb
+
+
+def fade_opens(DNg, tan_half):
+    """Whether the own-plane fade ever lets a cone's reads through (bool, shaped like DNg):
+    ``t (D.Ng) / (PLANE_REACH max(t tan, v)) - 1`` grows with t while the cone is narrower
+    than a finest voxel and then stays at ``D.Ng / (PLANE_REACH tan) - 1``, so it opens iff
+    ``D.Ng > PLANE_REACH tan`` (for tan = 0, iff the cone leaves the plane)."""
+    return np.asarray(DNg) > PLANE_REACH * np.asarray(tan_half)
 
 
 def lobe_tan_half(is_ggx, theta, alpha):

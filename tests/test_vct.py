@@ -250,3 +250,26 @@ def test_cone_buffer_upsampled_follows_the_every_pixel_frame(gl, ball_baked):
         assert np.abs(f - full).max() > 0  # it is another (coarser) frame
     with pytest.raises(ValueError, match="positive integer"):
         Settings(mode="reflections", vct_scale=0).check()
+
+
+def test_cones_the_plane_fade_never_opens_for_read_nothing(gl, ramp_plane):
+    """The own-plane fade is at most D.Ng / (PLANE_REACH tan) - 1 (`preview.vct.fade_opens`):
+    a cone leaving lower than that sees the environment with no read, on the CPU and in
+    GLSL; a steeper one reads as before (only its steps the fade zeroes are not read)."""
+    n = 64
+    rng = np.random.default_rng(11)
+    O = np.c_[rng.uniform(0.3, 0.7, (n, 2)), np.full(n, 0.5)]
+    tan = 0.2
+    elev = np.where(np.arange(n) < n // 2, 0.3, 0.6)  # sin: 0.3 < 2 tan = 0.4 < 0.6
+    az = rng.uniform(0, 2 * np.pi, n)
+    D = np.c_[np.sqrt(1 - elev**2) * np.cos(az), np.sqrt(1 - elev**2) * np.sin(az), elev]
+    Ng = np.tile([0.0, 0.0, 1.0], (n, 1))
+    stats = {}
+    low = cone_trace(ramp_plane, _scene(), O[: n // 2], D[: n // 2], tan, Ng=Ng[: n // 2],
+                     stats=stats)
+    np.testing.assert_allclose(low, np.tile(ENV, (n // 2, 1)), rtol=1e-12)
+    assert stats["reads"] == 0
+    gpu = gpu_cone_trace(gl, GpuBrickmap(gl, ramp_plane), _scene(), O, D, tan, Ng=Ng)
+    np.testing.assert_allclose(gpu[: n // 2], np.tile(ENV, (n // 2, 1)), rtol=1e-6)
+    cpu = cone_trace(ramp_plane, _scene(), O, D, tan, Ng=Ng)
+    np.testing.assert_allclose(gpu, cpu, atol=1e-3)

@@ -187,3 +187,29 @@ def test_the_window_runs_the_keymap_and_prints_its_help(capsys):
     assert win.settings.mode == "bricks"
     ViewerWindow.toggle_help(win)
     assert win.show_help and capsys.readouterr().out.splitlines() == help_lines()
+
+
+def test_the_moving_frame_drops_per_fragment_detail(gl):
+    """While the camera moves (`Renderer.moving`, the window's drag) beauty surfaces, in the
+    beauty and reflections modes alike, are drawn without per-fragment textures and bump
+    (`Renderer.fragment_detail`): the frame is the still frame with `fragment_detail` off,
+    a different frame key (the still frame is drawn again once the camera stops), and
+    `moving_detail` keeps the detail while moving."""
+    scene = load_scene(POTATO.parent / "kitchen.toml")  # textures and dents
+    r = Renderer(gl, scene)
+    size = (96, 54)
+    for mode in ("beauty", "reflections"):
+        s = _settings(mode=mode)
+        frames, keys = {}, {}
+        for moving, detail, moving_detail in ((False, True, False), (True, True, False),
+                                              (False, False, False), (True, True, True)):
+            r.moving = moving
+            s.fragment_detail, s.moving_detail = detail, moving_detail
+            keys[moving, detail, moving_detail] = r.frame_key(s, size)
+            r.draw(s, size)
+            frames[moving, detail, moving_detail] = r.read_linear()
+        r.moving = False
+        np.testing.assert_array_equal(frames[True, True, False], frames[False, False, False])
+        np.testing.assert_array_equal(frames[True, True, True], frames[False, True, False])
+        assert np.abs(frames[True, True, False] - frames[False, True, False]).max() > 0.01
+        assert keys[True, True, False] != keys[False, True, False]

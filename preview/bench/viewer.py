@@ -16,9 +16,11 @@ the first progressive frame and to the final one (both methods, `--samples`), in
 thread as the window runs it.
 
 ``--reflections``: only beauty and the reflections mode at one cone per 1, 2 and 4 pixels
-squared (`Settings.vct_scale`; `preview view` opens at 4), each timed `--repeat` times
-(the machine is shared: the spread is part of the figure), with the load average before
-and after; the cone term's own cost is the frame's less beauty's.
+squared (`Settings.vct_scale`; `preview view` opens at 4), still and (at 2 and 4) moving
+(the window's frame while the camera moves: beauty without per-fragment detail), each timed
+`--repeat` times, interleaved (the machine is shared: the spread is part of the figure),
+with the load average before and after; the cone term's own cost is the frame's less
+beauty's in the same state.
 
 ``--refine-depth D``: a cache with many more bricks over the same surfaces: the reflected
 objects resampled with about one point per finest voxel of depth D, each carrying the
@@ -215,22 +217,35 @@ def main(argv=None, ctx=None):
 
 
 VCT_SCALES = (1, 2, 4)
+MOVING_SCALES = (2, 4)  # the scales timed moving too (1 is a still frame's, not a drag's)
+
+
+def reflection_cases():
+    """name -> (settings, moving): beauty moving and still, the reflections mode still at
+    each of VCT_SCALES and moving at MOVING_SCALES (a moving frame: beauty without per-
+    fragment detail, `Renderer.fragment_detail`)."""
+    cases = {f"beauty, {m}": (Settings(mode="beauty", hud=False), m == "moving")
+             for m in ("moving", "still")}
+    for s in VCT_SCALES:
+        for m in ("moving", "still"):
+            if m == "still" or s in MOVING_SCALES:
+                cases[f"reflections, 1 cone per {s}x{s} px, {m}"] = (
+                    Settings(mode="reflections", hud=False, vct_scale=s), m == "moving")
+    return cases
 
 
 def reflections_bench(ctx, renderer, size, args, out):
-    """Beauty and the reflections mode at each of VCT_SCALES: `--repeat` medians of
-    `--frames` frames each, the load average around them."""
-    cases = {"beauty": Settings(mode="beauty", hud=False)}
-    cases.update({f"reflections, 1 cone per {s}x{s} px": Settings(mode="reflections", hud=False,
-                                                                  vct_scale=s)
-                  for s in VCT_SCALES})
+    """`reflection_cases`: `--repeat` rounds, each timing every case once (the median of
+    `--frames` frames; interleaved, so a change of the machine's load falls on all alike),
+    the load average around them."""
+    cases = reflection_cases()
     out["load_before"] = list(os.getloadavg())
-    out["frame_seconds_runs"] = {}
-    for name, s in cases.items():
-        runs = [time_frames(ctx, renderer, s, size, args.frames, False)
-                for _ in range(args.repeat)]
-        out["frame_seconds_runs"][name] = runs
-        out["frame_seconds"][name] = float(np.median(runs))
+    runs = {name: [] for name in cases}
+    for _ in range(args.repeat):
+        for name, (s, moving) in cases.items():
+            runs[name].append(time_frames(ctx, renderer, s, size, args.frames, moving))
+    out["frame_seconds_runs"] = runs
+    out["frame_seconds"].update({name: float(np.median(r)) for name, r in runs.items()})
     out["load_after"] = list(os.getloadavg())
     return out
 
@@ -245,11 +260,13 @@ def reflections_report(out, as_json=False):
           f"{' '.join(f'{x:.1f}' for x in out['load_before'])} before, "
           f"{' '.join(f'{x:.1f}' for x in out['load_after'])} after")
     print(f"scene {out['scene']} at {w}x{h}")
-    beauty = out["frame_seconds"]["beauty"]
     for name, sec in out["frame_seconds"].items():
         runs = ", ".join(f"{1e3 * x:.0f}" for x in out["frame_seconds_runs"][name])
-        term = "" if name == "beauty" else f"  (cone term {1e3 * (sec - beauty):.0f} ms)"
-        print(f"  {name:36s} {1e3 * sec:8.1f} ms  {1 / sec:6.2f} fps  [runs {runs} ms]{term}")
+        motion = name.rsplit(", ", 1)[1]
+        beauty = out["frame_seconds"][f"beauty, {motion}"]
+        term = ("" if name.startswith("beauty")
+                else f"  (cone term {1e3 * (sec - beauty):.0f} ms)")
+        print(f"  {name:44s} {1e3 * sec:8.1f} ms  {1 / sec:6.2f} fps  [runs {runs} ms]{term}")
     return out
 
 

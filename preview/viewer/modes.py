@@ -167,7 +167,8 @@ def _cache_status(r, settings, own):
 class Beauty(Mode):
     """The scene shaded by its lights (no cache: the reference for the eye), its textures and
     dents per fragment unless `Settings.fragment_detail` is off (the corners' material: a
-    cheaper frame on a software rasteriser)."""
+    cheaper frame on a software rasteriser), or while the camera moves unless
+    `Settings.moving_detail` (`Renderer.fragment_detail`)."""
 
     name = "beauty"
     needs_cache = False
@@ -177,9 +178,15 @@ class Beauty(Mode):
         return "beauty"
 
     def controls(self, app, imgui):
-        s = app.settings
-        _, s.fragment_detail = imgui.checkbox("textures and bump per fragment",
-                                              s.fragment_detail)
+        detail_controls(app.settings, imgui)
+
+
+def detail_controls(s, imgui):
+    """The beauty surfaces' per-fragment switches (the beauty and reflections modes' panels):
+    `Settings.fragment_detail`, and `Settings.moving_detail` under it."""
+    _, s.fragment_detail = imgui.checkbox("textures and bump per fragment", s.fragment_detail)
+    if s.fragment_detail:
+        _, s.moving_detail = imgui.checkbox("... also while the camera moves", s.moving_detail)
 
 
 class Cache(Mode):
@@ -400,10 +407,12 @@ class Reflections(Mode):
         return [f"cone traced: {cone}, step {settings.vct_step:g} diameter{per}"]
 
     def controls(self, app, imgui):
-        """The march's step, in cone diameters, and the cone buffer's scale."""
+        """The march's step, in cone diameters, the cone buffer's scale and the beauty
+        surfaces' detail under the term (while moving, by default, the cheap frame)."""
         s = app.settings
         _, s.vct_step = imgui.slider_float("cone step", s.vct_step, 0.1, 2.0, "%.2f")
         _, s.vct_scale = imgui.slider_int("pixels per cone", s.vct_scale, 1, 8)
+        detail_controls(s, imgui)
 
 
 VIEW_VCT_SCALE = 4  # `preview view`'s pixels per cone (README, "Cone tracing": frame times)
@@ -438,6 +447,9 @@ class Settings:
     component: str = "all"  # COMPONENTS (preview.reflect); reflections: the term alone or own
     # beauty surfaces: textures and bump per fragment (off: at the triangles' corners)
     fragment_detail: bool = True
+    # ... and while the camera moves (off: the corners' until it stops; a window's moving
+    # frame, `Renderer.fragment_detail`: shots are still frames)
+    moving_detail: bool = False
 
     def check(self):
         if self.mode not in REGISTRY:

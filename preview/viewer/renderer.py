@@ -51,7 +51,8 @@ class Renderer:
         self.gpu_bm = self.outlines = self.lattice = self._voxels = None
         self.load(scene, brickmap)
         self.camera = OrbitCamera.from_scene(scene)
-        self.moving = False  # the window sets it while the camera moves ("auto" cache read)
+        # the window sets it while the camera moves ("auto" cache read, `fragment_detail`)
+        self.moving = False
         self.probe_overlay = ProbeOverlay(ctx)
         self.images = ImageLayer(ctx)
         self.present_prog = glsl.program(ctx, "present.vert.glsl", "present.frag.glsl")
@@ -175,10 +176,17 @@ class Renderer:
         self.lattice.prefetch(lvl, radius)
         return self.lattice.ready(lvl, radius)
 
+    def fragment_detail(self, settings):
+        """Whether beauty surfaces get textures and bump per fragment: `settings.fragment_detail`,
+        and while moving only with `settings.moving_detail` (the moving frame is the cheap one:
+        on llvmpipe at 640x360 the kitchen's beauty pass 273-335 -> 39-46 ms without; the
+        still frame, drawn once the camera stops, has them)."""
+        return settings.fragment_detail and (settings.moving_detail or not self.moving)
+
     def frame_key(self, settings: Settings, size):
         """Everything a frame depends on: equal keys, equal frames."""
         return (repr(settings), tuple(size), self.camera.state(), self.uses_lattice(settings),
-                id(self.probe), id(self.comparison))
+                self.fragment_detail(settings), id(self.probe), id(self.comparison))
 
     def draw(self, settings: Settings, size, reuse=False):
         """Draw the linear frame into the float framebuffer; returns its colour texture.
@@ -282,7 +290,7 @@ class Renderer:
         ctx.disable(ctx.CULL_FACE | ctx.BLEND)
         if surface == "beauty":
             self.beauty.draw(frame.vp, self.camera.position, encoding,
-                             settings.fragment_detail)
+                             self.fragment_detail(settings))
         elif self.uses_lattice(settings):
             lvl, radius = self.cache_read_args(settings)
             self.lattice.update(lvl, radius)
