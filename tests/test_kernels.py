@@ -74,6 +74,27 @@ def test_gradient_noise_kernel_equals_numpy_definition():
                 np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
 
+def test_noise_kernels_written_out_for_3d_give_the_general_kernels_bits():
+    """The d = 3 kernels (`_gradient_kernel3`, `_worley_kernel3`) are the general ones
+    unrolled: caches and images must not change by a bit."""
+    from bake.scene import noise
+
+    p = RNG.normal(size=(20000, 3)) * 40
+    s, primes = np.uint64(noise._mix_py(7)), np.array(noise._P, dtype=np.uint64)
+    for want_grad in (False, True):
+        out = [(np.empty(len(p)), np.empty((len(p) if want_grad else 0, 3))) for _ in range(2)]
+        noise._gradient_kernel(p, s, noise._G3, primes, want_grad, *out[0])
+        noise._gradient_kernel3(p, s, noise._G3, primes, want_grad, *out[1])
+        for a, b in zip(*out, strict=True):
+            np.testing.assert_array_equal(a, b)
+    for jitter in (1.0, 0.5):
+        out = [[np.empty(len(p)) for _ in range(3)] for _ in range(2)]
+        for kernel, o in zip((noise._worley_kernel, noise._worley_kernel3), out, strict=True):
+            kernel(p, s, primes, jitter, np.uint64(noise._mix_py(1)), *o)
+        for a, b in zip(*out, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_lobe_directions_equal_numpy_cone_and_ggx():
     k = 4000
     N, R = unit(k), unit(k)

@@ -125,8 +125,9 @@ def _gradient_noise(p: np.ndarray, seed: int, want_grad: bool):
     table = _G3 if d == 3 else _G2
     val = np.empty(len(p))
     grad = np.empty((len(p), d)) if want_grad else np.empty((0, d))
-    _gradient_kernel(np.ascontiguousarray(p, dtype=np.float64), np.uint64(_mix_py(int(seed))),
-                     table, np.array(_P, dtype=np.uint64), want_grad, val, grad)
+    kernel = _gradient_kernel3 if d == 3 else _gradient_kernel
+    kernel(np.ascontiguousarray(p, dtype=np.float64), np.uint64(_mix_py(int(seed))),
+           table, np.array(_P, dtype=np.uint64), want_grad, val, grad)
     scale = 2.0 / np.sqrt(d)
     return (val * scale, grad * scale) if want_grad else (val * scale,)
 
@@ -188,6 +189,52 @@ def _gradient_kernel(p, s, table, primes, want_grad, val, grad):
                 grad[i, 2] = g2
 
 
+@njit(parallel=True, cache=True)
+def _gradient_kernel3(p, s, table, primes, want_grad, val, grad):
+    """`_gradient_kernel` written out for d = 3 (dents, scratches and textures evaluate it
+    at every shaded point): the same operations in the same order, so
+    the same bits, at a third of the time (the general loops over d neither unroll nor keep
+    their small arrays in registers)."""
+    for i in prange(p.shape[0]):
+        bx, by, bz = math.floor(p[i, 0]), math.floor(p[i, 1]), math.floor(p[i, 2])
+        cx, cy, cz = np.int64(bx), np.int64(by), np.int64(bz)
+        fx, fy, fz = p[i, 0] - bx, p[i, 1] - by, p[i, 2] - bz
+        ux = fx * fx * fx * (fx * (fx * 6.0 - 15.0) + 10.0)
+        uy = fy * fy * fy * (fy * (fy * 6.0 - 15.0) + 10.0)
+        uz = fz * fz * fz * (fz * (fz * 6.0 - 15.0) + 10.0)
+        dux = 30.0 * fx * fx * (fx * (fx - 2.0) + 1.0)
+        duy = 30.0 * fy * fy * (fy * (fy - 2.0) + 1.0)
+        duz = 30.0 * fz * fz * (fz * (fz - 2.0) + 1.0)
+        v = 0.0
+        g0 = 0.0
+        g1 = 0.0
+        g2 = 0.0
+        for corner in range(8):
+            ox, oy, oz = corner & 1, (corner >> 1) & 1, (corner >> 2) & 1
+            h = s ^ (np.uint64(cx + ox) * primes[0])
+            h = h ^ (np.uint64(cy + oy) * primes[1])
+            h = splitmix64(h ^ (np.uint64(cz + oz) * primes[2]))
+            gi = np.int64(h & np.uint64(255))
+            tx, ty, tz = table[gi, 0], table[gi, 1], table[gi, 2]
+            dot = 0.0 + tx * (fx - ox)
+            dot += ty * (fy - oy)
+            dot += tz * (fz - oz)
+            wx = ux if ox else 1.0 - ux
+            wy = uy if oy else 1.0 - uy
+            wz = uz if oz else 1.0 - uz
+            w = 1.0 * wx * wy * wz
+            v += w * dot
+            if want_grad:
+                g0 += tx * w + dot * ((dux if ox else -dux) * wy * wz)
+                g1 += ty * w + dot * ((duy if oy else -duy) * wx * wz)
+                g2 += tz * w + dot * ((duz if oz else -duz) * wx * wy)
+        val[i] = v
+        if want_grad:
+            grad[i, 0] = g0
+            grad[i, 1] = g1
+            grad[i, 2] = g2
+
+
 def _gradient_noise_numpy(p: np.ndarray, seed: int, want_grad: bool):
     """The numpy definition of `_gradient_noise` (the tests hold the kernel to it)."""
     d = p.shape[1]
@@ -243,18 +290,29 @@ def noise3_grad(p, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return v.reshape(shape), g.reshape(shape + (3,))
 
 
-def _fbm(p, d, octaves, lacunarity, gain, seed, want_grad):
+def _fbm(p, d, octaves, lacunarity, gain, seed, want_grad, weights=None):
     q, shape = _points(p, d)
     val = np.zeros(len(q))
     grad = np.zeros((len(q), d)) if want_grad else None
     amp, freq, total = 1.0, 1.0, 0.0
     for o in range(int(octaves)):
         # independent seed per octave: octaves never line up on a shared lattice point
-        out = _chunked(lambda x, o=o: _gradient_noise(x, sub_seed(seed, o), want_grad),
-                       q * freq, 2 if want_grad else 1)
-        val += amp * out[0]
-        if want_grad:
-            grad += (amp * freq) * out[1]
+        def noise_at(x, o=o):
+            return _gradient_noise(x, sub_seed(seed, o), want_grad)
+
+        if weights is None:
+            out = _chunked(noise_at, q * freq, 2 if want_grad else 1)
+            val += amp * out[0]
+            if want_grad:
+                grad += (amp * freq) * out[1]
+        else:  # octave o only where it is wanted, scaled by how much (`fbm3_grad`)
+            rows = np.flatnonzero(weights[:, o] > 0)
+            if len(rows):
+                out = _chunked(noise_at, q[rows] * freq, 2 if want_grad else 1)
+                w = weights[rows, o]
+                val[rows] += (amp * w) * out[0]
+                if want_grad:
+                    grad[rows] += (amp * freq * w)[:, None] * out[1]
         total += amp
         amp *= gain
         freq *= lacunarity
@@ -274,9 +332,12 @@ def fbm3(p, octaves: int = 5, lacunarity: float = 2.0, gain: float = 0.5, seed: 
     return _fbm(p, 3, octaves, lacunarity, gain, seed, False)
 
 
-def fbm3_grad(p, octaves: int = 5, lacunarity: float = 2.0, gain: float = 0.5, seed: int = 0):
-    """fbm3 and its analytic gradient: ((...), (..., 3))."""
-    return _fbm(p, 3, octaves, lacunarity, gain, seed, True)
+def fbm3_grad(p, octaves: int = 5, lacunarity: float = 2.0, gain: float = 0.5, seed: int = 0,
+              weights=None):
+    """fbm3 and its analytic gradient: ((...), (..., 3)). weights (n, octaves) in [0, 1]:
+    each point's share of each octave (0: not evaluated there), for detail filtered by a
+    footprint (`bake.scene.detail.filtered_normal`); None: every octave whole."""
+    return _fbm(p, 3, octaves, lacunarity, gain, seed, True, weights)
 
 
 def _worley(p: np.ndarray, seed: int, jitter: float):
@@ -284,9 +345,9 @@ def _worley(p: np.ndarray, seed: int, jitter: float):
     3^d neighbour cells (the potato-skin and tile textures evaluate it at every hit)."""
     n = len(p)
     f1, f2, rnd = np.empty(n), np.empty(n), np.empty(n)
-    _worley_kernel(np.ascontiguousarray(p, dtype=np.float64), np.uint64(_mix_py(int(seed))),
-                   np.array(_P, dtype=np.uint64), float(jitter), np.uint64(_mix_py(1)),
-                   f1, f2, rnd)
+    kernel = _worley_kernel3 if p.shape[1] == 3 else _worley_kernel
+    kernel(np.ascontiguousarray(p, dtype=np.float64), np.uint64(_mix_py(int(seed))),
+           np.array(_P, dtype=np.uint64), float(jitter), np.uint64(_mix_py(1)), f1, f2, rnd)
     return f1, f2, rnd
 
 
@@ -324,6 +385,44 @@ def _worley_kernel(p, s, primes, jitter, channel1, f1, f2, rnd):
                 best_h = h
             elif dist2 < second:
                 second = dist2
+        f1[i] = math.sqrt(best)
+        f2[i] = math.sqrt(second)
+        hh = splitmix64(best_h ^ channel1)
+        rnd[i] = np.float64(hh >> np.uint64(11)) * (1.0 / (1 << 53))
+
+
+@njit(parallel=True, cache=True)
+def _worley_kernel3(p, s, primes, jitter, channel1, f1, f2, rnd):
+    """`_worley_kernel` written out for d = 3 (textures at every shaded point): the same
+    cells in the same order and the same arithmetic, so the same bits, with no array made
+    per cell (the general loop made 27 a point)."""
+    for i in prange(p.shape[0]):
+        bx, by, bz = math.floor(p[i, 0]), math.floor(p[i, 1]), math.floor(p[i, 2])
+        cx, cy, cz = np.int64(bx), np.int64(by), np.int64(bz)
+        fx, fy, fz = p[i, 0] - bx, p[i, 1] - by, p[i, 2] - bz
+        best, second = np.inf, np.inf
+        best_h = np.uint64(0)
+        for ox in range(-1, 2):  # meshgrid 'ij' order: axis 0 varies slowest
+            for oy in range(-1, 2):
+                for oz in range(-1, 2):
+                    h = s ^ (np.uint64(cz + oz) * primes[2])
+                    h = h ^ (np.uint64(cy + oy) * primes[1])
+                    h = splitmix64(h ^ (np.uint64(cx + ox) * primes[0]))
+                    jx = np.float64(h & np.uint64(0x1FFFFF)) / (1 << 21)
+                    jy = np.float64((h >> np.uint64(21)) & np.uint64(0x1FFFFF)) / (1 << 21)
+                    jz = np.float64((h >> np.uint64(42)) & np.uint64(0x1FFFFF)) / (1 << 21)
+                    dx = (ox + 0.5) + jitter * (jx - 0.5) - fx
+                    dy = (oy + 0.5) + jitter * (jy - 0.5) - fy
+                    dz = (oz + 0.5) + jitter * (jz - 0.5) - fz
+                    dist2 = 0.0 + dx * dx
+                    dist2 += dy * dy
+                    dist2 += dz * dz
+                    if dist2 < best:
+                        second = best
+                        best = dist2
+                        best_h = h
+                    elif dist2 < second:
+                        second = dist2
         f1[i] = math.sqrt(best)
         f2[i] = math.sqrt(second)
         hh = splitmix64(best_h ^ channel1)
