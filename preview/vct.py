@@ -40,7 +40,8 @@ Choices, and why:
   twice that (RMSE 0.021; fades of 1 and 3 reaches measured 0.028 and 0.023). It hides real
   contact too (an object standing on the reflector, seen at grazing angles).
   Reading the normal bins with N = -D instead (voxels facing the cone, as Crassin's
-  anisotropic voxels) was worse (0.041): a thin slab's underside answers at coarse levels.
+  anisotropic voxels) was worse (0.041; kitchen 0.166 against 0.149), and so with the fade
+  as well (0.031; kitchen 0.154): a thin slab's underside answers at coarse levels.
 - End. A cone stops when alpha > `opacity` (0.99): the remainder is what it met (rgb /= alpha,
   so a closed room reads its walls, not the sky); when it leaves the root cube or passes
   `max_distance` (default: the cube's diagonal), the remaining 1 - alpha sees the environment
