@@ -58,7 +58,7 @@ from bake.render.reflect_kernels import (
     pixel_means,
     split_hits,
 )
-from bake.render.shade import environment_radiance, shade, with_detail
+from bake.render.shade import environment_radiance, filtered_detail, shade, with_detail
 from bake.scene.types import Scene
 from preview.reuse import NEIGHBOURS, SharedSamples, reuse
 
@@ -355,9 +355,12 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
         r = buf.read_r[:n_read]
         read_L, _coverage = lookup(brickmap, hs.P, r, N=hs.N)
         if cache_rung(brickmap) == "material":  # the hit's material, for this ray's direction
-            # the ray stands for a cone of directions, as wide (r / h) as the read's filter
-            read_L = at_hit(ctx.scene, with_detail(ctx.scene, hs), buf.read_wo[:n_read],
-                            read_L, tan_view=buf.read_tan_view[:n_read])
+            # the ray stands for a cone of directions, as wide (r / h) as the read's filter,
+            # whose hits spread over the filter's footprint: relief finer than it is averaged
+            # into a spread of normals
+            detailed = filtered_detail(ctx.scene, hs, r)
+            read_L = at_hit(ctx.scene, detailed.surface, buf.read_wo[:n_read], read_L,
+                            tan_view=buf.read_tan_view[:n_read], slope_var=detailed.slope_var)
     clock["lookup"] += time.perf_counter() - t0
     pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out)
     if kept is not None:

@@ -23,7 +23,7 @@ from bake.render.geometry import Surface
 from bake.render.hit_lighting import at_hit, cache_rung
 from bake.render.lobes import Lobe, face_forward, filter_radius, sample_lobe
 from bake.render.sampling import reflect
-from bake.render.shade import environment_radiance, shade, with_detail
+from bake.render.shade import environment_radiance, filtered_detail, shade, with_detail
 from bake.scene.load import scene_from_dict
 from preview.reflect import Context, render
 from tests.conftest import ball_on_floor
@@ -107,8 +107,9 @@ def ref_reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng, clo
         values, _coverage = lookup(brickmap, hs.P[soft], r, N=hs.N[soft])
         if cache_rung(brickmap) == "material":
             tan_view = r / np.maximum(h, 1e-300)
-            values = at_hit(ctx.scene, with_detail(ctx.scene, hs.subset(soft)), -d[hit[soft]],
-                            values, tan_view=tan_view)
+            detailed = filtered_detail(ctx.scene, hs.subset(soft), r)
+            values = at_hit(ctx.scene, detailed.surface, -d[hit[soft]], values,
+                            tan_view=tan_view, slope_var=detailed.slope_var)
         L[hit[soft]] = values[:, :3]
     clock["lookup"] += time.perf_counter() - t0
     return L.reshape(k, s, 3).mean(axis=1), int(np.count_nonzero(~hits.hit)), \

@@ -129,14 +129,19 @@ def spread_lobe(kl, kappa_s, rmu):
 
 @njit(parallel=True, cache=True)
 def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, E, M, light_rgb, spread,
-                          tan_view):
+                          tan_view, slope_var):
     """out[i] += sum_l f_spec(wo, mu_l) * spread * E_l * c_l for the points `rows`, with
     Blinn-Phong on surfaces and Kajiya-Kay on strands (hair[i]: tangent T[i]). tan_view[i]:
     tan of the half-angle of the cone of view directions the point's ray stands for (0: one
-    direction); it widens the lobe as the light's own spread does."""
+    direction); it widens the lobe as the light's own spread does. slope_var[i]: the per-axis
+    variance of the normal's slopes filtered out at the point (`bake.scene.detail`); a tilt
+    of the normal by d turns the mirror direction by 2 d, a vMF of variance 4 slope_var per
+    axis (concentration 1 / variance), convolved with the view's."""
     for q in prange(rows.shape[0]):
         i = rows[q]
         kv = cone_kappa(tan_view[i]) if spread else np.inf
+        if spread and slope_var[i] > 0:
+            kv = 1.0 / (1.0 / kv + 4.0 * slope_var[i])
         for j in range(E.shape[1]):
             e = E[i, j]
             if not e > 0:
@@ -185,12 +190,14 @@ def light_colors(scene) -> np.ndarray:
     return np.array([np.asarray(li.intensity * li.color, np.float64) for li in scene.lights])
 
 
-def at_hit(scene, surf, wo, values, *, tan_view=None, spread=True) -> np.ndarray:
+def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None,
+           spread=True) -> np.ndarray:
     """Radiance (k,3) leaving hit points `surf` (a `Surface` with its dents and scratches
     applied) towards `wo` (k,3), from a cache read `values` (k, C) of a ``material`` map:
     D plus the hit material's specular for the ray's own direction (see the module).
     `tan_view` (k,): the angular footprint of each ray (the cone its sample stands for, the
-    same share of the lobe the cache's filter radius is made from); None: exact directions."""
+    same share of the lobe the cache's filter radius is made from); None: exact directions.
+    `slope_var` (k,): the relief filtered out of `surf`'s normals (`shade.filtered_detail`)."""
     k = len(surf)
     out = np.ascontiguousarray(values[:, :3], np.float64).copy()
     n_lights = len(scene.lights)
@@ -216,6 +223,11 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, spread=True) -> np.ndarray
         T = np.ascontiguousarray(fur.T, np.float64)
     specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, T, wo, E, M,
                           light_colors(scene), bool(spread),
-                          np.zeros(k) if tan_view is None else
-                          np.ascontiguousarray(np.broadcast_to(tan_view, (k,)), np.float64))
+                          _per_point(tan_view, k), _per_point(slope_var, k))
     return out
+
+
+def _per_point(x, k):
+    """A kernel's per-point array: x broadcast to (k,) float64, zeros for None."""
+    return np.zeros(k) if x is None else np.ascontiguousarray(np.broadcast_to(x, (k,)),
+                                                               np.float64)

@@ -18,6 +18,8 @@ pixel's samples (`strata`), so its average over s reflection rays converges to t
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from bake.render.geometry import Surface
@@ -25,7 +27,7 @@ from bake.render.hit_lighting import LightMoments, accumulate_moments
 from bake.render.kajiya_kay import HairPoints
 from bake.render.kernels import accumulate_light, cosine_directions_above, lattice_points
 from bake.render.kernels import light_samples as light_samples_kernel
-from bake.scene.detail import perturb_normal
+from bake.scene.detail import filtered_normal, perturb_normal
 from bake.scene.textures import evaluate_texture
 
 
@@ -69,15 +71,35 @@ def material_arrays(scene, surf: Surface):
 
 def with_detail(scene, surf: Surface) -> Surface:
     """The surface with each material's dents and scratches applied to its shading normal."""
+    return filtered_detail(scene, surf, None).surface
+
+
+@dataclass(frozen=True)
+class DetailedSurface:
+    """`filtered_detail`'s answer: the surface with its relief applied, and the per-axis
+    slope variance (k,) of the relief filtered out of it (`bake.scene.detail`)."""
+
+    surface: Surface
+    slope_var: np.ndarray
+
+
+def filtered_detail(scene, surf: Surface, footprint) -> DetailedSurface:
+    """`with_detail` for points that stand for a footprint of radius `footprint` (k,) metres
+    (a cache read's filter radius): relief finer than it becomes slope variance (None: all
+    relief applied, variance 0)."""
     N = surf.N.copy()
+    slope_var = np.zeros(len(surf))
     for i in np.unique(surf.obj):
         m = scene.objects[i].material
         if m.dents is None and m.scratches is None:
             continue
-
         sel = surf.obj == i
-        N[sel] = perturb_normal(surf.P[sel], surf.N[sel], m.dents, m.scratches)
-    return Surface(surf.P, surf.Ng, N, surf.uv, surf.obj)
+        if footprint is None:
+            N[sel] = perturb_normal(surf.P[sel], surf.N[sel], m.dents, m.scratches)
+        else:
+            f = filtered_normal(surf.P[sel], surf.N[sel], m.dents, m.scratches, footprint[sel])
+            N[sel], slope_var[sel] = f.N, f.slope_var
+    return DetailedSurface(Surface(surf.P, surf.Ng, N, surf.uv, surf.obj), slope_var)
 
 
 def _sample_points(k, count, rng, strata):

@@ -4,7 +4,22 @@ Both are defined in world space from the surface point P, so the same detail is 
 the dicer (which displaces by `dent_height`) and by the shader (which bumps the normal
 with `perturb_normal`); the bump uses the analytic gradient of the same height field, so
 displaced geometry and bumped normals agree.
+
+Filtering (`filtered_normal`). A reflection ray that reads the cache stands for a cone of
+rays whose hits spread over a footprint of radius r (the read's filter radius). Relief much
+finer than r is averaged away over that footprint: what stays of it is a spread of normals,
+which widens the specular lobe (Toksvig 2005; LEAN mapping, Olano and Baker 2010). The
+dents are a sum of bands (fbm's octaves) of known wavelength and slope variance; a band
+whose wavelength is under `_FILTER_DROP` r is not evaluated, one above `_FILTER_KEEP` r is
+kept whole, and in between it is faded out (smoothstep). What is left out is returned as a
+slope variance, so the total slope variance is conserved. The dents' slopes are close to
+Gaussian, as the vMF widening assumes: a sharp lobe's (n = 400) mean over a dented plane is
+what the filtered dents give within 5% (tests/test_relief_filter.py). Scratches are always
+applied whole: their slopes are far from Gaussian (flat between the grooves, steep in them),
+and the Gaussian of their variance gave a third of that mean (2.8 against 8.0).
 """
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,6 +35,11 @@ _SCRATCH_WIDTH = 0.12  # groove half-width in noise units: the two layers cover 
 # Measured: unscaled grooves have RMS tangential slope ~4.37; this gain makes the RMS slope
 # of the scratch bump about 0.5 * depth (default 0.3 -> ~8.5 degrees RMS tilt).
 _SCRATCH_GAIN = 0.115
+_SCRATCH_LAYERS = ((1.0, 1.0), (2.7, 0.5))  # (frequency, amplitude): grooves and hairlines
+# Per-axis RMS of `noise.noise3_grad` (in lattice units), measured over 4e5 random points
+# (0.585, 0.568, 0.570); tests/test_relief_filter.py holds every band's variance to a sample.
+_NOISE_GRAD_RMS = 0.575
+_FILTER_KEEP, _FILTER_DROP = 4.0, 1.0  # wavelength / footprint: whole above, dropped below
 
 
 def _merged(params: dict | None, defaults: dict, what: str) -> dict | None:
@@ -37,11 +57,29 @@ def dent_height(P, amplitude=0.002, scale=0.05, seed=0) -> np.ndarray:
     return float(amplitude) * noise.fbm3(P / float(scale), octaves=_DENT_OCTAVES, seed=seed)
 
 
-def dent_gradient(P, amplitude=0.002, scale=0.05, seed=0) -> np.ndarray:
-    """World-space gradient of `dent_height` (dimensionless slope), shape (n, 3)."""
+def dent_gradient(P, amplitude=0.002, scale=0.05, seed=0, weights=None) -> np.ndarray:
+    """World-space gradient of `dent_height` (dimensionless slope), shape (n, 3); weights
+    (n, octaves): each point's share of each octave (`filtered_normal`), None: all."""
     P = np.asarray(P, dtype=np.float64)
-    _, g = noise.fbm3_grad(P / float(scale), octaves=_DENT_OCTAVES, seed=seed)
+    _, g = noise.fbm3_grad(P / float(scale), octaves=_DENT_OCTAVES, seed=seed, weights=weights)
     return g * (float(amplitude) / float(scale))
+
+
+@dataclass(frozen=True)
+class ReliefBands:
+    """The bands the dents are the sum of: wavelength (metres) and the per-axis variance
+    of the tangent-plane slope each adds (`filtered_normal`)."""
+
+    wavelength: np.ndarray  # (bands,)
+    slope_var: np.ndarray  # (bands,)
+
+
+def dent_bands(amplitude=0.002, scale=0.05, seed=0) -> ReliefBands:
+    """fbm's octaves: wavelength scale / 2^o, amplitude 2^-o, so the same slope in each."""
+    total = sum(0.5**o for o in range(_DENT_OCTAVES))
+    rms = float(amplitude) / float(scale) / total * _NOISE_GRAD_RMS
+    o = np.arange(_DENT_OCTAVES)
+    return ReliefBands(float(scale) / 2.0**o, np.full(_DENT_OCTAVES, rms * rms))
 
 
 def _tangent_direction(N: np.ndarray, direction) -> np.ndarray:
@@ -67,7 +105,7 @@ def scratch_gradient(P, N, depth=0.3, density=400.0, direction=(1.0, 0.0, 0.0), 
     P = np.asarray(P, dtype=np.float64)
     t = _tangent_direction(N, direction)
     grad = np.zeros_like(P)
-    for layer, (freq, amp) in enumerate(((1.0, 1.0), (2.7, 0.5))):
+    for layer, (freq, amp) in enumerate(_SCRATCH_LAYERS):
         rho = float(density) * freq
         q = noise.stretch(P * rho, t, _SCRATCH_STRETCH)
         n, gq = noise.noise3_grad(q, seed=noise.sub_seed(seed, layer))
@@ -88,19 +126,54 @@ def perturb_normal(P, N, dents: dict | None = None, scratches: dict | None = Non
     SCRATCH_DEFAULTS) or None. With both None, returns N unchanged (a copy, same values).
     The tilt from N is clamped to MAX_TILT_DEG so N' stays well inside N's hemisphere.
     """
+    return _bumped(P, N, dents, scratches, None).N
+
+
+@dataclass(frozen=True)
+class FilteredNormals:
+    """`filtered_normal`'s answer: the bumped normals N (n, 3) of the relief coarser than
+    each point's footprint, and slope_var (n,): the per-axis variance of the slopes of the
+    dents left out (0 where all of them are kept), for the shading to widen its lobe by."""
+
+    N: np.ndarray
+    slope_var: np.ndarray
+
+
+def filtered_normal(P, N, dents: dict | None, scratches: dict | None,
+                    footprint) -> FilteredNormals:
+    """`perturb_normal` with the dents finer than `footprint` (n,) metres (a read's filter
+    radius) left out and returned as a slope variance: the module docstring."""
+    return _bumped(P, N, dents, scratches, np.asarray(footprint, np.float64).reshape(-1))
+
+
+def _kept(footprint, bands: ReliefBands):
+    """(n, bands) each point's share of each band: 1 above `_FILTER_KEEP` footprints, 0
+    under `_FILTER_DROP`, smoothstep between; and (n,) the slope variance left out."""
+    x = (bands.wavelength[None, :] / np.maximum(footprint[:, None], 1e-300) - _FILTER_DROP)
+    x = np.clip(x / (_FILTER_KEEP - _FILTER_DROP), 0.0, 1.0)
+    w = x * x * (3.0 - 2.0 * x)
+    return w, (1.0 - w * w) @ bands.slope_var
+
+
+def _bumped(P, N, dents, scratches, footprint) -> FilteredNormals:
     dents = _merged(dents, DENT_DEFAULTS, "dent")
     scratches = _merged(scratches, SCRATCH_DEFAULTS, "scratch")
     N_in = np.asarray(N)
     out_dtype = np.result_type(N_in.dtype, np.float32)
+    n = len(N_in.reshape(-1, 3))
+    left_out = np.zeros(n)
     if dents is None and scratches is None:
-        return N_in.astype(out_dtype, copy=True)
+        return FilteredNormals(N_in.astype(out_dtype, copy=True), left_out)
     P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
     Nn = N_in.astype(np.float64).reshape(-1, 3)
     Nn = Nn / np.maximum(np.linalg.norm(Nn, axis=1, keepdims=True), 1e-300)
     g = np.zeros_like(P)
     if dents is not None:
-        g += dent_gradient(P, **dents)
-    if scratches is not None:
+        weights = None
+        if footprint is not None:
+            weights, left_out = _kept(footprint, dent_bands(**dents))
+        g += dent_gradient(P, **dents, weights=weights)
+    if scratches is not None:  # always whole: the module docstring
         g += scratch_gradient(P, Nn, **scratches)
     g -= np.einsum("ij,ij->i", g, Nn)[:, None] * Nn  # only the tangential part tilts N
     slope = np.linalg.norm(g, axis=1, keepdims=True)
@@ -109,4 +182,4 @@ def perturb_normal(P, N, dents: dict | None = None, scratches: dict | None = Non
     g[~np.isfinite(g).all(axis=1)] = 0.0
     out = Nn - g
     out /= np.linalg.norm(out, axis=1, keepdims=True)
-    return out.reshape(N_in.shape).astype(out_dtype)
+    return FilteredNormals(out.reshape(N_in.shape).astype(out_dtype), left_out)
