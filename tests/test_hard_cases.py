@@ -93,7 +93,9 @@ def test_slab_leak_falls_to_near_zero():
 # 2. View-dependent shading: the radiance camera
 # ---------------------------------------------------------------------------------------
 def test_auto_radiance_camera_beats_the_scene_camera_on_both_reflectors():
-    res = hard_cases.view_case(size=(96, 54), samples=16, reference_samples=64)
+    # at 96x54 a pixel spans ~8 mm on the table: a bake at twice the scene rate changes no
+    # conclusion (auto 0.076 vs scene 0.151 on the table either way) and takes 2.4x less
+    res = hard_cases.view_case(size=(96, 54), samples=16, reference_samples=64, rate=0.008)
     for refl in ("table", "wall"):
         e = res["rmse"][refl]
         assert e["pixels"] > 20, res

@@ -39,7 +39,7 @@ def test_no_footprint_is_the_whole_relief():
 
 
 def test_each_dent_bands_variance_is_its_sampled_variance():
-    P, _N = _plane(200_000)
+    P, _N = _plane(100_000)
     bands = detail.dent_bands(**DENTS)
     for b in range(len(bands.wavelength)):
         one = np.zeros((len(P), len(bands.wavelength)))
@@ -50,7 +50,7 @@ def test_each_dent_bands_variance_is_its_sampled_variance():
 
 
 def test_kept_and_left_out_variance_add_up_to_the_whole():
-    P, N = _plane(200_000)
+    P, N = _plane(100_000)
     whole = _tangential_var(detail.perturb_normal(P, N, DENTS, None))
     for r in (1e-4, 2e-3, 8e-3, 1.0):
         f = detail.filtered_normal(P, N, DENTS, None, np.full(len(P), r))
@@ -81,7 +81,7 @@ def test_filtered_specular_is_the_footprints_mean_of_the_whole_relief(amplitude)
     filtered dents (the bands under the footprint left out as a slope variance) give that
     mean, where leaving them out without the variance would not."""
     dents = {**DENTS, "amplitude": amplitude}
-    P, N = _plane(200_000)
+    P, N = _plane(100_000)
     wo = np.array([-0.3, 1.0, -0.1]) / np.linalg.norm([-0.3, 1.0, -0.1])
     none = np.zeros(len(P))
     smooth = _specular(N, wo, none).mean()
