@@ -187,6 +187,33 @@ def test_viewer(gl, potato, capsys):
     assert "cache refined to depth 3" in text and "side-by-side 32x" in text, text
 
 
+def test_viewer_reflections(gl, potato, capsys):
+    """`--reflections`: every case of `reflection_cases` timed (wall and CPU per frame), the
+    scales each drew at (the fixed ones theirs, the adaptive one from its panel's up), and
+    the text report's rows."""
+    res = bench_viewer.main(["--scene", str(potato), "--size", "48x27", "--frames", "1",
+                             "--repeat", "1", "--reflections", "--json"], ctx=gl)
+    assert json.loads(capsys.readouterr().out)["frame_seconds"] == res["frame_seconds"]
+    cases = bench_viewer.reflection_cases()
+    frames, cpu = res["frame_seconds"], res["frame_cpu_seconds"]
+    assert set(frames) == set(cases) == set(cpu), frames
+    assert finite_positive(list(frames.values())) and finite(list(cpu.values()))
+    for name, (s, _) in cases.items():
+        assert len(res["frame_seconds_runs"][name]) == 1
+        scales = res["frame_scales"][name]
+        if name.startswith("reflections"):
+            fixed = s.vct_budget_ms == 0
+            assert scales and all(x == s.vct_scale if fixed else x >= s.vct_scale
+                                  for x in scales), (name, scales)
+    assert len(res["load_before"]) == len(res["load_after"]) == 3
+    bench_viewer.reflections_report(res)
+    text = capsys.readouterr().out
+    machine_line(text)
+    for name in cases:
+        assert re.search(rf"^  {re.escape(name)}\s+{NUMBER} ms\s+{NUMBER} fps\s+cpu\s+"
+                         rf"{NUMBER} ms", text, re.M), (name, text)
+
+
 def test_lookdev_bench_smoke(capsys):
     from preview.bench import lookdev
 

@@ -1,6 +1,7 @@
 """Voxel cone tracing (`preview.vct`, `shaders/vct.glsl`): analytic cases on hand-built maps,
 the GLSL march against the CPU's on fixed rays, the render and the viewer mode."""
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -16,8 +17,10 @@ from preview.reflect import Context, Render
 from preview.vct import cone_trace, lobe_tan_half, render_vct, sub_cones
 from preview.viewer.commands import make_shot
 from preview.viewer.gpu_brickmap import GpuBrickmap
+from preview.viewer.gpu_vct import SCALE_LADDER, MovingScale, next_scale
 from preview.viewer.gpu_vct import cone_trace as gpu_cone_trace
 from preview.viewer.modes import REGISTRY, Settings
+from preview.viewer.renderer import Renderer
 from tests.conftest import ball_on_floor
 
 ENV = np.array([0.2, 0.3, 0.4])
@@ -273,3 +276,63 @@ def test_cones_the_plane_fade_never_opens_for_read_nothing(gl, ramp_plane):
     np.testing.assert_allclose(gpu[: n // 2], np.tile(ENV, (n // 2, 1)), rtol=1e-6)
     cpu = cone_trace(ramp_plane, _scene(), O, D, tan, Ng=Ng)
     np.testing.assert_allclose(gpu, cpu, atol=1e-3)
+
+
+def test_moving_scale_rises_over_the_budget_and_falls_back():
+    """The moving frame's pixels per cone (`gpu_vct.MovingScale`, a function of the frame
+    times fed to it): up the ladder from the panel's scale while frames average over the
+    budget (two frames a step: one slow frame is not a trend), held in the band between
+    SCALE_DOWN of it and it, back down to the panel's scale (never under it) once under."""
+    ms = MovingScale()
+    drawn = []
+    for t in [300] * 8 + [120] * 4 + [50] * 8:
+        scale = ms.current(4)
+        drawn.append(scale)
+        ms.record(4, scale, t, budget_ms=200)
+    assert drawn == [4, 4, 6, 6, 8, 8, 8, 8] + [8] * 4 + [8, 6, 6, 4, 4, 4, 4, 4]
+    assert next_scale(4, 4, [300]) == 4  # one frame decides nothing
+    assert next_scale(8, 8, [900, 900]) == 8 and next_scale(6, 8, [1, 1]) == 8
+    assert [x for x in SCALE_LADDER if x > 1][:3] == [2, 3, 4]
+    assert next_scale(1, 1, [400, 400], 200) == 2 and next_scale(5, 5, [400, 400], 200) == 6
+
+
+def test_the_moving_frame_takes_the_texels_around_instead_of_a_fallback_cone(gl, ball_baked):
+    """While the camera moves (`Renderer.vct_frame`) the cone buffer's upsample traces no
+    cone of its own for a fragment with no texel of its surface: it takes the reflector
+    texels around it. The term stays within a small RMSE of the still frame's (which keeps
+    the fallback), off the reflectors nothing; the frame keys differ (the still frame is
+    drawn again once the camera stops, with or without per-fragment detail); slow moving
+    frames fed to `Renderer.frame_timed` raise the moving scale, never the still one."""
+    scene, bm = ball_baked
+    r = Renderer(gl, scene, bm)
+    size = (128, 72)
+    s = Settings(mode="reflections", hud=False, vct_scale=4, vct_budget_ms=0,
+                 fragment_detail=False)  # (beauty under the term: the same moving or still)
+    frames, keys = {}, {}
+    for moving in (False, True):
+        r.moving = moving
+        keys[moving] = r.frame_key(s, size)
+        r.draw(s, size)
+        frames[moving] = r.read_linear()[..., :3]
+    assert r.vct_frame(s) == (4, False)
+    r.moving = False
+    assert r.vct_frame(s) == (4, True) and keys[True] != keys[False]
+    r.draw(replace(s, mode="beauty"), size)
+    beauty = r.read_linear()[..., :3]
+    still, moving = frames[False] - beauty, frames[True] - beauty  # the terms
+    reflector = render_vct(Context.build(scene), 1, brickmap=bm, size=size).reflector
+    assert still.max() > 0.05 and np.isfinite(moving).all()
+    assert not moving[~reflector].any() and not still[~reflector].any()
+    assert float(np.sqrt(np.mean((moving - still) ** 2))) <= 0.01  # (measured 0.0065)
+    assert np.abs(moving - still).max() > 0  # (some fragments took the fallback when still)
+    s.vct_budget_ms = 100.0
+    r.moving = True
+    for _ in range(2):
+        r.draw(s, size)
+        r.frame_timed(s, 500.0)
+    assert r.vct_frame(s) == (6, False)
+    r.moving = False
+    assert r.vct_frame(s) == (4, True)
+    r.frame_timed(s, 500.0)  # (no moving frame drawn since: nothing recorded)
+    r.moving = True
+    assert r.vct_frame(s) == (6, False)

@@ -16,11 +16,16 @@ the first progressive frame and to the final one (both methods, `--samples`), in
 thread as the window runs it.
 
 ``--reflections``: only beauty and the reflections mode at one cone per 1, 2 and 4 pixels
-squared (`Settings.vct_scale`; `preview view` opens at 4), still and (at 2 and 4) moving
-(the window's frame while the camera moves: beauty without per-fragment detail), each timed
-`--repeat` times, interleaved (the machine is shared: the spread is part of the figure),
-with the load average before and after; the cone term's own cost is the frame's less
-beauty's in the same state.
+squared (`Settings.vct_scale`; `preview view` opens at 4), still and (at 2, 4 and 8)
+moving (the window's frame while the camera moves: beauty without per-fragment detail, no
+fallback cone), those at a fixed scale, and "adaptive from 4x4": the window's moving frame,
+whose pixels per cone rise while frames run over `Settings.vct_budget_ms` (each frame's
+time fed to `Renderer.frame_timed` as the window does; the scale carries over from round
+to round as it does from drag to drag, and the scales it drew at are listed). Each case
+is timed `--repeat` times, interleaved (the machine is shared: the spread is part of the
+figure), with the load average before and after, and the process's CPU time per frame
+(llvmpipe's threads included: steadier than the wall time under load); the cone term's
+own cost is the frame's less beauty's in the same state.
 
 ``--refine-depth D``: a cache with many more bricks over the same surfaces: the reflected
 objects resampled with about one point per finest voxel of depth D, each carrying the
@@ -68,23 +73,33 @@ def window_frame(ctx, renderer, settings, size, target):
     ctx.finish()
 
 
-def time_frames(ctx, renderer, settings, size, frames, moving):
-    """Median seconds of the window's frame, the camera orbiting 1 degree a frame."""
+def time_frames(ctx, renderer, settings, size, frames, moving, timings=None):
+    """Median seconds of the window's frame, the camera orbiting 1 degree a frame; each
+    frame's time fed to `Renderer.frame_timed` as the window does. timings: a dict given
+    the median process CPU seconds per frame ("cpu") and each timed frame's pixels per cone
+    ("scales")."""
     renderer.moving = moving
     if moving and renderer.lattice is not None:  # read while still, as the window prefetches
         renderer.lattice.update(*renderer.cache_read_args(settings))
     start = renderer.camera.copy()
     target = ctx.framebuffer([ctx.texture(renderer.frame_size(settings, size), 4)])
+    t = time.perf_counter()
     window_frame(ctx, renderer, settings, size, target)
-    times = []
+    renderer.frame_timed(settings, 1e3 * (time.perf_counter() - t))
+    times, cpu, scales = [], [], []
     for _ in range(frames):
         renderer.camera.orbit(1.0, 0.0)
-        t = time.perf_counter()
+        scales.append(renderer.vct_frame(settings)[0])
+        t, c = time.perf_counter(), time.process_time()
         window_frame(ctx, renderer, settings, size, target)
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+        renderer.frame_timed(settings, 1e3 * times[-1])
     target.release()
     renderer.camera = start
     renderer.moving = False
+    if timings is not None:
+        timings.update(cpu=float(np.median(cpu)), scales=scales)
     return float(np.median(times))
 
 
@@ -216,21 +231,26 @@ def main(argv=None, ctx=None):
     return report(out, args.json)
 
 
-VCT_SCALES = (1, 2, 4)
-MOVING_SCALES = (2, 4)  # the scales timed moving too (1 is a still frame's, not a drag's)
+VCT_SCALES = (1, 2, 4)  # the scales timed still
+MOVING_SCALES = (2, 4, 8)  # ... and moving (1 is a still frame's, not a drag's)
+ADAPTIVE_FROM = 4  # the panel's scale of the adaptive moving case (`preview view`'s)
 
 
 def reflection_cases():
     """name -> (settings, moving): beauty moving and still, the reflections mode still at
-    each of VCT_SCALES and moving at MOVING_SCALES (a moving frame: beauty without per-
-    fragment detail, `Renderer.fragment_detail`)."""
+    each of VCT_SCALES, moving at MOVING_SCALES (a moving frame: beauty without per-fragment
+    detail, `Renderer.fragment_detail`, no fallback cone, `Renderer.vct_frame`) with the
+    budget off, and moving from ADAPTIVE_FROM with the default budget."""
     cases = {f"beauty, {m}": (Settings(mode="beauty", hud=False), m == "moving")
              for m in ("moving", "still")}
-    for s in VCT_SCALES:
+    for s in sorted({*VCT_SCALES, *MOVING_SCALES}):
         for m in ("moving", "still"):
-            if m == "still" or s in MOVING_SCALES:
+            if (s in MOVING_SCALES) if m == "moving" else (s in VCT_SCALES):
                 cases[f"reflections, 1 cone per {s}x{s} px, {m}"] = (
-                    Settings(mode="reflections", hud=False, vct_scale=s), m == "moving")
+                    Settings(mode="reflections", hud=False, vct_scale=s, vct_budget_ms=0),
+                    m == "moving")
+    cases[f"reflections, adaptive from {ADAPTIVE_FROM}x{ADAPTIVE_FROM}, moving"] = (
+        Settings(mode="reflections", hud=False, vct_scale=ADAPTIVE_FROM), True)
     return cases
 
 
@@ -241,11 +261,20 @@ def reflections_bench(ctx, renderer, size, args, out):
     cases = reflection_cases()
     out["load_before"] = list(os.getloadavg())
     runs = {name: [] for name in cases}
+    cpu = {name: [] for name in cases}
+    scales = {name: [] for name in cases}
     for _ in range(args.repeat):
         for name, (s, moving) in cases.items():
-            runs[name].append(time_frames(ctx, renderer, s, size, args.frames, moving))
+            timings = {}
+            runs[name].append(time_frames(ctx, renderer, s, size, args.frames, moving,
+                                          timings))
+            cpu[name].append(timings["cpu"])
+            scales[name] += timings["scales"]
     out["frame_seconds_runs"] = runs
+    out["frame_cpu_seconds_runs"] = cpu
+    out["frame_scales"] = scales
     out["frame_seconds"].update({name: float(np.median(r)) for name, r in runs.items()})
+    out["frame_cpu_seconds"] = {name: float(np.median(r)) for name, r in cpu.items()}
     out["load_after"] = list(os.getloadavg())
     return out
 
@@ -264,9 +293,14 @@ def reflections_report(out, as_json=False):
         runs = ", ".join(f"{1e3 * x:.0f}" for x in out["frame_seconds_runs"][name])
         motion = name.rsplit(", ", 1)[1]
         beauty = out["frame_seconds"][f"beauty, {motion}"]
+        cpu = out["frame_cpu_seconds"][name]
         term = ("" if name.startswith("beauty")
                 else f"  (cone term {1e3 * (sec - beauty):.0f} ms)")
-        print(f"  {name:44s} {1e3 * sec:8.1f} ms  {1 / sec:6.2f} fps  [runs {runs} ms]{term}")
+        scales = sorted(set(out["frame_scales"][name]))
+        drawn = (f"  (drawn at {', '.join(f'{x}x{x}' for x in scales)})"
+                 if "adaptive" in name else "")
+        print(f"  {name:44s} {1e3 * sec:8.1f} ms  {1 / sec:6.2f} fps  cpu {1e3 * cpu:6.1f} ms"
+              f"  [runs {runs} ms]{term}{drawn}")
     return out
 
 

@@ -182,7 +182,9 @@ class ViewerWindow(mglw.WindowConfig):
             r.present(self.wnd.fbo, s)
         self._gui()
         self.ctx.finish()
-        self.frame_ms.append(1e3 * (time.perf_counter() - t0))
+        ms = 1e3 * (time.perf_counter() - t0)
+        r.frame_timed(s, ms)  # a moving cone frame's time sets the next one's pixels per cone
+        self.frame_ms.append(ms)
         self.frame_ms = self.frame_ms[-60:]
         self.frames += 1
         if r.frames_drawn == before:  # nothing changed: leave the CPU to the worker

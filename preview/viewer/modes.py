@@ -30,6 +30,7 @@ from bake.errors import BakeError
 from bake.scene.types import KERNELS
 from preview.reflect import COMPONENTS, Context
 from preview.vct import STEP
+from preview.viewer.gpu_vct import MOVING_BUDGET_MS
 from preview.viewer.probe import auto_probe, probe_pixel
 from preview.viewer.sidebyside import CAPTION_HEIGHT, compare
 
@@ -128,6 +129,10 @@ class Mode:
     def status_lines(self, r, settings):
         """What this mode reports about what it shows (nothing)."""
         return []
+
+    def frame_key(self, r, settings):
+        """What else its frame depends on, beyond `Renderer.frame_key`'s (nothing)."""
+        return ()
 
     # `preview shot` ---------------------------------------------------------------------
     def prepare_shot(self, r, settings, size, report, reflect_ctx=None):
@@ -383,7 +388,9 @@ class Reflections(Mode):
     the radiance cone traced through the brickmap along the mirror direction
     (`shaders/vct.glsl`, the copy of `preview.vct.cone_trace`): the cone of the material (or
     `Settings.cone`), marched in steps of `Settings.vct_step` cone diameters, one cone per
-    `Settings.vct_scale` squared pixels (`preview view` opens at VIEW_VCT_SCALE)."""
+    `Settings.vct_scale` squared pixels (`preview view` opens at VIEW_VCT_SCALE); while the
+    camera moves, at more pixels per cone while frames run over `Settings.vct_budget_ms`
+    (`Renderer.vct_frame`)."""
 
     name = "reflections"
     opaque = False  # the reflection term is added (blended) in linear values
@@ -403,15 +410,24 @@ class Reflections(Mode):
         if r.brickmap is None:
             return ["no cache: beauty only"]
         cone = "material cones" if settings.cone is None else f"cone {settings.cone:g} deg"
-        per = "" if settings.vct_scale == 1 else f", 1 cone per {settings.vct_scale}^2 px"
-        return [f"cone traced: {cone}, step {settings.vct_step:g} diameter{per}"]
+        scale = r.vct_frame(settings)[0]
+        per = "" if scale == 1 else f", 1 cone per {scale}^2 px"
+        moving = " (moving)" if scale != settings.vct_scale else ""
+        return [f"cone traced: {cone}, step {settings.vct_step:g} diameter{per}{moving}"]
+
+    def frame_key(self, r, settings):
+        return r.vct_frame(settings)
 
     def controls(self, app, imgui):
-        """The march's step, in cone diameters, the cone buffer's scale and the beauty
-        surfaces' detail under the term (while moving, by default, the cheap frame)."""
+        """The march's step, in cone diameters, the cone buffer's scale (the still frame's;
+        a moving frame over the budget takes more pixels per cone) and the beauty surfaces'
+        detail under the term (while moving, by default, the cheap frame)."""
         s = app.settings
         _, s.vct_step = imgui.slider_float("cone step", s.vct_step, 0.1, 2.0, "%.2f")
         _, s.vct_scale = imgui.slider_int("pixels per cone", s.vct_scale, 1, 8)
+        _, s.vct_budget_ms = imgui.slider_float("moving frame budget (ms, 0: off)",
+                                                s.vct_budget_ms, 0.0, 500.0, "%.0f")
+        imgui.text(f"moving: 1 cone per {app.renderer.moving_scale.current(s.vct_scale)}^2 px")
         detail_controls(s, imgui)
 
 
@@ -444,6 +460,9 @@ class Settings:
     vct_step: float = STEP  # reflections: cone-march step, in cone diameters
     # reflections: one cone per vct_scale x vct_scale pixels, upsampled (1: every pixel)
     vct_scale: int = 1
+    # reflections, while the camera moves: pixels per cone rise while frames run over this
+    # many ms (gpu_vct.MovingScale; 0: the moving frame keeps vct_scale)
+    vct_budget_ms: float = MOVING_BUDGET_MS
     component: str = "all"  # COMPONENTS (preview.reflect); reflections: the term alone or own
     # beauty surfaces: textures and bump per fragment (off: at the triangles' corners)
     fragment_detail: bool = True
@@ -477,6 +496,8 @@ class Settings:
                              "mode that draws a reflection term)")
         if not self.vct_step > 0:
             raise ValueError(f"cone step must be positive, got {self.vct_step}")
+        if not self.vct_budget_ms >= 0:
+            raise ValueError(f"moving frame budget must be >= 0 ms, got {self.vct_budget_ms}")
         if not (isinstance(self.vct_scale, int) and self.vct_scale >= 1):
             raise ValueError(f"cone buffer scale must be a positive integer, got "
                              f"{self.vct_scale!r}")

@@ -22,7 +22,7 @@ from preview.viewer import glsl, mesh
 from preview.viewer.beauty import BeautySurfaces
 from preview.viewer.camera import OrbitCamera
 from preview.viewer.gpu_brickmap import GpuBrickmap
-from preview.viewer.gpu_vct import ReflectionPass
+from preview.viewer.gpu_vct import MovingScale, ReflectionPass, vertex_array
 from preview.viewer.lattice import Lattice
 from preview.viewer.modes import CHANNELS, REGISTRY, Frame, Settings
 from preview.viewer.overlays import (
@@ -51,8 +51,11 @@ class Renderer:
         self.gpu_bm = self.outlines = self.lattice = self._voxels = None
         self.load(scene, brickmap)
         self.camera = OrbitCamera.from_scene(scene)
-        # the window sets it while the camera moves ("auto" cache read, `fragment_detail`)
+        # the window sets it while the camera moves ("auto" cache read, `fragment_detail`,
+        # `vct_frame`)
         self.moving = False
+        self.moving_scale = MovingScale()  # the reflections mode's moving pixels per cone
+        self._timed_scale = None  # the moving cone frame drawn last, for `frame_timed`
         self.probe_overlay = ProbeOverlay(ctx)
         self.images = ImageLayer(ctx)
         self.present_prog = glsl.program(ctx, "present.vert.glsl", "present.frag.glsl")
@@ -118,10 +121,7 @@ class Renderer:
         return self._scene_programs[key]
 
     def _scene_vao(self, prog):
-        present = [a for a in mesh.ATTRIBUTES if a in prog]
-        fmt = " ".join(f if a in present else f"{f[0]}x4" for f, a in
-                       zip(mesh.LAYOUT.split(), mesh.ATTRIBUTES, strict=True))
-        return self.ctx.vertex_array(prog, [(self.vbo, fmt, *present)])
+        return vertex_array(self.ctx, prog, self.vbo, mesh.LAYOUT, mesh.ATTRIBUTES)
 
     # Frame ----------------------------------------------------------------------------
     def frame_size(self, settings: Settings, size):
@@ -183,10 +183,33 @@ class Renderer:
         still frame, drawn once the camera stops, has them)."""
         return settings.fragment_detail and (settings.moving_detail or not self.moving)
 
+    def vct_frame(self, settings):
+        """(pixels per cone, fallback) of the reflections mode's cone pass: still, the
+        panel's `settings.vct_scale` with the fallback trace (`gpu_vct.ReflectionPass`);
+        moving, no fallback (its fragments take the texels around them) and the scale
+        `moving_scale` settled on for `settings.vct_budget_ms` (the panel's with 0). On
+        llvmpipe at 640x360 the kitchen's fallback pass costs ~20 ms CPU with no fragment
+        taking it (README, "Cone tracing")."""
+        if not self.moving:
+            return settings.vct_scale, True
+        if settings.vct_budget_ms > 0:
+            return self.moving_scale.current(settings.vct_scale), False
+        return settings.vct_scale, False
+
+    def frame_timed(self, settings, ms):
+        """The window's frame took `ms` (drawn and shown): a moving cone frame drawn since
+        the last call feeds `moving_scale` (frames reused, still or of other modes do not)."""
+        scale, self._timed_scale = self._timed_scale, None
+        if scale is not None and settings.vct_budget_ms > 0:
+            self.moving_scale.record(settings.vct_scale, scale, ms, settings.vct_budget_ms)
+
     def frame_key(self, settings: Settings, size):
-        """Everything a frame depends on: equal keys, equal frames."""
+        """Everything a frame depends on: equal keys, equal frames (with the mode's own
+        `Mode.frame_key`)."""
+        mode = REGISTRY[settings.mode]
         return (repr(settings), tuple(size), self.camera.state(), self.uses_lattice(settings),
-                self.fragment_detail(settings), id(self.probe), id(self.comparison))
+                self.fragment_detail(settings), id(self.probe), id(self.comparison),
+                mode.frame_key(self, settings))
 
     def draw(self, settings: Settings, size, reuse=False):
         """Draw the linear frame into the float framebuffer; returns its colour texture.
@@ -321,8 +344,8 @@ class Renderer:
     def draw_reflections(self, frame):
         """Add reflectivity times the cone-traced radiance (shaders/vct.glsl) over the
         reflector fragments already drawn (beauty): the same triangles, depth equal, blended
-        ONE, ONE into the float frame's rgb, its alpha kept; one cone per
-        `Settings.vct_scale` squared pixels (`gpu_vct.ReflectionPass`)."""
+        ONE, ONE into the float frame's rgb, its alpha kept; one cone per `vct_frame`'s
+        pixels squared (`gpu_vct.ReflectionPass`)."""
         if self.brickmap is None:
             return
         s = frame.settings
@@ -333,8 +356,10 @@ class Renderer:
             self._reflections = ReflectionPass(self.ctx, self.gpu_bm, self.scene, rows,
                                                self._rows_obj, s.cone)
         depth, depth_vao = self.scene_program("depth")
+        scale, fallback = self.vct_frame(s)
         self._reflections.draw(frame.fbo, frame.vp, self.camera.position, s.vct_step,
-                               s.vct_scale, depth_vao, depth)
+                               scale, depth_vao, depth, fallback=fallback)
+        self._timed_scale = scale if self.moving else None
 
     @contextmanager
     def overlay_pass(self, frame):

@@ -11,7 +11,10 @@
 // - VCT_UPSAMPLE: each frame fragment takes the buffer's four nearest texels, weighted
 //   bilinearly and by how close their distance is to its own (a joint bilateral upsample,
 //   so the term does not bleed across silhouettes); with no texel of its own surface near
-//   (a reflector thinner than a buffer texel) it traces its own cone.
+//   (a reflector thinner than a buffer texel) it traces its own cone with VCT_FALLBACK
+//   (the still frame), else takes the bilinear mean of the reflector texels among the four
+//   whatever their distance (the moving frame: the trace, compiled in, costs llvmpipe a
+//   share of it even where no fragment of a vector takes it), 0 with none.
 #include "brickmap.glsl"
 #include "vct.glsl"
 uniform vec3 eye;
@@ -45,21 +48,28 @@ void main() {
     ivec2 i0 = ivec2(floor(u));
     vec2 f = u - vec2(i0);
     ivec2 hi = textureSize(vct_buffer, 0) - 1;
-    vec3 sum = vec3(0.0);
-    float wsum = 0.0;
+    vec3 sum = vec3(0.0), any_sum = vec3(0.0);
+    float wsum = 0.0, any_wsum = 0.0;
     for (int k = 0; k < 4; ++k) {
         ivec2 o = ivec2(k & 1, k >> 1);
         vec4 s = texelFetch(vct_buffer, clamp(i0 + o, ivec2(0), hi), 0);
-        float bil = (o.x == 1 ? f.x : 1.0 - f.x) * (o.y == 1 ? f.y : 1.0 - f.y);
+        float bil = s.a > 0.0 ? (o.x == 1 ? f.x : 1.0 - f.x) * (o.y == 1 ? f.y : 1.0 - f.y)
+                                  + 1e-3 : 0.0;
         float near = 1.0 - abs(s.a - dist) / (VCT_DEPTH_TOLERANCE * dist);
-        float w = s.a > 0.0 ? (bil + 1e-3) * max(near, 0.0) : 0.0;
+        float w = bil * max(near, 0.0);
         sum += w * s.rgb;
         wsum += w;
+        any_sum += bil * s.rgb;
+        any_wsum += bil;
     }
     if (wsum > 0.0)
         frag = vec4(sum / wsum, 0.0);
     else
+#ifdef VCT_FALLBACK
         frag = vec4(v_lobe.x * vct_trace(v_pos, R, v_lobe.y, ng, true), 0.0);
+#else
+        frag = vec4(any_wsum > 0.0 ? any_sum / any_wsum : vec3(0.0), 0.0);
+#endif
 #else
     frag = vec4(v_lobe.x * vct_trace(v_pos, R, v_lobe.y, ng, true), 0.0);
 #endif
