@@ -90,10 +90,17 @@ class StreamingBuild:
         plevel = _point_levels(self.size, self.depth, len(P), point_size)
         rad = np.ascontiguousarray(radiance, dtype=np.float32)
         rad = rad[:, None] if rad.ndim == 1 else rad
-        for m, (rows, a) in enumerate(self._shares(area, normals)):
-            Pm, am, rm, pl = _in_brick_order((P[rows], a, rad[rows], plevel[rows]), P[rows],
-                                             self.origin, self.size, self.depth)
-            _splat(self._maps[m], Pm, am, pl, rm, _use64(len(Pm), self._maps[m]))
+        # Sorted once for every map: a bin's rows, taken in order from the sorted points, are
+        # what sorting that bin's points alone gives (the sort is stable), so its sums are the
+        # same to the bit, without seven sorts and their copies (the chunk's splat peak).
+        P, area, rad, plevel, *N = _in_brick_order(
+            (P, area, rad, plevel) + (() if normals is None else (normals,)), P, self.origin,
+            self.size, self.depth)
+        for m, (rows, a) in enumerate(self._shares(area, N[0] if N else None)):
+            Pm, rm, pl = (P, rad, plevel) if isinstance(rows, slice) else (
+                P[rows], rad[rows], plevel[rows])
+            _splat(self._maps[m], Pm, a, pl, rm, _use64(len(Pm), self._maps[m]))
+            del Pm, rm, pl
 
     def add(self, partial):
         """Add partial sums (`partial` of a build over this root cube from some of the

@@ -23,6 +23,7 @@ from bake.cache.brickmap import Brickmap, bounding_cube, build_brickmap, replace
 from bake.cache.streaming import StreamingBuild
 from bake.errors import BakeError
 from bake.pipeline.dice import (
+    STREAM_BLOCK,
     Micropolygons,
     baked_objects,
     chunk_blocks,
@@ -40,7 +41,10 @@ from bake.render.geometry import Geometry, Surface
 from bake.render.hit_lighting import LightMoments, channels
 from bake.render.shade import shade, with_detail
 
-SHADE_BATCH = 1 << 17  # micropolygons shaded per call: bounds the shadow-ray arrays
+# Micropolygons shaded per call: bounds the shadow-ray arrays. A range of `stream_blocks` is
+# shaded in one call (only a triangle of more micropolygons than that is a range alone, and
+# shaded in several), so which numbers a point draws depends on the ranges alone.
+SHADE_BATCH = STREAM_BLOCK
 # Peak memory per micropolygon of a bake, measured as peak RSS (/usr/bin/time -v, "Maximum
 # resident set size") over points: `bake assets/kitchen.toml --rate R` gave 494 B at 1.45M
 # points (R 0.005), 364 B at 5.5M (0.0025), 357 B at 8.6M (0.002), and 345 B a point between
@@ -58,11 +62,12 @@ MAX_POINTS = 1 << 25
 # on the kitchen (0.7x and 0.8x on potato and shiny) at 1.00-1.06x the RMSE. The viewer bakes
 # uniformly (need=None): its camera goes where the scene camera's reflections never looked.
 DEFAULT_NEED = "auto"
-# Micropolygons a streaming bake (or a Dask task) holds at once. A chunk costs about 500 B a
-# micropolygon while it is diced, shaded and splatted (its arrays, the dicing temporaries,
-# radiance, the sorted copies a splat makes): 2^17, one shading stream, is ~60 MiB besides the
+# Micropolygons a streaming bake (or a Dask task) holds at once: whole ranges of
+# `stream_blocks`, so not less than one (`STREAM_BLOCK`). A chunk's peak is its shading: the
+# chunk's arrays (112 B a micropolygon kept for the splat, as many again for shading), its
+# radiance, and the shading's rays, ~900 B a micropolygon in all: ~55 MiB for 2^16 besides the
 # map (README, "Streaming bake", for the measured peaks).
-CHUNK_POINTS = 1 << 17
+CHUNK_POINTS = 1 << 16
 # The size above which `bake_scene` streams (module docstring): 2^20 micropolygons. Streaming
 # costs the same time as the one-shot bake within a shared machine's noise (kitchen, 1.45M to
 # 5.5M micropolygons: README, "Streaming bake") at a third of its peak, so it starts where
@@ -121,7 +126,8 @@ def shade_points(scene, geometry, mp: Micropolygons, rows, arrivals, out, update
         rng = np.random.default_rng(chunk_seed(scene, i, t0))
         mine = rows[group]
         for s in range(0, len(mine), SHADE_BATCH):
-            sl = mine[s:s + SHADE_BATCH]
+            batch = mine[s:s + SHADE_BATCH]
+            sl = _as_run(batch)
             placed = mp.surface.subset(sl)
             # shaded where the rays trace it: the undisplaced point and face normal
             surf = with_detail(scene, Surface(mp.base[sl], mp.base_Ng[sl], placed.N,
@@ -134,9 +140,17 @@ def shade_points(scene, geometry, mp: Micropolygons, rows, arrivals, out, update
                 out[sl, :3] = shade(scene, geometry, surf, surf.N, rng, face_forward=False,
                                     moments=moments)
                 out[sl, 3:] = moments.channels()
-            done += len(sl)
+            done += len(batch)
             if update:
                 update(done, len(rows))
+
+
+def _as_run(rows):
+    """`rows` as a slice where they are consecutive (a range of a diced chunk always is), so
+    the batch's arrays are views of the chunk's instead of copies; else `rows` itself."""
+    if len(rows) and int(rows[-1]) - int(rows[0]) == len(rows) - 1 and np.all(np.diff(rows) == 1):
+        return slice(int(rows[0]), int(rows[-1]) + 1)
+    return rows
 
 
 def reshade_objects(scene, geometry, result: BakeResult, names) -> float:
@@ -307,9 +321,28 @@ def covered_build(plan: BakePlan, blocks=None) -> StreamingBuild:
     return build
 
 
-def chunk_radiance(plan: BakePlan, chunk, update=None, seconds=None):
-    """Dice and shade one chunk (a list of `stream_blocks` ranges): (micropolygons, radiance);
-    the time each took is added to `seconds` ("dice", "shade") when given."""
+@dataclass
+class ShadedChunk:
+    """A diced and shaded chunk, as its splat takes it: only that (the shading's inputs,
+    the undisplaced points, uv and the rest, are dropped once it is shaded, before the splat
+    makes its sorted copies)."""
+
+    P: np.ndarray  # (n, 3) float64, displaced centroids
+    area: np.ndarray  # (n,)
+    size: np.ndarray  # (n,) dicing rates
+    N: np.ndarray  # (n, 3) shading normals (the normal bins' shares)
+    radiance: np.ndarray  # (n, C) float32
+
+    def __len__(self):
+        return len(self.area)
+
+    def splat_into(self, build: StreamingBuild):
+        build.splat(self.P, self.area, self.radiance, self.size, self.N)
+
+
+def chunk_radiance(plan: BakePlan, chunk, update=None, seconds=None) -> ShadedChunk:
+    """Dice and shade one chunk (a list of `stream_blocks` ranges); the time each took is
+    added to `seconds` ("dice", "shade") when given."""
     t0 = time.perf_counter()
     mp = dice_blocks(plan.scene, plan.rates, chunk)
     t1 = time.perf_counter()
@@ -319,7 +352,7 @@ def chunk_radiance(plan: BakePlan, chunk, update=None, seconds=None):
     if seconds is not None:
         seconds["dice"] = seconds.get("dice", 0.0) + t1 - t0
         seconds["shade"] = seconds.get("shade", 0.0) + time.perf_counter() - t1
-    return mp, radiance
+    return ShadedChunk(mp.surface.P, mp.area, mp.size, mp.surface.N, radiance)
 
 
 def _bake_streaming(plan: BakePlan, stage):
@@ -333,12 +366,12 @@ def _bake_streaming(plan: BakePlan, stage):
     update, done = stage("bake"), 0
     for chunk in chunk_blocks(plan.blocks, CHUNK_POINTS):
         at = done
-        mp, radiance = chunk_radiance(
+        shaded = chunk_radiance(
             plan, chunk, update and (lambda d, _n, at=at: update(at + d, plan.points)), sec)
         t2 = time.perf_counter()
-        done += len(mp)
-        build.splat(mp.surface.P, mp.area, radiance, mp.size, mp.surface.N)
-        del mp, radiance
+        done += len(shaded)
+        shaded.splat_into(build)
+        del shaded
         sec["build"] += time.perf_counter() - t2
     t3 = time.perf_counter()
     bm = build.finish()

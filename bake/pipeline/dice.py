@@ -24,11 +24,17 @@ from bake.errors import SceneError
 from bake.render.geometry import _SMOOTH_COS, Surface, shading_normal
 from bake.scene.detail import DENT_DEFAULTS, dent_height
 
-CHUNK_MICROPOLYGONS = 1 << 20
+# Micropolygons diced per call of `_dice_faces` (whole triangles): its temporaries (the
+# grid, the sub-triangles' corners, the interpolated normals) are ~300 B a micropolygon beside
+# the result, which is written into arrays allocated once for a chunk (`_gather`).
+CHUNK_MICROPOLYGONS = 1 << 15
 # Micropolygons per shading stream (`stream_blocks`): the bake's shading batch, so a range is
 # shaded in one call; it fixes which random numbers each point gets, so changing it changes
-# the bake's noise (not its mean), and every bake path must use the same one.
-STREAM_BLOCK = 1 << 17
+# the bake's noise (not its mean), and every bake path must use the same one. It is also the
+# smallest a streaming chunk can be (a chunk holds whole ranges), and shading a range is a
+# chunk's largest memory (its shadow and AO rays, ~700 B a micropolygon): 2^16 (was 2^17)
+# took the kitchen's 2.5 mm streaming peak from ~790 to ~746 MiB at no more CPU time.
+STREAM_BLOCK = 1 << 16
 
 
 @dataclass
@@ -161,13 +167,16 @@ def chunk_blocks(blocks, budget) -> list[list[TriangleRange]]:
 
 def dice_blocks(scene, per_object, blocks, progress=None) -> Micropolygons:
     """Micropolygons of the triangle ranges `blocks` (`stream_blocks` of `per_object`), in
-    order, each tagged with its stream (`Micropolygons.stream`)."""
-    parts = []
-    for k, b in enumerate(blocks):
-        parts.append(dice_range(scene, b.obj, per_object[b.obj], b.start, b.stop))
-        if progress:
-            progress(k + 1, len(blocks))
-    return _concat(parts)
+    order, each tagged with its stream (`Micropolygons.stream`); written as they are diced
+    into arrays of the blocks' exact count (`_gather`)."""
+
+    def parts():
+        for k, b in enumerate(blocks):
+            yield from _range_parts(scene, b.obj, per_object[b.obj], b.start, b.stop)
+            if progress:
+                progress(k + 1, len(blocks))
+
+    return _gather(parts(), sum(b.count for b in blocks))
 
 
 def diced_bounds(scene, object_ids):
@@ -227,14 +236,14 @@ def dice_object(scene, index, rate, block=None) -> Micropolygons:
     return dice_blocks(scene, {index: rate}, stream_blocks(scene, {index: rate}, block))
 
 
-def dice_range(scene, index, rate, start, stop) -> Micropolygons:
+def _range_parts(scene, index, rate, start, stop):
     """Micropolygons of triangles [start, stop) of object `index` (`rate`: a number or one per
-    triangle of the object), grouped by n, tagged with stream `start`."""
+    triangle of the object), grouped by n, tagged with stream `start`: yielded in parts of
+    about `CHUNK_MICROPOLYGONS`, each made only once the one before is taken."""
     o = scene.objects[index]
     tri = o.vertices[o.faces[start:stop]]
     rate = np.broadcast_to(np.asarray(rate, np.float64), (len(o.faces),))[start:stop]
     ns = subdivisions(tri, rate)
-    parts = []
     for n in np.unique(ns):
         faces = start + np.flatnonzero(ns == n)
         per_chunk = max(1, CHUNK_MICROPOLYGONS // (n * n))
@@ -244,8 +253,7 @@ def dice_range(scene, index, rate, start, stop) -> Micropolygons:
             mp = _dice_faces(o, index, chunk, template, lattice)
             mp.size = np.repeat(rate[chunk - start], len(template))
             mp.stream = np.full(len(mp.area), start, np.int32)
-            parts.append(mp)
-    return _concat(parts)
+            yield mp
 
 
 def _dice_faces(o, index, faces, template, lattice):
@@ -279,18 +287,45 @@ def _dice_faces(o, index, faces, template, lattice):
     return Micropolygons(surf, area, np.empty(0), base, parent)
 
 
+def _fields(mp: Micropolygons) -> list:
+    """Every per-micropolygon array of `mp`, in `_from_fields` order (stream may be None)."""
+    s = mp.surface
+    return [s.P, s.Ng, s.N, s.uv, s.obj, mp.area, mp.size, mp.base, mp.base_Ng, mp.stream]
+
+
+def _from_fields(a) -> Micropolygons:
+    return Micropolygons(Surface(*a[:5]), *a[5:])
+
+
+def _gather(parts, total) -> Micropolygons:
+    """`parts` (Micropolygons, possibly made one by one as this takes them) concatenated into
+    arrays of `total` rows allocated once, each part copied in as it comes: dicing then holds
+    the result and one part, where collecting the parts to concatenate them held the result
+    twice (a streaming chunk's dicing peak). One part is returned as it is."""
+    out, at, whole = None, 0, None
+    for p in parts:  # (taken to the end: a generator's progress calls follow its parts)
+        n = len(p)
+        if at + n > total:
+            raise ValueError(f"diced more micropolygons than the {total} counted")
+        if at == 0 and n == total:
+            whole, at = p, total
+            continue
+        if out is None:
+            out = [None if a is None else np.empty((total,) + a.shape[1:], a.dtype)
+                   for a in _fields(p)]
+        for k, a in enumerate(_fields(p)):
+            if a is None:  # a part with one stream per object: so is the whole
+                out[k] = None
+            elif out[k] is not None:
+                out[k][at:at + n] = a
+        at += n
+    if at != total or (whole is None and out is None):
+        raise ValueError(f"diced {at} micropolygons where {total} were counted")
+    return whole if whole is not None else _from_fields(out)
+
+
 def _concat(parts):
-    if len(parts) == 1:
-        return parts[0]
-    s = [p.surface for p in parts]
-    streams = None if any(p.stream is None for p in parts) else np.concatenate(
-        [p.stream for p in parts])
-    return Micropolygons(
-        Surface(*(np.concatenate([getattr(x, k) for x in s]) for k in ("P", "Ng", "N", "uv",
-                                                                         "obj"))),
-        np.concatenate([p.area for p in parts]), np.concatenate([p.size for p in parts]),
-        np.concatenate([p.base for p in parts]), np.concatenate([p.base_Ng for p in parts]),
-        streams)
+    return _gather(parts, sum(len(p) for p in parts))
 
 
 def baked_objects(scene) -> list[int]:

@@ -162,12 +162,12 @@ def _chunk_sums(shipped, chunk):
         _WORKER[token] = replace(plan, geometry=Geometry(plan.scene, threads=threads))
     plan = _WORKER[token]
     sec = {}
-    mp, radiance = chunk_radiance(plan, chunk, seconds=sec)
+    shaded = chunk_radiance(plan, chunk, seconds=sec)
     t0 = time.perf_counter()
     build = covered_build(plan, chunk)  # the chunk's own bricks, as the client covers them
-    build.splat(mp.surface.P, mp.area, radiance, mp.size, mp.surface.N)
-    count = len(mp)
-    del mp, radiance
+    shaded.splat_into(build)
+    count = len(shaded)
+    del shaded
     partial = build.partial()
     sec["sums"] = time.perf_counter() - t0
     return count, partial, sec
