@@ -8,6 +8,8 @@ seam would show there first."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -129,6 +131,65 @@ def test_budget_refused_before_any_work(mesh_dir, monkeypatch):
     monkeypatch.setattr(bakery, "Geometry", boom)
     with pytest.raises(BakeError, match="over the budget of 1000 points"):
         bake_scene(_scene(mesh_dir), max_points=1000)
+
+
+def test_streaming_budget_is_the_cache_not_the_points(mesh_dir, small_chunks, monkeypatch):
+    """A streaming bake is held to the budget's bytes by its cache (`check_budget`), not by
+    BYTES_PER_POINT times its micropolygons: fewer points than it dices pass where the cache
+    fits, which refuses the in-process bake; a budget below the triangles' estimate of the
+    cache is refused before the cover, one below the covered bricks after the cover, both
+    before anything is diced."""
+    monkeypatch.setattr(bakery, "STREAM_PROCESS_BYTES", 0)  # the cache alone, on this scale
+    monkeypatch.setattr(bakery, "STREAM_CHUNK_BYTES_PER_POINT", 0)
+    scene = _scene(mesh_dir)
+    plan = bakery.plan_bake(scene, max_points=1 << 40, streamed=True)
+    estimate = bakery.estimate_cache_bytes(scene, plan.rates, plan.cube, plan.channels)
+    covered = bakery.covered_build(plan).candidate_bytes(plan.channels)
+    assert 0 < estimate <= covered  # an estimate of the cache, below the bricks it is given
+    per_point = bakery.BYTES_PER_POINT
+    fits = -(-covered // per_point)  # the fewest points whose bytes hold the covered bricks
+    assert fits < plan.points
+    per_points = re.escape(f"{plan.points:.3g} micropolygons") + ".*400 bytes each"
+    with pytest.raises(BakeError, match=per_points):
+        bake_scene(scene, max_points=fits, keep_points=True)  # in process: the points count
+    assert bake_scene(scene, max_points=fits).points == plan.points  # streamed: it fits
+
+    def boom(*args, **kwargs):
+        raise AssertionError("diced before the budget check")
+
+    monkeypatch.setattr(bakery, "dice_blocks", boom)
+    covers, cover = [], bakery.StreamingBuild.cover
+
+    def counted(self, *args, **kwargs):
+        covers.append(1)
+        return cover(self, *args, **kwargs)
+
+    monkeypatch.setattr(bakery.StreamingBuild, "cover", counted)
+    with pytest.raises(BakeError, match="streamed, the bake holds its cache and one chunk"):
+        bake_scene(scene, max_points=int(estimate // per_point) - 1)
+    assert not covers  # refused from the triangles alone
+    with pytest.raises(BakeError, match="over the budget of .* points"):
+        bake_scene(scene, max_points=int((estimate + covered) / 2 // per_point))
+    assert covers  # refused once the cover had found its bricks, not diced
+
+
+
+def test_dicing_in_parts_writes_the_same_micropolygons(mesh_dir, monkeypatch):
+    """`dice_blocks` writes its parts into arrays of the blocks' count as they are made: parts
+    of a few triangles (a small CHUNK_MICROPOLYGONS) give the one-part dicing's arrays to the
+    bit, in order, and a miscounted block is an error, not a short or overrun array."""
+    monkeypatch.setattr(dice, "STREAM_BLOCK", BLOCK)
+    scene = _scene(mesh_dir)
+    rates = object_rates(scene)
+    blocks = stream_blocks(scene, rates)
+    whole = dice.dice_blocks(scene, rates, blocks)
+    monkeypatch.setattr(dice, "CHUNK_MICROPOLYGONS", 50)
+    parts = dice.dice_blocks(scene, rates, blocks)
+    for a, b in zip(dice._fields(whole), dice._fields(parts), strict=True):
+        np.testing.assert_array_equal(a, b)
+    wrong = [dice.TriangleRange(b.obj, b.start, b.stop, b.count + 1) for b in blocks[:2]]
+    with pytest.raises(ValueError, match="counted"):
+        dice.dice_blocks(scene, rates, wrong)
 
 
 def test_triangle_box_test_never_misses_an_overlap():

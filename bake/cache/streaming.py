@@ -57,6 +57,7 @@ class StreamingBuild:
         self.bins = bool(normal_bins)
         self.maps = 1 + (len(AXES) if normal_bins else 0)
         self._found = [[[] for _ in range(self.depth + 1)] for _ in range(self.maps)]
+        self._keys = None  # the candidates, once the covers are done (`_candidates`)
         self._maps = None
 
     def cover(self, corners, grow, point_size, bins=None):
@@ -73,11 +74,24 @@ class StreamingBuild:
                 self._found[m][lvl].append(self._found[0][lvl][-1] if bins is None
                                            else np.unique(keys[bins[tri, m - 1]]))
 
+    def candidate_bytes(self, channels) -> int:
+        """Bytes of the map `allocate` makes (every candidate brick's, backed or not): an
+        upper bound on the finished map's, known once every triangle is covered."""
+        if self._maps is not None:  # allocated already
+            return int(_flat_of(self._maps).nbytes)
+        return sum(len(k) for ks in self._candidates() for k in ks) * 512 * (channels + 1) * 4
+
+    def _candidates(self):
+        """Per map, per level, the sorted candidate keys (the covers' union, made once)."""
+        if self._found is not None:
+            self._keys = [[np.unique(np.concatenate(f)) if f else np.empty(0, np.int64)
+                           for f in found] for found in self._found]
+            self._found = None
+        return self._keys
+
     def allocate(self, channels, meta=None):
         """The zeroed maps over every candidate brick (lazily: module docstring)."""
-        keys = [[np.unique(np.concatenate(f)) if f else np.empty(0, np.int64) for f in found]
-                for found in self._found]
-        self._found = None
+        keys, self._keys = self._candidates(), None
         total = sum(len(k) for ks in keys for k in ks)
         flat = _lazy_zeros((total, 8, 8, 8, channels + 1))
         self._maps = _over(flat, keys, self.origin, self.size, meta)

@@ -19,7 +19,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bake.cache.brickmap import Brickmap, bounding_cube, build_brickmap, replace_points
+from bake.cache.brickmap import (
+    Brickmap,
+    _depth_for,
+    _point_levels,
+    bounding_cube,
+    build_brickmap,
+    replace_points,
+)
 from bake.cache.streaming import StreamingBuild
 from bake.errors import BakeError
 from bake.pipeline.dice import (
@@ -54,8 +61,15 @@ SHADE_BATCH = STREAM_BLOCK
 BYTES_PER_POINT = 400
 # The default budget: 2^25 points, 12.5 GiB at that figure (13.6 with normal bins), so a
 # bake stays well inside a 24 GiB workstation (the rest for the system, a viewer, the
-# artist's other programs). `bake --max-points` raises it.
+# artist's other programs). `bake --max-points` raises it. The budget is memory, counted in
+# the in-process bake's micropolygons (`check_budget`): a streaming bake's memory is its cache
+# and one chunk, whatever its micropolygons, so it is held to the same bytes.
 MAX_POINTS = 1 << 25
+# A streaming bake's memory besides its cache: the process (numpy, numba and LLVM, trimesh,
+# Embree, the scene, the loaded kernels: 230-250 MiB before the first chunk on the kitchen)
+# and one chunk at its shading peak (~930 B a micropolygon measured, CHUNK_POINTS of them).
+STREAM_PROCESS_BYTES = 256 << 20
+STREAM_CHUNK_BYTES_PER_POINT = 1024
 # What the commands that bake for the scene's camera (`bake`, `preview render`, `report`, `demo`)
 # bake by default: only what the camera's reflections ask for (bake.pipeline.need). Measured
 # at 320x180 with the material rung and normal bins: 0.59x the bake time and 0.62x the bytes
@@ -179,22 +193,71 @@ def radiance_camera_position(scene):
     return scene.camera.position
 
 
-def check_budget(scene, per_object, max_points=MAX_POINTS) -> int:
-    """Refuse, before anything is diced, a bake whose micropolygons (`per_object`: an
-    `object_rates` result) exceed `max_points`: a rate of 1e-5 on a 3 m plane used to ask
-    numpy for 1.31 TiB and die with a traceback. Returns the count."""
+def check_budget(scene, per_object, max_points=MAX_POINTS, streamed=None, cube=None,
+                 channels=1) -> int:
+    """Refuse, before anything is diced, a bake whose memory would exceed the budget:
+    `max_points` micropolygons at `BYTES_PER_POINT` (a rate of 1e-5 on a 3 m plane used to ask
+    numpy for 1.31 TiB and die with a traceback). In process the memory is the micropolygons'
+    (`per_object`: an `object_rates` result), so more than `max_points` of them are refused.
+    Streamed (`streamed`; None: above `STREAM_ABOVE` micropolygons) it is the cache's, as
+    `estimate_cache_bytes` puts it from the triangles over the root `cube` with `channels`,
+    plus one chunk and the process (`stream_bytes`); `covered_build` checks the bricks it
+    allocates against the same bytes. Returns the micropolygon count."""
     counts = micropolygon_counts(scene, per_object)
     total = sum(counts.values())
-    if total <= max_points:
+    streamed = total > STREAM_ABOVE if streamed is None else streamed
+    budget = max_points * BYTES_PER_POINT
+    if np.isfinite(total) and not streamed and total <= max_points:
         return int(total)
     worst = scene.objects[max(counts, key=counts.get)].name
+    made = f"these dicing rates make {total:.3g} micropolygons (most in {worst!r})"
+    if not streamed:
+        _refuse(scene, f"{made}, about {_size(total * BYTES_PER_POINT)} at {BYTES_PER_POINT} "
+                f"bytes each", max_points)
+    need = stream_bytes(estimate_cache_bytes(scene, per_object, cube, channels))
+    if np.isfinite(total) and need <= budget:
+        return int(total)
+    _refuse(scene, f"{made}; streamed, the bake holds its cache and one chunk, about "
+            f"{_size(need)}", max_points)
+
+
+def stream_bytes(cache_bytes) -> float:
+    """A streaming bake's peak for a cache of `cache_bytes`: with one chunk and the process."""
+    return cache_bytes + STREAM_CHUNK_BYTES_PER_POINT * CHUNK_POINTS + STREAM_PROCESS_BYTES
+
+
+def estimate_cache_bytes(scene, per_object, cube, channels) -> float:
+    """About the bytes a streaming bake's map is allocated over, from the triangles alone (no
+    cover, no dicing): at each level, the area of the triangles that feed it (their dicing
+    rate reaches it) over the area of a brick's face, which is about the bricks a flat surface
+    crosses there (at least one, at most the level's), times the maps: the plain one and, with
+    normal bins, two more (a surface's points fall in two bins on average: `check_budget`'s
+    test holds it below the bricks a cover finds)."""
+    origin, size = cube
+    depth = _depth_for(size, min(float(np.min(r)) for r in per_object.values()))
+    fed = np.zeros(depth + 1)
+    for i, rate in per_object.items():
+        o = scene.objects[i]
+        tri = o.vertices[o.faces]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
+                                    axis=1)
+        rate = np.broadcast_to(np.asarray(rate, np.float64), (len(o.faces),))
+        fed += np.bincount(_point_levels(size, depth, len(rate), rate), area,
+                           minlength=depth + 1)
+    fed = np.cumsum(fed[::-1])[::-1]  # level l is fed by every triangle whose finest is >= l
+    levels = np.arange(depth + 1, dtype=np.float64)
+    bricks = np.clip(fed * 4.0**levels / size**2, fed > 0, 8.0**levels)
+    maps = 1 + (2 if scene.normal_bins else 0)
+    return float(bricks.sum()) * maps * 512 * (channels + 1) * 4
+
+
+def _refuse(scene, what, max_points):
     where = str(scene.path) if scene.path is not None else "<scene>"
     raise BakeError(
-        f"{where}: these dicing rates make {total:.3g} micropolygons (most in {worst!r}), "
-        f"about {_size(total * BYTES_PER_POINT)} at {BYTES_PER_POINT} bytes each, over the "
-        f"budget of {max_points} points ({_size(max_points * BYTES_PER_POINT)}): use a coarser "
-        f"rate (bake --rate, [scene] rate, an object's rate), bake --need auto (only what "
-        f"reflections ask for), or raise the budget with bake --max-points N")
+        f"{where}: {what}, over the budget of {max_points} points "
+        f"({_size(max_points * BYTES_PER_POINT)}): use a coarser rate (bake --rate, [scene] "
+        f"rate, an object's rate), bake --need auto (only what reflections ask for), or raise "
+        f"the budget with bake --max-points N")
 
 
 def _size(nbytes):
@@ -222,14 +285,15 @@ class BakePlan:
     meta: dict
     points: int
     seconds_arrivals: float
+    max_points: int = MAX_POINTS  # the budget (`check_budget`), which `covered_build` checks too
 
 
 def plan_bake(scene, rate=None, geometry=None, progress=None, need=None,
-              max_points=MAX_POINTS) -> BakePlan:
+              max_points=MAX_POINTS, streamed=None) -> BakePlan:
     """The bake's decisions (`BakePlan`). `need`: a `bake.pipeline.need.Need` (dice only its
     objects, at its rates) or "auto" (estimate it first). A bake of more than `max_points`
-    micropolygons is refused (`check_budget`), as is a scene with nothing reflected
-    (`baked_objects`), both before the slow steps."""
+    micropolygons' memory is refused (`check_budget`; `streamed` as it takes it), as is a
+    scene with nothing reflected (`baked_objects`), both before the slow steps."""
     rate_override, rate = rate, rate or scene.rate
     baked_objects(scene)
     estimated = need == "auto"
@@ -250,9 +314,11 @@ def plan_bake(scene, rate=None, geometry=None, progress=None, need=None,
         need = None
     ids = need.objects if need is not None else None
     rates = object_rates(scene, rate, ids, need.rates if need is not None else None)
-    total = check_budget(scene, rates, max_points)
-    geometry = geometry or Geometry(scene)
     finest = min(float(np.min(r)) for r in rates.values())
+    cube = bounding_cube(*diced_bounds(scene, rates), finest)
+    total = check_budget(scene, rates, max_points, streamed, cube,
+                         channels(scene.hit_lighting, len(scene.lights)))
+    geometry = geometry or Geometry(scene)
     eye = radiance_camera_position(scene)
     rung = scene.hit_lighting
     # Only the seed's rung bakes a view-dependent term, so only it needs a radiance camera.
@@ -270,9 +336,8 @@ def plan_bake(scene, rate=None, geometry=None, progress=None, need=None,
             # what the radiance depends on, for every reader's stale check (fingerprint)
             "rate_override": rate_override,
             "inputs": cache_inputs(scene, rate_override, need is not None)}
-    return BakePlan(scene, geometry, need, rates, stream_blocks(scene, rates),
-                    bounding_cube(*diced_bounds(scene, rates), finest), finest, arrivals,
-                    channels(rung, len(scene.lights)), meta, total, ta)
+    return BakePlan(scene, geometry, need, rates, stream_blocks(scene, rates), cube, finest,
+                    arrivals, channels(rung, len(scene.lights)), meta, total, ta, max_points)
 
 
 def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
@@ -281,7 +346,8 @@ def bake_scene(scene, rate=None, geometry=None, progress=None, need=None,
     `STREAM_ABOVE` micropolygons unless `keep_points` (module docstring)."""
     t0 = time.perf_counter()
     stage = progress.stage if progress else (lambda label: None)
-    plan = plan_bake(scene, rate, geometry, progress, need, max_points)
+    plan = plan_bake(scene, rate, geometry, progress, need, max_points,
+                     streamed=False if keep_points else None)
     ta = plan.seconds_arrivals
     if keep_points or plan.points <= STREAM_ABOVE:
         mp = dice_blocks(scene, plan.rates, plan.blocks, stage("dice"))
@@ -317,6 +383,12 @@ def covered_build(plan: BakePlan, blocks=None) -> StreamingBuild:
         corners, grow, size, bins = (x[rows] for x in cover_triangles(plan.scene, i,
                                                                        plan.rates[i]))
         build.cover(corners, grow, size, bins if plan.scene.normal_bins else None)
+    if blocks is None:  # the whole bake's map: its bricks are known now, before any dicing
+        cache = build.candidate_bytes(plan.channels)
+        if stream_bytes(cache) > plan.max_points * BYTES_PER_POINT:
+            _refuse(plan.scene, f"streamed, this bake's cache is allocated over "
+                    f"{_size(cache)} of bricks, about {_size(stream_bytes(cache))} with one "
+                    f"chunk", plan.max_points)
     build.allocate(plan.channels, plan.meta)
     return build
 

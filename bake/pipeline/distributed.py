@@ -103,7 +103,7 @@ def bake_on_dask(scene, client, rate=None, geometry=None, progress=None, need=No
     from dask.distributed import as_completed
 
     t0 = time.perf_counter()
-    plan = plan_bake(scene, rate, geometry, progress, need, max_points)
+    plan = plan_bake(scene, rate, geometry, progress, need, max_points, streamed=True)
     build = covered_build(plan)
     t1 = time.perf_counter()
     token = secrets.token_hex(8)
