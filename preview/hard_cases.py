@@ -124,6 +124,7 @@ def view_case(size=(160, 90), samples=16, reference_samples=256, seed=0, rate=No
         sc = copy.copy(scene)
         sc.hit_lighting = "material" if rc is None else "radiance"
         sc.radiance_camera = rc or scene.radiance_camera
+        sc.near_field = 0.0  # every hit read: the near field's shading is the same for all
         b = bake_scene(sc, geometry=ctx.visible)
         bakes[mode] = float(b.seconds["total"])
         images[mode] = render(Context(sc, ctx.visible, ctx.reflected), "cache", samples,

@@ -216,7 +216,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     if w < 1 or h < 1:
         raise ValueError(f"image size must be positive, got {w}x{h}")
     cp, reused = ctx.camera_pass(w, h)
-    clock = {"lookup": 0.0, "reuse": 0.0}
+    clock = {"lookup": 0.0, "reuse": 0.0, "hits_read": 0, "hits_shaded": 0}
     start, rays0, embree0 = time.perf_counter(), ctx.rays(), ctx.embree_seconds()
     pix, surf, wo = cp.pix, cp.surf, cp.wo
     is_refl = scene.reflector_mask()[surf.obj]
@@ -268,6 +268,8 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
                           "seconds_reflect_in_lookup": clock["lookup"],
                           # spatial reuse of the samples (`preview.reuse`), after the pass
                           "seconds_reflect_in_reuse": clock["reuse"],
+                          # reflection hits read from the cache and shaded (traced: all)
+                          "hits_read": clock["hits_read"], "hits_shaded": clock["hits_shaded"],
                           "seconds_in_embree": cp.seconds_in_embree + ctx.embree_seconds()
                           - embree0})
 
@@ -334,8 +336,12 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((k, 2)), buf.lobe)
     hits, d = ls.hits, ls.d
     moff, roff, soff = buf.moff[: k + 1], buf.roff[: k + 1], buf.soff[: k + 1]
+    # the near field (`Scene.near_field`) is shaded: there the lobe's footprint is narrower
+    # than the cache's finest voxel
+    near = ctx.scene.near_field * brickmap.voxel_size(len(brickmap.levels) - 1) \
+        if method == "cache" else 0.0
     split_hits(s, hits.prim, hits.u, hits.v, hits.t, d, lobe.R, ls.tan_theta, sharp, below,
-               KERNEL_CODES[kernel], buf.bucket[:n], moff, roff, soff, buf.miss_d,
+               KERNEL_CODES[kernel], near, buf.bucket[:n], moff, roff, soff, buf.miss_d,
                buf.read_prim, buf.read_u, buf.read_v, buf.read_r, buf.read_tan_view,
                buf.read_wo, buf.shade_rows)
     n_miss, n_read, n_shade = int(moff[k]), int(roff[k]), int(soff[k])
@@ -362,6 +368,8 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
             read_L = at_hit(ctx.scene, detailed.surface, buf.read_wo[:n_read], read_L,
                             tan_view=buf.read_tan_view[:n_read], slope_var=detailed.slope_var)
     clock["lookup"] += time.perf_counter() - t0
+    clock["hits_read"] += n_read
+    clock["hits_shaded"] += n_shade
     pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out)
     if kept is not None:
         m = kept.shared

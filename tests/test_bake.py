@@ -56,6 +56,7 @@ def test_cache_error_falls_as_the_shading_rate_refines(ball_scene_dict, mesh_dir
     d = copy.deepcopy(ball_scene_dict)
     d["materials"]["ball"] = {"texture": {"kind": "checker", "scale": 6.0}}
     d["materials"]["floor"]["cone"] = 6.0
+    d["scene"]["near_field"] = 0.0  # every hit read: the cache's own error is measured
     scene = scene_from_dict(d, mesh_dir / "s.toml")
     ref = render(Context.build(scene), "traced", 256, seed=5)
     m = ref.reflector
@@ -70,6 +71,7 @@ def potato_dict():
     d = tomllib.loads((ASSETS / "potato.toml").read_text())
     d["scene"]["rate"] = 0.012
     d["scene"]["ao_samples"] = 4
+    d["scene"]["near_field"] = 0.0  # every hit read: the kernels' radii are compared
     for light in d["lights"]:
         if light["type"] == "area":
             light["samples"] = 4

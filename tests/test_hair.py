@@ -210,6 +210,7 @@ def _ctx(g, rung="radiance"):
     d = copy.deepcopy(FUR_BALL)
     d["grooms"][0]["reflection_granularity"] = g
     d["scene"]["hit_lighting"] = rung
+    d["scene"]["near_field"] = 0.0  # every hit read: the coarse groom's reads are compared
     return Context.build(scene_from_dict(d, "fur_ball.toml"))
 
 

@@ -76,7 +76,8 @@ def _glossy_ball(mesh_dir, **scene_keys):
     # a near-mirror floor: a narrow cone that is still read from the cache
     d["materials"]["floor"] = {"color": [0.05, 0.05, 0.05], "reflectivity": 0.9,
                                "cone": 4.0, "trace_below": 0.0}
-    d["scene"].update(rate=0.02, **scene_keys)
+    # every hit read (no near field): the rungs differ only in what a read returns
+    d["scene"].update(rate=0.02, **{"near_field": 0.0, **scene_keys})
     return d
 
 

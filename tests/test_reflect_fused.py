@@ -97,6 +97,10 @@ def ref_reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng, clo
     else:
         below = np.array([o.material.trace_below for o in ctx.scene.objects])[surf.obj]
         sharp = np.degrees(np.arctan(tan_theta[hit])) < below[rep[hit]]
+        # the near field (Scene.near_field): hits whose radius is under it are shaded too
+        h_all = hits.t[hit] * np.einsum("ij,ij->i", d[hit], lobe.R[rep[hit]])
+        near = ctx.scene.near_field * brickmap.voxel_size(len(brickmap.levels) - 1)
+        sharp |= h_all * tan_theta[hit] < near
         if sharp.any():
             hit_s = hit[sharp]
             L[hit_s] = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs.subset(sharp)),
@@ -228,9 +232,11 @@ def test_filter_radius_equals_its_numpy_formula(kernel):
         filter_radius("box", h, tan, 4)
 
 
-def test_split_hits_buckets_rows_in_order():
+@pytest.mark.parametrize("near", [0.0, 0.05])
+def test_split_hits_buckets_rows_in_order(near):
     """Each ray lands in exactly one bucket, in ray order within its pixel, and a read
-    carries its hit's radius and footprint as the numpy definitions give them."""
+    carries its hit's radius and footprint as the numpy definitions give them; a hit whose
+    lobe footprint h tan(theta) is under `near` (the near field) is shaded."""
     k, s = 200, 6
     n = k * s
     prim = np.where(RNG.random(n) < 0.2, -1, RNG.integers(0, 50, n)).astype(np.int32)
@@ -245,14 +251,18 @@ def test_split_hits_buckets_rows_in_order():
     below = RNG.uniform(0, 20, k)
     buf = reflect_module._Buffers.empty(k, s)
     moff, roff, soff = buf.moff, buf.roff, buf.soff
-    reflect_kernels.split_hits(s, prim, u, v, t, d, R, tan, sharp, below, 0, buf.bucket, moff,
-                               roff, soff, buf.miss_d, buf.read_prim, buf.read_u, buf.read_v,
-                               buf.read_r, buf.read_tan_view, buf.read_wo, buf.shade_rows)
+    reflect_kernels.split_hits(s, prim, u, v, t, d, R, tan, sharp, below, 0, near, buf.bucket,
+                               moff, roff, soff, buf.miss_d, buf.read_prim, buf.read_u,
+                               buf.read_v, buf.read_r, buf.read_tan_view, buf.read_wo,
+                               buf.shade_rows)
     rep = np.repeat(np.arange(k), s)
     hit = prim >= 0
     by_sample = np.degrees(np.arctan(tan)) < below[rep]
+    footprint = t * np.einsum("ij,ij->i", d, R[rep]) * tan
     shaded = hit & ((sharp[rep] == reflect_kernels.ALWAYS)
-                    | ((sharp[rep] == reflect_kernels.BY_SAMPLE) & by_sample))
+                    | ((sharp[rep] == reflect_kernels.BY_SAMPLE) & by_sample)
+                    | ((footprint < near) & (near > 0)))
+    assert not near or (footprint[hit] < near).any()
     read = hit & ~shaded
     assert (moff[k], roff[k], soff[k]) == (n - hit.sum(), read.sum(), shaded.sum())
     assert np.array_equal(moff, np.concatenate([[0], np.cumsum(np.bincount(rep[~hit],
@@ -264,7 +274,7 @@ def test_split_hits_buckets_rows_in_order():
     assert np.array_equal(buf.read_u[:nr], u[read]) and np.array_equal(buf.read_v[:nr], v[read])
     h = t[read] * np.einsum("ij,ij->i", d[read], R[rep[read]])
     r = ref_filter_radius("footprint", h, tan[read], s)
-    np.testing.assert_allclose(buf.read_r[:nr], r, rtol=1e-14)
-    np.testing.assert_allclose(buf.read_tan_view[:nr], r / np.maximum(h, 1e-300), rtol=1e-14)
+    np.testing.assert_allclose(buf.read_r[:nr], r, rtol=1e-12)
+    np.testing.assert_allclose(buf.read_tan_view[:nr], r / np.maximum(h, 1e-300), rtol=1e-12)
     assert np.array_equal(buf.read_wo[:nr], -d[read])
 

@@ -123,9 +123,17 @@ def lobe_samples(s, shifts, R, cos_max, tan_cone, N, Ng, wo, alpha, is_ggx, d, t
             d[i, 0], d[i, 1], d[i, 2] = kept_above(x, y, z, Ng, j)
 
 
+@njit(cache=True, inline="always")
+def _lobe_footprint(t, d, R, tan_theta, i, j):
+    """h tan(theta) for ray i of pixel j, h = t (d . R[j]) the hit distance projected on the
+    lobe's axis: the radius of the lobe's cross-section at the hit, which s samples share."""
+    h = t[i] * (d[i, 0] * R[j, 0] + d[i, 1] * R[j, 1] + d[i, 2] * R[j, 2])
+    return h * tan_theta[i]
+
+
 @njit(parallel=True, cache=True)
-def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, bucket, moff, roff,
-               soff, miss_d, read_prim, read_u, read_v, read_r, read_tan_view, read_wo,
+def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, near, bucket, moff,
+               roff, soff, miss_d, read_prim, read_u, read_v, read_r, read_tan_view, read_wo,
                shade_rows):
     """Sort the k*s traced rays (prim < 0: a miss) of k pixels into three buckets, each
     compacted in ray order, pixel j's entries at [off[j], off[j+1]):
@@ -135,7 +143,10 @@ def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, bucket
       r / h (`bake.render.hit_lighting.at_hit`'s tan_view), and wo = -d;
     - shaded: the ray's row. sharp[j] says which of j's hits: NEVER, ALWAYS (the traced
       method; a cone narrower than trace_below, decided by the caller per pixel), or
-      BY_SAMPLE: those whose equivalent cone is narrower than below_deg[j] degrees (GGX).
+      BY_SAMPLE: those whose equivalent cone is narrower than below_deg[j] degrees (GGX);
+      and, of the others, those where the lobe's footprint h tan(theta) is under `near`
+      (the near field: the reflection there is sharper than the cache holds, whatever s
+      shares the footprint; 0: none).
     `bucket` (k*s,) is scratch: pass one sorts and counts, pass two fills."""
     k = R.shape[0]
     to_deg = 180.0 / math.pi
@@ -147,7 +158,8 @@ def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, bucket
                 bucket[i] = 0
                 nm += 1
             elif sharp[j] == ALWAYS or (sharp[j] == BY_SAMPLE
-                                         and math.atan(tan_theta[i]) * to_deg < below_deg[j]):
+                                         and math.atan(tan_theta[i]) * to_deg < below_deg[j]) \
+                    or (near > 0.0 and _lobe_footprint(t, d, R, tan_theta, i, j) < near):
                 bucket[i] = 2
                 ns += 1
             else:

@@ -80,6 +80,9 @@ def scene_from_dict(data: dict, path=None, camera: str | None = None) -> Scene:
     normal_bins = s.get("normal_bins", Scene.normal_bins, int)
     if normal_bins not in (0, 6):
         raise s.error("normal_bins", f"must be 0 (off) or 6, got {normal_bins}")
+    near_field = s.get("near_field", Scene.near_field, float)
+    if not near_field >= 0:
+        raise s.error("near_field", f"must be 0 (off) or positive, got {near_field}")
     s.finish()
 
     # over a file, a table the TOML leaves out is the file's
@@ -127,7 +130,7 @@ def scene_from_dict(data: dict, path=None, camera: str | None = None) -> Scene:
                  objects=objects, materials={**(under.materials if under else {}), **materials},
                  rate=rate, kernel=kernel,
                  ao_samples=ao_samples, ao_distance=ao_distance, seed=seed,
-                 normal_bins=normal_bins, hit_lighting=hit_lighting)
+                 normal_bins=normal_bins, hit_lighting=hit_lighting, near_field=near_field)
 
 
 def _camera(r: TableReader) -> Camera:

@@ -132,6 +132,11 @@ class Scene:
     # lighting"): the material rung and normal bins, together.
     normal_bins: int = 6  # normal-aware cache voxels: 0 (off) or 6 axis bins
     hit_lighting: str = "material"  # HIT_LIGHTING: what the cache holds, what a read evaluates
+    # Reflection hits where the lobe's footprint (h tan theta, whatever the samples) is under
+    # this many of the cache's finest voxels are shaded, not read (the near field: contacts, a
+    # cup seen in the pot beside it): the reflection there is sharper than the cache holds.
+    # 0: every hit read. README, "Near field".
+    near_field: float = 4.0
 
     def reflector_mask(self) -> np.ndarray:
         """(objects,) bool: which objects show reflections (`SceneObject.shows_reflections`)."""
