@@ -325,6 +325,11 @@ def test_the_moving_frame_takes_the_texels_around_instead_of_a_fallback_cone(gl,
     assert not moving[~reflector].any() and not still[~reflector].any()
     assert float(np.sqrt(np.mean((moving - still) ** 2))) <= 0.01  # (measured 0.0065)
     assert np.abs(moving - still).max() > 0  # (some fragments took the fallback when still)
+    # The buffer holds reflector texels (the distance to the eye in alpha) and zeros, not
+    # what its depth pass leaves in colour unmasked (undefined: NaN, 1e28, alpha 1e-45).
+    w, h = r._reflections.buffer[1].size
+    buf = np.frombuffer(r._reflections.buffer[1].read(), np.float32).reshape(h, w, 4)
+    assert np.isfinite(buf).all() and ((buf[..., 3] > 1.0) | (buf == 0).all(axis=2)).all()
     s.vct_budget_ms = 100.0
     r.moving = True
     for _ in range(2):

@@ -136,10 +136,8 @@ class ReflectionPass:
     """The reflections mode's term, drawn over the beauty pass (`shaders/reflections.*`).
 
     scale 1: one cone per fragment. scale S > 1: one cone per S x S pixels, traced into a
-    float buffer of the frame's size / S: the reflectors' cone starts drawn at that size
-    (the scene's depth drawn there first, so occluded reflector texels are not traced),
-    then traced in one full-screen pass (per texel, not per triangle: a software
-    rasteriser's blocks are full), then each frame fragment takes a joint bilateral
+    float buffer of the frame's size / S (the scene's depth drawn there first, so occluded
+    reflector texels are not traced), then each frame fragment takes a joint bilateral
     upsample of it (bilinear weights times distance similarity: the term does not bleed
     across silhouettes). A fragment with no texel of its own surface (a reflector thinner
     than a texel) traces its own cone when `fallback`, else takes its reflector texels'
@@ -164,11 +162,11 @@ class ReflectionPass:
         self.buffer = None  # (fbo, texture, depth) at the size last drawn
 
     def _vao(self, kind):
-        """kind: "plain", "gbuffer" (VCT_GBUFFER), "upsample" (VCT_UPSAMPLE) or "fallback"
+        """kind: "plain", "buffer" (VCT_BUFFER), "upsample" (VCT_UPSAMPLE) or "fallback"
         (VCT_UPSAMPLE with VCT_FALLBACK: a fragment with no texel of its own traces)."""
         if kind not in self.vaos:
             defines = dict(self.gpu_bm.defines)
-            for name in {"plain": (), "gbuffer": ("GBUFFER",), "upsample": ("UPSAMPLE",),
+            for name in {"plain": (), "buffer": ("BUFFER",), "upsample": ("UPSAMPLE",),
                          "fallback": ("UPSAMPLE", "FALLBACK")}[kind]:
                 defines[f"VCT_{name}"] = 1
             prog = glsl.program(self.ctx, "reflections.vert.glsl", "reflections.frag.glsl",
@@ -187,26 +185,13 @@ class ReflectionPass:
         return prog, vao
 
     def _target(self, size):
-        """(surfaces' framebuffer, its three textures, depth; the buffer's framebuffer, its
-        texture) at `size`."""
-        if self.buffer is None or self.buffer[-1].size != size:
+        if self.buffer is None or self.buffer[1].size != size:
             self._release_buffer()
-            texs = [self.ctx.texture(size, 4, dtype="f4") for _ in range(4)]
-            for t in texs:
-                t.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+            tex = self.ctx.texture(size, 4, dtype="f4")
+            tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
             depth = self.ctx.depth_renderbuffer(size)
-            self.buffer = (self.ctx.framebuffer(texs[:3], depth), *texs[:3], depth,
-                           self.ctx.framebuffer([texs[3]]), texs[3])
+            self.buffer = (self.ctx.framebuffer([tex], depth), tex, depth)
         return self.buffer
-
-    def _trace_program(self):
-        """(program, vertex array) of the full-screen trace (reflections.trace.frag.glsl)."""
-        if "trace" not in self.programs:
-            prog = glsl.program(self.ctx, "present.vert.glsl", "reflections.trace.frag.glsl",
-                                defines=self.gpu_bm.defines)
-            self.programs["trace"] = prog
-            self.vaos["trace"] = self.ctx.vertex_array(prog, [])
-        return self.programs["trace"], self.vaos["trace"]
 
     def draw(self, fbo, vp, eye, step, scale, depth_vao, depth_prog, fallback=True):
         """Add the term into `fbo` (bound, its viewport set, beauty's depth in it); `depth_vao`
@@ -216,26 +201,24 @@ class ReflectionPass:
         viewport = ctx.viewport
         if scale > 1:
             size = (max(1, -(-viewport[2] // scale)), max(1, -(-viewport[3] // scale)))
-            gbuf, *gtex, _, buf, tex = self._target(size)
-            gbuf.use()
-            gbuf.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            buf, tex, _ = self._target(size)
+            buf.use()
+            buf.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
             ctx.enable(ctx.DEPTH_TEST)
             depth_prog["view_projection"].write(vp.T.astype("f4").tobytes())
+            # The depth program writes no colour: unmasked, its texels hold undefined values
+            # (llvmpipe: leftovers, NaN and 1e28 among them, a few hundred of the kitchen's
+            # 14400 at 4x4) that the upsample read as reflector texels where their alpha was
+            # > 0 (the kitchen's NaN pixels). moderngl applies the mask on `use`.
+            buf.color_mask = (False, False, False, False)
+            buf.use()
             for first, count in self.occluders:
                 depth_vao.render(ctx.TRIANGLES, vertices=count, first=first)
-            ctx.depth_func = "<="
-            _, vao = self._prepare("gbuffer", vp, eye, step)
-            vao.render(ctx.TRIANGLES)
-            ctx.disable(ctx.DEPTH_TEST)
+            buf.color_mask = (True, True, True, True)
             buf.use()
-            prog, vao = self._trace_program()
-            self.gpu_bm.bind(prog)
-            set_march(prog, self.scene, step)
-            for unit, (name, t) in enumerate(zip(("g_pos", "g_dir", "g_ng"), gtex,
-                                                 strict=True), start=7):
-                t.use(location=unit)
-                prog[name].value = unit
-            vao.render(ctx.TRIANGLES, vertices=3)
+            ctx.depth_func = "<="
+            _, vao = self._prepare("buffer", vp, eye, step)
+            vao.render(ctx.TRIANGLES)
             fbo.use()
             ctx.viewport = viewport
             prog, vao = self._prepare("fallback" if fallback else "upsample", vp, eye, step)

@@ -6,11 +6,8 @@
 //
 // Compiled three ways (preview.viewer.gpu_vct.ReflectionPass):
 // - plain: one cone per fragment, the term into rgb (alpha 0: the frame's coverage kept);
-// - VCT_GBUFFER: what that cone starts from, into three surfaces of 1/vct_scale the
-//   frame's size: position and tan half-angle, mirror direction and reflectivity,
-//   geometric normal and distance to the eye (reflections.trace.frag.glsl traces them
-//   into the cone buffer, in one full-screen pass: traced here, per triangle, llvmpipe's
-//   blocks ran half empty on triangles a few texels wide, 15-35% more CPU);
+// - VCT_BUFFER: the same cone into a buffer of 1/vct_scale the frame's size, with the
+//   fragment's distance to the eye in alpha (> 0 marks a reflector texel);
 // - VCT_UPSAMPLE: each frame fragment takes the buffer's four nearest texels, weighted
 //   bilinearly and by how close their distance is to its own (a joint bilateral upsample,
 //   so the term does not bleed across silhouettes); with no texel of its own surface near
@@ -24,13 +21,7 @@ uniform vec3 eye;
 in vec3 v_pos;
 in vec3 v_normal;
 in vec2 v_lobe;
-#ifdef VCT_GBUFFER
-layout(location = 0) out vec4 frag;
-layout(location = 1) out vec4 g_dir;
-layout(location = 2) out vec4 g_ng;
-#else
 out vec4 frag;
-#endif
 #ifdef VCT_UPSAMPLE
 uniform sampler2D vct_buffer;
 uniform int vct_scale;
@@ -50,10 +41,8 @@ void main() {
     if (dot(R, ng) <= 0.0) R = reflect(R, ng);
     R = normalize(R);
     float dist = length(eye - v_pos);
-#if defined(VCT_GBUFFER)
-    frag = vec4(v_pos, v_lobe.y);
-    g_dir = vec4(R, v_lobe.x);
-    g_ng = vec4(ng, dist);
+#if defined(VCT_BUFFER)
+    frag = vec4(v_lobe.x * vct_trace(v_pos, R, v_lobe.y, ng, true), dist);
 #elif defined(VCT_UPSAMPLE)
     vec2 u = (gl_FragCoord.xy - vct_origin) / float(vct_scale) - 0.5;
     ivec2 i0 = ivec2(floor(u));
