@@ -379,16 +379,26 @@ def _worley_kernel(p, s, primes, jitter, channel1, f1, f2, rnd):
                 jit = np.float64((h >> np.uint64(21 * k)) & np.uint64(0x1FFFFF)) / (1 << 21)
                 delta = (offs[k] + 0.5) + jitter * (jit - 0.5) - f[k]
                 dist2 += delta * delta
-            if dist2 < best:
-                second = best
-                best = dist2
-                best_h = h
-            elif dist2 < second:
-                second = dist2
-        f1[i] = math.sqrt(best)
-        f2[i] = math.sqrt(second)
-        hh = splitmix64(best_h ^ channel1)
-        rnd[i] = np.float64(hh >> np.uint64(11)) * (1.0 / (1 << 53))
+            best, second, best_h = _two_nearest(dist2, h, best, second, best_h)
+        _worley_write(i, best, second, best_h, channel1, f1, f2, rnd)
+
+
+@njit(cache=True, inline="always")
+def _two_nearest(dist2, h, best, second, best_h):
+    """A cell's squared distance into the two nearest so far (ties keep the first found)."""
+    if dist2 < best:
+        return dist2, best, h
+    if dist2 < second:
+        return best, dist2, best_h
+    return best, second, best_h
+
+
+@njit(cache=True, inline="always")
+def _worley_write(i, best, second, best_h, channel1, f1, f2, rnd):
+    f1[i] = math.sqrt(best)
+    f2[i] = math.sqrt(second)
+    hh = splitmix64(best_h ^ channel1)
+    rnd[i] = np.float64(hh >> np.uint64(11)) * (1.0 / (1 << 53))
 
 
 @njit(parallel=True, cache=True)
@@ -417,16 +427,8 @@ def _worley_kernel3(p, s, primes, jitter, channel1, f1, f2, rnd):
                     dist2 = 0.0 + dx * dx
                     dist2 += dy * dy
                     dist2 += dz * dz
-                    if dist2 < best:
-                        second = best
-                        best = dist2
-                        best_h = h
-                    elif dist2 < second:
-                        second = dist2
-        f1[i] = math.sqrt(best)
-        f2[i] = math.sqrt(second)
-        hh = splitmix64(best_h ^ channel1)
-        rnd[i] = np.float64(hh >> np.uint64(11)) * (1.0 / (1 << 53))
+                    best, second, best_h = _two_nearest(dist2, h, best, second, best_h)
+        _worley_write(i, best, second, best_h, channel1, f1, f2, rnd)
 
 
 def _worley_numpy(p: np.ndarray, seed: int, jitter: float):
