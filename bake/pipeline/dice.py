@@ -26,7 +26,8 @@ from bake.scene.detail import DENT_DEFAULTS, dent_height
 
 # Micropolygons diced per call of `_dice_faces` (whole triangles): its temporaries (the
 # grid, the sub-triangles' corners, the interpolated normals) are ~300 B a micropolygon beside
-# the result, which is written into arrays allocated once for a chunk (`_gather`).
+# the result, which is written into arrays allocated once for a chunk (`_gather`). 2^15, half
+# a streaming chunk: kitchen 2.5 mm streaming peak 745-753 MiB (8 runs), 765 at 2^20 (1 run).
 CHUNK_MICROPOLYGONS = 1 << 15
 # Micropolygons per shading stream (`stream_blocks`): the bake's shading batch, so a range is
 # shaded in one call; it fixes which random numbers each point gets, so changing it changes
