@@ -27,8 +27,11 @@ def main(argv=None):
                         "pre-trace from the camera picks the objects and rates to bake; all: "
                         "every reflected object at the scene's rate")
     p.add_argument("--max-points", type=whole_count, default=None, metavar="N",
-                   help="refuse a bake of more micropolygons than this (default: "
-                        "bake.pipeline.bakery.MAX_POINTS, 2^25, about 12.5 GiB)")
+                   help="the bake's memory budget, as this many in-process micropolygons "
+                        "(default bake.pipeline.bakery.MAX_POINTS, 2^25, about 12.5 GiB): an "
+                        "in-process bake of more is refused; a streaming one (above "
+                        "STREAM_ABOVE, or --dask) is refused if its cache and a chunk would "
+                        "not fit in those bytes")
     p.add_argument("--dask", default=None, metavar="ADDRESS|local[:N]",
                    help="run the bake's chunks as dask.distributed tasks: on the scheduler at "
                         "ADDRESS (tcp://host:8786, tls://...), or on N local worker "
