@@ -101,3 +101,25 @@ def test_scratches_stay_whole_under_any_footprint():
     f = detail.filtered_normal(P, N, None, SCRATCHES, np.full(len(P), 1.0))
     np.testing.assert_array_equal(f.N, detail.perturb_normal(P, N, None, SCRATCHES))
     assert np.all(f.slope_var == 0)
+
+
+@pytest.mark.parametrize("which", ["dents", "scratches", "both", "both filtered"])
+def test_the_relief_kernel_is_the_numpy_definition(which):
+    """`relief_kernel` (one compiled pass) against `detail._bumped_numpy`, normals tilted
+    every way, some parallel to the scratches' direction (the tangent's fallback)."""
+    k = 20000
+    P = np.c_[RNG.uniform(-0.5, 0.5, k), RNG.normal(0, 0.01, k), RNG.uniform(-0.5, 0.5, k)]
+    N = np.tile([0.0, 1.0, 0.0], (k, 1)) + 0.4 * RNG.normal(size=(k, 3))
+    N[:200] = SCRATCHES["direction"]
+    dents = DENTS if which != "scratches" else None
+    scratches = SCRATCHES if which != "dents" else None
+    footprint = RNG.uniform(0, 0.02, k) if which == "both filtered" else None
+    fast = detail._bumped(P, N, dents, scratches, footprint)
+    ref = detail._bumped_numpy(P, N, dents, scratches, footprint)
+    np.testing.assert_allclose(fast.N, ref.N, rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(fast.slope_var, ref.slope_var)
+    N32 = N.astype(np.float32)  # float32 normals come back float32, as the definition's
+    f32 = detail.perturb_normal(P, N32, dents, scratches)
+    ref32 = detail._bumped_numpy(P, N32, dents, scratches, None).N
+    assert f32.dtype == ref32.dtype == np.float32
+    np.testing.assert_allclose(f32, ref32, rtol=0, atol=1e-6)

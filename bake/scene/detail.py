@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bake.scene import noise
+from bake.scene.relief_kernel import relief_kernel
 
 DENT_DEFAULTS = dict(amplitude=0.002, scale=0.05, seed=0)  # metres; scale = feature size
 SCRATCH_DEFAULTS = dict(depth=0.3, density=400.0, direction=[1.0, 0.0, 0.0], seed=0)
@@ -156,6 +157,48 @@ def _kept(footprint, bands: ReliefBands):
 
 
 def _bumped(P, N, dents, scratches, footprint) -> FilteredNormals:
+    """The bump of `_bumped_numpy` in one compiled pass (`relief_kernel`)."""
+    dents = _merged(dents, DENT_DEFAULTS, "dent")
+    scratches = _merged(scratches, SCRATCH_DEFAULTS, "scratch")
+    N_in = np.asarray(N)
+    out_dtype = np.result_type(N_in.dtype, np.float32)
+    Nn = np.ascontiguousarray(N_in.reshape(-1, 3), np.float64)
+    left_out = np.zeros(len(Nn))
+    if dents is None and scratches is None:
+        return FilteredNormals(N_in.astype(out_dtype, copy=True), left_out)
+    P = np.ascontiguousarray(np.asarray(P, dtype=np.float64).reshape(-1, 3))
+    weights = np.zeros((0, 0))
+    dent_args, dent_seeds = np.zeros(0), np.zeros(0, np.uint64)
+    if dents is not None:
+        if footprint is not None:
+            weights, left_out = _kept(footprint, dent_bands(**dents))
+            weights = np.ascontiguousarray(weights)
+        dent_args = np.array([float(dents["amplitude"]), float(dents["scale"])])
+        dent_seeds = _seeds(dents["seed"], _DENT_OCTAVES)
+    scratch_args, direction, scratch_seeds = np.zeros(0), np.zeros(3), np.zeros(0, np.uint64)
+    if scratches is not None:
+        scratch_args = np.array([float(scratches["depth"]) * _SCRATCH_GAIN,
+                                 float(scratches["density"]), _SCRATCH_STRETCH, _SCRATCH_WIDTH])
+        direction = np.asarray(scratches["direction"], np.float64).reshape(3)
+        direction = direction / max(np.linalg.norm(direction), 1e-300)
+        scratch_seeds = _seeds(scratches["seed"], len(_SCRATCH_LAYERS))
+    out = np.empty_like(Nn)
+    relief_kernel(P, Nn, dent_args, dent_seeds, weights, scratch_args, direction,
+                  np.array(_SCRATCH_LAYERS, np.float64), scratch_seeds,
+                  noise.GRADIENTS_3D, np.array(noise.HASH_PRIMES, np.uint64),
+                  float(np.tan(np.radians(MAX_TILT_DEG))), out)
+    return FilteredNormals(out.reshape(N_in.shape).astype(out_dtype), left_out)
+
+
+def _seeds(seed, count):
+    """The splitmix64 seeds of `count` sub-streams of `seed` (fbm's octaves, the layers)."""
+    return np.array([noise._mix_py(noise.sub_seed(seed, k)) for k in range(count)], np.uint64)
+
+
+def _bumped_numpy(P, N, dents, scratches, footprint) -> FilteredNormals:
+    """The definition of the bump (`relief_kernel` is held to it): the gradient of the
+    dents (filtered by `footprint`) and the scratches, its tangential part, clamped to
+    MAX_TILT_DEG, subtracted from the unit normal."""
     dents = _merged(dents, DENT_DEFAULTS, "dent")
     scratches = _merged(scratches, SCRATCH_DEFAULTS, "scratch")
     N_in = np.asarray(N)

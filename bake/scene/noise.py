@@ -192,47 +192,55 @@ def _gradient_kernel(p, s, table, primes, want_grad, val, grad):
 @njit(parallel=True, cache=True)
 def _gradient_kernel3(p, s, table, primes, want_grad, val, grad):
     """`_gradient_kernel` written out for d = 3 (dents, scratches and textures evaluate it
-    at every shaded point): the same operations in the same order, so
-    the same bits, at a third of the time (the general loops over d neither unroll nor keep
-    their small arrays in registers)."""
+    at every shaded point): the same operations in the same order, so the same bits, at a
+    third of the time (the general loops over d neither unroll nor keep their small arrays
+    in registers). One point is `noise3_at`."""
     for i in prange(p.shape[0]):
-        bx, by, bz = math.floor(p[i, 0]), math.floor(p[i, 1]), math.floor(p[i, 2])
-        cx, cy, cz = np.int64(bx), np.int64(by), np.int64(bz)
-        fx, fy, fz = p[i, 0] - bx, p[i, 1] - by, p[i, 2] - bz
-        ux = fx * fx * fx * (fx * (fx * 6.0 - 15.0) + 10.0)
-        uy = fy * fy * fy * (fy * (fy * 6.0 - 15.0) + 10.0)
-        uz = fz * fz * fz * (fz * (fz * 6.0 - 15.0) + 10.0)
-        dux = 30.0 * fx * fx * (fx * (fx - 2.0) + 1.0)
-        duy = 30.0 * fy * fy * (fy * (fy - 2.0) + 1.0)
-        duz = 30.0 * fz * fz * (fz * (fz - 2.0) + 1.0)
-        v = 0.0
-        g0 = 0.0
-        g1 = 0.0
-        g2 = 0.0
-        for corner in range(8):
-            ox, oy, oz = corner & 1, (corner >> 1) & 1, (corner >> 2) & 1
-            h = s ^ (np.uint64(cx + ox) * primes[0])
-            h = h ^ (np.uint64(cy + oy) * primes[1])
-            h = splitmix64(h ^ (np.uint64(cz + oz) * primes[2]))
-            gi = np.int64(h & np.uint64(255))
-            tx, ty, tz = table[gi, 0], table[gi, 1], table[gi, 2]
-            dot = 0.0 + tx * (fx - ox)
-            dot += ty * (fy - oy)
-            dot += tz * (fz - oz)
-            wx = ux if ox else 1.0 - ux
-            wy = uy if oy else 1.0 - uy
-            wz = uz if oz else 1.0 - uz
-            w = 1.0 * wx * wy * wz
-            v += w * dot
-            if want_grad:
-                g0 += tx * w + dot * ((dux if ox else -dux) * wy * wz)
-                g1 += ty * w + dot * ((duy if oy else -duy) * wx * wz)
-                g2 += tz * w + dot * ((duz if oz else -duz) * wx * wy)
+        v, g0, g1, g2 = noise3_at(p[i, 0], p[i, 1], p[i, 2], s, table, primes, want_grad)
         val[i] = v
         if want_grad:
             grad[i, 0] = g0
             grad[i, 1] = g1
             grad[i, 2] = g2
+
+
+@njit(cache=True, inline="always")
+def noise3_at(x, y, z, s, table, primes, want_grad):
+    """Gradient noise at one point (before the 2 / sqrt(3) scale of `_gradient_noise`) and,
+    with want_grad, its gradient: (value, d/dx, d/dy, d/dz). s: the seed's splitmix64."""
+    bx, by, bz = math.floor(x), math.floor(y), math.floor(z)
+    cx, cy, cz = np.int64(bx), np.int64(by), np.int64(bz)
+    fx, fy, fz = x - bx, y - by, z - bz
+    ux = fx * fx * fx * (fx * (fx * 6.0 - 15.0) + 10.0)
+    uy = fy * fy * fy * (fy * (fy * 6.0 - 15.0) + 10.0)
+    uz = fz * fz * fz * (fz * (fz * 6.0 - 15.0) + 10.0)
+    dux = 30.0 * fx * fx * (fx * (fx - 2.0) + 1.0)
+    duy = 30.0 * fy * fy * (fy * (fy - 2.0) + 1.0)
+    duz = 30.0 * fz * fz * (fz * (fz - 2.0) + 1.0)
+    v = 0.0
+    g0 = 0.0
+    g1 = 0.0
+    g2 = 0.0
+    for corner in range(8):
+        ox, oy, oz = corner & 1, (corner >> 1) & 1, (corner >> 2) & 1
+        h = s ^ (np.uint64(cx + ox) * primes[0])
+        h = h ^ (np.uint64(cy + oy) * primes[1])
+        h = splitmix64(h ^ (np.uint64(cz + oz) * primes[2]))
+        gi = np.int64(h & np.uint64(255))
+        tx, ty, tz = table[gi, 0], table[gi, 1], table[gi, 2]
+        dot = 0.0 + tx * (fx - ox)
+        dot += ty * (fy - oy)
+        dot += tz * (fz - oz)
+        wx = ux if ox else 1.0 - ux
+        wy = uy if oy else 1.0 - uy
+        wz = uz if oz else 1.0 - uz
+        w = 1.0 * wx * wy * wz
+        v += w * dot
+        if want_grad:
+            g0 += tx * w + dot * ((dux if ox else -dux) * wy * wz)
+            g1 += ty * w + dot * ((duy if oy else -duy) * wx * wz)
+            g2 += tz * w + dot * ((duz if oz else -duz) * wx * wy)
+    return v, g0, g1, g2
 
 
 def _gradient_noise_numpy(p: np.ndarray, seed: int, want_grad: bool):
