@@ -327,9 +327,9 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     """out (k,3) = the mean incoming radiance over s lobe samples for each point of a chunk;
     `sharp`, `below`: the chunk's rows of `_sharpness` (computed once per render).
     Misses see the environment; hits are shaded (traced; cached lobes sharper than
-    trace_below, with the same strata and rng draws as the traced method) or read from the
-    cache (cached). `clock` sums the wall seconds spent turning hits into radiance
-    (`clock["lookup"]`). `kept`: where the first samples of each point are kept for spatial
+    trace_below and hits in the near field, with the same strata and rng draws as the traced
+    method) or read from the cache (cached). `clock` sums the wall seconds spent turning hits
+    into radiance (`clock["lookup"]`) and counts the hits read and shaded. `kept`: where the first samples of each point are kept for spatial
     reuse (the chunk's points start at row `first` of it)."""
     k = len(surf)
     n = k * s

@@ -124,11 +124,9 @@ def lobe_samples(s, shifts, R, cos_max, tan_cone, N, Ng, wo, alpha, is_ggx, d, t
 
 
 @njit(cache=True, inline="always")
-def _lobe_footprint(t, d, R, tan_theta, i, j):
-    """h tan(theta) for ray i of pixel j, h = t (d . R[j]) the hit distance projected on the
-    lobe's axis: the radius of the lobe's cross-section at the hit, which s samples share."""
-    h = t[i] * (d[i, 0] * R[j, 0] + d[i, 1] * R[j, 1] + d[i, 2] * R[j, 2])
-    return h * tan_theta[i]
+def _axial_distance(t, d, R, i, j):
+    """h = t (d . R[j]): ray i's (of pixel j) hit distance projected on the lobe's axis."""
+    return t[i] * (d[i, 0] * R[j, 0] + d[i, 1] * R[j, 1] + d[i, 2] * R[j, 2])
 
 
 @njit(parallel=True, cache=True)
@@ -144,7 +142,8 @@ def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, near, 
     - shaded: the ray's row. sharp[j] says which of j's hits: NEVER, ALWAYS (the traced
       method; a cone narrower than trace_below, decided by the caller per pixel), or
       BY_SAMPLE: those whose equivalent cone is narrower than below_deg[j] degrees (GGX);
-      and, of the others, those where the lobe's footprint h tan(theta) is under `near`
+      and, of the others, those where the lobe's footprint h tan(theta) (the radius of its
+      cross-section at the hit, which the s samples share) is under `near`
       (the near field: the reflection there is sharper than the cache holds, whatever s
       shares the footprint; 0: none).
     `bucket` (k*s,) is scratch: pass one sorts and counts, pass two fills."""
@@ -159,7 +158,7 @@ def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, near, 
                 nm += 1
             elif sharp[j] == ALWAYS or (sharp[j] == BY_SAMPLE
                                          and math.atan(tan_theta[i]) * to_deg < below_deg[j]) \
-                    or (near > 0.0 and _lobe_footprint(t, d, R, tan_theta, i, j) < near):
+                    or (near > 0.0 and _axial_distance(t, d, R, i, j) * tan_theta[i] < near):
                 bucket[i] = 2
                 ns += 1
             else:
@@ -184,7 +183,7 @@ def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, near, 
                 c += 1
             else:
                 read_prim[r], read_u[r], read_v[r] = prim[i], u[i], v[i]
-                h = t[i] * (d[i, 0] * R[j, 0] + d[i, 1] * R[j, 1] + d[i, 2] * R[j, 2])
+                h = _axial_distance(t, d, R, i, j)
                 rr = radius(code, h, tan_theta[i], s)
                 read_r[r] = rr
                 read_tan_view[r] = rr / max(h, 1e-300)

@@ -27,7 +27,7 @@ from bake.render.hit_lighting import LightMoments, accumulate_moments
 from bake.render.kajiya_kay import HairPoints
 from bake.render.kernels import accumulate_light, cosine_directions_above, lattice_points
 from bake.render.kernels import light_samples as light_samples_kernel
-from bake.scene.detail import filtered_normal, perturb_normal
+from bake.scene.detail import filtered_normal
 from bake.scene.textures import evaluate_texture
 
 
@@ -94,11 +94,9 @@ def filtered_detail(scene, surf: Surface, footprint) -> DetailedSurface:
         if m.dents is None and m.scratches is None:
             continue
         sel = surf.obj == i
-        if footprint is None:
-            N[sel] = perturb_normal(surf.P[sel], surf.N[sel], m.dents, m.scratches)
-        else:
-            f = filtered_normal(surf.P[sel], surf.N[sel], m.dents, m.scratches, footprint[sel])
-            N[sel], slope_var[sel] = f.N, f.slope_var
+        f = filtered_normal(surf.P[sel], surf.N[sel], m.dents, m.scratches,
+                            None if footprint is None else footprint[sel])
+        N[sel], slope_var[sel] = f.N, f.slope_var
     return DetailedSurface(Surface(surf.P, surf.Ng, N, surf.uv, surf.obj), slope_var)
 
 

@@ -127,7 +127,7 @@ def perturb_normal(P, N, dents: dict | None = None, scratches: dict | None = Non
     SCRATCH_DEFAULTS) or None. With both None, returns N unchanged (a copy, same values).
     The tilt from N is clamped to MAX_TILT_DEG so N' stays well inside N's hemisphere.
     """
-    return _bumped(P, N, dents, scratches, None).N
+    return filtered_normal(P, N, dents, scratches).N
 
 
 @dataclass(frozen=True)
@@ -141,10 +141,11 @@ class FilteredNormals:
 
 
 def filtered_normal(P, N, dents: dict | None, scratches: dict | None,
-                    footprint) -> FilteredNormals:
+                    footprint=None) -> FilteredNormals:
     """`perturb_normal` with the dents finer than `footprint` (n,) metres (a read's filter
-    radius) left out and returned as a slope variance: the module docstring."""
-    return _bumped(P, N, dents, scratches, np.asarray(footprint, np.float64).reshape(-1))
+    radius) left out and returned as a slope variance: the module docstring (None: the
+    whole relief, variance 0)."""
+    return _bumped(P, N, dents, scratches, footprint)
 
 
 def _kept(footprint, bands: ReliefBands):
@@ -156,38 +157,66 @@ def _kept(footprint, bands: ReliefBands):
     return w, (1.0 - w * w) @ bands.slope_var
 
 
-def _bumped(P, N, dents, scratches, footprint) -> FilteredNormals:
-    """The bump of `_bumped_numpy` in one compiled pass (`relief_kernel`)."""
+@dataclass(frozen=True)
+class _Relief:
+    """What both bumps start from (`_relief`): the merged parameters, unit normals (n, 3)
+    float64, points, the dents' octave weights (None: whole) and the variance left out."""
+
+    dents: dict | None
+    scratches: dict | None
+    P: np.ndarray
+    N: np.ndarray
+    weights: np.ndarray | None
+    left_out: np.ndarray
+
+
+def _relief(P, N, dents, scratches, footprint) -> _Relief | None:
+    """The bumps' shared start; None where there is no relief (N comes back as it is)."""
     dents = _merged(dents, DENT_DEFAULTS, "dent")
     scratches = _merged(scratches, SCRATCH_DEFAULTS, "scratch")
+    if dents is None and scratches is None:
+        return None
+    Nn = np.asarray(N).astype(np.float64).reshape(-1, 3)
+    Nn = Nn / np.maximum(np.linalg.norm(Nn, axis=1, keepdims=True), 1e-300)
+    weights, left_out = None, np.zeros(len(Nn))
+    if dents is not None and footprint is not None:
+        weights, left_out = _kept(np.asarray(footprint, np.float64).reshape(-1),
+                                  dent_bands(**dents))
+    return _Relief(dents, scratches, np.ascontiguousarray(np.asarray(P, np.float64).reshape(-1, 3)),
+                   np.ascontiguousarray(Nn), weights, left_out)
+
+
+def _answer(N, normals, left_out) -> FilteredNormals:
+    """Bumped `normals` (n, 3) in the shape and precision of the caller's `N`."""
     N_in = np.asarray(N)
     out_dtype = np.result_type(N_in.dtype, np.float32)
-    Nn = np.ascontiguousarray(N_in.reshape(-1, 3), np.float64)
-    left_out = np.zeros(len(Nn))
-    if dents is None and scratches is None:
-        return FilteredNormals(N_in.astype(out_dtype, copy=True), left_out)
-    P = np.ascontiguousarray(np.asarray(P, dtype=np.float64).reshape(-1, 3))
-    weights = np.zeros((0, 0))
+    return FilteredNormals(normals.reshape(N_in.shape).astype(out_dtype), left_out)
+
+
+def _bumped(P, N, dents, scratches, footprint) -> FilteredNormals:
+    """The bump of `_bumped_numpy` in one compiled pass (`relief_kernel`)."""
+    r = _relief(P, N, dents, scratches, footprint)
+    if r is None:
+        return _answer(N, np.asarray(N), np.zeros(len(np.asarray(N).reshape(-1, 3))))
     dent_args, dent_seeds = np.zeros(0), np.zeros(0, np.uint64)
-    if dents is not None:
-        if footprint is not None:
-            weights, left_out = _kept(footprint, dent_bands(**dents))
-            weights = np.ascontiguousarray(weights)
-        dent_args = np.array([float(dents["amplitude"]), float(dents["scale"])])
-        dent_seeds = _seeds(dents["seed"], _DENT_OCTAVES)
+    if r.dents is not None:
+        dent_args = np.array([float(r.dents["amplitude"]), float(r.dents["scale"])])
+        dent_seeds = _seeds(r.dents["seed"], _DENT_OCTAVES)
     scratch_args, direction, scratch_seeds = np.zeros(0), np.zeros(3), np.zeros(0, np.uint64)
-    if scratches is not None:
-        scratch_args = np.array([float(scratches["depth"]) * _SCRATCH_GAIN,
-                                 float(scratches["density"]), _SCRATCH_STRETCH, _SCRATCH_WIDTH])
-        direction = np.asarray(scratches["direction"], np.float64).reshape(3)
+    if r.scratches is not None:
+        scratch_args = np.array([float(r.scratches["depth"]) * _SCRATCH_GAIN,
+                                 float(r.scratches["density"]), _SCRATCH_STRETCH,
+                                 _SCRATCH_WIDTH])
+        direction = np.asarray(r.scratches["direction"], np.float64).reshape(3)
         direction = direction / max(np.linalg.norm(direction), 1e-300)
-        scratch_seeds = _seeds(scratches["seed"], len(_SCRATCH_LAYERS))
-    out = np.empty_like(Nn)
-    relief_kernel(P, Nn, dent_args, dent_seeds, weights, scratch_args, direction,
+        scratch_seeds = _seeds(r.scratches["seed"], len(_SCRATCH_LAYERS))
+    weights = np.zeros((0, 0)) if r.weights is None else np.ascontiguousarray(r.weights)
+    out = np.empty_like(r.N)
+    relief_kernel(r.P, r.N, dent_args, dent_seeds, weights, scratch_args, direction,
                   np.array(_SCRATCH_LAYERS, np.float64), scratch_seeds,
                   noise.GRADIENTS_3D, np.array(noise.HASH_PRIMES, np.uint64),
                   float(np.tan(np.radians(MAX_TILT_DEG))), out)
-    return FilteredNormals(out.reshape(N_in.shape).astype(out_dtype), left_out)
+    return _answer(N, out, r.left_out)
 
 
 def _seeds(seed, count):
@@ -199,30 +228,19 @@ def _bumped_numpy(P, N, dents, scratches, footprint) -> FilteredNormals:
     """The definition of the bump (`relief_kernel` is held to it): the gradient of the
     dents (filtered by `footprint`) and the scratches, its tangential part, clamped to
     MAX_TILT_DEG, subtracted from the unit normal."""
-    dents = _merged(dents, DENT_DEFAULTS, "dent")
-    scratches = _merged(scratches, SCRATCH_DEFAULTS, "scratch")
-    N_in = np.asarray(N)
-    out_dtype = np.result_type(N_in.dtype, np.float32)
-    n = len(N_in.reshape(-1, 3))
-    left_out = np.zeros(n)
-    if dents is None and scratches is None:
-        return FilteredNormals(N_in.astype(out_dtype, copy=True), left_out)
-    P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
-    Nn = N_in.astype(np.float64).reshape(-1, 3)
-    Nn = Nn / np.maximum(np.linalg.norm(Nn, axis=1, keepdims=True), 1e-300)
-    g = np.zeros_like(P)
-    if dents is not None:
-        weights = None
-        if footprint is not None:
-            weights, left_out = _kept(footprint, dent_bands(**dents))
-        g += dent_gradient(P, **dents, weights=weights)
-    if scratches is not None:  # always whole: the module docstring
-        g += scratch_gradient(P, Nn, **scratches)
-    g -= np.einsum("ij,ij->i", g, Nn)[:, None] * Nn  # only the tangential part tilts N
+    r = _relief(P, N, dents, scratches, footprint)
+    if r is None:
+        return _answer(N, np.asarray(N), np.zeros(len(np.asarray(N).reshape(-1, 3))))
+    g = np.zeros_like(r.P)
+    if r.dents is not None:
+        g += dent_gradient(r.P, **r.dents, weights=r.weights)
+    if r.scratches is not None:  # always whole: the module docstring
+        g += scratch_gradient(r.P, r.N, **r.scratches)
+    g -= np.einsum("ij,ij->i", g, r.N)[:, None] * r.N  # only the tangential part tilts N
     slope = np.linalg.norm(g, axis=1, keepdims=True)
     max_slope = np.tan(np.radians(MAX_TILT_DEG))
     g *= np.minimum(1.0, max_slope / np.maximum(slope, 1e-300))
     g[~np.isfinite(g).all(axis=1)] = 0.0
-    out = Nn - g
+    out = r.N - g
     out /= np.linalg.norm(out, axis=1, keepdims=True)
-    return FilteredNormals(out.reshape(N_in.shape).astype(out_dtype), left_out)
+    return _answer(N, out, r.left_out)
