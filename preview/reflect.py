@@ -329,8 +329,9 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     Misses see the environment; hits are shaded (traced; cached lobes sharper than
     trace_below and hits in the near field, with the same strata and rng draws as the traced
     method) or read from the cache (cached). `clock` sums the wall seconds spent turning hits
-    into radiance (`clock["lookup"]`) and counts the hits read and shaded. `kept`: where the first samples of each point are kept for spatial
-    reuse (the chunk's points start at row `first` of it)."""
+    into radiance (`clock["lookup"]`) and counts the hits read and shaded. `kept`: where the
+    first samples of each point are kept for spatial reuse (the chunk's points start at row
+    `first` of it)."""
     k = len(surf)
     n = k * s
     ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((k, 2)), buf.lobe)
