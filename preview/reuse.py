@@ -56,6 +56,7 @@ SHARED = 16  # samples per pixel offered to its neighbours (bounds the memory: k
 RADIUS = 3.0  # pixels: the disk the neighbours come from
 _COS_NORMALS = math.cos(math.radians(25.0))
 _PARALLAX = 1.25  # largest ratio of the two reconnection distances
+_PARALLAX2 = _PARALLAX * _PARALLAX
 FULL_WEIGHT_BELOW = 16  # samples: see `canonical_count`
 BASELINE = 0.5  # largest |P_p - P_q| over (lobe tan x nearest hit distance)
 
@@ -67,68 +68,121 @@ _P, _NG, _N, _R, _WO = 0, 3, 6, 9, 12
 _COS, _INV_OMEGA, _A2, _GGX = 15, 16, 17, 18
 
 
+# The two inner loops run over one point's kept samples with the other point fixed, over
+# arrays of one field each (`_S*` rows of S), without branches (selects instead of `if`:
+# whether a sample is a miss or refused changes from one to the next): so LLVM vectorizes
+# them. `_FAST` lets it reorder their sums (the image changes in the last bits only); inf and
+# NaN keep their meaning.
+_FAST = {"reassoc", "contract", "nsz", "arcp"}
+# Each kept sample's record, one column of S (9, n): x (the hit point, or a miss's
+# direction), hit (1; 0 for a miss), |x - its own point|^2 (1 for a miss), its density in its
+# own point's lobe, its radiance.
+_SX, _SHIT, _SD2, _SSRC, _SL = 0, 3, 4, 5, 6
+
+
 @njit(cache=True, inline="always")
-def _pdf(G, j, d0, d1, d2):
-    """Solid-angle pdf of unit direction d in point j's lobe (`bake.render.sampling`'s cone
-    and ggx_reflect_pdf)."""
-    if G[j, _GGX] == 0.0:
-        if d0 * G[j, _R] + d1 * G[j, _R + 1] + d2 * G[j, _R + 2] < G[j, _COS]:
-            return 0.0
-        return G[j, _INV_OMEGA]
-    hx, hy, hz = G[j, _WO] + d0, G[j, _WO + 1] + d1, G[j, _WO + 2] + d2
-    hl = math.sqrt(hx * hx + hy * hy + hz * hz)
-    if hl < 1e-12:
-        return 0.0
-    cos_h = (hx * G[j, _N] + hy * G[j, _N + 1] + hz * G[j, _N + 2]) / hl
-    if cos_h <= 0.0:
-        return 0.0
-    woh = max((G[j, _WO] * hx + G[j, _WO + 1] * hy + G[j, _WO + 2] * hz) / hl, 1e-12)
-    a2 = G[j, _A2]
-    den = cos_h * cos_h * (a2 - 1.0) + 1.0
-    return a2 / (math.pi * den * den) * cos_h / (4.0 * woh)
+def _row(G, j):
+    """Point j's record as a tuple, read once before a loop over the other point's samples."""
+    return (G[j, 0], G[j, 1], G[j, 2], G[j, 3], G[j, 4], G[j, 5], G[j, 6], G[j, 7], G[j, 8],
+            G[j, 9], G[j, 10], G[j, 11], G[j, 12], G[j, 13], G[j, 14], G[j, 15], G[j, 16],
+            G[j, 17], G[j, 18])
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _pdf(g, u0, u1, u2, lu):
+    """Solid-angle pdf in the lobe of point record g of the direction of u (length lu > 0),
+    as `bake.render.sampling`'s cone and ggx_reflect_pdf have it. Written on u itself, so no
+    normalising: the cone's test is u.R >= cos lu, and GGX's pdf, in the half vector
+    h = lu wo + u (lu times the unit one), is homogeneous of degree 0 in h:
+        D(h) (n.h) / (4 wo.h) = a2 |h|^4 (n.h) / (4 pi ((n.h)^2 (a2 - 1) + |h|^2)^2 (wo.h))
+    with the sampler's floor wo.h >= 1e-12 |h|."""
+    if g[_GGX] == 0.0:
+        inside = u0 * g[_R] + u1 * g[_R + 1] + u2 * g[_R + 2] >= g[_COS] * lu
+        return g[_INV_OMEGA] * inside
+    hx, hy, hz = g[_WO] * lu + u0, g[_WO + 1] * lu + u1, g[_WO + 2] * lu + u2
+    hl2 = hx * hx + hy * hy + hz * hz
+    hn = hx * g[_N] + hy * g[_N + 1] + hz * g[_N + 2]
+    hw = max(g[_WO] * hx + g[_WO + 1] * hy + g[_WO + 2] * hz, 1e-12 * math.sqrt(hl2))
+    den = hn * hn * (g[_A2] - 1.0) + hl2
+    pdf = g[_A2] * hl2 * hl2 * hn / (4.0 * math.pi * max(den * den * hw, 1e-300))
+    return pdf * ((hn > 0.0) & (hl2 >= 1e-24 * lu * lu))
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _seen_from(g, S, i):
+    """Kept sample i (of some point) reconnected to the point of record g: the direction u
+    from it (not normalised; a miss: its own direction), its length, and the change of
+    solid-angle measure |x - P|^2 / |x - the sample's own point|^2 (a miss: 1), or 0 where
+    the reconnection is refused: the two distances too unequal, or u under g's surface."""
+    h = S[_SHIT, i]
+    u0 = S[_SX, i] - h * g[_P]
+    u1 = S[_SX + 1, i] - h * g[_P + 1]
+    u2 = S[_SX + 2, i] - h * g[_P + 2]
+    lj2 = u0 * u0 + u1 * u1 + u2 * u2
+    lo2 = S[_SD2, i]
+    ok = ((lj2 > 0.0) & (lo2 > 0.0) & (lj2 <= _PARALLAX2 * lo2) & (lo2 <= _PARALLAX2 * lj2)
+          & (u0 * g[_NG] + u1 * g[_NG + 1] + u2 * g[_NG + 2] > 0.0))
+    return u0, u1, u2, math.sqrt(lj2), lj2 / max(lo2, 1e-300) * ok
 
 
 @njit(parallel=True, cache=True)
-def _own_densities(G, X, miss, shared, src, dist, nearest):
-    """Per kept sample i of point j: src[i], its density in j's own lobe (0 when its
-    direction is outside what the lobe's pdf says: mirrored under the surface), and dist[i],
-    |x - P_j| (0 for a miss); per point, nearest[j], its nearest kept hit (inf: none)."""
+def _own_densities(G, X, miss, shared, S, nearest):
+    """Fill S's columns for the kept samples of every point j (its rows j*shared on), their
+    density in j's own lobe 0 when outside what the lobe's pdf says (mirrored under the
+    surface); per point, nearest[j], its nearest kept hit (inf: none)."""
     for j in prange(G.shape[0]):
+        g = _row(G, j)
         best = np.inf
         for t in range(shared):
             i = j * shared + t
             if miss[i]:
-                e0, e1, e2 = X[i, 0], X[i, 1], X[i, 2]
-                dist[i] = 0.0
+                e0, e1, e2, length = X[i, 0], X[i, 1], X[i, 2], 1.0
+                S[_SHIT, i], S[_SD2, i] = 0.0, 1.0
             else:
-                e0, e1, e2 = X[i, 0] - G[j, _P], X[i, 1] - G[j, _P + 1], X[i, 2] - G[j, _P + 2]
-                length = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-                dist[i] = length
+                e0, e1, e2 = X[i, 0] - g[_P], X[i, 1] - g[_P + 1], X[i, 2] - g[_P + 2]
+                d2 = e0 * e0 + e1 * e1 + e2 * e2
+                S[_SHIT, i], S[_SD2, i] = 1.0, d2
+                length = math.sqrt(d2)
                 best = min(best, length)
                 length = max(length, 1e-300)
-                e0, e1, e2 = e0 / length, e1 / length, e2 / length
-            src[i] = _pdf(G, j, e0, e1, e2)
+            S[_SX, i], S[_SX + 1, i], S[_SX + 2, i] = X[i, 0], X[i, 1], X[i, 2]
+            S[_SSRC, i] = _pdf(g, e0, e1, e2, length)
         nearest[j] = best
 
 
-@njit(cache=True, inline="always")
-def _seen_from(G, j, i, X, miss, dist):
-    """Kept sample i (of some point) reconnected to point j: the unit direction from P_j,
-    and |x - P_j|^2 / |x - the sample's own point|^2, the change of solid-angle measure
-    (0: refused, the two distances too unequal; a miss: its direction, ratio 1)."""
-    if miss[i]:
-        return X[i, 0], X[i, 1], X[i, 2], 1.0
-    u0, u1, u2 = X[i, 0] - G[j, _P], X[i, 1] - G[j, _P + 1], X[i, 2] - G[j, _P + 2]
-    lj = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-    lo = dist[i]
-    if lj <= 0.0 or lo <= 0.0 or lj > _PARALLAX * lo or lo > _PARALLAX * lj:
-        return 0.0, 0.0, 0.0, 0.0
-    return u0 / lj, u1 / lj, u2 / lj, (lj * lj) / (lo * lo)
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _neighbour_sum(g, S, first, shared, m, nc, K):
+    """One neighbour's kept samples (S columns first..first+shared) at the point of record
+    g, the canonical technique: sum of (1/K) p_c L / (m p_q + nc p_c) and of the weights."""
+    a0 = a1 = a2 = wsum = 0.0
+    for i in range(first, first + shared):
+        d0, d1, d2, lu, jac = _seen_from(g, S, i)
+        pc = _pdf(g, d0, d1, d2, lu)
+        src = S[_SSRC, i]
+        f = pc / (K * max(m * src * jac + nc * pc, 1e-300)) * ((src > 0.0) & (jac > 0.0))
+        a0 += f * S[_SL, i]
+        a1 += f * S[_SL + 1, i]
+        a2 += f * S[_SL + 2, i]
+        wsum += f
+    return a0, a1, a2, wsum
 
 
-@njit(parallel=True, cache=True)
-def _reuse(width, height, px, py, index, G, obj, shared, X, miss, L, src, dist, nearest,
-           offsets, seed, spread, baseline, canonical, eligible, mean, chosen, wc, out):
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _add_own_weights(g, S, first, shared, m, nc, w):
+    """w[t] += nc p_c / (m p_q + nc p_c) for the canonical point's kept samples t (S columns
+    first..), p_q being the density of the neighbour of record g over its directions."""
+    for t in range(shared):
+        i = first + t
+        e0, e1, e2, lu, jac = _seen_from(g, S, i)
+        # q's density there, over p's directions: pdf_q / (the ratio for q)
+        pq = _pdf(g, e0, e1, e2, lu) / max(jac, 1e-300) * (jac > 0.0)
+        pc = S[_SSRC, i]
+        w[t] += nc * pc / max(m * pq + nc * pc, 1e-300)
+
+
+@njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
+def _reuse(width, height, px, py, index, G, obj, shared, S, nearest, offsets, seed, spread,
+           baseline, canonical, eligible, mean, chosen, wc, out):
     k = px.shape[0]
     n_off = offsets.shape[0]
     budget = chosen.shape[1]
@@ -171,53 +225,32 @@ def _reuse(width, height, px, py, index, G, obj, shared, X, miss, L, src, dist, 
             continue
         # pairwise MIS: n_c p_c / K against each neighbour's n_i p_i (module docstring)
         nc = canonical / K
+        gp = _row(G, p)
         a0 = a1 = a2 = wsum = 0.0
         # the neighbours' samples: sum_i sum_j (1/K) p_c L / (m p_i + nc p_c)
         for a in range(K):
-            q = chosen[p, a]
-            for t in range(shared):
-                i = q * shared + t
-                if src[i] <= 0.0:
-                    continue
-                d0, d1, d2, jac = _seen_from(G, p, i, X, miss, dist)
-                if jac <= 0.0 or d0 * G[p, _NG] + d1 * G[p, _NG + 1] + d2 * G[p, _NG + 2] <= 0.0:
-                    continue
-                pc = _pdf(G, p, d0, d1, d2)
-                if pc <= 0.0:
-                    continue
-                f = pc / (K * (m * src[i] * jac + nc * pc))
-                a0, a1, a2, wsum = a0 + f * L[i, 0], a1 + f * L[i, 1], a2 + f * L[i, 2], wsum + f
+            b0, b1, b2, bw = _neighbour_sum(gp, S, chosen[p, a] * shared, shared, m, nc, K)
+            a0, a1, a2, wsum = a0 + b0, a1 + b1, a2 + b2, wsum + bw
         # the own samples keep w_c = (1/K) sum_q nc p_c / (m p_q + nc p_c) of their weight
         # (1 for one outside what its lobe's pdf says, which no neighbour can take). All s
         # of them are in the mean, only the kept m are known one by one: the mean weighs
         # their average w_c and the kept ones add their deviation from it, so the strata of
         # all s stay whole (exactly (1/s) sum w_c L when all are kept)
+        w = wc[p]
+        w[:] = 0.0
+        for a in range(K):
+            _add_own_weights(_row(G, chosen[p, a]), S, p * shared, shared, m, nc, w)
         wbar = 0.0
         for t in range(shared):
-            i = p * shared + t
-            pc = src[i]
-            w = 1.0
-            if pc > 0.0:
-                w = 0.0
-                for a in range(K):
-                    q = chosen[p, a]
-                    e0, e1, e2, jac = _seen_from(G, q, i, X, miss, dist)
-                    pq = 0.0
-                    if jac > 0.0 and (e0 * G[q, _NG] + e1 * G[q, _NG + 1]
-                                      + e2 * G[q, _NG + 2]) > 0.0:
-                        # q's density there, over p's directions: pdf_q / (the ratio for q)
-                        pq = _pdf(G, q, e0, e1, e2) / jac
-                    w += nc * pc / (m * pq + nc * pc)
-                w /= K
-            wc[p, t] = w
-            wbar += w
+            w[t] = w[t] / K if S[_SSRC, p * shared + t] > 0.0 else 1.0
+            wbar += w[t]
         wbar /= m
         a0, a1, a2, wsum = a0 + wbar * mean[p, 0], a1 + wbar * mean[p, 1], \
             a2 + wbar * mean[p, 2], wsum + wbar
         for t in range(shared):
             i = p * shared + t
-            f = (wc[p, t] - wbar) / m
-            a0, a1, a2 = a0 + f * L[i, 0], a1 + f * L[i, 1], a2 + f * L[i, 2]
+            f = (w[t] - wbar) / m
+            a0, a1, a2 = a0 + f * S[_SL, i], a1 + f * S[_SL + 1, i], a2 + f * S[_SL + 2, i]
         # normalised by the weights' sum (1 in expectation): a constant reads back exactly
         if wsum > 1e-6:
             out[p, 0], out[p, 1], out[p, 2] = a0 / wsum, a1 / wsum, a2 / wsum
@@ -283,15 +316,16 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     G[:, _A2] = np.maximum(lobe.alpha, 1e-4) ** 2
     G[:, _GGX] = lobe.is_ggx
     n = k * samples.shared
-    src, dist, nearest = np.empty(n), np.empty(n), np.empty(k)
-    _own_densities(G, samples.X, samples.miss, samples.shared, src, dist, nearest)
+    S, nearest = np.empty((9, n)), np.empty(k)
+    S[_SL:_SL + 3] = samples.L.T
+    _own_densities(G, samples.X, samples.miss, samples.shared, S, nearest)
     # the lobe's angular half-width as a tangent: the cone's, or about 2 alpha for GGX
     spread = np.where(lobe.is_ggx, 2.0 * lobe.alpha, np.tan(lobe.theta))
     _reuse(int(width), int(height), (rpix % width).astype(np.int64),
            (rpix // width).astype(np.int64), index, G,
-           np.ascontiguousarray(surf.obj, np.int64), samples.shared, samples.X, samples.miss,
-           samples.L, src, dist, nearest, disk_offsets(radius), int(seed) & 0xFFFFFFFF,
-           spread, float(BASELINE if baseline is None else baseline), canonical_count(s),
+           np.ascontiguousarray(surf.obj, np.int64), samples.shared, S, nearest,
+           disk_offsets(radius), int(seed) & 0xFFFFFFFF, spread,
+           float(BASELINE if baseline is None else baseline), canonical_count(s),
            np.ones(k, np.bool_) if eligible is None else np.ascontiguousarray(eligible, np.bool_),
            np.ascontiguousarray(mean, np.float64), np.empty((k, int(neighbours)), np.int64),
            np.empty((k, samples.shared)), out)

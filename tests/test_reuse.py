@@ -7,15 +7,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numba import njit
 
 import preview.reflect as reflect_module
 from bake.pipeline.bakery import bake_scene
 from bake.render.geometry import Surface
 from bake.render.lobes import Lobe
+from bake.render.sampling import ggx_reflect_pdf
 from bake.scene.load import scene_from_dict
 from preview.metrics import rmse
 from preview.reflect import Context, render
-from preview.reuse import SharedSamples, disk_offsets, reuse
+from preview.reuse import SharedSamples, _pdf, _row, disk_offsets, reuse
 from tests.conftest import ball_on_floor
 
 SIZE = (64, 36)
@@ -200,3 +202,41 @@ def test_reuse_option_refuses_a_negative_count(capsys):
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].endswith("argument --reuse: must be 0 or more, got -1")
+
+
+def test_densities_are_the_samplers_own():
+    """The reuse's pdf, written on unnormalised directions without a square root, is the
+    sampler's: `sampling.ggx_reflect_pdf` and the cone's 1 / (2 pi (1 - cos theta)), for
+    directions of any length (it is homogeneous of degree 0), inside and outside the lobe."""
+    @njit
+    def densities(G, U, lengths):
+        out = np.empty(len(U))
+        for i in range(len(U)):
+            g = _row(G, i)
+            u = U[i] * lengths[i]
+            out[i] = _pdf(g, u[0], u[1], u[2], lengths[i])
+        return out
+
+    rng = np.random.default_rng(7)
+    n = 4000
+    N = rng.normal(size=(n, 3))
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    wo = N + 0.8 * rng.normal(size=(n, 3))
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    wo[np.einsum("ij,ij->i", wo, N) < 0] *= -1
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    alpha = rng.uniform(0.02, 0.6, n)
+    lengths = rng.uniform(0.01, 50.0, n)
+    G = np.zeros((n, 19))
+    G[:, 6:9], G[:, 12:15], G[:, 17], G[:, 18] = N, wo, alpha ** 2, 1.0
+    np.testing.assert_allclose(densities(G, d, lengths), ggx_reflect_pdf(N, wo, d, alpha),
+                               rtol=1e-9, atol=1e-12)
+    # cones around R of half-angle theta: 1 / solid angle inside, 0 outside
+    theta = rng.uniform(0.05, 1.0, n)
+    G = np.zeros((n, 19))
+    G[:, 9:12], G[:, 15], G[:, 16] = N, np.cos(theta), 1 / (2 * np.pi * (1 - np.cos(theta)))
+    inside = np.einsum("ij,ij->i", d, N) >= np.cos(theta)
+    np.testing.assert_allclose(densities(G, d, lengths), np.where(inside, G[:, 16], 0.0),
+                               rtol=1e-12)
+    assert 0 < inside.sum() < n
