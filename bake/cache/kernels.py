@@ -39,7 +39,7 @@ def _slot(key, bits):
     return np.int64((np.uint64(key) * _GOLDEN) >> np.uint64(64 - bits))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def build_table(keys, bits):
     """Open-addressing (linear probing) table of `keys` -> local brick index."""
     size = 1 << bits
@@ -89,7 +89,7 @@ def _brick_range(i0, i1, f):
     return lo, hi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _point_bricks(px, py, pz, a, ox, oy, oz, size, n):
     """Brick ranges (xl, xh, yl, yh, zl, zh) a point gives weight to; xl > xh if none.
 
@@ -108,7 +108,7 @@ def _point_bricks(px, py, pz, a, ox, oy, oz, size, n):
     return xl, xh, yl, yh, zl, zh
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def level_candidates(P, area, o, size, n):
     """Brick keys (with duplicates) that receive weight at the level with n voxels/axis."""
     m = P.shape[0]
@@ -136,7 +136,7 @@ def level_candidates(P, area, o, size, n):
     return out
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def mark_bricks(P, area, o, size, n, grid):
     """Dense occupancy (z-major, (n/8)**3 bytes) of the bricks that receive weight.
 
@@ -166,7 +166,7 @@ def _corner_bricks(tk, ti, off, bits, bx, by, bz, dx, dy, dz, base, bk):
                 bk[sz * 4 + sy * 2 + sx] = k - base if k >= 0 else -1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff, bits, base, target, bk):
     """Tent-splat every point whose finest level plevel[p] >= lvl into level lvl; target rows
     are relative to brick `base`."""
@@ -204,7 +204,7 @@ def _splat_level(P, area, plevel, rad, o, size, lvl, tk, ti, toff, bits, base, t
                     target[row, C] += w
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def splat_all(P, area, plevel, rad, o, size, order, data, acc64, row64, tk, ti, toff, tbits,
               boff):
     """Splat into every level, one level per parallel task (levels never share rows).
@@ -312,7 +312,7 @@ def _filtered_read(px, py, pz, l0, fr, depth, o, size, data, tk, ti, toff, tbits
             lvl -= 1
 
 
-@njit(parallel=True, nogil=True, cache=True)  # nogil: the viewer reads in a worker thread
+@njit(parallel=True, nogil=True, cache=True, error_model="numpy")  # nogil: the viewer reads in a worker thread
 def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, cover):
     """Filtered reads; r has length 1 (shared) or len(P). fixed >= 0 reads only that level."""
     n = P.shape[0]
@@ -334,7 +334,7 @@ def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, c
                            bk, acc, rgb, cover, i)
 
 
-@njit(parallel=True, nogil=True, cache=True)  # nogil: the viewer reads in a worker thread
+@njit(parallel=True, nogil=True, cache=True, error_model="numpy")  # nogil: the viewer reads in a worker thread
 def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, rgb, cover):
     """Normal-weighted filtered reads of the normal bins, all six in one pass.
 

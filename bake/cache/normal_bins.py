@@ -60,7 +60,7 @@ def normal_weights(nx, ny, nz):
     return (s, s, s, s, s, s)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _weights_of(N, out):
     for i in range(N.shape[0]):
         w = normal_weights(N[i, 0], N[i, 1], N[i, 2])

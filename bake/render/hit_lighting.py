@@ -73,7 +73,7 @@ class LightMoments:
         return np.concatenate([self.E[:, :, None], self.M], axis=2).reshape(len(self.E), -1)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def accumulate_moments(E, M, j, l, g, blocked, count):
     """E[i, j] += mean over the point's samples of g, M[i, j] += of g l (unblocked only)."""
     for i in prange(E.shape[0]):
@@ -127,7 +127,7 @@ def spread_lobe(kl, kappa_s, rmu):
     return kl / K * math.exp(K - kl - kappa_s)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, E, M, light_rgb, spread,
                           tan_view, slope_var):
     """out[i] += sum_l f_spec(wo, mu_l) * spread * E_l * c_l for the points `rows`, with

@@ -72,7 +72,7 @@ class HairPoints:
                     radiance)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def _kajiya_kay(out, rows, albedo, spec, shin, T, wo, l, g, blocked, count, radiance):
     """out[i] += mean over samples of (albedo/pi sin(T,L) + spec (p+2)/(2pi)
     max(0, sin(T,L) sin(T,V) - (T.L)(T.V))^p) * radiance * g, for hair rows i."""

@@ -101,7 +101,7 @@ def spawn_local(P, n, d, index, start, center, scale, use_normals, out, out_bits
                     bits, d32)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def keep_above(d, Ng, index):
     """Mirror directions under the geometric surface Ng[index[i]] through its plane, tilt
     exactly tangent ones off it, and normalize (reflection samples near grazing)."""
@@ -133,7 +133,7 @@ def _frame_dir(nx, ny, nz, cos_t, phi):
             cp * tz + sp * bz + cos_t * nz)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def lattice_points(index, count, shift, out):
     """Rank-1 lattice point index[i] of count[i] points, rotated by shift[i] (see sampling)."""
     for i in prange(out.shape[0]):
@@ -143,7 +143,7 @@ def lattice_points(index, count, shift, out):
         out[i, 1] = y - math.floor(y)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def cosine_directions_above(N, Ng, index, xi, out):
     """Cosine-weighted directions around N[index[i]]; those under Ng are mirrored above it."""
     for i in prange(out.shape[0]):
@@ -156,7 +156,7 @@ def cosine_directions_above(N, Ng, index, xi, out):
         out[i, 0], out[i, 1], out[i, 2] = x, y, z
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def cone_directions(axis, cos_max, index, xi, out):
     """Directions uniform over the cones of half-angle acos(cos_max[index]) around axis[index]."""
     for i in prange(out.shape[0]):
@@ -166,7 +166,7 @@ def cone_directions(axis, cos_max, index, xi, out):
         out[i, 0], out[i, 1], out[i, 2] = x, y, z
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def interpolate_surface(V, F, VN, UV, FN, prim, u, v, smooth_cos, P, Ng, N, uv):
     """Barycentric interpolation of positions, normals and uvs at (prim, u, v); shading
     normals that are missing or further than acos(smooth_cos) from the face normal take it."""
@@ -192,7 +192,7 @@ def interpolate_surface(V, F, VN, UV, FN, prim, u, v, smooth_cos, P, Ng, N, uv):
                 N[i, x] = Ng[i, x]
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def light_samples(P, N, index, xi, kind, pos, eu, ev, direction, cos_outer, cos_inner,
                   out_l, out_dist, out_g):
     """One sample of a light per ray: unit direction to it, distance, and the geometric
@@ -235,7 +235,7 @@ def light_samples(P, N, index, xi, kind, pos, eu, ev, direction, cos_outer, cos_
         out_g[i] = g
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radiance):
     """out[i] += mean over the point's `count` consecutive samples of
     (albedo/pi + spec (n+8)/(8pi) (N.h)^n) * radiance * g  for unblocked samples."""
@@ -252,7 +252,7 @@ def accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radia
                 out[i, c] += (albedo[i, c] / math.pi + sp) * radiance[c] * g[r] / count
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def lobe_directions(R, cos_max, tan_cone, N, wo, alpha, is_ggx, index, xi, d, tan_theta):
     """Sample i of point j = index[i]: uniform in the cone (R[j], acos(cos_max[j])), or for a
     GGX point a half vector h ~ D(h)(n.h) around N[j] reflected: d = 2 (wo.h) h - wo, with
@@ -295,7 +295,7 @@ def _find_sorted(keys, k):
     return lo if lo < keys.shape[0] and keys[lo] == k else -1
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def arrival_blend(P, group, lo, cell, grid, keys, sums, scale, acc):
     """acc[i] += scale * sum over the 8 grid cells whose centres surround P[i] of the
     trilinear weight times sums[cell of (group[i], that cell)] (cells absent from the sorted

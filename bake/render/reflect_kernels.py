@@ -50,7 +50,7 @@ def radius(code, h, tan_theta, s):
     return math.sqrt(h * tan_theta / s)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def filter_radii(code, h, tan_theta, s, out):
     """out[i] = radius(code, h[i], tan_theta[i], s)."""
     for i in prange(out.shape[0]):
@@ -106,7 +106,7 @@ def kept_above(x, y, z, Ng, j):
     return x / length, y / length, z / length
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def lobe_samples(s, shifts, R, cos_max, tan_cone, N, Ng, wo, alpha, is_ggx, d, tan_theta):
     """Sample q of point j (row j*s + q): `lattice_point` q of s rotated by shifts[j], its
     `lobe_direction` on j's lobe, `kept_above` j's geometric surface; tan_theta its
@@ -129,7 +129,7 @@ def _axial_distance(t, d, R, i, j):
     return t[i] * (d[i, 0] * R[j, 0] + d[i, 1] * R[j, 1] + d[i, 2] * R[j, 2])
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, near, bucket, moff,
                roff, soff, miss_d, read_prim, read_u, read_v, read_r, read_tan_view, read_wo,
                shade_rows):
@@ -191,7 +191,7 @@ def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, near, 
                 r += 1
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out):
     """out[j] = (1/s) x the sum of pixel j's radiance over its three buckets (`split_hits`)."""
     for j in prange(out.shape[0]):
@@ -206,7 +206,7 @@ def pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out):
             out[j, c] = acc / s
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def keep_samples(s, m, stride, bucket, moff, miss_L, roff, read_L, soff, shade_L, P, d, t, X,
                  miss, L):
     """Every `stride`-th of each pixel's s samples (m of them), for spatial reuse

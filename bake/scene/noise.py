@@ -132,7 +132,7 @@ def _gradient_noise(p: np.ndarray, seed: int, want_grad: bool):
     return (val * scale, grad * scale) if want_grad else (val * scale,)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def _gradient_kernel(p, s, table, primes, want_grad, val, grad):
     n, d = p.shape
     for i in prange(n):
@@ -189,7 +189,7 @@ def _gradient_kernel(p, s, table, primes, want_grad, val, grad):
                 grad[i, 2] = g2
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def _gradient_kernel3(p, s, table, primes, want_grad, val, grad):
     """`_gradient_kernel` written out for d = 3 (dents, scratches and textures evaluate it
     at every shaded point): the same operations in the same order, so the same bits, at a
@@ -359,7 +359,7 @@ def _worley(p: np.ndarray, seed: int, jitter: float):
     return f1, f2, rnd
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def _worley_kernel(p, s, primes, jitter, channel1, f1, f2, rnd):
     n, d = p.shape
     cells = 3**d
@@ -409,7 +409,7 @@ def _worley_write(i, best, second, best_h, channel1, f1, f2, rnd):
     rnd[i] = np.float64(hh >> np.uint64(11)) * (1.0 / (1 << 53))
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def _worley_kernel3(p, s, primes, jitter, channel1, f1, f2, rnd):
     """`_worley_kernel` written out for d = 3 (textures at every shaded point): the same
     cells in the same order and the same arithmetic, so the same bits, with no array made

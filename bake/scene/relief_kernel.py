@@ -18,7 +18,7 @@ from bake.scene.noise import noise3_at
 _NOISE3_SCALE = 2.0 / math.sqrt(3.0)  # `noise._gradient_noise`'s scale to [-1, 1] for d = 3
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def relief_kernel(P, N, dents, dent_seeds, weights, scratches, scratch_dir, layers,
                   scratch_seeds, table, primes, max_slope, out):
     """out (n, 3) = the bumped unit normals of P (n, 3) with normals N (n, 3).
