@@ -126,26 +126,26 @@ def _seen_from(g, S, i):
 
 
 @njit(parallel=True, cache=True)
-def _own_densities(G, X, miss, shared, S, nearest):
-    """Fill S's columns for the kept samples of every point j (its rows j*shared on), their
-    density in j's own lobe 0 when outside what the lobe's pdf says (mirrored under the
-    surface); per point, nearest[j], its nearest kept hit (inf: none)."""
+def _own_densities(G, miss, shared, S, nearest):
+    """Fill the columns of S that the pass did not (`SharedSamples`: x and L are there) for
+    the kept samples of every point j (its rows j*shared on): hit, |x - P_j|^2 and their
+    density in j's own lobe (0 outside what the lobe's pdf says: mirrored under the surface);
+    per point, nearest[j], its nearest kept hit (inf: none)."""
     for j in prange(G.shape[0]):
         g = _row(G, j)
         best = np.inf
         for t in range(shared):
             i = j * shared + t
             if miss[i]:
-                e0, e1, e2, length = X[i, 0], X[i, 1], X[i, 2], 1.0
+                e0, e1, e2, length = S[_SX, i], S[_SX + 1, i], S[_SX + 2, i], 1.0
                 S[_SHIT, i], S[_SD2, i] = 0.0, 1.0
             else:
-                e0, e1, e2 = X[i, 0] - g[_P], X[i, 1] - g[_P + 1], X[i, 2] - g[_P + 2]
+                e0, e1, e2 = S[_SX, i] - g[_P], S[_SX + 1, i] - g[_P + 1], S[_SX + 2, i] - g[_P + 2]
                 d2 = e0 * e0 + e1 * e1 + e2 * e2
                 S[_SHIT, i], S[_SD2, i] = 1.0, d2
                 length = math.sqrt(d2)
                 best = min(best, length)
                 length = max(length, 1e-300)
-            S[_SX, i], S[_SX + 1, i], S[_SX + 2, i] = X[i, 0], X[i, 1], X[i, 2]
             S[_SSRC, i] = _pdf(g, e0, e1, e2, length)
         nearest[j] = best
 
@@ -281,15 +281,24 @@ def canonical_count(s: int) -> float:
 class SharedSamples:
     """Up to `shared` of the s samples of each of k reflector pixels (every `stride`-th),
     kept by the reflection pass for its neighbours: radiance `L` (k*shared, 3), `miss`, and
-    `X`: the hit point (a miss: its direction). Rows of pixel j: [j*shared, (j+1)*shared)."""
+    `X`: the hit point (a miss: its direction). Rows of pixel j: [j*shared, (j+1)*shared).
+    X and L are views of the columns the reuse kernel reads (S, one row per field), so the
+    pass writes them where they are read."""
 
     def __init__(self, k: int, samples: int, shared: int = SHARED):
         self.stride = -(-int(samples) // max(int(shared), 1))
         self.shared = -(-int(samples) // self.stride)
         n = k * self.shared
-        self.L = np.zeros((n, 3), np.float32)
-        self.X = np.zeros((n, 3))
+        self.S = np.zeros((9, n))
         self.miss = np.zeros(n, np.bool_)
+
+    @property
+    def X(self) -> np.ndarray:
+        return self.S[_SX:_SX + 3].T
+
+    @property
+    def L(self) -> np.ndarray:
+        return self.S[_SL:_SL + 3].T
 
 
 def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, *,
@@ -315,10 +324,8 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     G[:, _INV_OMEGA] = 1.0 / (2.0 * np.pi * np.maximum(1.0 - cos_max, 1e-12))
     G[:, _A2] = np.maximum(lobe.alpha, 1e-4) ** 2
     G[:, _GGX] = lobe.is_ggx
-    n = k * samples.shared
-    S, nearest = np.empty((9, n)), np.empty(k)
-    S[_SL:_SL + 3] = samples.L.T
-    _own_densities(G, samples.X, samples.miss, samples.shared, S, nearest)
+    S, nearest = samples.S, np.empty(k)
+    _own_densities(G, samples.miss, samples.shared, S, nearest)
     # the lobe's angular half-width as a tangent: the cone's, or about 2 alpha for GGX
     spread = np.where(lobe.is_ggx, 2.0 * lobe.alpha, np.tan(lobe.theta))
     _reuse(int(width), int(height), (rpix % width).astype(np.int64),
