@@ -1,11 +1,12 @@
 """Need-driven bake: only what reflection rays reach, no finer than they ask for."""
 
 import copy
+from types import SimpleNamespace
 
 import numpy as np
 
 from bake.pipeline.bakery import bake_scene
-from bake.pipeline.need import estimate_need
+from bake.pipeline.need import _face_rates, estimate_need
 from bake.scene.load import scene_from_dict
 from preview.reflect import Context, render
 
@@ -66,3 +67,28 @@ def test_point_size_keeps_coarse_points_out_of_fine_levels():
     rgb, cov = lookup(bm, q, np.full(500, 0.001))
     np.testing.assert_allclose(rgb, np.broadcast_to([0.2, 0.4, 0.6], (500, 3)), rtol=1e-5)
     assert np.all(cov > 0.99)
+
+
+def test_a_big_triangle_reached_only_inside_gets_the_rate_asked_there():
+    """Regression: a triangle took the finest radius asked for in the cells of its corners
+    and centroid only, so a wall of a few big triangles whose middle alone the rays reach
+    (the kitchen's backsplash behind the cup, seen in the counter) was diced at the coarsest
+    rate, its fine levels empty: reads there fell back to a blurred parent (+10% radiance)."""
+    tri = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    obj = SimpleNamespace(rate=None, vertices=tri, faces=np.array([[0, 1, 2]]))
+    scene = SimpleNamespace(rate=0.002, objects=[obj])
+    grid, lo = 20, np.zeros(3)
+    cell = 1.0 / grid
+    # asked for at two points inside, in cells no corner nor the centroid (1/3, 0, 1/3) is in,
+    # and coarser elsewhere (a far corner's cell)
+    P = np.array([[0.2, 0.0, 0.52], [0.55, 0.0, 0.3], [0.97, 0.0, 0.01]])
+    r = np.array([0.007, 0.006, 0.03])
+    np.testing.assert_allclose(_face_rates(scene, 0, P, r, lo, cell, grid), [0.006])
+    # never finer than the object's own rate; reached nowhere: the coarsest asked
+    scene.rate = 0.01
+    np.testing.assert_allclose(_face_rates(scene, 0, P, r, lo, cell, grid), [0.01])
+    far = np.array([[5.0, 5.0, 5.0]])
+    obj2 = SimpleNamespace(rate=None, vertices=tri + 0.5, faces=np.array([[0, 1, 2]]))
+    scene2 = SimpleNamespace(rate=0.002, objects=[obj2])
+    np.testing.assert_allclose(_face_rates(scene2, 0, far, np.array([0.004]), lo, cell, grid),
+                               [0.004])

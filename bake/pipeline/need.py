@@ -8,10 +8,13 @@ shrink as samples grow, so the bake is fine enough for renders up to that count)
 
 Where: the scene's bounding cube is cut into `grid`^3 cells, each keeping the smallest r
 asked for inside it. A triangle is diced at
-    rate = max(object's rate, min of r over the cells of its corners and centroid),
-a triangle in cells no sample reached (back sides, undersides) at the largest r the object
-was asked for, and an object no sample reached is not diced at all. The brickmap's finest
-level follows the finest rate: no level is finer than the smallest radius asked for.
+    rate = max(object's rate, min of r over the cells the triangle covers),
+the cells found from points spread over the triangle at most half a cell apart (corners,
+edges and inside: a wall's one big triangle spans many cells, and the rays may reach only
+the middle of it), a triangle in cells no sample reached (back sides, undersides) at the
+largest r the object was asked for, and an object no sample reached is not diced at all.
+The brickmap's finest level follows the finest rate: no level is finer than the smallest
+radius asked for.
 """
 
 from __future__ import annotations
@@ -69,15 +72,30 @@ def _cells(P, lo, cell, grid):
     return (c[..., 0] * grid + c[..., 1]) * grid + c[..., 2]
 
 
+def _spread_points(tri, spacing):
+    """Points on each triangle (m, 3, 3) at most `spacing` apart: its corners, its centroid,
+    and a barycentric grid of n steps per edge (n from its longest edge), as (m, p, 3) per
+    group of triangles of one n; yields (indices of the triangles, their points)."""
+    edge = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    steps = np.maximum(np.ceil(edge / spacing).astype(np.int64), 1)
+    for n in np.unique(steps):
+        idx = np.flatnonzero(steps == n)
+        a, b = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        keep = a + b <= n
+        bary = np.stack([a[keep], b[keep], n - a[keep] - b[keep]], axis=1) / n  # (p, 3)
+        bary = np.vstack([bary, np.full((1, 3), 1.0 / 3.0)])
+        yield idx, np.einsum("pk,mkc->mpc", bary, tri[idx])
+
+
 def _face_rates(scene, i, P, r, lo, cell, grid):
     """Per-triangle rates of object i from the radii r asked for at hit points P."""
     o = scene.objects[i]
     floor = o.rate or scene.rate
     asked = np.full(grid**3, np.inf)
     np.minimum.at(asked, _cells(P, lo, cell, grid), r)
-    tri = o.vertices[o.faces]
-    pts = np.concatenate([tri, tri.mean(axis=1, keepdims=True)], axis=1)  # (m, 4, 3)
-    need = asked[_cells(pts, lo, cell, grid)].min(axis=1)
+    need = np.empty(len(o.faces))
+    for idx, pts in _spread_points(o.vertices[o.faces], 0.5 * cell):
+        need[idx] = asked[_cells(pts, lo, cell, grid)].min(axis=1)
     coarse = max(floor, float(np.max(r)))
     return np.where(np.isfinite(need), np.maximum(floor, need), coarse)
 
