@@ -64,12 +64,12 @@ def _specular(N, wo, slope_var, n=400.0):
     """One light's Blinn-Phong specular at +y-facing points (a tight light: rho ~ 1)."""
     k = len(N)
     light = np.array([0.3, 1.0, 0.1]) / np.linalg.norm([0.3, 1.0, 0.1])
-    E = np.ones((k, 1))
-    M = np.tile(light * (1 - 1e-6), (k, 1, 1))
+    V = np.zeros((k, 7))  # D, then the light's E and M (`LightMoments.channels`)
+    V[:, 3], V[:, 4:] = 1.0, light * (1 - 1e-6)
     out = np.zeros((k, 3))
     specular_from_moments(out, np.arange(k), np.zeros(k, np.bool_), np.ones(k), np.full(k, n),
                           np.ascontiguousarray(N, np.float64), np.zeros((k, 3)),
-                          np.ascontiguousarray(np.broadcast_to(wo, (k, 3))), E, M,
+                          np.ascontiguousarray(np.broadcast_to(wo, (k, 3))), V,
                           np.ones((1, 3)), True, np.zeros(k), slope_var)
     return out[:, 0]
 

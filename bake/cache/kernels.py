@@ -312,7 +312,8 @@ def _filtered_read(px, py, pz, l0, fr, depth, o, size, data, tk, ti, toff, tbits
             lvl -= 1
 
 
-@njit(parallel=True, nogil=True, cache=True, error_model="numpy")  # nogil: the viewer reads in a worker thread
+# nogil: the viewer reads in a worker thread
+@njit(parallel=True, nogil=True, cache=True, error_model="numpy")
 def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, cover):
     """Filtered reads; r has length 1 (shared) or len(P). fixed >= 0 reads only that level."""
     n = P.shape[0]
@@ -334,7 +335,8 @@ def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, c
                            bk, acc, rgb, cover, i)
 
 
-@njit(parallel=True, nogil=True, cache=True, error_model="numpy")  # nogil: the viewer reads in a worker thread
+# nogil: the viewer reads in a worker thread
+@njit(parallel=True, nogil=True, cache=True, error_model="numpy")
 def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, rgb, cover):
     """Normal-weighted filtered reads of the normal bins, all six in one pass.
 

@@ -128,9 +128,12 @@ def spread_lobe(kl, kappa_s, rmu):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, E, M, light_rgb, spread,
+def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, spread,
                           tan_view, slope_var):
     """out[i] += sum_l f_spec(wo, mu_l) * spread * E_l * c_l for the points `rows`, with
+    light l's moments read from the cache values V (k, C), as `LightMoments.channels` lays
+    them out after D: E_l = V[i, 3 + 4 l], M_l = V[i, 4 + 4 l : 7 + 4 l] (the read's float32,
+    not copied), with
     Blinn-Phong on surfaces and Kajiya-Kay on strands (hair[i]: tangent T[i]). tan_view[i]:
     tan of the half-angle of the cone of view directions the point's ray stands for (0: one
     direction); it widens the lobe as the light's own spread does. slope_var[i]: the per-axis
@@ -142,11 +145,13 @@ def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, E, M, light_rgb
         kv = cone_kappa(tan_view[i]) if spread else np.inf
         if spread and slope_var[i] > 0:
             kv = 1.0 / (1.0 / kv + 4.0 * slope_var[i])
-        for j in range(E.shape[1]):
-            e = E[i, j]
+        for j in range(light_rgb.shape[0]):
+            e = np.float64(V[i, 3 + 4 * j])
             if not e > 0:
                 continue
-            mx, my, mz = M[i, j, 0], M[i, j, 1], M[i, j, 2]
+            mx = np.float64(V[i, 4 + 4 * j])
+            my = np.float64(V[i, 5 + 4 * j])
+            mz = np.float64(V[i, 6 + 4 * j])
             ml = math.sqrt(mx * mx + my * my + mz * mz)
             if not ml > 0:
                 continue
@@ -203,8 +208,6 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None,
     n_lights = len(scene.lights)
     if k == 0 or n_lights == 0:
         return out
-    mom = np.ascontiguousarray(values[:, 3:3 + 4 * n_lights], np.float64).reshape(k, n_lights, 4)
-    E, M = np.ascontiguousarray(mom[:, :, 0]), np.ascontiguousarray(mom[:, :, 1:])
     spec_obj = np.array([o.material.specular for o in scene.objects], np.float64)
     shin_obj = np.array([o.material.shininess for o in scene.objects], np.float64)
     spec, shin = spec_obj[surf.obj], shin_obj[surf.obj]
@@ -221,8 +224,8 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None,
     if fur is not None:
         hair[fur.rows] = True
         T = np.ascontiguousarray(fur.T, np.float64)
-    specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, T, wo, E, M,
-                          light_colors(scene), bool(spread),
+    specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, T, wo,
+                          np.ascontiguousarray(values), light_colors(scene), bool(spread),
                           _per_point(tan_view, k), _per_point(slope_var, k))
     return out
 

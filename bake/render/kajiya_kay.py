@@ -19,8 +19,6 @@ class HairPoints:
 
     def __init__(self, rows, T, skin):
         self.rows, self.T, self.skin = rows, T, skin
-        self.mask = np.zeros(len(T), bool)
-        self.mask[rows] = True
 
     @classmethod
     def of(cls, scene, surf):
@@ -60,12 +58,17 @@ class HairPoints:
         N[self.rows] = np.where(ln > 0, d / np.maximum(ln, 1e-300), N[self.rows])
         return np.ascontiguousarray(N)
 
-    def split(self, g, Nl, l, idx):
-        """(g for the surface rows with hair zeroed, g for the hair rows without cosine)."""
-        hair = self.mask[idx]
-        cos = np.einsum("ij,ij->i", Nl[idx], l)
-        g_hair = np.where(hair & (cos > 1e-6), g / np.maximum(cos, 1e-6), 0.0)
-        return np.where(hair, 0.0, g), g_hair
+    def split(self, g, Nl, l, count):
+        """(g for the surface rows with hair zeroed, g for the hair rows without cosine), for
+        `count` samples per point (sample rows i*count .. i*count + count - 1 of point i);
+        only the hair rows are touched."""
+        hair = (self.rows[:, None] * count + np.arange(count)).ravel()
+        cos = np.einsum("ij,ij->i", np.repeat(Nl[self.rows], count, axis=0), l[hair])
+        g_hair = np.zeros_like(g)
+        g_hair[hair] = np.where(cos > 1e-6, g[hair] / np.maximum(cos, 1e-6), 0.0)
+        g = g.copy()
+        g[hair] = 0.0
+        return g, g_hair
 
     def accumulate(self, out, albedo, spec, shin, wo, l, g, blocked, count, radiance):
         _kajiya_kay(out, self.rows, albedo, spec, shin, self.T, wo, l, g, blocked, count,

@@ -144,6 +144,20 @@ def lattice_points(index, count, shift, out):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
+def repeated_lattice_points(count, shift, out):
+    """`lattice_points` for `count` points per row of shift (k, 2): row i of out is point
+    i % count rotated by shift[i // count], without the repeated index, count and shift
+    arrays (the same arithmetic, so the same bits)."""
+    for i in prange(out.shape[0]):
+        j = i // count
+        index = np.float64(i - j * count)
+        x = (index + 0.5) / np.float64(count) + shift[j, 0]
+        y = index * _GOLDEN + shift[j, 1]
+        out[i, 0] = x - math.floor(x)
+        out[i, 1] = y - math.floor(y)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
 def cosine_directions_above(N, Ng, index, xi, out):
     """Cosine-weighted directions around N[index[i]]; those under Ng are mirrored above it."""
     for i in prange(out.shape[0]):

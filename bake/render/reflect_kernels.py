@@ -34,6 +34,9 @@ from bake.render.kernels import _GOLDEN, _frame_dir
 # Filter kernels (`bake.scene.types.KERNELS`) as the kernels take them.
 KERNEL_CODES = {"footprint": 0, "paper": 1}
 
+# The footprint kernel's filter radius scale c in r = c h tan(theta) / sqrt(s): see `radius`.
+FILTER_SCALE = 1.0
+
 # Per-pixel sharpness (`split_hits`): which of a pixel's hits are shaded rather than read.
 NEVER, ALWAYS, BY_SAMPLE = 0, 1, 2
 
@@ -46,7 +49,7 @@ def radius(code, h, tan_theta, s):
     if h < 0.0:  # (NaN stays NaN, as np.maximum keeps it)
         h = 0.0
     if code == 0:
-        return h * tan_theta / math.sqrt(s)
+        return FILTER_SCALE * h * tan_theta / math.sqrt(s)
     return math.sqrt(h * tan_theta / s)
 
 

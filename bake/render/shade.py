@@ -25,7 +25,12 @@ import numpy as np
 from bake.render.geometry import Surface
 from bake.render.hit_lighting import LightMoments, accumulate_moments
 from bake.render.kajiya_kay import HairPoints
-from bake.render.kernels import accumulate_light, cosine_directions_above, lattice_points
+from bake.render.kernels import (
+    accumulate_light,
+    cosine_directions_above,
+    lattice_points,
+    repeated_lattice_points,
+)
 from bake.render.kernels import light_samples as light_samples_kernel
 from bake.scene.detail import filtered_normal
 from bake.scene.textures import evaluate_texture
@@ -116,12 +121,11 @@ def _sample_points(k, count, rng, strata):
         index = perm[pixel, np.asarray(index, np.int64)].astype(np.float64)
         shift = rng.random((pixels, 2))[pixel]
         of = np.full(len(index), float(of))
-    else:
-        index = np.tile(np.arange(count, dtype=np.float64), k)
-        of = np.full(k * count, float(count))
-        shift = np.repeat(rng.random((k, 2)), count, axis=0)
-    out = np.empty((len(index), 2))
-    lattice_points(index, of, shift, out)
+        out = np.empty((len(index), 2))
+        lattice_points(index, of, shift, out)
+        return out
+    out = np.empty((k * count, 2))
+    repeated_lattice_points(int(count), rng.random((k, 2)), out)
     return out
 
 
@@ -172,11 +176,18 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
     if fur is not None:
         N, Ng = fur.normals(N, Ng)
     tracer = geometry.tracer
+    owners = {}  # count -> the point each of k*count sample rows belongs to (made once)
+
+    def owner(count):
+        if count not in owners:
+            owners[count] = np.repeat(np.arange(k), count)
+        return owners[count]
+
     for j, light in enumerate(scene.lights):
         single = light.type != "area" or strata is not None
         count = 1 if single else (light_samples or light.samples)
         xi = _sample_points(k, count, rng, strata)
-        idx = np.repeat(np.arange(k), count)
+        idx = owner(count)
         n = len(idx)
         l, dist, g = np.empty((n, 3)), np.empty(n), np.empty(n)
         Nl = N if fur is None else fur.facing(N, P, light)
@@ -188,7 +199,7 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
         radiance = np.asarray(light.intensity * light.color, np.float64)
         g_spec = g  # the weight the specular takes: with the cosine on surfaces, not on hair
         if fur is not None:
-            g, g_hair = fur.split(g, Nl, l, idx)
+            g, g_hair = fur.split(g, Nl, l, count)
             fur.accumulate(out, albedo, spec, shin, wo, l, g_hair, blocked, count, radiance)
             g_spec = g + g_hair  # (disjoint rows)
         accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radiance)
@@ -198,7 +209,7 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
     if env.color.any() or env.image is not None:
         count = 1 if strata is not None else (ao_samples or scene.ao_samples)
         xi = _sample_points(k, count, rng, strata)
-        idx = np.repeat(np.arange(k), count)
+        idx = owner(count)
         # Directions around the shading normal that fall under the geometric surface are
         # mirrored above it (as reflection samples are), so an unoccluded smooth-shaded
         # surface sees the whole sky (the furnace test holds exactly).
