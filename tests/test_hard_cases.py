@@ -82,7 +82,10 @@ def test_binned_cache_round_trips_and_plain_stays_version_1(tmp_path):
 
 
 def test_slab_leak_falls_to_near_zero():
-    res = hard_cases.leak_case(size=(80, 45), samples=16)
+    # 8 samples: filter radii as wide as 16 samples' were before the radius scale became
+    # 0.71 (`reflect_kernels.FILTER_SCALE`), so the plain lookup's leak through the 5 mm
+    # wall stays the size this case was built to show (16 samples: 0.7% of the light)
+    res = hard_cases.leak_case(size=(80, 45), samples=8)
     assert res["front_pixels"] > 200
     assert res["bins0"]["leak"] > 0.01, res
     assert res["bins6"]["leak"] < 1e-3, res

@@ -76,7 +76,7 @@ def ref_lattice(k, s, shifts):
 def ref_filter_radius(kernel, h, tan_theta, s):
     h = np.maximum(h, 0.0)
     if kernel == "footprint":
-        return h * tan_theta / np.sqrt(s)
+        return reflect_kernels.FILTER_SCALE * h * tan_theta / np.sqrt(s)
     return np.sqrt(h * tan_theta / s)
 
 

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bake.render.reflect_kernels import FILTER_SCALE
+
 ROOT = Path(__file__).resolve().parents[1]
 POTATO = ROOT / "assets" / "potato.toml"
 FAILURES = Path(os.environ.get("VIEWER_FAILURES", Path(tempfile.gettempdir()) / "viewer-failures"))
@@ -210,8 +212,9 @@ def test_filter_sphere_lands_at_the_projected_hit(gl, potato, renderer):
     pixel = auto_probe(ctx, size)
     probe = probe_pixel(ctx, pixel, size, 1, brickmap=bm)
     assert probe.hit_surface and probe.hit[0]
-    # footprint kernel, s = 1: r = h tan(theta), theta the wall's 8 or the table's 10 degrees
-    assert np.isclose(probe.radius[0], probe.h[0] * np.tan(np.radians([8.0, 10.0]))).any()
+    # footprint kernel, s = 1: r = c h tan(theta), theta the wall's 8 or the table's 10 degrees
+    assert np.isclose(probe.radius[0], FILTER_SCALE * probe.h[0]
+                      * np.tan(np.radians([8.0, 10.0]))).any()
     renderer.probe = probe
     base = renderer.shot(_settings(mode="beauty"), size).astype(int)
     shot = renderer.shot(_settings(mode="spheres", samples=1, over="beauty"), size).astype(int)

@@ -16,7 +16,8 @@ grazing reflections; clamping to the plane would trace along the surface.)
 L_j, traced: shade the hit with `bake.render.shade` (one light and one AO sample per hit,
 stratified across the pixel's s samples). L_j, cached: read the brickmap at the hit with a
 filter radius r from the kernel (h = hit distance projected on R):
-    footprint: r = h tan(theta) / sqrt(s)      (a length: scale invariant; the default)
+    footprint: r = c h tan(theta) / sqrt(s)    (a length: scale invariant; the default;
+                                               c = reflect_kernels.FILTER_SCALE)
     paper:     r = sqrt(h tan(theta) / s)      (the seed's formula, in sqrt(units))
 For ggx, tan(theta) is the per-sample equivalent cone of the solid angle the sample stands
 for, Omega = 1 / pdf(d), with pi tan^2 = Omega.

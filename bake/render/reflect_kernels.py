@@ -34,8 +34,13 @@ from bake.render.kernels import _GOLDEN, _frame_dir
 # Filter kernels (`bake.scene.types.KERNELS`) as the kernels take them.
 KERNEL_CODES = {"footprint": 0, "paper": 1}
 
-# The footprint kernel's filter radius scale c in r = c h tan(theta) / sqrt(s): see `radius`.
-FILTER_SCALE = 1.0
+# The footprint kernel's filter radius scale c in r = c h tan(theta) / sqrt(s). Swept over
+# 0.5..1.41 on kitchen, potato and shiny (cache@16, 320x180, against traced@256; README
+# "Filter radius"): below 1 the FLIP of all three falls (a read's blur lowers bright, sharp
+# features such as a spot's pool on a wall; with spatial reuse a pixel averages more than
+# its own s samples, so it can afford less blur), 0.71 has the lowest kitchen and potato
+# RMSE, and shiny's RMSE rises 1%.
+FILTER_SCALE = 0.71
 
 # Per-pixel sharpness (`split_hits`): which of a pixel's hits are shaded rather than read.
 NEVER, ALWAYS, BY_SAMPLE = 0, 1, 2
@@ -44,8 +49,9 @@ NEVER, ALWAYS, BY_SAMPLE = 0, 1, 2
 @njit(cache=True, inline="always")
 def radius(code, h, tan_theta, s):
     """The cache read's filter radius for hit distance h projected on the lobe axis (negative
-    h, a hit behind the axis's plane, reads as 0): footprint (code 0) h tan / sqrt(s), a
-    length; paper (code 1) sqrt(h tan / s), the seed's formula (see `bake.render.lobes`)."""
+    h, a hit behind the axis's plane, reads as 0): footprint (code 0) c h tan / sqrt(s), a
+    length (c = FILTER_SCALE); paper (code 1) sqrt(h tan / s), the seed's formula (see
+    `bake.render.lobes`)."""
     if h < 0.0:  # (NaN stays NaN, as np.maximum keeps it)
         h = 0.0
     if code == 0:
