@@ -40,7 +40,7 @@ import numpy as np
 from bake.cache.brickmap import lookup
 from bake.digest import digest
 from bake.render.geometry import Geometry, Surface, reflection_geometry
-from bake.render.hit_lighting import at_hit, cache_rung
+from bake.render.hit_lighting import at_hit, cache_rung, pattern_seed
 from bake.render.lobes import (
     Lobe,
     LobeBuffers,
@@ -236,7 +236,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
         rng = np.random.default_rng([seed, b])
         _reflect_batch(ctx, method, samples, brickmap, kernel, rs.subset(sl), rwo[sl],
                        lobe.subset(sl), sharp[sl], below[sl], rng, clock, buffers, reflected[sl],
-                       kept if neighbours > 0 else None, first)
+                       kept if neighbours > 0 else None, first, pattern_seed(seed, b))
         if progress:
             progress(b + 1, len(batches))
     if neighbours > 0:
@@ -323,7 +323,8 @@ def _sharpness(scene, method, surf, lobe: Lobe):
 
 
 def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp, below,
-                   rng, clock, buf: _Buffers, out, kept: SharedSamples | None = None, first=0):
+                   rng, clock, buf: _Buffers, out, kept: SharedSamples | None = None, first=0,
+                   seed=0):
     """out (k,3) = the mean incoming radiance over s lobe samples for each point of a chunk;
     `sharp`, `below`: the chunk's rows of `_sharpness` (computed once per render).
     Misses see the environment; hits are shaded (traced; cached lobes sharper than
@@ -331,7 +332,7 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     method) or read from the cache (cached). `clock` sums the wall seconds spent turning hits
     into radiance (`clock["lookup"]`) and counts the hits read and shaded. `kept`: where the
     first samples of each point are kept for spatial reuse (the chunk's points start at row
-    `first` of it)."""
+    `first` of it). `seed`: the batch's at-hit light patterns (`hit_lighting.pattern_seed`)."""
     k = len(surf)
     n = k * s
     ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((k, 2)), buf.lobe)
@@ -367,7 +368,8 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
             # into a spread of normals
             detailed = filtered_detail(ctx.scene, hs, r)
             read_L = at_hit(ctx.scene, detailed.surface, buf.read_wo[:n_read], read_L,
-                            tan_view=buf.read_tan_view[:n_read], slope_var=detailed.slope_var)
+                            tan_view=buf.read_tan_view[:n_read], slope_var=detailed.slope_var,
+                            seed=seed)
     clock["lookup"] += time.perf_counter() - t0
     clock["hits_read"] += n_read
     clock["hits_shaded"] += n_shade

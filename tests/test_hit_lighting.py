@@ -9,6 +9,7 @@ where the seed's ``radiance`` rung, baked for another view, cannot.
 from __future__ import annotations
 
 import copy
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -19,9 +20,10 @@ from bake.cli import main as bake_main
 from bake.errors import SceneError
 from bake.pipeline.bakery import bake_scene
 from bake.render.geometry import Surface
-from bake.render.hit_lighting import LightMoments, _kappa, channels, spread_ratio
+from bake.render.hit_lighting import LightMoments, _kappa, at_hit, channels, spread_ratio
 from bake.render.shade import shade
 from bake.scene.load import scene_from_dict
+from bake.scene.types import Light
 from preview.cli import main as preview_main
 from preview.metrics import rmse
 from preview.reflect import Context, render
@@ -150,3 +152,44 @@ def test_commands_read_and_bake_the_rung_asked_for(mesh_dir, tmp_path, capsys, g
     assert preview_main(["shot", str(scene_file), "--mode", "cache", "--cache", str(cache),
                          "--hit-lighting", "material", "--size", "32x18", "-o", str(shot)]) == 0
     assert shot.stat().st_size > 0
+
+
+def _blinn_phong(N, wo, l, spec, n):
+    h = l + wo
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    return spec * (n + 8) / (8 * np.pi) * np.maximum(np.einsum("...j,...j->...", N, h), 0) ** n
+
+
+def test_area_light_highlight_is_the_lights_rectangle_not_a_vmf():
+    """A glossy floor (Blinn-Phong n = 80) under a 1 m square area light, seen from views
+    whose mirror directions sweep from the light's centre past its edge. The specular over
+    the light (a midpoint-rule integral on a 400 x 400 grid of it, the independent truth) is
+    what the at-hit rung returns from E and M, averaged over its per-hit light points: within
+    3% of the peak everywhere. The moments' vMF alone puts the highlight's energy at its
+    centre: 10% over it there, 25% under it near the edge (13% of the peak)."""
+    light = Light(type="area", color=np.ones(3), intensity=1.0,
+                  position=np.array([-0.5, 1.0, -0.5]), u=np.array([1.0, 0, 0]),
+                  v=np.array([0, 0, 1.0]))  # u x v points down
+    mat = SimpleNamespace(specular=0.5, shininess=80.0)
+    scene = SimpleNamespace(lights=[light], objects=[SimpleNamespace(material=mat, hair=None)])
+    k = 64
+    P = np.zeros((k, 3))
+    P[:, 0] = np.linspace(-0.3, 0.3, k)
+    N = np.tile([0.0, 1.0, 0.0], (k, 1))
+    ang = np.radians(np.linspace(0, 40, k))
+    wo = np.c_[np.zeros(k), np.cos(ang), np.sin(ang)]
+    t = (np.arange(400) + 0.5) / 400
+    y = (light.position + t[:, None, None] * light.u + t[None, :, None] * light.v).reshape(-1, 3)
+    l = y[None] - P[:, None]
+    d2 = (l ** 2).sum(-1)
+    l /= np.sqrt(d2)[..., None]
+    g = l[..., 1] * l[..., 1] / d2  # cosines at the floor and at the light, area 1
+    truth = (_blinn_phong(N[:, None], wo[:, None], l, 0.5, 80.0) * g).mean(1)
+    V = np.zeros((k, 7), np.float32)  # D = 0, then E and M (`LightMoments.channels`)
+    V[:, 3], V[:, 4:] = g.mean(1), (g[..., None] * l).mean(1)
+    surf = Surface(P, N, N, np.zeros((k, 2)), np.zeros(k, np.int64))
+    sampled = np.mean([at_hit(scene, surf, wo, V, seed=s)[:, 0] for s in range(1500)], axis=0)
+    vmf = at_hit(scene, surf, wo, V, area_samples=0)[:, 0]
+    err = lambda a: np.abs(a - truth).max() / truth.max()  # noqa: E731
+    assert err(sampled) < 0.03, err(sampled)
+    assert err(vmf) > 0.08, err(vmf)

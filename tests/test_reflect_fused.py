@@ -20,7 +20,7 @@ from bake.cache.brickmap import lookup
 from bake.pipeline.bakery import bake_scene
 from bake.render import kernels, reflect_kernels
 from bake.render.geometry import Surface
-from bake.render.hit_lighting import at_hit, cache_rung
+from bake.render.hit_lighting import at_hit, cache_rung, pattern_seed
 from bake.render.lobes import Lobe, face_forward, filter_radius, sample_lobe
 from bake.render.sampling import reflect
 from bake.render.shade import environment_radiance, filtered_detail, shade, with_detail
@@ -80,7 +80,7 @@ def ref_filter_radius(kernel, h, tan_theta, s):
     return np.sqrt(h * tan_theta / s)
 
 
-def ref_reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng, clock):
+def ref_reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng, clock, seed):
     k = len(surf)
     rep, index, xi = ref_lattice(k, s, rng.random((k, 2)))
     d, tan_theta = ref_sample_lobe(surf, wo, lobe, xi, rep)
@@ -113,7 +113,7 @@ def ref_reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng, clo
             tan_view = r / np.maximum(h, 1e-300)
             detailed = filtered_detail(ctx.scene, hs.subset(soft), r)
             values = at_hit(ctx.scene, detailed.surface, -d[hit[soft]], values,
-                            tan_view=tan_view, slope_var=detailed.slope_var)
+                            tan_view=tan_view, slope_var=detailed.slope_var, seed=seed)
         L[hit[soft]] = values[:, :3]
     clock["lookup"] += time.perf_counter() - t0
     return L.reshape(k, s, 3).mean(axis=1), int(np.count_nonzero(~hits.hit)), \
@@ -142,7 +142,7 @@ def reference_render(ctx, method, samples, *, brickmap=None, kernel=None, size, 
         rng = np.random.default_rng([seed, b])
         reflected[sl], m, c = ref_reflect_batch(ctx, method, samples, brickmap, kernel,
                                                 rs.subset(sl), rwo[sl], lobe.subset(sl), rng,
-                                                clock)
+                                                clock, pattern_seed(seed, b))
         misses, shaded = misses + m, shaded + c
     image[rpix] += lobe.reflectivity[:, None] * reflected
     return image.reshape(h, w, 3).astype(np.float32), misses, shaded

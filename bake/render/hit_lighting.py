@@ -47,9 +47,12 @@ import numpy as np
 from numba import njit, prange
 
 from bake.render.kajiya_kay import HairPoints
+from bake.render.kernels import _GOLDEN
+from bake.scene.noise import splitmix64
 from bake.scene.types import HIT_LIGHTING
 
 RUNGS = HIT_LIGHTING  # cached hit-lighting rungs, cheapest first (defined with the scene)
+AREA_SAMPLES = 4  # points per area light a read's specular is averaged over (`at_hit`)
 
 
 def channels(rung: str, n_lights: int) -> int:
@@ -127,9 +130,64 @@ def spread_lobe(kl, kappa_s, rmu):
     return kl / K * math.exp(K - kl - kappa_s)
 
 
+@njit(cache=True, inline="always")
+def _area_lobe(i, j, hair, spec, n, N, T, wo, P, pos, eu, ev, count, seed, spread, kv):
+    """The specular lobe of hit i averaged over `count` points of area light j, each weighted
+    by its unshadowed irradiance (cosines and 1/d^2; no receiver cosine on a strand, as the
+    bake's moments have none there); see `specular_from_moments`."""
+    nlx = eu[j, 1] * ev[j, 2] - eu[j, 2] * ev[j, 1]
+    nly = eu[j, 2] * ev[j, 0] - eu[j, 0] * ev[j, 2]
+    nlz = eu[j, 0] * ev[j, 1] - eu[j, 1] * ev[j, 0]
+    nl = max(math.sqrt(nlx * nlx + nly * nly + nlz * nlz), 1e-300)
+    nlx, nly, nlz = nlx / nl, nly / nl, nlz / nl
+    h = splitmix64(np.uint64(i) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
+                   + np.uint64(j))
+    sx = np.float64(h >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    sy = np.float64(splitmix64(h) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    ox, oy, oz = wo[i, 0], wo[i, 1], wo[i, 2]
+    dn = N[i, 0] * ox + N[i, 1] * oy + N[i, 2] * oz
+    rx, ry, rz = 2 * dn * N[i, 0] - ox, 2 * dn * N[i, 1] - oy, 2 * dn * N[i, 2] - oz
+    num = den = 0.0
+    for k in range(count):
+        x0 = (k + 0.5) / count + sx
+        x1 = k * _GOLDEN + sy
+        x0, x1 = x0 - math.floor(x0), x1 - math.floor(x1)
+        lx = pos[j, 0] + x0 * eu[j, 0] + x1 * ev[j, 0] - P[i, 0]
+        ly = pos[j, 1] + x0 * eu[j, 1] + x1 * ev[j, 1] - P[i, 1]
+        lz = pos[j, 2] + x0 * eu[j, 2] + x1 * ev[j, 2] - P[i, 2]
+        d2 = max(lx * lx + ly * ly + lz * lz, 1e-300)
+        dl = math.sqrt(d2)
+        lx, ly, lz = lx / dl, ly / dl, lz / dl
+        w = max(-(lx * nlx + ly * nly + lz * nlz), 0.0) / d2
+        if hair:
+            tv = T[i, 0] * ox + T[i, 1] * oy + T[i, 2] * oz
+            tl = T[i, 0] * lx + T[i, 1] * ly + T[i, 2] * lz
+            c = max(math.sqrt(max(0.0, 1 - tl * tl)) * math.sqrt(max(0.0, 1 - tv * tv))
+                    - tl * tv, 0.0)
+            f = spec * (n + 2.0) / (2.0 * math.pi) * c ** n
+        else:
+            w *= max(N[i, 0] * lx + N[i, 1] * ly + N[i, 2] * lz, 0.0)
+            hx, hy, hz = lx + ox, ly + oy, lz + oz
+            hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
+            nh = max((N[i, 0] * hx + N[i, 1] * hy + N[i, 2] * hz) / hl, 0.0)
+            norm = spec * (n + 8.0) / (8.0 * math.pi)
+            f = norm * nh ** n
+            if spread and kv < np.inf:  # the ray's own footprint and the filtered relief
+                rmu = rx * lx + ry * ly + rz * lz
+                if f > 0:
+                    f *= spread_ratio(kv, 0.25 * n, rmu)
+                else:
+                    f = norm * spread_lobe(kv, 0.25 * n, rmu)
+        if w > 0:
+            num += w * f
+            den += w
+    return num / den if den > 0 else 0.0
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, spread,
-                          tan_view, slope_var):
+                          tan_view, slope_var, P, area, area_pos, area_u, area_v,
+                          area_samples, seed):
     """out[i] += sum_l f_spec(wo, mu_l) * spread * E_l * c_l for the points `rows`, with
     light l's moments read from the cache values V (k, C), as `LightMoments.channels` lays
     them out after D: E_l = V[i, 3 + 4 l], M_l = V[i, 4 + 4 l : 7 + 4 l] (the read's float32,
@@ -139,7 +197,16 @@ def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, s
     direction); it widens the lobe as the light's own spread does. slope_var[i]: the per-axis
     variance of the normal's slopes filtered out at the point (`bake.scene.detail`); a tilt
     of the normal by d turns the mirror direction by 2 d, a vMF of variance 4 slope_var per
-    axis (concentration 1 / variance), convolved with the view's."""
+    axis (concentration 1 / variance), convolved with the view's.
+
+    Area lights (area[l]; corner area_pos[l], edges area_u[l], area_v[l]) with
+    area_samples > 0: the lobe is averaged over `area_samples` points of the light's
+    rectangle seen from the hit P[i] (a rank-1 lattice rotated per hit and `seed`), weighted
+    by each point's unshadowed irradiance, times the cache's shadowed E_l (a ratio estimator:
+    exact where the light is all visible or all hidden). The vMF of the moments' spread is a
+    Gaussian bump where the light is a rectangle: it put a highlight's energy at its centre
+    and too little towards its edges (the kitchen's tiles, n = 80, seen in the counter: 23%
+    under the traced specular)."""
     for q in prange(rows.shape[0]):
         i = rows[q]
         kv = cone_kappa(tan_view[i]) if spread else np.inf
@@ -148,6 +215,12 @@ def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, s
         for j in range(light_rgb.shape[0]):
             e = np.float64(V[i, 3 + 4 * j])
             if not e > 0:
+                continue
+            if area[j] and area_samples > 0:
+                f = _area_lobe(i, j, hair[i], spec[i], shin[i], N, T, wo, P, area_pos, area_u,
+                               area_v, area_samples, seed, spread, kv)
+                for c in range(3):
+                    out[i, c] += f * e * light_rgb[j, c]
                 continue
             mx = np.float64(V[i, 4 + 4 * j])
             my = np.float64(V[i, 5 + 4 * j])
@@ -195,14 +268,16 @@ def light_colors(scene) -> np.ndarray:
     return np.array([np.asarray(li.intensity * li.color, np.float64) for li in scene.lights])
 
 
-def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None,
-           spread=True) -> np.ndarray:
+def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None, spread=True,
+           area_samples=AREA_SAMPLES, seed=0) -> np.ndarray:
     """Radiance (k,3) leaving hit points `surf` (a `Surface` with its dents and scratches
     applied) towards `wo` (k,3), from a cache read `values` (k, C) of a ``material`` map:
     D plus the hit material's specular for the ray's own direction (see the module).
     `tan_view` (k,): the angular footprint of each ray (the cone its sample stands for, the
     same share of the lobe the cache's filter radius is made from); None: exact directions.
-    `slope_var` (k,): the relief filtered out of `surf`'s normals (`shade.filtered_detail`)."""
+    `slope_var` (k,): the relief filtered out of `surf`'s normals (`shade.filtered_detail`).
+    `area_samples`: points per area light the lobe is averaged over (0: the moments' vMF
+    spread instead); `seed` rotates their pattern (`specular_from_moments`)."""
     k = len(surf)
     out = np.ascontiguousarray(values[:, :3], np.float64).copy()
     n_lights = len(scene.lights)
@@ -224,10 +299,30 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None,
     if fur is not None:
         hair[fur.rows] = True
         T = np.ascontiguousarray(fur.T, np.float64)
+    area, pos, eu, ev = _area_lights(scene)
     specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, T, wo,
                           np.ascontiguousarray(values), light_colors(scene), bool(spread),
-                          _per_point(tan_view, k), _per_point(slope_var, k))
+                          _per_point(tan_view, k), _per_point(slope_var, k),
+                          np.ascontiguousarray(surf.P, np.float64), area, pos, eu, ev,
+                          int(area_samples), int(seed) & 0xFFFFFFFF)
     return out
+
+
+def pattern_seed(seed, batch) -> int:
+    """The seed of one batch's at-hit light patterns (`at_hit`): the render's seed and the
+    batch's number, as the batch's random numbers are."""
+    return (int(seed) * 0x9E3779B1 + int(batch)) & 0xFFFFFFFF
+
+
+def _area_lights(scene):
+    """Per light: whether it is an area light, and its corner and edges (zeros otherwise)."""
+    n = len(scene.lights)
+    area = np.array([li.type == "area" for li in scene.lights], np.bool_)
+    pos, eu, ev = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    for j, li in enumerate(scene.lights):
+        if area[j]:
+            pos[j], eu[j], ev[j] = li.position, li.u, li.v
+    return area, pos, eu, ev
 
 
 def _per_point(x, k):
