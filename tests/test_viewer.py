@@ -267,8 +267,9 @@ def test_side_by_side_panels_equal_render(gl, potato, renderer):
 def test_side_by_side_schedule_and_progressive(potato):
     from preview.viewer.sidebyside import Progressive, schedule
 
-    assert schedule(16, (64, 36)) == [((16, 9), 1), ((64, 36), 1), ((64, 36), 2),
-                                      ((64, 36), 4), ((64, 36), 8), ((64, 36), 16)]
+    assert schedule(16, (64, 36)) == [((16, 9), 1), ((64, 36), 1), ((64, 36), 4),
+                                      ((64, 36), 16)]
+    assert schedule(8, (64, 36))[1:] == [((64, 36), 1), ((64, 36), 4), ((64, 36), 8)]
     scene, bm, ctx = potato
     prog = Progressive(ctx, bm, 2, (32, 18))
     got, deadline = [], time.time() + 30

@@ -76,13 +76,16 @@ class Cancelled(Exception):
 
 
 def schedule(samples, size):
-    """Progressive steps: a quarter-size preview at s=1, then full size at s=1, 2, 4, ..."""
+    """Progressive steps: a quarter-size preview at s=1, then full size at s=1, 4, 16, ...
+    and `samples`. Every step renders both methods afresh, so each one costs the final frame
+    its samples: steps of 4x (not 2x) bring the final frame at s = 16 after 21 full-size
+    samples instead of 31 (the kitchen's 426x698 panels: 25 s -> 18 s)."""
     w, h = size
     steps = [((max(1, w // 4), max(1, h // 4)), 1)]
     s = 1
     while s < samples:
         steps.append((tuple(size), s))
-        s *= 2
+        s *= 4
     steps.append((tuple(size), samples))
     return steps
 
