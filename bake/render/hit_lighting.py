@@ -47,8 +47,8 @@ import numpy as np
 from numba import njit, prange
 
 from bake.render.kajiya_kay import HairPoints
-from bake.render.kernels import _GOLDEN
-from bake.scene.noise import splitmix64
+from bake.render.reflect_kernels import lattice_point
+from bake.scene.noise import splitmix64, unit_float
 from bake.scene.types import HIT_LIGHTING
 
 RUNGS = HIT_LIGHTING  # cached hit-lighting rungs, cheapest first (defined with the scene)
@@ -131,6 +131,37 @@ def spread_lobe(kl, kappa_s, rmu):
 
 
 @njit(cache=True, inline="always")
+def _strand_lobe(T, i, wo, lx, ly, lz, spec, n):
+    """Kajiya-Kay's specular on strand i (tangent T[i]) towards unit l, seen from wo[i]."""
+    tv = T[i, 0] * wo[i, 0] + T[i, 1] * wo[i, 1] + T[i, 2] * wo[i, 2]
+    tl = T[i, 0] * lx + T[i, 1] * ly + T[i, 2] * lz
+    c = max(math.sqrt(max(0.0, 1 - tl * tl)) * math.sqrt(max(0.0, 1 - tv * tv)) - tl * tv, 0.0)
+    return spec * (n + 2.0) / (2.0 * math.pi) * c ** n
+
+
+@njit(cache=True, inline="always")
+def _surface_lobe(N, i, wo, lx, ly, lz, spec, n, spread, kl):
+    """Blinn-Phong's specular at point i (normal N[i]) towards unit l, seen from wo[i];
+    with `spread`, widened by light directions of concentration kl around l
+    (`spread_ratio`, or `spread_lobe` where the exact lobe is 0)."""
+    hx, hy, hz = lx + wo[i, 0], ly + wo[i, 1], lz + wo[i, 2]
+    hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
+    nh = max((N[i, 0] * hx + N[i, 1] * hy + N[i, 2] * hz) / hl, 0.0)
+    norm = spec * (n + 8.0) / (8.0 * math.pi)
+    f = norm * nh ** n
+    if spread:
+        # mirror direction of wo about N, and the light's spread around l
+        dn = N[i, 0] * wo[i, 0] + N[i, 1] * wo[i, 1] + N[i, 2] * wo[i, 2]
+        rmu = (2 * dn * N[i, 0] - wo[i, 0]) * lx + (2 * dn * N[i, 1] - wo[i, 1]) * ly \
+            + (2 * dn * N[i, 2] - wo[i, 2]) * lz
+        if f > 0:
+            f *= spread_ratio(kl, 0.25 * n, rmu)
+        else:
+            f = norm * spread_lobe(kl, 0.25 * n, rmu)
+    return f
+
+
+@njit(cache=True, inline="always")
 def _area_lobe(i, j, hair, spec, n, N, T, wo, P, pos, eu, ev, count, seed, spread, kv):
     """The specular lobe of hit i averaged over `count` points of area light j, each weighted
     by its unshadowed irradiance (cosines and 1/d^2; no receiver cosine on a strand, as the
@@ -142,16 +173,11 @@ def _area_lobe(i, j, hair, spec, n, N, T, wo, P, pos, eu, ev, count, seed, sprea
     nlx, nly, nlz = nlx / nl, nly / nl, nlz / nl
     h = splitmix64(np.uint64(i) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
                    + np.uint64(j))
-    sx = np.float64(h >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-    sy = np.float64(splitmix64(h) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-    ox, oy, oz = wo[i, 0], wo[i, 1], wo[i, 2]
-    dn = N[i, 0] * ox + N[i, 1] * oy + N[i, 2] * oz
-    rx, ry, rz = 2 * dn * N[i, 0] - ox, 2 * dn * N[i, 1] - oy, 2 * dn * N[i, 2] - oz
+    sx, sy = unit_float(h), unit_float(splitmix64(h))
+    widen = spread and kv < np.inf  # the ray's own footprint and the filtered relief
     num = den = 0.0
     for k in range(count):
-        x0 = (k + 0.5) / count + sx
-        x1 = k * _GOLDEN + sy
-        x0, x1 = x0 - math.floor(x0), x1 - math.floor(x1)
+        x0, x1 = lattice_point(k, count, sx, sy)
         lx = pos[j, 0] + x0 * eu[j, 0] + x1 * ev[j, 0] - P[i, 0]
         ly = pos[j, 1] + x0 * eu[j, 1] + x1 * ev[j, 1] - P[i, 1]
         lz = pos[j, 2] + x0 * eu[j, 2] + x1 * ev[j, 2] - P[i, 2]
@@ -160,24 +186,10 @@ def _area_lobe(i, j, hair, spec, n, N, T, wo, P, pos, eu, ev, count, seed, sprea
         lx, ly, lz = lx / dl, ly / dl, lz / dl
         w = max(-(lx * nlx + ly * nly + lz * nlz), 0.0) / d2
         if hair:
-            tv = T[i, 0] * ox + T[i, 1] * oy + T[i, 2] * oz
-            tl = T[i, 0] * lx + T[i, 1] * ly + T[i, 2] * lz
-            c = max(math.sqrt(max(0.0, 1 - tl * tl)) * math.sqrt(max(0.0, 1 - tv * tv))
-                    - tl * tv, 0.0)
-            f = spec * (n + 2.0) / (2.0 * math.pi) * c ** n
+            f = _strand_lobe(T, i, wo, lx, ly, lz, spec, n)
         else:
             w *= max(N[i, 0] * lx + N[i, 1] * ly + N[i, 2] * lz, 0.0)
-            hx, hy, hz = lx + ox, ly + oy, lz + oz
-            hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
-            nh = max((N[i, 0] * hx + N[i, 1] * hy + N[i, 2] * hz) / hl, 0.0)
-            norm = spec * (n + 8.0) / (8.0 * math.pi)
-            f = norm * nh ** n
-            if spread and kv < np.inf:  # the ray's own footprint and the filtered relief
-                rmu = rx * lx + ry * ly + rz * lz
-                if f > 0:
-                    f *= spread_ratio(kv, 0.25 * n, rmu)
-                else:
-                    f = norm * spread_lobe(kv, 0.25 * n, rmu)
+            f = _surface_lobe(N, i, wo, lx, ly, lz, spec, n, widen, kv)
         if w > 0:
             num += w * f
             den += w
@@ -229,29 +241,11 @@ def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, s
             if not ml > 0:
                 continue
             lx, ly, lz = mx / ml, my / ml, mz / ml
-            n = shin[i]
             if hair[i]:
-                tv = T[i, 0] * wo[i, 0] + T[i, 1] * wo[i, 1] + T[i, 2] * wo[i, 2]
-                tl = T[i, 0] * lx + T[i, 1] * ly + T[i, 2] * lz
-                c = max(math.sqrt(max(0.0, 1 - tl * tl)) * math.sqrt(max(0.0, 1 - tv * tv))
-                        - tl * tv, 0.0)
-                f = spec[i] * (n + 2.0) / (2.0 * math.pi) * c ** n
+                f = _strand_lobe(T, i, wo, lx, ly, lz, spec[i], shin[i])
             else:
-                hx, hy, hz = lx + wo[i, 0], ly + wo[i, 1], lz + wo[i, 2]
-                hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
-                nh = max((N[i, 0] * hx + N[i, 1] * hy + N[i, 2] * hz) / hl, 0.0)
-                norm = spec[i] * (n + 8.0) / (8.0 * math.pi)
-                f = norm * nh ** n
-                if spread:
-                    # mirror direction of wo about N, and the light's spread around mu
-                    dn = N[i, 0] * wo[i, 0] + N[i, 1] * wo[i, 1] + N[i, 2] * wo[i, 2]
-                    rmu = (2 * dn * N[i, 0] - wo[i, 0]) * lx + (2 * dn * N[i, 1] - wo[i, 1]) * ly \
-                        + (2 * dn * N[i, 2] - wo[i, 2]) * lz
-                    kl = combined_kappa(ml / e, kv)
-                    if f > 0:
-                        f *= spread_ratio(kl, 0.25 * n, rmu)
-                    else:
-                        f = norm * spread_lobe(kl, 0.25 * n, rmu)
+                f = _surface_lobe(N, i, wo, lx, ly, lz, spec[i], shin[i], spread,
+                                  combined_kappa(ml / e, kv) if spread else kv)
             for c in range(3):
                 out[i, c] += f * e * light_rgb[j, c]
 

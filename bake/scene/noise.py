@@ -55,6 +55,12 @@ def splitmix64(h):
     return h ^ (h >> _S2)
 
 
+@register_jitable
+def unit_float(h):
+    """A uint64 hash as a float in [0, 1): its top 53 bits."""
+    return np.float64(h >> np.uint64(11)) * (1.0 / (1 << 53))
+
+
 def _mix_py(x: int) -> int:
     """splitmix64 of a Python int (for seeds; an array, so uint64 wrap-around does not warn)."""
     return int(splitmix64(np.array([int(x) & _MASK], np.uint64))[0])
@@ -406,7 +412,7 @@ def _worley_write(i, best, second, best_h, channel1, f1, f2, rnd):
     f1[i] = math.sqrt(best)
     f2[i] = math.sqrt(second)
     hh = splitmix64(best_h ^ channel1)
-    rnd[i] = np.float64(hh >> np.uint64(11)) * (1.0 / (1 << 53))
+    rnd[i] = unit_float(hh)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
