@@ -47,7 +47,7 @@ import numpy as np
 from numba import njit, prange
 
 from bake.render.kajiya_kay import HairPoints
-from bake.render.reflect_kernels import lattice_point
+from bake.render.kernels import lattice_point
 from bake.scene.noise import splitmix64, unit_float
 from bake.scene.types import HIT_LIGHTING
 

@@ -133,14 +133,20 @@ def _frame_dir(nx, ny, nz, cos_t, phi):
             cp * tz + sp * bz + cos_t * nz)
 
 
+@njit(cache=True, inline="always")
+def lattice_point(index, count, sx, sy):
+    """Point `index` of a `count`-point rank-1 lattice rotated by (sx, sy)
+    (`bake.render.sampling.lattice`): the one definition the kernels share."""
+    x0 = (index + 0.5) / count + sx
+    x1 = index * _GOLDEN + sy
+    return x0 - math.floor(x0), x1 - math.floor(x1)
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def lattice_points(index, count, shift, out):
     """Rank-1 lattice point index[i] of count[i] points, rotated by shift[i] (see sampling)."""
     for i in prange(out.shape[0]):
-        x = (index[i] + 0.5) / count[i] + shift[i, 0]
-        y = index[i] * _GOLDEN + shift[i, 1]
-        out[i, 0] = x - math.floor(x)
-        out[i, 1] = y - math.floor(y)
+        out[i, 0], out[i, 1] = lattice_point(index[i], count[i], shift[i, 0], shift[i, 1])
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -150,11 +156,8 @@ def repeated_lattice_points(count, shift, out):
     arrays (the same arithmetic, so the same bits)."""
     for i in prange(out.shape[0]):
         j = i // count
-        index = np.float64(i - j * count)
-        x = (index + 0.5) / np.float64(count) + shift[j, 0]
-        y = index * _GOLDEN + shift[j, 1]
-        out[i, 0] = x - math.floor(x)
-        out[i, 1] = y - math.floor(y)
+        out[i, 0], out[i, 1] = lattice_point(np.float64(i - j * count), np.float64(count),
+                                             shift[j, 0], shift[j, 1])
 
 
 @njit(parallel=True, cache=True, error_model="numpy")

@@ -12,8 +12,8 @@ from its row. Three kernels, in pipeline order (`preview.reflect` calls them):
 - `lobe_samples`: lattice point, lobe direction and keep-above for every sample (what
   `bake.render.kernels.lattice_points`, `lobe_directions` and `keep_above` do over
   materialized arrays; `tests/test_reflect_fused.py` holds them bit-equal). Its per-sample
-  steps are inline functions (`lattice_point`, `lobe_direction`, `kept_above`) that those
-  three kernels can be written over.
+  steps are inline functions (`bake.render.kernels.lattice_point`, `lobe_direction`,
+  `kept_above`) that those three kernels can be written over.
 - `split_hits`: after the trace, each ray goes to one of three buckets, compacted in ray
   order: misses (the environment), reads (the cache, with the filter radius `radius` and the
   view footprint `r / h` computed on the way), shaded (traced, as the reference shades them).
@@ -29,7 +29,7 @@ import math
 
 from numba import njit, prange
 
-from bake.render.kernels import _GOLDEN, _frame_dir
+from bake.render.kernels import _frame_dir, lattice_point
 
 # Filter kernels (`bake.scene.types.KERNELS`) as the kernels take them.
 KERNEL_CODES = {"footprint": 0, "paper": 1}
@@ -64,15 +64,6 @@ def filter_radii(code, h, tan_theta, s, out):
     """out[i] = radius(code, h[i], tan_theta[i], s)."""
     for i in prange(out.shape[0]):
         out[i] = radius(code, h[i], tan_theta[i], s)
-
-
-@njit(cache=True, inline="always")
-def lattice_point(index, count, sx, sy):
-    """Point `index` of a `count`-point rank-1 lattice rotated by (sx, sy)
-    (`bake.render.sampling.lattice`)."""
-    x0 = (index + 0.5) / count + sx
-    x1 = index * _GOLDEN + sy
-    return x0 - math.floor(x0), x1 - math.floor(x1)
 
 
 @njit(cache=True, inline="always")
