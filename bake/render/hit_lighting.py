@@ -162,15 +162,12 @@ def _surface_lobe(N, i, wo, lx, ly, lz, spec, n, spread, kl):
 
 
 @njit(cache=True, inline="always")
-def _area_lobe(i, j, hair, spec, n, N, T, wo, P, pos, eu, ev, count, seed, spread, kv):
-    """The specular lobe of hit i averaged over `count` points of area light j, each weighted
-    by its unshadowed irradiance (cosines and 1/d^2; no receiver cosine on a strand, as the
-    bake's moments have none there); see `specular_from_moments`."""
-    nlx = eu[j, 1] * ev[j, 2] - eu[j, 2] * ev[j, 1]
-    nly = eu[j, 2] * ev[j, 0] - eu[j, 0] * ev[j, 2]
-    nlz = eu[j, 0] * ev[j, 1] - eu[j, 1] * ev[j, 0]
-    nl = max(math.sqrt(nlx * nlx + nly * nly + nlz * nlz), 1e-300)
-    nlx, nly, nlz = nlx / nl, nly / nl, nlz / nl
+def _area_lobe(i, j, hair, spec, n, N, T, wo, P, pos, eu, ev, nl, count, seed, spread, kv):
+    """The specular lobe of hit i averaged over `count` points of area light j (corner
+    pos[j], edges eu[j], ev[j], unit emitting normal nl[j]), each weighted by its unshadowed
+    irradiance (cosines and 1/d^2; no receiver cosine on a strand, as the bake's moments
+    have none there); see `specular_from_moments`."""
+    nlx, nly, nlz = nl[j, 0], nl[j, 1], nl[j, 2]
     h = splitmix64(np.uint64(i) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
                    + np.uint64(j))
     sx, sy = unit_float(h), unit_float(splitmix64(h))
@@ -198,7 +195,7 @@ def _area_lobe(i, j, hair, spec, n, N, T, wo, P, pos, eu, ev, count, seed, sprea
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, spread,
-                          tan_view, slope_var, P, area, area_pos, area_u, area_v,
+                          tan_view, slope_var, P, area, area_pos, area_u, area_v, area_n,
                           area_samples, seed):
     """out[i] += sum_l f_spec(wo, mu_l) * spread * E_l * c_l for the points `rows`, with
     light l's moments read from the cache values V (k, C), as `LightMoments.channels` lays
@@ -211,7 +208,8 @@ def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, s
     of the normal by d turns the mirror direction by 2 d, a vMF of variance 4 slope_var per
     axis (concentration 1 / variance), convolved with the view's.
 
-    Area lights (area[l]; corner area_pos[l], edges area_u[l], area_v[l]) with
+    Area lights (area[l]; corner area_pos[l], edges area_u[l], area_v[l], unit normal
+    area_n[l] along area_u x area_v) with
     area_samples > 0: the lobe is averaged over `area_samples` points of the light's
     rectangle seen from the hit P[i] (a rank-1 lattice rotated per hit and `seed`), weighted
     by each point's unshadowed irradiance, times the cache's shadowed E_l (a ratio estimator:
@@ -230,7 +228,7 @@ def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, s
                 continue
             if area[j] and area_samples > 0:
                 f = _area_lobe(i, j, hair[i], spec[i], shin[i], N, T, wo, P, area_pos, area_u,
-                               area_v, area_samples, seed, spread, kv)
+                               area_v, area_n, area_samples, seed, spread, kv)
                 for c in range(3):
                     out[i, c] += f * e * light_rgb[j, c]
                 continue
@@ -293,11 +291,11 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None, spread=Tru
     if fur is not None:
         hair[fur.rows] = True
         T = np.ascontiguousarray(fur.T, np.float64)
-    area, pos, eu, ev = _area_lights(scene)
+    area, pos, eu, ev, nl = _area_lights(scene)
     specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, T, wo,
                           np.ascontiguousarray(values), light_colors(scene), bool(spread),
                           _per_point(tan_view, k), _per_point(slope_var, k),
-                          np.ascontiguousarray(surf.P, np.float64), area, pos, eu, ev,
+                          np.ascontiguousarray(surf.P, np.float64), area, pos, eu, ev, nl,
                           int(area_samples), int(seed) & 0xFFFFFFFF)
     return out
 
@@ -309,14 +307,20 @@ def pattern_seed(seed, batch) -> int:
 
 
 def _area_lights(scene):
-    """Per light: whether it is an area light, and its corner and edges (zeros otherwise)."""
+    """Per light: whether it is an area light, its corner, edges and unit emitting normal
+    (u x v, as `kernels.light_samples` takes it; zeros for other lights), made once per read
+    rather than per hit."""
     n = len(scene.lights)
     area = np.array([li.type == "area" for li in scene.lights], np.bool_)
-    pos, eu, ev = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    pos, eu, ev, nl = (np.zeros((n, 3)) for _ in range(4))
     for j, li in enumerate(scene.lights):
         if area[j]:
             pos[j], eu[j], ev[j] = li.position, li.u, li.v
-    return area, pos, eu, ev
+            u, v = eu[j], ev[j]
+            c = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+            length = max(math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]), 1e-300)
+            nl[j] = [c[0] / length, c[1] / length, c[2] / length]
+    return area, pos, eu, ev, nl
 
 
 def _per_point(x, k):

@@ -23,7 +23,7 @@ def relief_kernel(P, N, dents, dent_seeds, weights, scratches, scratch_dir, laye
                   scratch_seeds, table, primes, max_slope, out):
     """out (n, 3) = the bumped unit normals of P (n, 3) with normals N (n, 3).
 
-    dents: (amplitude, scale, octave count) or empty; dent_seeds (octaves,): each octave's
+    dents: (amplitude, scale) or empty; dent_seeds (octaves,): each octave's
     splitmix64 seed; weights (n, octaves) each point's share of each octave, or (0, 0) for
     all. scratches: (depth x gain, density, stretch, groove half-width) or empty;
     scratch_dir (3,) unit; layers (L, 2): (frequency, amplitude); scratch_seeds (L,)."""
