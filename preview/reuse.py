@@ -4,7 +4,7 @@ A glossy reflection at 16 samples is noisy mostly where the lobe straddles a vis
 (the cup's silhouette against the wall): the cache's filter radius smooths what each ray
 reads, not which object it hits. The rays of nearby pixels sample almost the same lobe, and
 their hits are already paid for, so each pixel p also takes the kept samples (`SHARED` of
-its s, every stride-th) of up to `neighbours` pixels q around it, reconnected to its own
+its s, every stride-th) of about `neighbours` pixels q around it, reconnected to its own
 point (Stachowiak 2015, "Stochastic screen-space reflections"; Lumen reconstructs its
 reflections the same way):
 
@@ -28,18 +28,21 @@ is divided by the sum of the weights (1 in expectation), so a constant reads bac
 
 What makes a neighbour unusable for p, because reconnecting assumes the segment from P_p to
 x is as unoccluded as the one from P_q:
-- q is another object, faces another way (N_q . N_p < cos 25 deg), or lies off p's tangent
-  plane by more than its distance along it (a step, a crease);
+- q is another object, faces another way (N_q . N_p < cos 25 deg), or lies off p's or q's
+  tangent plane by more than its distance along it (a step, a crease);
 - seen from the nearest hit of either pixel, the two points are more than `BASELINE` times
-  p's lobe width apart: at a contact, where parallax between the pixels is large, hits and
-  misses would swap between them;
+  the narrower of their lobe widths apart: at a contact, where parallax between the pixels
+  is large, hits and misses would swap between them;
 and a sample (for every technique's density alike): x much closer to one point than the
 other (|x - P_p| / |x - P_q| outside [0.8, 1.25]), or d' under p's geometric surface.
 
-Neighbours are drawn per pixel from the pixels of a disk of `radius` (a run of a fixed
-shuffled list from a start hashed per pixel, so no two are the same pixel and the pattern
-does not show as structure); the image stays a function of the seed. The traced method does
-not reuse by default: it is the reference the cache is measured against.
+Neighbours are drawn per pair: each pixel pair {p, q} of a disk of `radius` is drawn with
+probability `neighbours` / (the disk's pixel count), a hash of the pair and the seed, and
+the tests above are symmetric, so q reuses p exactly when p reuses q. That halves the work:
+p's samples seen from q give q's neighbour sum and p's own weights against q from the
+same densities (and the other way round), so each linked pair is evaluated once, for both
+(`_pair_sums`). The image stays a function of the seed, not of the thread count. The
+traced method does not reuse by default: it is the reference the cache is measured against.
 """
 
 from __future__ import annotations
@@ -49,9 +52,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from bake.scene.noise import splitmix64
+from bake.scene.noise import splitmix64, unit_float
 
-NEIGHBOURS = 16  # pixels whose samples each pixel reuses (the cache method's default)
+NEIGHBOURS = 16  # pixels each pixel reuses, on average before the tests (the cache's default)
 SHARED = 16  # samples per pixel offered to its neighbours (bounds the memory: k x SHARED)
 RADIUS = 3.0  # pixels: the disk the neighbours come from
 _COS_NORMALS = math.cos(math.radians(25.0))
@@ -151,95 +154,141 @@ def _own_densities(G, miss, shared, S, nearest):
 
 
 @njit(cache=True, inline="always", fastmath=_FAST)
-def _neighbour_sum(g, S, first, shared, m, nc, K):
-    """One neighbour's kept samples (S columns first..first+shared) at the point of record
-    g, the canonical technique: sum of (1/K) p_c L / (m p_q + nc p_c) and of the weights."""
+def _one_way(g, S, first, shared, m, nc_a, k_a, nc_b, w_b):
+    """The kept samples of point b (S columns first..first+shared) reconnected to point a
+    (record g): both uses a linked pair (a, b) has for them, from one density each.
+    Returned: a's neighbour sum, sum of (1/K_a) p_a L / (m p_b + nc_a p_a) and of its
+    weights (p_a: a's density of the reconnected direction, p_b: b's own, times the
+    measure change). Added to w_b[t]: b's own weight against a, nc_b p_b / (m p_a + nc_b p_b),
+    or 1 where the reconnection is refused (a cannot sample it)."""
     a0 = a1 = a2 = wsum = 0.0
-    for i in range(first, first + shared):
+    for t in range(shared):
+        i = first + t
         d0, d1, d2, lu, jac = _seen_from(g, S, i)
-        pc = _pdf(g, d0, d1, d2, lu)
+        pa = _pdf(g, d0, d1, d2, lu)
         src = S[_SSRC, i]
-        f = pc / (K * max(m * src * jac + nc * pc, 1e-300)) * ((src > 0.0) & (jac > 0.0))
+        sj = src * jac
+        f = pa / (k_a * max(m * sj + nc_a * pa, 1e-300)) * ((src > 0.0) & (jac > 0.0))
         a0 += f * S[_SL, i]
         a1 += f * S[_SL + 1, i]
         a2 += f * S[_SL + 2, i]
         wsum += f
+        own = nc_b * sj / max(m * pa + nc_b * sj, 1e-300)
+        w_b[t] += own if jac > 0.0 else 1.0
     return a0, a1, a2, wsum
 
 
-@njit(cache=True, inline="always", fastmath=_FAST)
-def _add_own_weights(g, S, first, shared, m, nc, w):
-    """w[t] += nc p_c / (m p_q + nc p_c) for the canonical point's kept samples t (S columns
-    first..), p_q being the density of the neighbour of record g over its directions."""
-    for t in range(shared):
-        i = first + t
-        e0, e1, e2, lu, jac = _seen_from(g, S, i)
-        # q's density there, over p's directions: pdf_q / (the ratio for q)
-        pq = _pdf(g, e0, e1, e2, lu) / max(jac, 1e-300) * (jac > 0.0)
-        pc = S[_SSRC, i]
-        w[t] += nc * pc / max(m * pq + nc * pc, 1e-300)
+@njit(cache=True, inline="always")
+def _drawn(a, b, seed, chance):
+    """Whether the pixel pair {a, b} (flat indices) is drawn, with probability `chance`: a
+    hash of the unordered pair and the seed, so a and b agree."""
+    lo, hi = np.uint64(min(a, b)), np.uint64(max(a, b))
+    h = splitmix64(splitmix64(lo * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)) + hi)
+    return unit_float(h) < chance
 
 
-@njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
-def _reuse(width, height, px, py, index, G, obj, shared, S, nearest, offsets, seed, spread,
-           baseline, canonical, eligible, mean, chosen, wc, out):
-    k = px.shape[0]
-    n_off = offsets.shape[0]
-    budget = chosen.shape[1]
-    m = float(shared)
-    for p in prange(k):
-        out[p, 0], out[p, 1], out[p, 2] = mean[p, 0], mean[p, 1], mean[p, 2]
-        if not eligible[p]:
-            continue
-        # this pixel's neighbours: `budget` consecutive offsets of the (shuffled) disk, from
-        # a start hashed from its position and the seed; distinct, so none counts twice
-        h = splitmix64(np.uint64(py[p] * width + px[p]) * np.uint64(0x9E3779B97F4A7C15)
-                       + np.uint64(seed))
-        start = int(h % np.uint64(n_off))
+@njit(cache=True, inline="always")
+def _linked(p, q, G, obj, eligible, spread, nearest, baseline):
+    """Whether reflector pixels p and q may reuse each other's samples (the module
+    docstring): the same test both ways round."""
+    if not (eligible[p] and eligible[q]) or obj[q] != obj[p]:
+        return False
+    if (G[q, _N] * G[p, _N] + G[q, _N + 1] * G[p, _N + 1]
+            + G[q, _N + 2] * G[p, _N + 2]) < _COS_NORMALS:
+        return False
+    ex, ey, ez = G[q, _P] - G[p, _P], G[q, _P + 1] - G[p, _P + 1], G[q, _P + 2] - G[p, _P + 2]
+    apart2 = ex * ex + ey * ey + ez * ez
+    # off either one's tangent plane by more than along it: a step, a crease
+    off_p = abs(ex * G[p, _NG] + ey * G[p, _NG + 1] + ez * G[p, _NG + 2])
+    off_q = abs(ex * G[q, _NG] + ey * G[q, _NG + 1] + ez * G[q, _NG + 2])
+    off2 = max(off_p, off_q) ** 2
+    if off2 > apart2 - off2:
+        return False
+    # parallax: seen from the nearest thing either pixel reflects, the two points must
+    # subtend a small part of the narrower lobe, or hits and misses swap between them
+    limit = baseline * min(spread[p], spread[q]) * min(nearest[p], nearest[q])
+    return apart2 <= limit * limit
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _count_links(width, height, px, py, index, G, obj, offsets, seed, chance, spread,
+                 nearest, baseline, eligible, links):
+    """links[p]: how many pixels of the disk around p are drawn with it and linked."""
+    for p in prange(px.shape[0]):
         K = 0
-        for o in range(min(budget, n_off)):
-            qx = px[p] + offsets[(start + o) % n_off, 0]
-            qy = py[p] + offsets[(start + o) % n_off, 1]
+        for o in range(offsets.shape[0]):
+            qx, qy = px[p] + offsets[o, 0], py[p] + offsets[o, 1]
             if qx < 0 or qy < 0 or qx >= width or qy >= height:
                 continue
             q = index[qy * width + qx]
-            if q < 0 or q == p or not eligible[q] or obj[q] != obj[p]:
+            if (q >= 0 and _drawn(py[p] * width + px[p], qy * width + qx, seed, chance)
+                    and _linked(p, q, G, obj, eligible, spread, nearest, baseline)):
+                K += 1
+        links[p] = K
+
+
+@njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
+def _pair_sums(width, height, stripe, order, index, G, obj, shared, S, half, seed, chance,
+               spread, nearest, baseline, eligible, links, nc, sums, wc):
+    """Every linked pair once, from the pixel whose offset to the other is in `half` (the
+    disk's offsets with dy > 0, or dy = 0 and dx > 0): both directions' samples, added to
+    both pixels' neighbour sums (sums[., :4]) and own weights (wc). A pair reaches at most
+    `stripe` rows down, so stripes of that many rows two apart never write the same pixel:
+    order[par] lists the stripes of parity par (-1: padding), run in parallel per parity;
+    within a stripe one thread walks the pixels in order, so the sums do not depend on the
+    thread count."""
+    m = float(shared)
+    for par in range(2):
+        for j in prange(order.shape[1]):
+            s = order[par, j]
+            if s < 0:
                 continue
-            if (G[q, _N] * G[p, _N] + G[q, _N + 1] * G[p, _N + 1]
-                    + G[q, _N + 2] * G[p, _N + 2]) < _COS_NORMALS:
-                continue
-            ex, ey = G[q, _P] - G[p, _P], G[q, _P + 1] - G[p, _P + 1]
-            ez = G[q, _P + 2] - G[p, _P + 2]
-            off_plane = abs(ex * G[p, _NG] + ey * G[p, _NG + 1] + ez * G[p, _NG + 2])
-            apart2 = ex * ex + ey * ey + ez * ez
-            if off_plane * off_plane > apart2 - off_plane * off_plane:
-                continue
-            # parallax: seen from the nearest thing either pixel reflects, the two points
-            # must subtend a small part of p's lobe, or hits and misses swap between them
-            limit = baseline * spread[p] * min(nearest[p], nearest[q])
-            if apart2 > limit * limit:
-                continue
-            chosen[p, K] = q
-            K += 1
+            for y in range(s * stripe, min((s + 1) * stripe, height)):
+                for x in range(width):
+                    p = index[y * width + x]
+                    if p < 0 or links[p] == 0:
+                        continue
+                    for o in range(half.shape[0]):
+                        qx, qy = x + half[o, 0], y + half[o, 1]
+                        if qx < 0 or qx >= width or qy >= height:
+                            continue
+                        q = index[qy * width + qx]
+                        if q < 0 or links[q] == 0:
+                            continue
+                        if not (_drawn(y * width + x, qy * width + qx, seed, chance)
+                                and _linked(p, q, G, obj, eligible, spread, nearest,
+                                            baseline)):
+                            continue
+                        b0, b1, b2, bw = _one_way(_row(G, p), S, q * shared, shared, m, nc[p],
+                                                  links[p], nc[q], wc[q])
+                        sums[p, 0] += b0
+                        sums[p, 1] += b1
+                        sums[p, 2] += b2
+                        sums[p, 3] += bw
+                        b0, b1, b2, bw = _one_way(_row(G, q), S, p * shared, shared, m, nc[q],
+                                                  links[q], nc[p], wc[p])
+                        sums[q, 0] += b0
+                        sums[q, 1] += b1
+                        sums[q, 2] += b2
+                        sums[q, 3] += bw
+
+
+@njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
+def _finish(shared, S, mean, links, sums, wc, out):
+    """Each pixel's estimate from its neighbour sums and own weights (module docstring)."""
+    m = float(shared)
+    for p in prange(mean.shape[0]):
+        out[p, 0], out[p, 1], out[p, 2] = mean[p, 0], mean[p, 1], mean[p, 2]
+        K = links[p]
         if K == 0:
             continue
-        # pairwise MIS: n_c p_c / K against each neighbour's n_i p_i (module docstring)
-        nc = canonical / K
-        gp = _row(G, p)
-        a0 = a1 = a2 = wsum = 0.0
-        # the neighbours' samples: sum_i sum_j (1/K) p_c L / (m p_i + nc p_c)
-        for a in range(K):
-            b0, b1, b2, bw = _neighbour_sum(gp, S, chosen[p, a] * shared, shared, m, nc, K)
-            a0, a1, a2, wsum = a0 + b0, a1 + b1, a2 + b2, wsum + bw
+        a0, a1, a2, wsum = sums[p, 0], sums[p, 1], sums[p, 2], sums[p, 3]
         # the own samples keep w_c = (1/K) sum_q nc p_c / (m p_q + nc p_c) of their weight
         # (1 for one outside what its lobe's pdf says, which no neighbour can take). All s
         # of them are in the mean, only the kept m are known one by one: the mean weighs
         # their average w_c and the kept ones add their deviation from it, so the strata of
         # all s stay whole (exactly (1/s) sum w_c L when all are kept)
         w = wc[p]
-        w[:] = 0.0
-        for a in range(K):
-            _add_own_weights(_row(G, chosen[p, a]), S, p * shared, shared, m, nc, w)
         wbar = 0.0
         for t in range(shared):
             w[t] = w[t] / K if S[_SSRC, p * shared + t] > 0.0 else 1.0
@@ -254,6 +303,18 @@ def _reuse(width, height, px, py, index, G, obj, shared, S, nearest, offsets, se
         # normalised by the weights' sum (1 in expectation): a constant reads back exactly
         if wsum > 1e-6:
             out[p, 0], out[p, 1], out[p, 2] = a0 / wsum, a1 / wsum, a2 / wsum
+
+
+def _stripe_order(n: int) -> np.ndarray:
+    """(2, ceil(n/2)): the even stripes of n, then the odd ones (-1 padding), each in a
+    fixed shuffled order so that the threads' contiguous shares of a parity hold about as
+    many reflector pixels (reflectors crowd into some rows: a counter, a floor)."""
+    rng = np.random.default_rng(0x57121E)
+    order = np.full((2, -(-n // 2)), -1, np.int64)
+    for par in range(2):
+        own = np.arange(par, n, 2)
+        order[par, :len(own)] = rng.permutation(own)
+    return order
 
 
 def disk_offsets(radius: float) -> np.ndarray:
@@ -301,6 +362,19 @@ class SharedSamples:
         return self.S[_SL:_SL + 3].T
 
 
+def point_records(surf, wo, lobe) -> np.ndarray:
+    """Each point's record G (k, 19) as the kernels read it (the `_P`.. columns)."""
+    G = np.empty((len(wo), 19))
+    for col, field in ((_P, surf.P), (_NG, surf.Ng), (_N, surf.N), (_R, lobe.R), (_WO, wo)):
+        G[:, col:col + 3] = field
+    cos_max = np.cos(lobe.theta)
+    G[:, _COS] = cos_max
+    G[:, _INV_OMEGA] = 1.0 / (2.0 * np.pi * np.maximum(1.0 - cos_max, 1e-12))
+    G[:, _A2] = np.maximum(lobe.alpha, 1e-4) ** 2
+    G[:, _GGX] = lobe.is_ggx
+    return G
+
+
 def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, *,
           neighbours=NEIGHBOURS, radius=RADIUS, baseline=None, seed=0, eligible=None):
     """Each reflector pixel's mean reflected radiance (k,3) with its neighbours' samples
@@ -316,24 +390,28 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
         return out
     index = np.full(width * height, -1, np.int64)
     index[rpix] = np.arange(k)
-    G = np.empty((k, 19))
-    for col, field in ((_P, surf.P), (_NG, surf.Ng), (_N, surf.N), (_R, lobe.R), (_WO, wo)):
-        G[:, col:col + 3] = field
-    cos_max = np.cos(lobe.theta)
-    G[:, _COS] = cos_max
-    G[:, _INV_OMEGA] = 1.0 / (2.0 * np.pi * np.maximum(1.0 - cos_max, 1e-12))
-    G[:, _A2] = np.maximum(lobe.alpha, 1e-4) ** 2
-    G[:, _GGX] = lobe.is_ggx
+    G = point_records(surf, wo, lobe)
     S, nearest = samples.S, np.empty(k)
     _own_densities(G, samples.miss, samples.shared, S, nearest)
     # the lobe's angular half-width as a tangent: the cone's, or about 2 alpha for GGX
     spread = np.where(lobe.is_ggx, 2.0 * lobe.alpha, np.tan(lobe.theta))
-    _reuse(int(width), int(height), (rpix % width).astype(np.int64),
-           (rpix // width).astype(np.int64), index, G,
-           np.ascontiguousarray(surf.obj, np.int64), samples.shared, S, nearest,
-           disk_offsets(radius), int(seed) & 0xFFFFFFFF, spread,
-           float(BASELINE if baseline is None else baseline), canonical_count(s),
-           np.ones(k, np.bool_) if eligible is None else np.ascontiguousarray(eligible, np.bool_),
-           np.ascontiguousarray(mean, np.float64), np.empty((k, int(neighbours)), np.int64),
-           np.empty((k, samples.shared)), out)
+    px, py = (rpix % width).astype(np.int64), (rpix // width).astype(np.int64)
+    offsets = disk_offsets(radius)
+    chance = min(1.0, float(neighbours) / max(len(offsets), 1))
+    obj = np.ascontiguousarray(surf.obj, np.int64)
+    eligible = (np.ones(k, np.bool_) if eligible is None
+                else np.ascontiguousarray(eligible, np.bool_))
+    baseline = float(BASELINE if baseline is None else baseline)
+    seed = int(seed) & 0xFFFFFFFF
+    links = np.empty(k, np.int64)
+    _count_links(int(width), int(height), px, py, index, G, obj, offsets, seed, chance,
+                 spread, nearest, baseline, eligible, links)
+    nc = canonical_count(s) / np.maximum(links, 1)
+    stripe = max(1, int(np.floor(radius)))
+    half = offsets[(offsets[:, 1] > 0) | ((offsets[:, 1] == 0) & (offsets[:, 0] > 0))]
+    sums, wc = np.zeros((k, 4)), np.zeros((k, samples.shared))
+    _pair_sums(int(width), int(height), stripe, _stripe_order(-(-int(height) // stripe)),
+               index, G, obj, samples.shared, S, half, seed, chance, spread, nearest,
+               baseline, eligible, links, nc, sums, wc)
+    _finish(samples.shared, S, np.ascontiguousarray(mean, np.float64), links, sums, wc, out)
     return out

@@ -5,6 +5,7 @@ its mean (a ball touching a glossy floor: contacts, silhouettes and misses)."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 from numba import njit
@@ -17,7 +18,19 @@ from bake.render.sampling import ggx_reflect_pdf
 from bake.scene.load import scene_from_dict
 from preview.metrics import rmse
 from preview.reflect import Context, render
-from preview.reuse import SharedSamples, _pdf, _row, disk_offsets, reuse
+from preview.reuse import (
+    _SL,
+    _SSRC,
+    SharedSamples,
+    _drawn,
+    _pdf,
+    _row,
+    _seen_from,
+    canonical_count,
+    disk_offsets,
+    point_records,
+    reuse,
+)
 from tests.conftest import ball_on_floor
 
 SIZE = (64, 36)
@@ -240,3 +253,86 @@ def test_densities_are_the_samplers_own():
     np.testing.assert_allclose(densities(G, d, lengths), np.where(inside, G[:, 16], 0.0),
                                rtol=1e-12)
     assert 0 < inside.sum() < n
+
+
+def _per_pixel_estimate(mean, kept, s, width, height, G, radius):
+    """The estimator of `preview.reuse`'s docstring written per pixel, in plain Python: each
+    pixel p with every pixel of its disk as a neighbour (all linked here), its neighbours'
+    samples summed and its own weights made against each of them, one pixel at a time."""
+    m, S = kept.shared, kept.S
+    nc_all = canonical_count(s)
+    out = mean.copy()
+    for p in range(width * height):
+        px, py = p % width, p // width
+        qs = [qy * width + qx for qy in range(height) for qx in range(width)
+              if 0 < (qx - px) ** 2 + (qy - py) ** 2 <= radius * radius]
+        K, gp = len(qs), _row(G, p)
+        nc = nc_all / K
+        acc, wsum, w = np.zeros(3), 0.0, np.zeros(m)
+        for q in qs:
+            gq = _row(G, q)
+            for t in range(m):
+                i = q * m + t  # q's sample, seen from p
+                d0, d1, d2, lu, jac = _seen_from(gp, S, i)
+                pc, src = _pdf(gp, d0, d1, d2, lu), S[_SSRC, i]
+                if src > 0 and jac > 0:
+                    f = pc / (K * (m * src * jac + nc * pc))
+                    acc, wsum = acc + f * S[_SL:_SL + 3, i], wsum + f
+                i = p * m + t  # p's own sample, seen from q
+                d0, d1, d2, lu, jac = _seen_from(gq, S, i)
+                pq = _pdf(gq, d0, d1, d2, lu) / jac if jac > 0 else 0.0
+                if S[_SSRC, i] > 0:
+                    w[t] += nc * S[_SSRC, i] / (m * pq + nc * S[_SSRC, i])
+        own = S[_SSRC, p * m:(p + 1) * m]
+        w = np.where(own > 0, w / K, 1.0)
+        wbar = w.mean()
+        acc = acc + wbar * mean[p] + ((w - wbar) / m) @ S[_SL:_SL + 3, p * m:(p + 1) * m].T
+        out[p] = acc / (wsum + wbar)
+    return out
+
+
+def test_each_pair_once_is_the_per_pixel_estimator():
+    """The kernel evaluates each linked pair once for both pixels (`_pair_sums`); on a
+    5x4 image with every disk pair drawn and linked, each pixel's estimate is the per-pixel
+    formula's, neighbours' sums and own weights alike; and it does not depend on the thread
+    count (the stripes' order is fixed)."""
+    rng = np.random.default_rng(3)
+    w, h, s = 5, 4, 8
+    k = w * h
+    surf, wo, lobe = _plane_pixels(k)
+    surf.P[:, 0], surf.P[:, 2] = 0.01 * (np.arange(k) % w), 0.01 * (np.arange(k) // w)
+    N = surf.N + 0.05 * rng.normal(size=(k, 3))
+    surf = Surface(surf.P, surf.Ng, N / np.linalg.norm(N, axis=1, keepdims=True), surf.uv,
+                   surf.obj)
+    wo = np.array([0.0, 0.8, 0.6])[None].repeat(k, 0)
+    lobe = Lobe(lobe.R, rng.random(k) < 0.5, lobe.theta, np.full(k, 0.3), lobe.reflectivity)
+    kept = SharedSamples(k, samples=s)
+    d = np.array([0.0, 1.0, 0.0]) + 0.2 * rng.normal(size=(k * s, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    kept.miss[:] = rng.random(k * s) < 0.3
+    dist = rng.uniform(0.5, 2.0, k * s)[:, None]
+    kept.X[:] = np.where(kept.miss[:, None], d, np.repeat(surf.P, s, axis=0) + dist * d)
+    kept.L[:] = rng.uniform(0.0, 2.0, (k * s, 3))
+    mean = rng.uniform(0.0, 2.0, (k, 3))
+    args = (mean, kept, s, np.arange(k), w, h, surf, wo, lobe)
+    out = reuse(*args, neighbours=100, radius=1.5)  # more than the disk's 8: all drawn
+    want = _per_pixel_estimate(mean, kept, s, w, h, point_records(surf, wo, lobe), 1.5)
+    np.testing.assert_allclose(out, want, rtol=1e-9)
+    assert np.abs(out - mean).max() > 0.05  # the neighbours did count
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = reuse(*args, neighbours=100, radius=1.5)
+    finally:
+        numba.set_num_threads(threads)
+    np.testing.assert_array_equal(one, out)
+
+
+def test_pairs_are_drawn_for_both_pixels_with_the_asked_chance():
+    """A pair is drawn (`_drawn`) for both of its pixels alike, with the asked probability."""
+    rng = np.random.default_rng(5)
+    a, b = rng.integers(0, 1 << 20, 20000), rng.integers(0, 1 << 20, 20000)
+    drawn = np.array([_drawn(x, y, 9, 0.3) for x, y in zip(a, b, strict=True)])
+    back = [_drawn(y, x, 9, 0.3) for x, y in zip(a[:500], b[:500], strict=True)]
+    np.testing.assert_array_equal(back, drawn[:500])
+    assert abs(drawn.mean() - 0.3) < 0.015
