@@ -11,7 +11,7 @@ import pytest
 
 from bake.cache.brickmap import build_brickmap, lookup
 from bake.cache.cachefile import load_brickmap, save_brickmap
-from bake.cache.normal_bins import AXES, bin_weights, normal_weights
+from bake.cache.normal_bins import AXES, READ_FLOOR, bin_weights, normal_weights, read_weights
 
 
 # ---------------------------------------------------------------------------------------
@@ -27,8 +27,14 @@ def reference_bin_weights(N):
     return np.where(good, w / np.where(good, total, 1.0), 1.0 / 6.0)
 
 
+def reference_read_weights(N):
+    """(n, 6) the read's weights: the bin weights less READ_FLOOR, clamped, renormalised."""
+    v = np.maximum(reference_bin_weights(N) - READ_FLOOR, 0.0)
+    return v / v.sum(axis=1, keepdims=True)
+
+
 def reference_lookup_bins(bm, P, r, N):
-    """Each bin read on its own by the plain read, weighted by w_k(N) * coverage_k."""
+    """Each bin read on its own by the plain read, weighted by v_k(N) * coverage_k."""
     bins = bm.bins
     P = np.asarray(P, dtype=np.float64)
     lead = P.shape[:-1]
@@ -36,7 +42,7 @@ def reference_lookup_bins(bm, P, r, N):
     n = flat.shape[0]
     r = np.asarray(r, dtype=np.float64)
     r = np.broadcast_to(r.reshape(1) if r.size == 1 else r.reshape(-1), (n,))
-    w = reference_bin_weights(np.broadcast_to(np.asarray(N, np.float64).reshape(-1, 3), (n, 3)))
+    w = reference_read_weights(np.broadcast_to(np.asarray(N, np.float64).reshape(-1, 3), (n, 3)))
     C = bins[0].channels
     num = np.zeros((n, C))
     den = np.zeros(n)
@@ -133,6 +139,22 @@ def test_bin_weights_equal_their_numpy_definition():
     # ...and its bins are AXES's, in order.
     for k, a in enumerate(AXES):
         assert normal_weights(*a) == tuple(np.eye(6)[k])
+
+
+def test_read_weights_skip_the_bins_barely_leant_into_and_stay_continuous():
+    """The read's weights (`read_weights`): their numpy definition; a nearly axis-aligned
+    normal reads one bin (the splat's weights touch three); and they are continuous in N:
+    along a fine path of normals through every octant no weight jumps."""
+    rng = np.random.default_rng(4)
+    N = np.concatenate([rng.normal(size=(2000, 3)), [[0, 0, 0], [np.nan, 0, 1], [-1e-5, 1, 1e-4]]])
+    v = np.array([read_weights(*map(float, row)) for row in N])
+    np.testing.assert_allclose(v, reference_read_weights(N), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(v.sum(axis=1), 1.0, rtol=1e-12)
+    assert (bin_weights(N[-1:]) > 0).sum() == 3 and (v[-1] > 0).sum() == 1
+    t = np.linspace(0.0, 4 * np.pi, 200001)[:, None]
+    path = np.hstack([np.cos(t), np.sin(1.3 * t), np.cos(0.7 * t + 0.4)])
+    w = np.array([read_weights(*row) for row in path[::10]])
+    assert np.abs(np.diff(w, axis=0)).max() < 0.02  # steps of 0.0006 rad: no jumps
 
 
 def test_binned_read_equals_the_per_bin_python_read(binned):

@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit, prange
 
 from bake.cache.grid import pack_keys, read_level
-from bake.cache.normal_bins import normal_weights
+from bake.cache.normal_bins import read_weights
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing multiplier
 _CHUNK = 1024  # points per parallel work item: amortizes the per-item scratch arrays
@@ -342,8 +342,8 @@ def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, 
 
     The bins are packed like one map of several maps' levels (`Brickmap` does it once): bin
     m's level l has table toff[tl[m] + l], depth depths[m]; all share the root cube (o,
-    size). N has length 1 (shared) or len(P), as r. Per point: the bin weights w_m(N)
-    (`bake.cache.normal_bins.normal_weights`), then for each bin with w_m > 0 its filtered
+    size). N has length 1 (shared) or len(P), as r. Per point: the read's bin weights w_m(N)
+    (`bake.cache.normal_bins.read_weights`), then for each bin with w_m > 0 its filtered
     read (rgb_m, cov_m, rounded to float32 as a plain read's result is), summed as
     num = sum w_m cov_m rgb_m and den = sum w_m cov_m in bin order; rgb = num / den (0
     where den = 0), coverage = min(den, 1). A bin's coverage weighs its colour, so a bin
@@ -366,7 +366,7 @@ def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, 
             if not (o[0] <= px <= hi_x and o[1] <= py <= hi_y and o[2] <= pz <= hi_z):
                 continue  # (NaN too, as in lookup_kernel: every bin would read nothing)
             j = i if N.shape[0] > 1 else 0
-            w = normal_weights(N[j, 0], N[j, 1], N[j, 2])
+            w = read_weights(N[j, 0], N[j, 1], N[j, 2])
             ri = r[i] if r.shape[0] > 1 else r[0]
             for c in range(C):
                 num[c] = 0.0

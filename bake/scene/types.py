@@ -136,7 +136,7 @@ class Scene:
     # this many of the cache's finest voxels are shaded, not read (the near field: contacts, a
     # cup seen in the pot beside it): the reflection there is sharper than the cache holds.
     # 0: every hit read. README, "Near field".
-    near_field: float = 4.0
+    near_field: float = 2.0
 
     def reflector_mask(self) -> np.ndarray:
         """(objects,) bool: which objects show reflections (`SceneObject.shows_reflections`)."""

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from bake.cache.normal_bins import READ_FLOOR
 from preview.viewer import glsl
 
 MAX_LEVELS = 22  # BM_MAX_LEVELS in brickmap.glsl
@@ -127,7 +128,9 @@ class GpuBrickmap:
     @property
     def defines(self):
         """Compile-time defines of programs that read this map (brickmap.glsl)."""
-        return {"BM_BINS": 1} if self.n_maps == MAX_MAPS else {}
+        if self.n_maps != MAX_MAPS:
+            return {}
+        return {"BM_BINS": 1, "BM_READ_FLOOR": repr(float(READ_FLOOR))}
 
     def bind(self, prog, texture_unit=0):
         """Set a program's brickmap uniforms; the atlas and table take units u and u+1."""

@@ -160,9 +160,10 @@ vec4 bm_lookup(vec3 P, float r, int fixed_level) {
     return bm_lookup_map(0, P, r, fixed_level);
 }
 
-// bake.cache.brickmap.lookup with normals: the bins weighted by w_k(N) * coverage_k, where
-// w_k(N) = max(0, N . a_k)^2 / sum (1/6 each for a zero or NaN normal); the plain read for a
-// map without bins.
+// bake.cache.brickmap.lookup with normals: the bins weighted by v_k(N) * coverage_k, where
+// w_k(N) = max(0, N . a_k)^2 / sum (1/6 each for a zero or NaN normal) and v_k its
+// normal_bins.read_weights (less the floor, renormalized); the plain read for a map without
+// bins.
 vec4 bm_lookup_normal(vec3 P, vec3 N, float r) {
 #ifndef BM_BINS
     return bm_lookup_map(0, P, r, -1);
@@ -177,10 +178,16 @@ vec4 bm_lookup_normal(vec3 P, vec3 N, float r) {
                           pos.z * pos.z, neg.z * neg.z);
     float total = w[0] + w[1] + w[2] + w[3] + w[4] + w[5];
     bool good = finite && total > 0.0;
+    // normal_bins.read_weights: less BM_READ_FLOOR, clamped, renormalized
+    float kept = 0.0;
+    for (int k = 0; k < 6; ++k) {
+        w[k] = max((good ? w[k] / total : 1.0 / 6.0) - BM_READ_FLOOR, 0.0);
+        kept += w[k];
+    }
     vec3 num = vec3(0.0);
     float den = 0.0;
     for (int k = 0; k < 6; ++k) {
-        float wk = good ? w[k] / total : 1.0 / 6.0;
+        float wk = w[k] / kept;
         if (wk <= 0.0) continue;
         vec4 v = bm_lookup_map(1 + k, P, r, -1);
         num += wk * v.a * v.rgb;
