@@ -182,14 +182,16 @@ def _area_lobe(i, j, hair, spec, n, N, T, wo, P, pos, eu, ev, nl, count, seed, s
         dl = math.sqrt(d2)
         lx, ly, lz = lx / dl, ly / dl, lz / dl
         w = max(-(lx * nlx + ly * nly + lz * nlz), 0.0) / d2
+        if not hair:
+            w *= max(N[i, 0] * lx + N[i, 1] * ly + N[i, 2] * lz, 0.0)
+        if not w > 0:
+            continue  # the light's back, or under the surface: no lobe to evaluate
         if hair:
             f = _strand_lobe(T, i, wo, lx, ly, lz, spec, n)
         else:
-            w *= max(N[i, 0] * lx + N[i, 1] * ly + N[i, 2] * lz, 0.0)
             f = _surface_lobe(N, i, wo, lx, ly, lz, spec, n, widen, kv)
-        if w > 0:
-            num += w * f
-            den += w
+        num += w * f
+        den += w
     return num / den if den > 0 else 0.0
 
 

@@ -117,8 +117,16 @@ def _sample_points(k, count, rng, strata):
         # samples it stays stratified but is independent of the reflection direction (which
         # uses the strata in order). Sharing the order would tie each light sample to its
         # direction sample and bias the pixel's mean.
-        perm = np.argsort(rng.random((pixels, of)), axis=1)
-        index = perm[pixel, np.asarray(index, np.int64)].astype(np.float64)
+        keys = rng.random((pixels, of))
+        # only the pixels with a point here are sorted (the near field shades few of a
+        # batch's pixels); the draws stay the same, so the permutations do too
+        used = np.zeros(pixels, np.bool_)
+        used[pixel] = True
+        rows = np.flatnonzero(used)
+        slot = np.empty(pixels, np.int64)
+        slot[rows] = np.arange(len(rows))
+        perm = np.argsort(keys[rows], axis=1)
+        index = perm[slot[pixel], np.asarray(index, np.int64)].astype(np.float64)
         shift = rng.random((pixels, 2))[pixel]
         of = np.full(len(index), float(of))
         out = np.empty((len(index), 2))
