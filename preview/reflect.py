@@ -103,27 +103,47 @@ class CameraPass:
 @dataclass
 class Context:
     """What both methods share for one scene: the camera-visible geometry (also the
-    occluders for shading), the reflection rays' geometry (the `reflected` objects), and the
-    camera passes computed so far (keyed by the scene's content and the image size)."""
+    occluders for shading), the reflection rays' geometry (the `reflected` objects, with
+    coarse stand-ins such as a groom's reflection strands, whose look the cache supplies),
+    the traced reference's (`reflected_full`: the same objects at full detail; None: the
+    same as `reflected`), and the camera passes computed so far (keyed by the scene's
+    content and the image size)."""
 
     scene: Scene
     visible: Geometry
     reflected: Geometry
     camera_passes: dict = field(default_factory=dict, repr=False)
+    reflected_full: Geometry | None = None
 
     @classmethod
     def build(cls, scene, threads=None):
         visible = Geometry(scene, threads=threads)
-        return cls(scene, visible, reflection_geometry(scene, visible, threads))
+        reflected = reflection_geometry(scene, visible, threads)
+        full = reflection_geometry(scene, visible, threads, full=True)
+        if full.object_ids == reflected.object_ids:
+            full = reflected
+        return cls(scene, visible, reflected, reflected_full=full)
+
+    def reflection_rays(self, method) -> Geometry:
+        """What `method`'s reflection rays trace: the stand-ins for the cache, which reads
+        their hits; the full objects for the traced reference, which shades them."""
+        if method == "traced" and self.reflected_full is not None:
+            return self.reflected_full
+        return self.reflected
+
+    def _geometries(self):
+        out = []
+        for g in (self.visible, self.reflected, self.reflected_full):
+            if g is not None and all(g is not o for o in out):
+                out.append(g)
+        return out
 
     def rays(self):
-        n = self.visible.tracer.rays
-        return n + (self.reflected.tracer.rays if self.reflected is not self.visible else 0)
+        return sum(g.tracer.rays for g in self._geometries())
 
     def embree_seconds(self):
-        """Wall seconds spent inside embree calls so far (both visibility sets)."""
-        t = self.visible.tracer.seconds
-        return t + (self.reflected.tracer.seconds if self.reflected is not self.visible else 0)
+        """Wall seconds spent inside embree calls so far (every visibility set)."""
+        return sum(g.tracer.seconds for g in self._geometries())
 
     def camera_pass(self, w, h) -> tuple[CameraPass, bool]:
         """The camera pass at w x h, and whether it was reused (computed by an earlier
@@ -335,7 +355,8 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     `first` of it). `seed`: the batch's at-hit light patterns (`hit_lighting.pattern_seed`)."""
     k = len(surf)
     n = k * s
-    ls = trace_lobe(ctx.reflected, surf, wo, lobe, s, rng.random((k, 2)), buf.lobe)
+    geometry = ctx.reflection_rays(method)
+    ls = trace_lobe(geometry, surf, wo, lobe, s, rng.random((k, 2)), buf.lobe)
     hits, d = ls.hits, ls.d
     moff, roff, soff = buf.moff[: k + 1], buf.roff[: k + 1], buf.soff[: k + 1]
     # the near field (`Scene.near_field`) is shaded: there the lobe's footprint is narrower
@@ -343,9 +364,9 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     near = ctx.scene.near_field * brickmap.voxel_size(len(brickmap.levels) - 1) \
         if method == "cache" else 0.0
     split_hits(s, hits.prim, hits.u, hits.v, hits.t, d, lobe.R, ls.tan_theta, sharp, below,
-               KERNEL_CODES[kernel], near, buf.bucket[:n], moff, roff, soff, buf.miss_d,
-               buf.read_prim, buf.read_u, buf.read_v, buf.read_r, buf.read_tan_view,
-               buf.read_wo, buf.shade_rows)
+               KERNEL_CODES[kernel], near, geometry.tri_stand_in, buf.bucket[:n], moff, roff,
+               soff, buf.miss_d, buf.read_prim, buf.read_u, buf.read_v, buf.read_r,
+               buf.read_tan_view, buf.read_wo, buf.shade_rows)
     n_miss, n_read, n_shade = int(moff[k]), int(roff[k]), int(soff[k])
     miss_L = environment_radiance(ctx.scene.environment, buf.miss_d[:n_miss])
     t0 = time.perf_counter()
@@ -353,12 +374,12 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     if n_shade:
         # shaded as the bake shades its micropolygons: dents and scratches included
         rows = buf.shade_rows[:n_shade]
-        hs = ctx.reflected.surface_at(hits.prim[rows], hits.u[rows], hits.v[rows])
+        hs = geometry.surface_at(hits.prim[rows], hits.u[rows], hits.v[rows])
         shade_L = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs), -d[rows], rng,
                         strata=(rows % s, s, rows // s, k))
     read_L = np.zeros((0, 3), np.float32)
     if n_read:
-        hs = ctx.reflected.surface_at(buf.read_prim[:n_read], buf.read_u[:n_read],
+        hs = geometry.surface_at(buf.read_prim[:n_read], buf.read_u[:n_read],
                                       buf.read_v[:n_read], out=buf.read_surf)
         r = buf.read_r[:n_read]
         read_L, _coverage = lookup(brickmap, hs.P, r, N=hs.N)

@@ -185,7 +185,8 @@ class LookdevSession:
     def _same_geometry(self, scene):
         """A Context of `scene` over the current geometry, keeping the camera passes made so
         far (`Context.camera_pass` serves only those the edit left valid)."""
-        return Context(scene, self.ctx.visible, self.ctx.reflected, self.ctx.camera_passes)
+        return Context(scene, self.ctx.visible, self.ctx.reflected, self.ctx.camera_passes,
+                       self.ctx.reflected_full)
 
     def start(self, scene=None, brickmap=None) -> Change:
         """The initial state: a bake of `scene` (default: the file's), or `brickmap` (a cache

@@ -244,6 +244,29 @@ def test_cached_reflection_of_a_coarse_groom_matches_the_full_one(rung):
         assert err < 0.5 * err_bare
 
 
+def test_the_traced_reference_sees_every_strand_and_stand_in_hits_are_read():
+    """Regression: the traced method traced reflection rays against the groom's coarse
+    stand-in (g = 0.1, widened) and shaded its hits, which made the fur in a reflection
+    2.8x brighter than with every strand (the kitchen's fur ball in the counter). Now the
+    traced reference traces the full groom, so its image does not depend on the stand-in's
+    granularity at all; and the cache method reads a hit on the stand-in even where it
+    would shade (the near field), since the stand-in's look is the cache's."""
+    size = (48, 32)
+    coarse, full = _ctx(0.1), _ctx(1.0)
+    assert coarse.reflected_full is not coarse.reflected and full.reflected_full is full.reflected
+    a = render(coarse, "traced", 4, size=size, seed=3)
+    b = render(full, "traced", 4, size=size, seed=3)
+    np.testing.assert_array_equal(a.image, b.image)
+    d = copy.deepcopy(FUR_BALL)
+    d["scene"]["near_field"] = 1e6  # every hit in the near field
+    ctx = Context.build(scene_from_dict(d, "fur_ball.toml"))
+    bm = bake_scene(ctx.scene, geometry=ctx.visible).brickmap
+    r = render(ctx, "cache", 4, brickmap=bm, size=size, seed=3)
+    stand_in = [i for i, o in enumerate(ctx.scene.objects) if o.stand_in]
+    assert stand_in and all(ctx.scene.objects[i].hair is not None for i in stand_in)
+    assert r.stats["hits_read"] > 0 and r.stats["hits_shaded"] > 0
+
+
 def _groom_error(tmp_path, change, drop=()):
     d = copy.deepcopy(SLAB)
     g = d["grooms"][0]

@@ -236,7 +236,8 @@ def test_filter_radius_equals_its_numpy_formula(kernel):
 def test_split_hits_buckets_rows_in_order(near):
     """Each ray lands in exactly one bucket, in ray order within its pixel, and a read
     carries its hit's radius and footprint as the numpy definitions give them; a hit whose
-    lobe footprint h tan(theta) is under `near` (the near field) is shaded."""
+    lobe footprint h tan(theta) is under `near` (the near field) is shaded, and a hit on a
+    coarse stand-in (a groom's reflection strands) is always read."""
     k, s = 200, 6
     n = k * s
     prim = np.where(RNG.random(n) < 0.2, -1, RNG.integers(0, 50, n)).astype(np.int32)
@@ -249,20 +250,23 @@ def test_split_hits_buckets_rows_in_order(near):
     tan = RNG.uniform(0, 0.5, n)
     sharp = RNG.integers(0, 3, k).astype(np.int8)
     below = RNG.uniform(0, 20, k)
+    stand_in = RNG.random(50) < 0.2  # per triangle
     buf = reflect_module._Buffers.empty(k, s)
     moff, roff, soff = buf.moff, buf.roff, buf.soff
-    reflect_kernels.split_hits(s, prim, u, v, t, d, R, tan, sharp, below, 0, near, buf.bucket,
-                               moff, roff, soff, buf.miss_d, buf.read_prim, buf.read_u,
-                               buf.read_v, buf.read_r, buf.read_tan_view, buf.read_wo,
-                               buf.shade_rows)
+    reflect_kernels.split_hits(s, prim, u, v, t, d, R, tan, sharp, below, 0, near, stand_in,
+                               buf.bucket, moff, roff, soff, buf.miss_d, buf.read_prim,
+                               buf.read_u, buf.read_v, buf.read_r, buf.read_tan_view,
+                               buf.read_wo, buf.shade_rows)
     rep = np.repeat(np.arange(k), s)
     hit = prim >= 0
     by_sample = np.degrees(np.arctan(tan)) < below[rep]
     footprint = t * np.einsum("ij,ij->i", d, R[rep]) * tan
-    shaded = hit & ((sharp[rep] == reflect_kernels.ALWAYS)
-                    | ((sharp[rep] == reflect_kernels.BY_SAMPLE) & by_sample)
-                    | ((footprint < near) & (near > 0)))
+    on_stand_in = hit & stand_in[np.maximum(prim, 0)]
+    shaded = hit & ~on_stand_in & ((sharp[rep] == reflect_kernels.ALWAYS)
+                                   | ((sharp[rep] == reflect_kernels.BY_SAMPLE) & by_sample)
+                                   | ((footprint < near) & (near > 0)))
     assert not near or (footprint[hit] < near).any()
+    assert (on_stand_in & (sharp[rep] == reflect_kernels.ALWAYS)).any()  # read all the same
     read = hit & ~shaded
     assert (moff[k], roff[k], soff[k]) == (n - hit.sum(), read.sum(), shaded.sum())
     assert np.array_equal(moff, np.concatenate([[0], np.cumsum(np.bincount(rep[~hit],

@@ -69,6 +69,8 @@ class Geometry:
         # the loader drops degenerate triangles; a zero-area one from elsewhere gets +Y, not NaN
         safe = np.where(self.face_area > 0, 2.0 * self.face_area, 1.0)[:, None]
         self.FN = np.where(self.face_area[:, None] > 0, fn / safe, [0.0, 1.0, 0.0])
+        # per triangle: on a coarse stand-in (SceneObject.stand_in), whose hits are read
+        self.tri_stand_in = np.array([o.stand_in for o in scene.objects], np.bool_)[self.tri_obj]
         self.tracer = Tracer(self.V, self.F, threads=threads)
 
     def surface_at(self, prim, u, v, out: Surface | None = None) -> Surface:
@@ -95,11 +97,13 @@ class Geometry:
         return self.surface_at(hits.prim[hits.hit], hits.u[hits.hit], hits.v[hits.hit])
 
 
-def reflection_geometry(scene, visible: Geometry, threads=None) -> Geometry:
+def reflection_geometry(scene, visible: Geometry, threads=None, full=False) -> Geometry:
     """What reflection rays see: the `reflected` objects (the cache's content), sharing
-    `visible` (every object) when that is all of them."""
-    ids = [i for i, o in enumerate(scene.objects)
-           if o.reflected and "reflection" in o.visibility]
+    `visible` (every object) when that is all of them. full: at full detail, what the
+    traced reference's rays see (a groom's every strand, as the bake dices it, in place of
+    its reflection stand-in)."""
+    role = "bake" if full else "reflection"
+    ids = [i for i, o in enumerate(scene.objects) if o.reflected and role in o.visibility]
     if not ids or ids == list(visible.object_ids):
         return visible
     return Geometry(scene, ids, threads=threads)

@@ -130,9 +130,9 @@ def _axial_distance(t, d, R, i, j):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, near, bucket, moff,
-               roff, soff, miss_d, read_prim, read_u, read_v, read_r, read_tan_view, read_wo,
-               shade_rows):
+def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, near, stand_in,
+               bucket, moff, roff, soff, miss_d, read_prim, read_u, read_v, read_r,
+               read_tan_view, read_wo, shade_rows):
     """Sort the k*s traced rays (prim < 0: a miss) of k pixels into three buckets, each
     compacted in ray order, pixel j's entries at [off[j], off[j+1]):
     - misses: their directions, into miss_d;
@@ -145,7 +145,8 @@ def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, near, 
       and, of the others, those where the lobe's footprint h tan(theta) (the radius of its
       cross-section at the hit, which the s samples share) is under `near`
       (the near field: the reflection there is sharper than the cache holds, whatever s
-      shares the footprint; 0: none).
+      shares the footprint; 0: none). A hit on a triangle of a coarse stand-in
+      (stand_in[prim], `SceneObject.stand_in`) is always read: its look is the cache's.
     `bucket` (k*s,) is scratch: pass one sorts and counts, pass two fills."""
     k = R.shape[0]
     to_deg = 180.0 / math.pi
@@ -156,6 +157,9 @@ def split_hits(s, prim, u, v, t, d, R, tan_theta, sharp, below_deg, code, near, 
             if prim[i] < 0:
                 bucket[i] = 0
                 nm += 1
+            elif stand_in[prim[i]]:
+                bucket[i] = 1
+                nr += 1
             elif sharp[j] == ALWAYS or (sharp[j] == BY_SAMPLE
                                          and math.atan(tan_theta[i]) * to_deg < below_deg[j]) \
                     or (near > 0.0 and _axial_distance(t, d, R, i, j) * tan_theta[i] < near):

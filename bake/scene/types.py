@@ -108,6 +108,14 @@ class SceneObject:
     hair: Groom | None = None  # a groom's objects: its strands (bake.scene.groom)
 
     @property
+    def stand_in(self) -> bool:
+        """Whether it is a coarse stand-in that reflection rays trace in place of what the
+        cache holds (a groom's `reflection_granularity` strands): its look is the cache's,
+        so a hit on it is read, never shaded (shading its few widened strands is brighter
+        than the full groom), and the traced reference traces the full object instead."""
+        return "reflection" in self.visibility and "bake" not in self.visibility
+
+    @property
     def shows_reflections(self) -> bool:
         """Whether its pixels get a reflection pass: marked a reflector (the default when its
         material reflects) and its material's reflectivity is above 0."""
