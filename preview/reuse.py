@@ -54,9 +54,15 @@ from numba import njit, prange
 
 from bake.scene.noise import splitmix64, unit_float
 
-NEIGHBOURS = 16  # pixels each pixel reuses, on average before the tests (the cache's default)
+# Pixels each pixel reuses, on average before the tests (the cache's default): all 28 of
+# the disk's. Swept with the pairs evaluated once (cache@16, 320x180 against traced@256, 3
+# seeds, RMSE): 16 of 28 -> all 28 took kitchen 0.0104 -> 0.0099, potato 0.00117 -> 0.00107,
+# shiny 0.0178 -> 0.0153 (FLIP 1.5-2% lower) for 40% more reuse time; all 48 of radius 4
+# gained little more (0.0097, 0.00107, 0.0151) for another 37%; 8 of 16 samples kept per
+# pixel lost 16-38% RMSE.
+NEIGHBOURS = 28
 SHARED = 16  # samples per pixel offered to its neighbours (bounds the memory: k x SHARED)
-RADIUS = 3.0  # pixels: the disk the neighbours come from
+RADIUS = 3.0  # pixels: the disk the neighbours come from (28 pixels)
 _COS_NORMALS = math.cos(math.radians(25.0))
 _PARALLAX = 1.25  # largest ratio of the two reconnection distances
 _PARALLAX2 = _PARALLAX * _PARALLAX
@@ -182,6 +188,8 @@ def _one_way(g, S, first, shared, m, nc_a, k_a, nc_b, w_b):
 def _drawn(a, b, seed, chance):
     """Whether the pixel pair {a, b} (flat indices) is drawn, with probability `chance`: a
     hash of the unordered pair and the seed, so a and b agree."""
+    if chance >= 1.0:
+        return True
     lo, hi = np.uint64(min(a, b)), np.uint64(max(a, b))
     h = splitmix64(splitmix64(lo * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)) + hi)
     return unit_float(h) < chance
@@ -212,10 +220,12 @@ def _linked(p, q, G, obj, eligible, spread, nearest, baseline):
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def _count_links(width, height, px, py, index, G, obj, offsets, seed, chance, spread,
-                 nearest, baseline, eligible, links):
-    """links[p]: how many pixels of the disk around p are drawn with it and linked."""
+                 nearest, baseline, eligible, links, linked):
+    """links[p]: how many pixels of the disk around p are drawn with it and linked; bit o
+    of linked[p]: whether the one at offsets[o] is (the pair pass reads it, not the tests)."""
     for p in prange(px.shape[0]):
         K = 0
+        bits = np.int64(0)
         for o in range(offsets.shape[0]):
             qx, qy = px[p] + offsets[o, 0], py[p] + offsets[o, 1]
             if qx < 0 or qy < 0 or qx >= width or qy >= height:
@@ -224,19 +234,21 @@ def _count_links(width, height, px, py, index, G, obj, offsets, seed, chance, sp
             if (q >= 0 and _drawn(py[p] * width + px[p], qy * width + qx, seed, chance)
                     and _linked(p, q, G, obj, eligible, spread, nearest, baseline)):
                 K += 1
+                bits |= np.int64(1) << o
         links[p] = K
+        linked[p] = bits
 
 
 @njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
-def _pair_sums(width, height, stripe, order, index, G, obj, shared, S, half, seed, chance,
-               spread, nearest, baseline, eligible, links, nc, sums, wc):
+def _pair_sums(width, height, stripe, order, index, G, shared, S, half, half_bit, links,
+               linked, nc, sums, wc):
     """Every linked pair once, from the pixel whose offset to the other is in `half` (the
-    disk's offsets with dy > 0, or dy = 0 and dx > 0): both directions' samples, added to
-    both pixels' neighbour sums (sums[., :4]) and own weights (wc). A pair reaches at most
-    `stripe` rows down, so stripes of that many rows two apart never write the same pixel:
-    order[par] lists the stripes of parity par (-1: padding), run in parallel per parity;
-    within a stripe one thread walks the pixels in order, so the sums do not depend on the
-    thread count."""
+    disk's offsets with dy > 0, or dy = 0 and dx > 0; half_bit: their bits in `linked`):
+    both directions' samples, added to both pixels' neighbour sums (sums[., :4]) and own
+    weights (wc). A pair reaches at most `stripe` rows down, so stripes of that many rows
+    two apart never write the same pixel: order[par] lists the stripes of parity par (-1:
+    padding), run in parallel per parity; within a stripe one thread walks the pixels in
+    order, so the sums do not depend on the thread count."""
     m = float(shared)
     for par in range(2):
         for j in prange(order.shape[1]):
@@ -249,16 +261,9 @@ def _pair_sums(width, height, stripe, order, index, G, obj, shared, S, half, see
                     if p < 0 or links[p] == 0:
                         continue
                     for o in range(half.shape[0]):
-                        qx, qy = x + half[o, 0], y + half[o, 1]
-                        if qx < 0 or qx >= width or qy >= height:
+                        if not (linked[p] >> half_bit[o]) & 1:
                             continue
-                        q = index[qy * width + qx]
-                        if q < 0 or links[q] == 0:
-                            continue
-                        if not (_drawn(y * width + x, qy * width + qx, seed, chance)
-                                and _linked(p, q, G, obj, eligible, spread, nearest,
-                                            baseline)):
-                            continue
+                        q = index[(y + half[o, 1]) * width + x + half[o, 0]]
                         b0, b1, b2, bw = _one_way(_row(G, p), S, q * shared, shared, m, nc[p],
                                                   links[p], nc[q], wc[q])
                         sums[p, 0] += b0
@@ -318,14 +323,17 @@ def _stripe_order(n: int) -> np.ndarray:
 
 
 def disk_offsets(radius: float) -> np.ndarray:
-    """Every pixel offset (dx, dy) != 0 with dx^2 + dy^2 <= radius^2, int64 (m, 2), in a
-    fixed shuffled order, so that any run of consecutive entries spreads over the disk."""
+    """Every pixel offset (dx, dy) != 0 with dx^2 + dy^2 <= radius^2, int64 (m, 2), row by
+    row. At most 63 (a pixel's links are the bits of one int64): radius <= 4."""
     r = int(np.floor(radius))
     dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
     off = np.stack([dx.ravel(), dy.ravel()], axis=1)
     d2 = (off ** 2).sum(axis=1)
-    off = off[(d2 > 0) & (d2 <= radius * radius)]
-    return off[np.random.default_rng(0x2E05E).permutation(len(off))].astype(np.int64)
+    off = off[(d2 > 0) & (d2 <= radius * radius)].astype(np.int64)
+    if len(off) > 63:
+        raise ValueError(f"a reuse radius of {radius} pixels has {len(off)} neighbours; "
+                         "at most 63 (radius 4)")
+    return off
 
 
 def canonical_count(s: int) -> float:
@@ -403,15 +411,15 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
                 else np.ascontiguousarray(eligible, np.bool_))
     baseline = float(BASELINE if baseline is None else baseline)
     seed = int(seed) & 0xFFFFFFFF
-    links = np.empty(k, np.int64)
+    links, linked = np.empty(k, np.int64), np.empty(k, np.int64)
     _count_links(int(width), int(height), px, py, index, G, obj, offsets, seed, chance,
-                 spread, nearest, baseline, eligible, links)
+                 spread, nearest, baseline, eligible, links, linked)
     nc = canonical_count(s) / np.maximum(links, 1)
     stripe = max(1, int(np.floor(radius)))
-    half = offsets[(offsets[:, 1] > 0) | ((offsets[:, 1] == 0) & (offsets[:, 0] > 0))]
+    half_bit = np.flatnonzero((offsets[:, 1] > 0) | ((offsets[:, 1] == 0) & (offsets[:, 0] > 0)))
     sums, wc = np.zeros((k, 4)), np.zeros((k, samples.shared))
     _pair_sums(int(width), int(height), stripe, _stripe_order(-(-int(height) // stripe)),
-               index, G, obj, samples.shared, S, half, seed, chance, spread, nearest,
-               baseline, eligible, links, nc, sums, wc)
+               index, G, samples.shared, S, offsets[half_bit], half_bit, links, linked, nc,
+               sums, wc)
     _finish(samples.shared, S, np.ascontiguousarray(mean, np.float64), links, sums, wc, out)
     return out

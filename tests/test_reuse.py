@@ -118,6 +118,9 @@ def test_disk_offsets_are_the_disks_pixels():
     assert (r2 > 0).all() and (r2 <= 9).all()
     assert len(off) == 28 == len(np.unique(off, axis=0))  # the 29 pixels of r <= 3, less 0
     assert sorted(map(tuple, disk_offsets(1.0))) == [(-1, 0), (0, -1), (0, 1), (1, 0)]
+    assert len(disk_offsets(4.0)) == 48
+    with pytest.raises(ValueError, match="at most 63"):  # a pixel's links are an int64's bits
+        disk_offsets(4.5)
 
 
 def test_environment_alone_reads_back_exactly(mesh_dir):
