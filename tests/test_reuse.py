@@ -74,11 +74,9 @@ def test_estimator_on_hand_made_samples():
                                       rel=1e-12)
 
 
-def test_constant_radiance_reads_back_exactly():
-    """Whatever the weights (jittered normals, GGX and cone lobes, hits at random distances,
-    misses), samples that all carry the same radiance give it back to rounding."""
-    rng = np.random.default_rng(7)
-    w, h, s = 12, 9, 8
+def _jittered_plane(w, h, s, rng):
+    """A w x h image of plane pixels 1 cm apart with jittered normals, half GGX and half
+    cone lobes, and s kept samples each: hits at random distances and 30% misses."""
     k = w * h
     surf, wo, lobe = _plane_pixels(k)
     surf.P[:, 0], surf.P[:, 2] = 0.01 * (np.arange(k) % w), 0.01 * (np.arange(k) // w)
@@ -93,6 +91,15 @@ def test_constant_radiance_reads_back_exactly():
     kept.miss[:] = rng.random(k * s) < 0.3
     dist = rng.uniform(0.5, 2.0, k * s)[:, None]
     kept.X[:] = np.where(kept.miss[:, None], d, np.repeat(surf.P, s, axis=0) + dist * d)
+    return surf, wo, lobe, kept
+
+
+def test_constant_radiance_reads_back_exactly():
+    """Whatever the weights (jittered normals, GGX and cone lobes, hits at random distances,
+    misses), samples that all carry the same radiance give it back to rounding."""
+    w, h, s = 12, 9, 8
+    k = w * h
+    surf, wo, lobe, kept = _jittered_plane(w, h, s, np.random.default_rng(7))
     c = np.array([0.3, 0.5, 0.7])
     kept.L[:] = c
     out = reuse(np.tile(c, (k, 1)), kept, s, np.arange(k), w, h, surf, wo, lobe)
@@ -302,19 +309,7 @@ def test_each_pair_once_is_the_per_pixel_estimator():
     rng = np.random.default_rng(3)
     w, h, s = 5, 4, 8
     k = w * h
-    surf, wo, lobe = _plane_pixels(k)
-    surf.P[:, 0], surf.P[:, 2] = 0.01 * (np.arange(k) % w), 0.01 * (np.arange(k) // w)
-    N = surf.N + 0.05 * rng.normal(size=(k, 3))
-    surf = Surface(surf.P, surf.Ng, N / np.linalg.norm(N, axis=1, keepdims=True), surf.uv,
-                   surf.obj)
-    wo = np.array([0.0, 0.8, 0.6])[None].repeat(k, 0)
-    lobe = Lobe(lobe.R, rng.random(k) < 0.5, lobe.theta, np.full(k, 0.3), lobe.reflectivity)
-    kept = SharedSamples(k, samples=s)
-    d = np.array([0.0, 1.0, 0.0]) + 0.2 * rng.normal(size=(k * s, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    kept.miss[:] = rng.random(k * s) < 0.3
-    dist = rng.uniform(0.5, 2.0, k * s)[:, None]
-    kept.X[:] = np.where(kept.miss[:, None], d, np.repeat(surf.P, s, axis=0) + dist * d)
+    surf, wo, lobe, kept = _jittered_plane(w, h, s, rng)
     kept.L[:] = rng.uniform(0.0, 2.0, (k * s, 3))
     mean = rng.uniform(0.0, 2.0, (k, 3))
     args = (mean, kept, s, np.arange(k), w, h, surf, wo, lobe)
