@@ -264,18 +264,13 @@ def _pair_sums(width, height, stripe, order, index, G, shared, S, half, half_bit
                         if not (linked[p] >> half_bit[o]) & 1:
                             continue
                         q = index[(y + half[o, 1]) * width + x + half[o, 0]]
-                        b0, b1, b2, bw = _one_way(_row(G, p), S, q * shared, shared, m, nc[p],
-                                                  links[p], nc[q], wc[q])
-                        sums[p, 0] += b0
-                        sums[p, 1] += b1
-                        sums[p, 2] += b2
-                        sums[p, 3] += bw
-                        b0, b1, b2, bw = _one_way(_row(G, q), S, p * shared, shared, m, nc[q],
-                                                  links[q], nc[p], wc[p])
-                        sums[q, 0] += b0
-                        sums[q, 1] += b1
-                        sums[q, 2] += b2
-                        sums[q, 3] += bw
+                        for a, b in ((p, q), (q, p)):  # b's samples seen from a
+                            b0, b1, b2, bw = _one_way(_row(G, a), S, b * shared, shared, m,
+                                                      nc[a], links[a], nc[b], wc[b])
+                            sums[a, 0] += b0
+                            sums[a, 1] += b1
+                            sums[a, 2] += b2
+                            sums[a, 3] += bw
 
 
 @njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
