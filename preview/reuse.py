@@ -385,7 +385,9 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     (flat, row-major), `surf`/`wo`/`lobe` their surface, view and lobe records; `eligible`
     (k,) bool, the pixels that take part (default all): a pixel whose rays are all traced
     and shaded (a lobe sharper than its trace_below) keeps its own mean, as the traced
-    reference has it."""
+    reference has it. `neighbours`: how many of the pixels within `radius` each pixel
+    reuses on average, before the tests (each pair drawn with probability neighbours over
+    the disk's pixel count; as many or more: all of them)."""
     k = len(rpix)
     out = np.empty((k, 3))
     if k == 0 or neighbours <= 0 or samples.shared == 0:
