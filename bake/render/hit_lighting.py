@@ -47,7 +47,13 @@ import numpy as np
 from numba import njit, prange
 
 from bake.render.kajiya_kay import HairPoints
-from bake.render.kernels import lattice_point
+from bake.render.kernels import (
+    area_light_normal,
+    blinn_phong,
+    blinn_phong_norm,
+    kajiya_kay_specular,
+    lattice_point,
+)
 from bake.scene.noise import splitmix64, unit_float
 from bake.scene.types import HIT_LIGHTING
 
@@ -135,8 +141,8 @@ def _strand_lobe(T, i, wo, lx, ly, lz, spec, n):
     """Kajiya-Kay's specular on strand i (tangent T[i]) towards unit l, seen from wo[i]."""
     tv = T[i, 0] * wo[i, 0] + T[i, 1] * wo[i, 1] + T[i, 2] * wo[i, 2]
     tl = T[i, 0] * lx + T[i, 1] * ly + T[i, 2] * lz
-    c = max(math.sqrt(max(0.0, 1 - tl * tl)) * math.sqrt(max(0.0, 1 - tv * tv)) - tl * tv, 0.0)
-    return spec * (n + 2.0) / (2.0 * math.pi) * c ** n
+    return kajiya_kay_specular(spec, n, math.sqrt(max(0.0, 1 - tl * tl)),
+                               math.sqrt(max(0.0, 1 - tv * tv)), tl, tv)
 
 
 @njit(cache=True, inline="always")
@@ -144,11 +150,7 @@ def _surface_lobe(N, i, wo, lx, ly, lz, spec, n, spread, kl):
     """Blinn-Phong's specular at point i (normal N[i]) towards unit l, seen from wo[i];
     with `spread`, widened by light directions of concentration kl around l
     (`spread_ratio`, or `spread_lobe` where the exact lobe is 0)."""
-    hx, hy, hz = lx + wo[i, 0], ly + wo[i, 1], lz + wo[i, 2]
-    hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
-    nh = max((N[i, 0] * hx + N[i, 1] * hy + N[i, 2] * hz) / hl, 0.0)
-    norm = spec * (n + 8.0) / (8.0 * math.pi)
-    f = norm * nh ** n
+    f = blinn_phong(spec, n, N[i, 0], N[i, 1], N[i, 2], wo[i, 0], wo[i, 1], wo[i, 2], lx, ly, lz)
     if spread:
         # mirror direction of wo about N, and the light's spread around l
         dn = N[i, 0] * wo[i, 0] + N[i, 1] * wo[i, 1] + N[i, 2] * wo[i, 2]
@@ -157,7 +159,7 @@ def _surface_lobe(N, i, wo, lx, ly, lz, spec, n, spread, kl):
         if f > 0:
             f *= spread_ratio(kl, 0.25 * n, rmu)
         else:
-            f = norm * spread_lobe(kl, 0.25 * n, rmu)
+            f = blinn_phong_norm(spec, n) * spread_lobe(kl, 0.25 * n, rmu)
     return f
 
 
@@ -318,10 +320,7 @@ def _area_lights(scene):
     for j, li in enumerate(scene.lights):
         if area[j]:
             pos[j], eu[j], ev[j] = li.position, li.u, li.v
-            u, v = eu[j], ev[j]
-            c = (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
-            length = max(math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]), 1e-300)
-            nl[j] = [c[0] / length, c[1] / length, c[2] / length]
+            nl[j] = area_light_normal(eu[j], ev[j])[:3]
     return area, pos, eu, ev, nl
 
 

@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from bake.render.kernels import kajiya_kay_specular
+
 
 class HairPoints:
     """The hair points of a batch being shaded: their tangents and skin normals."""
@@ -89,8 +91,7 @@ def _kajiya_kay(out, rows, albedo, spec, shin, T, wo, l, g, blocked, count, radi
                 continue
             tl = T[i, 0] * l[r, 0] + T[i, 1] * l[r, 1] + T[i, 2] * l[r, 2]
             sl = math.sqrt(max(0.0, 1.0 - tl * tl))
-            c = max(sl * sv - tl * tv, 0.0)
-            sp = spec[i] * (shin[i] + 2.0) / (2.0 * math.pi) * c ** shin[i]
+            sp = kajiya_kay_specular(spec[i], shin[i], sl, sv, tl, tv)
             for ch in range(3):
                 out[i, ch] += (albedo[i, ch] / math.pi * sl + sp) * radiance[ch] * g[r] / count
 

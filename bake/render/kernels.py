@@ -215,12 +215,7 @@ def light_samples(P, N, index, xi, kind, pos, eu, ev, direction, cos_outer, cos_
     """One sample of a light per ray: unit direction to it, distance, and the geometric
     factor g (irradiance = intensity * color * g). kind: 0 point, 1 spot, 2 directional,
     3 area (pos = corner, eu/ev = edges; one-sided along eu x ev)."""
-    nlx = eu[1] * ev[2] - eu[2] * ev[1]
-    nly = eu[2] * ev[0] - eu[0] * ev[2]
-    nlz = eu[0] * ev[1] - eu[1] * ev[0]
-    area = math.sqrt(nlx * nlx + nly * nly + nlz * nlz)
-    if area > 0:
-        nlx, nly, nlz = nlx / area, nly / area, nlz / area
+    nlx, nly, nlz, area = area_light_normal(eu, ev)
     for i in prange(out_l.shape[0]):
         j = index[i]
         if kind == 2:
@@ -252,6 +247,44 @@ def light_samples(P, N, index, xi, kind, pos, eu, ev, direction, cos_outer, cos_
         out_g[i] = g
 
 
+@njit(cache=True, inline="always")
+def blinn_phong_norm(spec, n):
+    """Blinn-Phong's normalisation spec (n + 8) / (8 pi)."""
+    return spec * (n + 8.0) / (8.0 * math.pi)
+
+
+@njit(cache=True, inline="always")
+def blinn_phong(spec, n, nx, ny, nz, wx, wy, wz, lx, ly, lz):
+    """Blinn-Phong's specular spec (n+8)/(8 pi) (N.h)^n at unit normal N towards unit l,
+    seen from unit w: the one definition the bake's shading and the at-hit read share."""
+    hx, hy, hz = lx + wx, ly + wy, lz + wz
+    hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
+    nh = max((nx * hx + ny * hy + nz * hz) / hl, 0.0)
+    return blinn_phong_norm(spec, n) * nh ** n
+
+
+@njit(cache=True, inline="always")
+def kajiya_kay_specular(spec, n, sl, sv, tl, tv):
+    """Kajiya-Kay's specular spec (p+2)/(2 pi) max(0, sin(T,L) sin(T,V) - (T.L)(T.V))^p from
+    the sines sl, sv and cosines tl, tv of the strand tangent with l and v: the one
+    definition the bake's strand shading and the at-hit read share."""
+    c = max(sl * sv - tl * tv, 0.0)
+    return spec * (n + 2.0) / (2.0 * math.pi) * c ** n
+
+
+@njit(cache=True)
+def area_light_normal(eu, ev):
+    """An area light's unit emitting normal eu x ev / |eu x ev| and its area |eu x ev|
+    (a zero normal for a degenerate rectangle)."""
+    nx = eu[1] * ev[2] - eu[2] * ev[1]
+    ny = eu[2] * ev[0] - eu[0] * ev[2]
+    nz = eu[0] * ev[1] - eu[1] * ev[0]
+    area = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if area > 0:
+        nx, ny, nz = nx / area, ny / area, nz / area
+    return nx, ny, nz, area
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radiance):
     """out[i] += mean over the point's `count` consecutive samples of
@@ -261,10 +294,8 @@ def accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radia
             r = i * count + s
             if blocked[r] or g[r] <= 0:
                 continue
-            hx, hy, hz = l[r, 0] + wo[i, 0], l[r, 1] + wo[i, 1], l[r, 2] + wo[i, 2]
-            hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
-            nh = max((N[i, 0] * hx + N[i, 1] * hy + N[i, 2] * hz) / hl, 0.0)
-            sp = spec[i] * (shin[i] + 8.0) / (8.0 * math.pi) * nh ** shin[i]
+            sp = blinn_phong(spec[i], shin[i], N[i, 0], N[i, 1], N[i, 2], wo[i, 0], wo[i, 1],
+                             wo[i, 2], l[r, 0], l[r, 1], l[r, 2])
             for c in range(3):
                 out[i, c] += (albedo[i, c] / math.pi + sp) * radiance[c] * g[r] / count
 
