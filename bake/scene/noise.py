@@ -1,7 +1,8 @@
 """Seeded, vectorized lattice noise: gradient (Perlin-style) noise, fBm and Worley noise.
 
 Every function takes points as an array of shape (..., d) and returns float64 arrays of
-shape (...). Randomness comes from an integer hash of (lattice cell, seed), never from a
+shape (...); the `*_at` functions are the same noise at one point, for numba kernels that
+evaluate a whole texture per point (`bake.scene.textures`). Randomness comes from an integer hash of (lattice cell, seed), never from a
 global RNG, so results depend only on the inputs and are identical across runs, batch
 sizes and machines.
 
@@ -35,6 +36,10 @@ _a = _rng.permutation(256) * (2.0 * np.pi / 256.0)
 _G2 = np.stack([np.cos(_a), np.sin(_a)], axis=1)
 del _rng, _a
 GRADIENTS_3D, GRADIENTS_2D = _G3, _G2  # public names: the viewer's GLSL reads the same tables
+PRIMES = np.array(HASH_PRIMES, np.uint64)
+# noise_d's scale to [-1, 1] (see the tables above)
+_SCALE = {d: 2.0 / np.sqrt(d) for d in (1, 2, 3)}
+SCALE2, SCALE3 = _SCALE[2], _SCALE[3]
 
 
 # splitmix64's finalizer: xor-shift by SHIFTS[k], then multiply by MULTIPLIERS[k] (k = 0, 1),
@@ -69,6 +74,21 @@ def _mix_py(x: int) -> int:
 def sub_seed(seed: int, k: int) -> int:
     """A derived seed for the k-th independent stream of `seed` (octaves, texture layers)."""
     return _mix_py(_mix_py(int(seed)) + SUB_SEED_MULTIPLIER * (int(k) + 1))
+
+
+_CHANNEL1 = np.uint64(_mix_py(1))  # to_unit's channel 1 (Worley's cell random)
+
+
+def mixed_seed(seed: int) -> int:
+    """A seed as the kernels take it (splitmix64 of it); hash_cells and to_unit's channels
+    start from it."""
+    return _mix_py(int(seed))
+
+
+@register_jitable
+def cell_hash2(cx, cy, s):
+    """`hash_cells` of one 2D cell (int64 coordinates), s: the seed's `mixed_seed`."""
+    return splitmix64((s ^ (np.uint64(cx) * _P[0])) ^ (np.uint64(cy) * _P[1]))
 
 
 def _mix(h: np.ndarray) -> np.ndarray:
@@ -131,10 +151,14 @@ def _gradient_noise(p: np.ndarray, seed: int, want_grad: bool):
     table = _G3 if d == 3 else _G2
     val = np.empty(len(p))
     grad = np.empty((len(p), d)) if want_grad else np.empty((0, d))
-    kernel = _gradient_kernel3 if d == 3 else _gradient_kernel
-    kernel(np.ascontiguousarray(p, dtype=np.float64), np.uint64(_mix_py(int(seed))),
-           table, np.array(_P, dtype=np.uint64), want_grad, val, grad)
-    scale = 2.0 / np.sqrt(d)
+    s = np.uint64(_mix_py(int(seed)))
+    p = np.ascontiguousarray(p, dtype=np.float64)
+    if d == 2 and not want_grad:
+        _gradient_kernel2(p, s, val)
+    else:
+        kernel = _gradient_kernel3 if d == 3 else _gradient_kernel
+        kernel(p, s, table, np.array(_P, dtype=np.uint64), want_grad, val, grad)
+    scale = _SCALE[d]
     return (val * scale, grad * scale) if want_grad else (val * scale,)
 
 
@@ -249,6 +273,78 @@ def noise3_at(x, y, z, s, table, primes, want_grad):
     return v, g0, g1, g2
 
 
+@njit(parallel=True, cache=True, error_model="numpy")
+def _gradient_kernel2(p, s, val):
+    """`_gradient_kernel` written out for d = 2, values only (the tile texture's glaze and
+    grout evaluate it at every shaded point): one point is `noise2_at`."""
+    for i in prange(p.shape[0]):
+        val[i] = noise2_at(p[i, 0], p[i, 1], s)
+
+
+@njit(cache=True, inline="always")
+def noise2_at(x, y, s):
+    """2D gradient noise at one point (before the 2 / sqrt(2) scale), `_gradient_kernel`'s
+    operations for d = 2 in the same order (the same bits). s: the seed's splitmix64."""
+    bx, by = math.floor(x), math.floor(y)
+    cx, cy = np.int64(bx), np.int64(by)
+    fx, fy = x - bx, y - by
+    ux = fx * fx * fx * (fx * (fx * 6.0 - 15.0) + 10.0)
+    uy = fy * fy * fy * (fy * (fy * 6.0 - 15.0) + 10.0)
+    v = 0.0
+    for corner in range(4):
+        ox, oy = corner & 1, (corner >> 1) & 1
+        h = s ^ (np.uint64(cx + ox) * _P[0])
+        h = splitmix64(h ^ (np.uint64(cy + oy) * _P[1]))
+        gi = np.int64(h & np.uint64(255))
+        dot = 0.0 + _G2[gi, 0] * (fx - ox)
+        dot += _G2[gi, 1] * (fy - oy)
+        w = 1.0 * (ux if ox else 1.0 - ux) * (uy if oy else 1.0 - uy)
+        v += w * dot
+    return v
+
+
+@njit(cache=True, inline="always")
+def fbm2_at(x, y, seeds, lacunarity, gain):
+    """`fbm2` at one point: seeds[o] is octave o's mixed seed (`octave_seeds`); the same
+    operations as `_fbm` in the same order (the same bits)."""
+    val, amp, freq, total = 0.0, 1.0, 1.0, 0.0
+    for o in range(seeds.shape[0]):
+        val += amp * (noise2_at(x * freq, y * freq, seeds[o]) * SCALE2)
+        total += amp
+        amp *= gain
+        freq *= lacunarity
+    return val / max(total, 1e-300)
+
+
+@njit(cache=True, inline="always")
+def fbm3_at(x, y, z, seeds, lacunarity, gain):
+    """`fbm3` at one point (`fbm2_at` in 3D)."""
+    val, amp, freq, total = 0.0, 1.0, 1.0, 0.0
+    for o in range(seeds.shape[0]):
+        n = noise3_at(x * freq, y * freq, z * freq, seeds[o], _G3, PRIMES, False)[0]
+        val += amp * (n * SCALE3)
+        total += amp
+        amp *= gain
+        freq *= lacunarity
+    return val / max(total, 1e-300)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _fbm_kernel(p, seeds, lacunarity, gain, out):
+    """fBm (values only) at every point of p (n, 2) or (n, 3)."""
+    for i in prange(p.shape[0]):
+        if p.shape[1] == 2:
+            out[i] = fbm2_at(p[i, 0], p[i, 1], seeds, lacunarity, gain)
+        else:
+            out[i] = fbm3_at(p[i, 0], p[i, 1], p[i, 2], seeds, lacunarity, gain)
+
+
+def octave_seeds(seed: int, octaves: int) -> np.ndarray:
+    """Each fBm octave's seed, mixed as the kernels take it: octave o uses sub_seed(seed, o)
+    (independent octaves never line up on a shared lattice point)."""
+    return np.array([_mix_py(sub_seed(seed, o)) for o in range(int(octaves))], np.uint64)
+
+
 def _gradient_noise_numpy(p: np.ndarray, seed: int, want_grad: bool):
     """The numpy definition of `_gradient_noise` (the tests hold the kernel to it)."""
     d = p.shape[1]
@@ -306,6 +402,11 @@ def noise3_grad(p, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 def _fbm(p, d, octaves, lacunarity, gain, seed, want_grad, weights=None):
     q, shape = _points(p, d)
+    if not want_grad and d in (2, 3):  # values alone: every octave in one pass
+        out = np.empty(len(q))
+        _fbm_kernel(np.ascontiguousarray(q), octave_seeds(seed, octaves), float(lacunarity),
+                    float(gain), out)
+        return out.reshape(shape)
     val = np.zeros(len(q))
     grad = np.zeros((len(q), d)) if want_grad else None
     amp, freq, total = 1.0, 1.0, 0.0
@@ -361,7 +462,7 @@ def _worley(p: np.ndarray, seed: int, jitter: float):
     f1, f2, rnd = np.empty(n), np.empty(n), np.empty(n)
     kernel = _worley_kernel3 if p.shape[1] == 3 else _worley_kernel
     kernel(np.ascontiguousarray(p, dtype=np.float64), np.uint64(_mix_py(int(seed))),
-           np.array(_P, dtype=np.uint64), float(jitter), np.uint64(_mix_py(1)), f1, f2, rnd)
+           np.array(_P, dtype=np.uint64), float(jitter), _CHANNEL1, f1, f2, rnd)
     return f1, f2, rnd
 
 
@@ -417,32 +518,39 @@ def _worley_write(i, best, second, best_h, channel1, f1, f2, rnd):
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def _worley_kernel3(p, s, primes, jitter, channel1, f1, f2, rnd):
-    """`_worley_kernel` written out for d = 3 (textures at every shaded point): the same
-    cells in the same order and the same arithmetic, so the same bits, with no array made
-    per cell (the general loop made 27 a point)."""
+    """`_worley_kernel` written out for d = 3 (textures at every shaded point): one point is
+    `worley3_at`."""
     for i in prange(p.shape[0]):
-        bx, by, bz = math.floor(p[i, 0]), math.floor(p[i, 1]), math.floor(p[i, 2])
-        cx, cy, cz = np.int64(bx), np.int64(by), np.int64(bz)
-        fx, fy, fz = p[i, 0] - bx, p[i, 1] - by, p[i, 2] - bz
-        best, second = np.inf, np.inf
-        best_h = np.uint64(0)
-        for ox in range(-1, 2):  # meshgrid 'ij' order: axis 0 varies slowest
-            for oy in range(-1, 2):
-                for oz in range(-1, 2):
-                    h = s ^ (np.uint64(cz + oz) * primes[2])
-                    h = h ^ (np.uint64(cy + oy) * primes[1])
-                    h = splitmix64(h ^ (np.uint64(cx + ox) * primes[0]))
-                    jx = np.float64(h & np.uint64(0x1FFFFF)) / (1 << 21)
-                    jy = np.float64((h >> np.uint64(21)) & np.uint64(0x1FFFFF)) / (1 << 21)
-                    jz = np.float64((h >> np.uint64(42)) & np.uint64(0x1FFFFF)) / (1 << 21)
-                    dx = (ox + 0.5) + jitter * (jx - 0.5) - fx
-                    dy = (oy + 0.5) + jitter * (jy - 0.5) - fy
-                    dz = (oz + 0.5) + jitter * (jz - 0.5) - fz
-                    dist2 = 0.0 + dx * dx
-                    dist2 += dy * dy
-                    dist2 += dz * dz
-                    best, second, best_h = _two_nearest(dist2, h, best, second, best_h)
-        _worley_write(i, best, second, best_h, channel1, f1, f2, rnd)
+        f1[i], f2[i], rnd[i] = worley3_at(p[i, 0], p[i, 1], p[i, 2], s, jitter)
+
+
+@njit(cache=True, inline="always")
+def worley3_at(x, y, z, s, jitter):
+    """F1, F2 and the nearest feature's cell random at one 3D point: `_worley_kernel`'s cells
+    in the same order and its arithmetic (the same bits), with no array made per cell (the
+    general loop made 27 a point). s: the seed's `mixed_seed`."""
+    bx, by, bz = math.floor(x), math.floor(y), math.floor(z)
+    cx, cy, cz = np.int64(bx), np.int64(by), np.int64(bz)
+    fx, fy, fz = x - bx, y - by, z - bz
+    best, second = np.inf, np.inf
+    best_h = np.uint64(0)
+    for ox in range(-1, 2):  # meshgrid 'ij' order: axis 0 varies slowest
+        for oy in range(-1, 2):
+            for oz in range(-1, 2):
+                h = s ^ (np.uint64(cz + oz) * _P[2])
+                h = h ^ (np.uint64(cy + oy) * _P[1])
+                h = splitmix64(h ^ (np.uint64(cx + ox) * _P[0]))
+                jx = np.float64(h & np.uint64(0x1FFFFF)) / (1 << 21)
+                jy = np.float64((h >> np.uint64(21)) & np.uint64(0x1FFFFF)) / (1 << 21)
+                jz = np.float64((h >> np.uint64(42)) & np.uint64(0x1FFFFF)) / (1 << 21)
+                dx = (ox + 0.5) + jitter * (jx - 0.5) - fx
+                dy = (oy + 0.5) + jitter * (jy - 0.5) - fy
+                dz = (oz + 0.5) + jitter * (jz - 0.5) - fz
+                dist2 = 0.0 + dx * dx
+                dist2 += dy * dy
+                dist2 += dz * dz
+                best, second, best_h = _two_nearest(dist2, h, best, second, best_h)
+    return math.sqrt(best), math.sqrt(second), unit_float(splitmix64(best_h ^ _CHANNEL1))
 
 
 def _worley_numpy(p: np.ndarray, seed: int, jitter: float):
