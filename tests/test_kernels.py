@@ -47,6 +47,25 @@ def test_lattice_cone_cosine_equal_numpy():
     assert np.all(np.einsum("ij,ij->i", d, Ng) >= -1e-12)
 
 
+def test_permuted_lattice_points_are_numpys_argsort_padding():
+    """Each point takes stratum index[i] of its pixel's strata permuted by argsort of the
+    pixel's keys (numpy's definition, sorting every pixel); pixels without a point (most,
+    in the near field) change nothing."""
+    pixels, of, k = 300, 16, 2000
+    keys, shift = RNG.random((pixels, of)), RNG.random((pixels, 2))
+    pixel = RNG.choice(pixels // 3, k) * 3  # a third of the pixels have points
+    index = RNG.integers(0, of, k)
+    out = np.empty((k, 2))
+    kernels.permuted_lattice_points(keys, shift, pixel, index, out)
+    perm = np.argsort(keys, axis=1)[pixel, index].astype(float)
+    assert np.array_equal(out, sampling.lattice(perm, of, shift[pixel]))
+    # over one pixel's `of` points, its strata are all used once
+    one = np.full(of, 7)
+    kernels.permuted_lattice_points(keys, shift, one, np.arange(of), out[:of])
+    cells = np.floor((out[:of, 0] - shift[7, 0]) % 1.0 * of).astype(int)
+    assert sorted(cells) == list(range(of))
+
+
 def test_keep_above_mirrors_and_normalizes():
     k = 1000
     d, Ng = unit(k), unit(k)

@@ -39,6 +39,15 @@ class Surface:
     def subset(self, mask):
         return Surface(self.P[mask], self.Ng[mask], self.N[mask], self.uv[mask], self.obj[mask])
 
+    def rows_of(self, objects):
+        """(object index, its rows) for each of `objects` with points here, in that order:
+        one comparison per wanted object (textured, detailed, groomed: a few of a scene's),
+        rather than a mask per object present."""
+        for i in objects:
+            rows = np.flatnonzero(self.obj == i)
+            if len(rows):
+                yield i, rows
+
 
 class Geometry:
     """The triangles of a set of scene objects, concatenated, with a tracer over them."""

@@ -24,18 +24,17 @@ class HairPoints:
 
     @classmethod
     def of(cls, scene, surf):
-        ids = [int(i) for i in np.unique(surf.obj)
-               if scene.objects[i].hair is not None]
-        if not ids:
+        grooms = list(surf.rows_of(i for i, o in enumerate(scene.objects)
+                                   if o.hair is not None))
+        if not grooms:
             return None
         T = np.zeros((len(surf), 3))
         skin = np.zeros((len(surf), 3))
-        for i in ids:
-            sel = np.flatnonzero(surf.obj == i)
+        for i, sel in grooms:
             groom = scene.objects[i].hair
             T[sel] = groom.tangent(surf.uv[sel])
             skin[sel] = groom.skin_normal(surf.uv[sel])
-        rows = np.flatnonzero(np.isin(surf.obj, ids))
+        rows = np.sort(np.concatenate([sel for _, sel in grooms]))
         return cls(rows, T, skin)
 
     def normals(self, N, Ng):

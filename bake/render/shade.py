@@ -28,7 +28,7 @@ from bake.render.kajiya_kay import HairPoints
 from bake.render.kernels import (
     accumulate_light,
     cosine_directions_above,
-    lattice_points,
+    permuted_lattice_points,
     repeated_lattice_points,
 )
 from bake.render.kernels import light_samples as light_samples_kernel
@@ -53,24 +53,31 @@ def environment_radiance(env, d):
 
 
 def material_arrays(scene, surf: Surface):
-    """Per-point albedo, emission, specular weight and shininess, textures evaluated."""
-    n = len(surf)
-    albedo, emission = np.zeros((n, 3)), np.zeros((n, 3))  # float64, C-contiguous
-    spec, shin = np.zeros(n), np.ones(n)
-    for i in np.unique(surf.obj):
+    """Per-point albedo, emission, specular weight and shininess, textures evaluated: each
+    object's constants gathered per point, then the objects whose colour varies over them
+    (a texture, a groom's ramp) evaluated at their own points."""
+    mats = [o.material for o in scene.objects]
+    varies = [i for i, o in enumerate(scene.objects)
+              if o.material.texture is not None or o.hair is not None]
+    colour = np.array([np.zeros(3) if i in varies else np.asarray(m.color, np.float64)
+                       * m.diffuse for i, m in enumerate(mats)]).reshape(-1, 3)
+    obj = surf.obj
+    # (np.take gathers rows 4x faster than fancy indexing does)
+    albedo = np.take(colour, obj, axis=0)  # float64, C-contiguous
+    emission = np.take(np.array([np.broadcast_to(np.asarray(m.emission, np.float64), 3)
+                                 for m in mats]).reshape(-1, 3), obj, axis=0)
+    spec = np.array([m.specular for m in mats], np.float64)[obj]
+    shin = np.array([m.shininess for m in mats], np.float64)[obj]
+    for i, rows in surf.rows_of(varies):
         m = scene.objects[i].material
-        sel = surf.obj == i
         if m.texture is not None:
-
             params = {k: v for k, v in m.texture.items() if k != "kind"}
-            color = evaluate_texture(m.texture["kind"], params, surf.uv[sel], surf.P[sel])
+            color = evaluate_texture(m.texture["kind"], params, surf.uv[rows], surf.P[rows])
         else:
             color = m.color
         if scene.objects[i].hair is not None:  # a groom's colour ramp
-            color = scene.objects[i].hair.albedo(surf.uv[sel], color)
-        albedo[sel] = np.asarray(color, np.float64) * m.diffuse
-        emission[sel] = m.emission
-        spec[sel], shin[sel] = m.specular, m.shininess
+            color = scene.objects[i].hair.albedo(surf.uv[rows], color)
+        albedo[rows] = np.asarray(color, np.float64) * m.diffuse
     return albedo, emission, spec, shin
 
 
@@ -94,14 +101,13 @@ def filtered_detail(scene, surf: Surface, footprint) -> DetailedSurface:
     relief applied, variance 0)."""
     N = surf.N.copy()
     slope_var = np.zeros(len(surf))
-    for i in np.unique(surf.obj):
+    relief = [i for i, o in enumerate(scene.objects)
+              if o.material.dents is not None or o.material.scratches is not None]
+    for i, rows in surf.rows_of(relief):
         m = scene.objects[i].material
-        if m.dents is None and m.scratches is None:
-            continue
-        sel = surf.obj == i
-        f = filtered_normal(surf.P[sel], surf.N[sel], m.dents, m.scratches,
-                            None if footprint is None else footprint[sel])
-        N[sel], slope_var[sel] = f.N, f.slope_var
+        f = filtered_normal(surf.P[rows], surf.N[rows], m.dents, m.scratches,
+                            None if footprint is None else footprint[rows])
+        N[rows], slope_var[rows] = f.N, f.slope_var
     return DetailedSurface(Surface(surf.P, surf.Ng, N, surf.uv, surf.obj), slope_var)
 
 
@@ -118,19 +124,9 @@ def _sample_points(k, count, rng, strata):
         # uses the strata in order). Sharing the order would tie each light sample to its
         # direction sample and bias the pixel's mean.
         keys = rng.random((pixels, of))
-        # only the pixels with a point here are sorted (the near field shades few of a
-        # batch's pixels); the draws stay the same, so the permutations do too
-        used = np.zeros(pixels, np.bool_)
-        used[pixel] = True
-        rows = np.flatnonzero(used)
-        slot = np.empty(pixels, np.int64)
-        slot[rows] = np.arange(len(rows))
-        perm = np.argsort(keys[rows], axis=1)
-        index = perm[slot[pixel], np.asarray(index, np.int64)].astype(np.float64)
-        shift = rng.random((pixels, 2))[pixel]
-        of = np.full(len(index), float(of))
-        out = np.empty((len(index), 2))
-        lattice_points(index, of, shift, out)
+        shift = rng.random((pixels, 2))
+        out = np.empty((len(pixel), 2))
+        permuted_lattice_points(keys, shift, pixel, np.asarray(index, np.int64), out)
         return out
     out = np.empty((k * count, 2))
     repeated_lattice_points(int(count), rng.random((k, 2)), out)

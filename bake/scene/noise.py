@@ -2,9 +2,9 @@
 
 Every function takes points as an array of shape (..., d) and returns float64 arrays of
 shape (...); the `*_at` functions are the same noise at one point, for numba kernels that
-evaluate a whole texture per point (`bake.scene.textures`). Randomness comes from an integer hash of (lattice cell, seed), never from a
-global RNG, so results depend only on the inputs and are identical across runs, batch
-sizes and machines.
+evaluate a whole texture per point (`bake.scene.textures`). Randomness comes from an
+integer hash of (lattice cell, seed), never from a global RNG, so results depend only on the
+inputs and are identical across runs, batch sizes and machines.
 
 Ranges (guaranteed, not just typical):
 - `noise2`, `noise3`, `fbm2`, `fbm3`: [-1, 1]; 0 at every lattice point. Typical standard
