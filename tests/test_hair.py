@@ -312,3 +312,32 @@ def test_bad_strand_file_names_file_and_key(tmp_path):
     with pytest.raises(SceneError) as e:
         scene_from_dict(d, tmp_path / "s.toml")
     assert e.value.key == "grooms"
+
+
+@pytest.mark.parametrize("strata", [False, True])
+def test_shading_in_chunks_changes_no_bit(monkeypatch, strata):
+    """`shade` traces its points in chunks of about SAMPLE_ROWS sample rows, every random
+    number drawn first: the result (radiance and the material rung's light moments) is the
+    same to the bit for any chunk size, here with chunk edges inside the groom's points, an
+    area light and, with strata, the reference's per-pixel permutations."""
+    from bake.render import shade as shading
+    from bake.render.hit_lighting import LightMoments
+
+    ctx = _ctx(1.0, "material")
+    cp, _ = ctx.camera_pass(80, 48)
+    assert ctx.scene.objects[2].hair is not None and np.any(cp.surf.obj == 2)
+    k, of = len(cp.surf), 4
+    layout = None
+    if strata:
+        rng = np.random.default_rng(5)
+        layout = (rng.integers(0, of, k), of, rng.integers(0, k // 3, k), k // 3)
+    runs = []
+    for rows in (1 << 30, 37):
+        monkeypatch.setattr(shading, "SAMPLE_ROWS", rows)
+        moments = LightMoments.zeros(k, len(ctx.scene.lights))
+        out = shading.shade(ctx.scene, ctx.visible, cp.surf, cp.wo, np.random.default_rng(9),
+                            light_samples=4, ao_samples=4, strata=layout, moments=moments)
+        runs.append((out, moments.E, moments.M))
+    for a, b in zip(*runs, strict=True):
+        assert np.array_equal(a, b)
+    assert runs[0][0].any() and runs[0][1].any()

@@ -169,7 +169,7 @@ def test_reference_light_samples_are_independent_of_the_reflection_sample():
     reflection sample's lattice point plus one constant shift, so each light sample was a
     function of its reflection direction and pixel means converged to a biased value
     (a toy product integrand: 0.21 instead of 0.25 at s = 4096)."""
-    from bake.render.shade import _sample_points
+    from bake.render.shade import _Draws
 
     pixels, s = 2000, 64
     rng = np.random.default_rng(3)
@@ -177,7 +177,8 @@ def test_reference_light_samples_are_independent_of_the_reflection_sample():
     index = np.tile(np.arange(s, dtype=float), pixels)
     shift = np.repeat(rng.random((pixels, 2)), s, axis=0)
     refl = sampling.lattice(index, s, shift)
-    light = _sample_points(len(index), 1, rng, (index, s, pixel, pixels))
+    strata = (index.astype(np.int64), s, pixel, pixels)
+    light = _Draws.draw(len(index), rng, strata).points(1, strata, 0, len(index))
     for c in range(2):
         assert abs(np.mean(refl[:, c] * light[:, c]) - 0.25) < 0.004
         assert abs(np.mean(refl[:, c] * light[:, 1 - c]) - 0.25) < 0.004

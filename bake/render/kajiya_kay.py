@@ -37,6 +37,14 @@ class HairPoints:
         rows = np.sort(np.concatenate([sel for _, sel in grooms]))
         return cls(rows, T, skin)
 
+    def within(self, a, b):
+        """The hair points among points a..b, numbered from a (for a chunk of a shading
+        call), or None if there are none."""
+        lo, hi = np.searchsorted(self.rows, [a, b])
+        if lo == hi:
+            return None
+        return HairPoints(self.rows[lo:hi] - a, self.T[a:b], self.skin[a:b])
+
     def normals(self, N, Ng):
         """Hair rows take the skin normal as both normals (AO hemisphere, ray offsets)."""
         N, Ng = N.copy(), Ng.copy()

@@ -153,7 +153,7 @@ def lattice_points(index, count, shift, out):
 def permuted_lattice_points(keys, shift, pixel, index, out):
     """Point i: stratum index[i] of pixel p = pixel[i]'s lattice of `of` = keys.shape[1]
     points, after permuting the strata by argsort(keys[p]) and rotating by shift[p]
-    (`shade._sample_points`' padding). Only the pixels with a point are sorted (the near
+    (`shade._Draws`' padding). Only the pixels with a point are sorted (the near
     field shades few of a batch's pixels), each once; keys are distinct uniform draws, so
     any sort gives numpy's argsort."""
     pixels, of = keys.shape

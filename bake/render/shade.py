@@ -111,28 +111,48 @@ def filtered_detail(scene, surf: Surface, footprint) -> DetailedSurface:
     return DetailedSurface(Surface(surf.P, surf.Ng, N, surf.uv, surf.obj), slope_var)
 
 
-def _sample_points(k, count, rng, strata):
-    """(k*count, 2) stratified points: `count` lattice points per shaded point; or, with
-    strata=(index, of, pixel, pixels), one point per shaded point: stratum index[i] of `of`
-    of pixel[i]'s lattice (there are `pixels` pixels)."""
-    if strata is not None:
-        index, of, pixel, pixels = strata
-        pixel = np.asarray(pixel, np.int64)
+@dataclass(frozen=True)
+class _Draws:
+    """One use's random numbers (a light's samples, or the AO's) for all k points of a
+    `shade` call, drawn before any is used, so chunking the points changes no sample: per
+    point a rotation (k, 2); or, with strata, per pixel the keys of its strata's permutation
+    and a rotation."""
+
+    shift: np.ndarray
+    keys: np.ndarray | None = None
+
+    @classmethod
+    def draw(cls, k, rng, strata):
+        if strata is None:
+            return cls(rng.random((k, 2)))
+        _, of, _, pixels = strata
         # Padding (Kollig and Keller 2002): every use (each light, the AO) takes its own
         # random permutation of the pixel's strata and its own rotation, so over a pixel's
         # samples it stays stratified but is independent of the reflection direction (which
         # uses the strata in order). Sharing the order would tie each light sample to its
         # direction sample and bias the pixel's mean.
         keys = rng.random((pixels, of))
-        shift = rng.random((pixels, 2))
-        out = np.empty((len(pixel), 2))
-        permuted_lattice_points(keys, shift, pixel, np.asarray(index, np.int64), out)
+        return cls(rng.random((pixels, 2)), keys)
+
+    def points(self, count, strata, a, b):
+        """((b-a)*count, 2) stratified points of points a..b: `count` lattice points each;
+        or, with strata=(index, of, pixel, pixels), one each: stratum index[i] of `of` of
+        pixel[i]'s permuted lattice."""
+        if strata is None:
+            out = np.empty(((b - a) * count, 2))
+            repeated_lattice_points(int(count), self.shift[a:b], out)
+            return out
+        index, _, pixel, _ = strata
+        out = np.empty((b - a, 2))
+        permuted_lattice_points(self.keys, self.shift, pixel[a:b], index[a:b], out)
         return out
-    out = np.empty((k * count, 2))
-    repeated_lattice_points(int(count), rng.random((k, 2)), out)
-    return out
 
 
+# Sample rows (points x samples) a chunk of a `shade` call traces at once (see `shade`).
+# The kitchen's 640x360 camera pass (8 light and 8 AO samples), first in a process / later:
+# unchunked 0.80-1.16 / 0.57-0.66 s, 2^19 rows 0.72-0.81 / 0.56-0.64 s, 2^17 rows
+# 0.77-0.84 / 0.60-0.62 s (smaller embree calls wait on each other more).
+SAMPLE_ROWS = 1 << 19
 _LIGHT_KIND = {"point": 0, "spot": 1, "directional": 2, "area": 3}
 
 
@@ -179,50 +199,81 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
     fur = HairPoints.of(scene, surf)  # groom points: Kajiya-Kay (bake.hair), else None
     if fur is not None:
         N, Ng = fur.normals(N, Ng)
-    tracer = geometry.tracer
-    owners = {}  # count -> the point each of k*count sample rows belongs to (made once)
-
-    def owner(count):
-        if count not in owners:
-            owners[count] = np.repeat(np.arange(k), count)
-        return owners[count]
-
-    for j, light in enumerate(scene.lights):
-        single = light.type != "area" or strata is not None
-        count = 1 if single else (light_samples or light.samples)
-        xi = _sample_points(k, count, rng, strata)
-        idx = owner(count)
-        n = len(idx)
-        l, dist, g = np.empty((n, 3)), np.empty(n), np.empty(n)
-        Nl = N if fur is None else fur.facing(N, P, light)
-        light_samples_kernel(P, Nl, idx, xi, *_light_arrays(light), l, dist, g)
-        lit = np.flatnonzero(g > 0)
-        blocked = np.zeros(n, bool)
-        if len(lit):
-            blocked[lit] = tracer.occluded(P, l[lit], dist[lit], normals=Ng, index=idx[lit])
-        radiance = np.asarray(light.intensity * light.color, np.float64)
-        g_spec = g  # the weight the specular takes: with the cosine on surfaces, not on hair
-        if fur is not None:
-            g, g_hair = fur.split(g, Nl, l, count)
-            fur.accumulate(out, albedo, spec, shin, wo, l, g_hair, blocked, count, radiance)
-            g_spec = g + g_hair  # (disjoint rows)
-        accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radiance)
-        if moments is not None:
-            accumulate_moments(moments.E, moments.M, j, l, g_spec, blocked, count)
+    if strata is not None:
+        index, of, pixel, pixels = strata
+        strata = (np.asarray(index, np.int64), of, np.asarray(pixel, np.int64), pixels)
     env = scene.environment
-    if env.color.any() or env.image is not None:
-        count = 1 if strata is not None else (ao_samples or scene.ao_samples)
-        xi = _sample_points(k, count, rng, strata)
-        idx = owner(count)
-        # Directions around the shading normal that fall under the geometric surface are
-        # mirrored above it (as reflection samples are), so an unoccluded smooth-shaded
-        # surface sees the whole sky (the furnace test holds exactly).
-        d = np.empty((len(idx), 3))
-        cosine_directions_above(N, Ng, idx, xi, d)
-        visible = ~tracer.occluded(P, d, scene.ao_distance, normals=Ng, index=idx)
-        if env.image is None:
-            out += albedo * env.color * visible.reshape(k, count).mean(axis=1)[:, None]
-        else:
-            seen = environment_radiance(env, d) * visible[:, None]
-            out += albedo * seen.reshape(k, count, 3).mean(axis=1)
+    ao = env.color.any() or env.image is not None
+    # each use (every light, then the AO): its samples per point and its random numbers,
+    # all drawn now in that order; the chunks below only read them
+    uses = [(light, 1 if light.type != "area" or strata is not None
+             else (light_samples or light.samples)) for light in scene.lights]
+    if ao:
+        uses.append((None, 1 if strata is not None else (ao_samples or scene.ao_samples)))
+    draws = [_Draws.draw(k, rng, strata) for _ in uses]
+    facing = [N if fur is None or light is None else fur.facing(N, P, light)
+              for light, _ in uses]
+    # Points in chunks of about SAMPLE_ROWS sample rows: a chunk's arrays are reused by the
+    # allocator (one 8-sample pass over a 640x360 view made ~40 MB arrays, which a fresh
+    # process pays for in page faults, and glibc maps anew each time above 32 MB)
+    step = max(1, SAMPLE_ROWS // max([c for _, c in uses], default=1))
+    owners = {}  # (count, points) -> the point each sample row of a chunk belongs to
+
+    def owner(count, m):
+        if (count, m) not in owners:
+            owners[count, m] = np.repeat(np.arange(m), count)
+        return owners[count, m]
+
+    for a in range(0, k, step):
+        b = min(k, a + step)
+        m, part = b - a, slice(a, b)
+        hair = None if fur is None else fur.within(a, b)
+        for j, ((light, count), drawn) in enumerate(zip(uses, draws, strict=True)):
+            xi = drawn.points(count, strata, a, b)
+            idx = owner(count, m)
+            if light is None:  # the AO
+                # Directions around the shading normal that fall under the geometric
+                # surface are mirrored above it (as reflection samples are), so an
+                # unoccluded smooth-shaded surface sees the whole sky (the furnace test
+                # holds exactly).
+                d = np.empty((len(idx), 3))
+                cosine_directions_above(N[part], Ng[part], idx, xi, d)
+                visible = ~geometry.tracer.occluded(P[part], d, scene.ao_distance,
+                                                    normals=Ng[part], index=idx)
+                if env.image is None:
+                    out[part] += albedo[part] * env.color * \
+                        visible.reshape(m, count).mean(axis=1)[:, None]
+                else:
+                    seen = environment_radiance(env, d) * visible[:, None]
+                    out[part] += albedo[part] * seen.reshape(m, count, 3).mean(axis=1)
+                continue
+            _light_chunk(geometry, light, j, count, part, idx, xi, P, facing[j], N, Ng, wo,
+                         albedo, spec, shin, hair, out, moments)
     return np.nan_to_num(out, nan=0.0, posinf=0.0).astype(np.float32)
+
+
+def _light_chunk(geometry, light, j, count, part, idx, xi, P, Nl, N, Ng, wo, albedo, spec, shin,
+                 hair, out, moments):
+    """Light j's `count` samples per point of the chunk `part` (rows idx of its points,
+    lattice points xi): shadow rays, then their shading added to out[part] (and their
+    moments to `moments`); `hair`: the chunk's groom points (`HairPoints.within`)."""
+    n = len(idx)
+    l, dist, g = np.empty((n, 3)), np.empty(n), np.empty(n)
+    Pc = P[part]
+    light_samples_kernel(Pc, Nl[part], idx, xi, *_light_arrays(light), l, dist, g)
+    lit = np.flatnonzero(g > 0)
+    blocked = np.zeros(n, bool)
+    if len(lit):
+        blocked[lit] = geometry.tracer.occluded(Pc, np.take(l, lit, axis=0), dist[lit],
+                                                normals=Ng[part], index=idx[lit])
+    radiance = np.asarray(light.intensity * light.color, np.float64)
+    g_spec = g  # the weight the specular takes: with the cosine on surfaces, not on hair
+    if hair is not None:
+        g, g_hair = hair.split(g, Nl[part], l, count)
+        hair.accumulate(out[part], albedo[part], spec[part], shin[part], wo[part], l, g_hair,
+                        blocked, count, radiance)
+        g_spec = g + g_hair  # (disjoint rows)
+    accumulate_light(out[part], albedo[part], spec[part], shin[part], N[part], wo[part], l, g,
+                     blocked, count, radiance)
+    if moments is not None:
+        accumulate_moments(moments.E[part], moments.M[part], j, l, g_spec, blocked, count)
