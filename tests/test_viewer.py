@@ -267,9 +267,11 @@ def test_side_by_side_panels_equal_render(gl, potato, renderer):
 def test_side_by_side_schedule_and_progressive(potato):
     from preview.viewer.sidebyside import Progressive, schedule
 
-    assert schedule(16, (64, 36)) == [((16, 9), 1), ((64, 36), 1), ((64, 36), 4),
-                                      ((64, 36), 16)]
-    assert schedule(8, (64, 36))[1:] == [((64, 36), 1), ((64, 36), 4), ((64, 36), 8)]
+    assert schedule(16, (64, 36)) == [((16, 9), 1), ((32, 18), 4), ((64, 36), 16)]
+    assert schedule(8, (64, 36))[1:] == [((32, 18), 4), ((64, 36), 8)]
+    assert schedule(64, (64, 36))[1:] == [((32, 18), 4), ((32, 18), 16), ((64, 36), 64)]
+    assert schedule(4, (64, 36))[1:] == [((64, 36), 4)]
+    assert schedule(1, (64, 36)) == [((16, 9), 1), ((64, 36), 1)]
     scene, bm, ctx = potato
     prog = Progressive(ctx, bm, 2, (32, 18))
     got, deadline = [], time.time() + 30

@@ -76,15 +76,18 @@ class Cancelled(Exception):
 
 
 def schedule(samples, size):
-    """Progressive steps: a quarter-size preview at s=1, then full size at s=1, 4, 16, ...
-    and `samples`. Every step renders both methods afresh, so each one costs the final frame
-    its samples: steps of 4x (not 2x) bring the final frame at s = 16 after 21 full-size
-    samples instead of 31 (the kitchen's 426x698 panels: 25 s -> 18 s)."""
+    """Progressive steps: a quarter-size preview at s=1, half-size ones at s = 4, 16, ...
+    below `samples`, then the full size at `samples`. Every step renders both methods
+    afresh, so each one delays the final frame by its own cost: at half size a step costs a
+    quarter of a full-size one (its own camera pass included), so the refinements add
+    under a tenth of the final frame's samples at s = 16 (full-size steps at s = 1 and 4
+    added 5/16, and the kitchen's 426x698 panels waited 9.8 s for the final frame, 7.9 s
+    with these)."""
     w, h = size
     steps = [((max(1, w // 4), max(1, h // 4)), 1)]
-    s = 1
+    s = 4
     while s < samples:
-        steps.append((tuple(size), s))
+        steps.append(((max(1, w // 2), max(1, h // 2)), s))
         s *= 4
     steps.append((tuple(size), samples))
     return steps
