@@ -81,6 +81,18 @@ def test_occlusion_respects_distance():
     assert blocked.tolist() == [False, False, True]
 
 
+def test_the_bvh_is_built_with_the_tracer():
+    """Regression: embreex builds a scene's BVH at its first query, so the build was timed
+    as part of whichever pass traced first (the camera pass, or the reflection pass for the
+    reflection geometry). A tracer is committed when made, and its first query still hits."""
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    tracer = Tracer(mesh.vertices, mesh.faces)
+    assert tracer._scene.is_committed
+    assert tracer.seconds == 0.0 and tracer.rays == 0
+    hits = tracer.intersect(np.array([[0.0, 0.0, 3.0]]), np.array([[0.0, 0.0, -1.0]]))
+    assert hits.hit[0] and abs(hits.t[0] - 2.0) < 0.05
+
+
 def test_threaded_batches_match_single_thread_and_count_rays():
     sphere = trimesh.creation.icosphere(subdivisions=4)
     rng = np.random.default_rng(3)

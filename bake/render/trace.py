@@ -106,6 +106,9 @@ class Tracer:
         local = ((vertices - self.center) / self.scale).astype(np.float32)
         self._scene = rtcs.EmbreeScene()
         self._mesh = TriangleMesh(self._scene, local, self.faces)
+        # embreex builds the BVH at a scene's first query: built here (an empty query), it
+        # is the scene's preparation, not a cost of whichever pass traces first
+        self._scene.run(np.empty((0, 3), np.float32), np.empty((0, 3), np.float32))
         self.threads = threads or os.cpu_count() or 1
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
         self._local = threading.local()  # per-thread chunk buffers (see _buffers)
