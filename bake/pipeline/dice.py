@@ -257,13 +257,20 @@ def _range_parts(scene, index, rate, start, stop):
             yield mp
 
 
+def _centroids(T):
+    """Each triangle's centroid, T (k, 3 corners, xyz): the arithmetic of T.mean(axis=1)
+    (corners summed in order, then / 3), without numpy's generic strided reduction (which
+    cost the kitchen's dicing 0.3 s)."""
+    return (T[:, 0] + T[:, 1] + T[:, 2]) / 3.0
+
+
 def _dice_faces(o, index, faces, template, lattice):
     f = o.faces[faces]
     # grid points (faces, m, xyz) from barycentric weights of the three vertices, displaced
     # once each; then every sub-triangle's corners (faces * sub, 3 corners, xyz) from them
     weights, corner = lattice
     G = np.einsum("mv,fvx->fmx", weights, o.vertices[f])
-    base = G[:, corner].reshape(-1, 3, 3).mean(axis=1)
+    base = _centroids(G[:, corner].reshape(-1, 3, 3))
     m = o.material
     if m.dents is not None:
         Nv = np.einsum("mv,fvx->fmx", weights, o.normals[f])
@@ -283,7 +290,7 @@ def _dice_faces(o, index, faces, template, lattice):
     fv = np.repeat(f, len(template), axis=0)
     N = np.einsum("kv,kvx->kx", bary, o.normals[fv])
     uv = np.einsum("kv,kvx->kx", bary, o.uv[fv])
-    surf = Surface(P=P.mean(axis=1), Ng=Ng, N=shading_normal(N, Ng), uv=uv,
+    surf = Surface(P=_centroids(P), Ng=Ng, N=shading_normal(N, Ng), uv=uv,
                    obj=np.full(len(area), index, np.int32))
     return Micropolygons(surf, area, np.empty(0), base, parent)
 

@@ -327,8 +327,10 @@ def accumulate_light(out, albedo, spec, shin, N, wo, l, g, blocked, count, radia
             r = i * count + s
             if blocked[r] or g[r] <= 0:
                 continue
-            sp = blinn_phong(spec[i], shin[i], N[i, 0], N[i, 1], N[i, 2], wo[i, 0], wo[i, 1],
-                             wo[i, 2], l[r, 0], l[r, 1], l[r, 2])
+            sp = 0.0  # exactly what the lobe gives at spec = 0 (the bake's material rung)
+            if spec[i] != 0.0:
+                sp = blinn_phong(spec[i], shin[i], N[i, 0], N[i, 1], N[i, 2], wo[i, 0],
+                                 wo[i, 1], wo[i, 2], l[r, 0], l[r, 1], l[r, 2])
             for c in range(3):
                 out[i, c] += (albedo[i, c] / math.pi + sp) * radiance[c] * g[r] / count
 
