@@ -153,33 +153,26 @@ def lattice_points(index, count, shift, out):
 def permuted_lattice_points(keys, shift, pixel, index, out):
     """Point i: stratum index[i] of pixel p = pixel[i]'s lattice of `of` = keys.shape[1]
     points, after permuting the strata by argsort(keys[p]) and rotating by shift[p]
-    (`shade._Draws`' padding). Only the pixels with a point are sorted (the near
-    field shades few of a batch's pixels), each once; keys are distinct uniform draws, so
-    any sort gives numpy's argsort."""
+    (`shade._Draws`' padding). Only the pixels with a point are sorted (the near field
+    shades few of a batch's pixels), each once, by counting ranks (keys are distinct
+    uniform draws, so that is numpy's argsort; `of` is a sample count)."""
     pixels, of = keys.shape
-    slot = np.full(pixels, -1, np.int64)
-    used = 0
+    used = np.zeros(pixels, np.bool_)
     for i in range(pixel.shape[0]):
-        if slot[pixel[i]] < 0:
-            slot[pixel[i]] = used
-            used += 1
-    rows = np.empty(used, np.int64)
-    for p in range(pixels):
-        if slot[p] >= 0:
-            rows[slot[p]] = p
-    perm = np.empty((used, of), np.int64)
-    for r in prange(used):  # insertion sort of the pixel's keys: of is a sample count
-        k = keys[rows[r]]
+        used[pixel[i]] = True
+    perm = np.empty((pixels, of), np.int64)
+    for p in prange(pixels):
+        if not used[p]:
+            continue
         for a in range(of):
-            b = a
-            while b > 0 and k[perm[r, b - 1]] > k[a]:
-                perm[r, b] = perm[r, b - 1]
-                b -= 1
-            perm[r, b] = a
+            ka, rank = keys[p, a], 0
+            for b in range(of):
+                rank += keys[p, b] < ka
+            perm[p, rank] = a
     for i in prange(out.shape[0]):
         p = pixel[i]
-        out[i, 0], out[i, 1] = lattice_point(np.float64(perm[slot[p], index[i]]),
-                                             np.float64(of), shift[p, 0], shift[p, 1])
+        out[i, 0], out[i, 1] = lattice_point(np.float64(perm[p, index[i]]), np.float64(of),
+                                             shift[p, 0], shift[p, 1])
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
