@@ -106,12 +106,35 @@ def test_noise_kernels_written_out_for_3d_give_the_general_kernels_bits():
         noise._gradient_kernel3(p, s, noise._G3, primes, want_grad, *out[1])
         for a, b in zip(*out, strict=True):
             np.testing.assert_array_equal(a, b)
+    p2 = np.ascontiguousarray(p[:, :2])
+    out = [np.empty(len(p)) for _ in range(2)]
+    noise._gradient_kernel(p2, s, noise._G2, primes, False, out[0], np.empty((0, 2)))
+    noise._gradient_kernel2(p2, s, out[1])  # and d = 2, values only (the tile texture's)
+    np.testing.assert_array_equal(*out)
     for jitter in (1.0, 0.5):
         out = [[np.empty(len(p)) for _ in range(3)] for _ in range(2)]
         for kernel, o in zip((noise._worley_kernel, noise._worley_kernel3), out, strict=True):
             kernel(p, s, primes, jitter, np.uint64(noise._mix_py(1)), *o)
         for a, b in zip(*out, strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+def test_fbm_in_one_pass_is_the_sum_of_its_octaves():
+    """fbm2 and fbm3 (every octave in one kernel, `noise.fbm2_at`) against their definition:
+    octave o of the numpy noise at p * lacunarity^o with seed sub_seed(seed, o), weighted by
+    gain^o, over the sum of the weights."""
+    from bake.scene import noise
+
+    for d, fbm in ((2, noise.fbm2), (3, noise.fbm3)):
+        p = RNG.normal(size=(5000, d)) * 20
+        for octaves, lacunarity, gain in ((1, 2.0, 0.5), (4, 2.0, 0.5), (3, 1.9, 0.6)):
+            ref, amp, freq, total = np.zeros(len(p)), 1.0, 1.0, 0.0
+            for o in range(octaves):
+                value = noise._gradient_noise_numpy(p * freq, noise.sub_seed(9, o), False)[0]
+                ref, total = ref + amp * value, total + amp
+                amp, freq = amp * gain, freq * lacunarity
+            got = fbm(p, octaves=octaves, lacunarity=lacunarity, gain=gain, seed=9)
+            np.testing.assert_allclose(got, ref / total, rtol=0, atol=1e-12)
 
 
 def test_lobe_directions_equal_numpy_cone_and_ggx():

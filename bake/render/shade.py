@@ -153,6 +153,7 @@ class _Draws:
 # unchunked 0.80-1.16 / 0.57-0.66 s, 2^19 rows 0.72-0.81 / 0.56-0.64 s, 2^17 rows
 # 0.77-0.84 / 0.60-0.62 s (smaller embree calls wait on each other more).
 SAMPLE_ROWS = 1 << 19
+
 _LIGHT_KIND = {"point": 0, "spot": 1, "directional": 2, "area": 3}
 
 
@@ -180,6 +181,8 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
     moments: the ``material`` hit-lighting rung's bake (`bake.render.hit_lighting`): the
     specular term is left out of the result (it is evaluated at each reflection hit instead)
     and each light's shadowed samples are accumulated into `moments` (k points, L lights).
+    The points are traced in chunks (`SAMPLE_ROWS`), each use's random numbers drawn for all
+    of them first (`_Draws`): the result does not depend on the chunking, to the bit.
     """
     k = len(surf)
     out = np.zeros((k, 3))
