@@ -513,3 +513,27 @@ def test_rows_count_the_camera_pass_they_reuse(tiny):
     assert cp["seconds"] > 0 and cp["rows_reusing_it"] == len(rep["rows"])
     for row in rep["rows"]:
         assert row["seconds"] >= cp["seconds"] + 0.5 * row["seconds_reflect"]
+
+
+def test_rows_carry_the_reflection_pass_shares_and_the_table_prints_them(tiny):
+    """Each ray row keeps where its reflection pass went (embree, turning hits into radiance,
+    reuse: `render --json`'s figures, medians over the runs) and the table prints them as
+    shares; the cache's three parts are disjoint, so they fit inside the pass."""
+    _scene, out, rep = tiny
+    rows = R.Rows.from_dicts(rep["rows"])
+    for r in rows:
+        shares = r.reflect_shares()
+        if r.method == "vct":
+            assert shares is None
+            continue
+        embree, lookup, reused = shares
+        assert 0 < embree <= 1 and 0 < lookup <= 1
+        if r.method == "cache":
+            assert reused > 0 and embree + lookup + reused <= 1 + 1e-9, r
+        else:
+            assert reused == 0
+    table = (out / "report.md").read_text()
+    assert "| of it: embree / lookup / reuse |" in table
+    c16 = rows["cache", rep["claim"]["kernel"], rep["claim"]["hit_lighting"], 16]
+    printed = " / ".join(f"{100 * x:.0f}%" for x in c16.reflect_shares())
+    assert f"| {printed} |" in table

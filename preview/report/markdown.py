@@ -32,12 +32,14 @@ def fmt(x, digits=3):
 
 def markdown_table(report) -> str:
     lines = ["| method | kernel | hit lighting | samples | time (s) | reflection pass (s) "
-             "| time + bake (s) | rays | RMSE | FLIP |",
-             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "| of it: embree / lookup / reuse | time + bake (s) | rays | RMSE | FLIP |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in Rows.from_dicts(report["rows"]):
         with_bake = fmt(r.seconds_with_bake) if r.uses_bake else ""
+        shares = r.reflect_shares()
+        shares = " / ".join(f"{100 * x:.0f}%" for x in shares) if shares else ""
         lines.append(f"| {r.method} | {r.kernel or ''} | {r.hit_lighting or ''} | {r.samples} | "
-                     f"{fmt(r.seconds)} | {fmt(r.seconds_reflect)} | {with_bake} | "
+                     f"{fmt(r.seconds)} | {fmt(r.seconds_reflect)} | {shares} | {with_bake} | "
                      f"{fmt(r.rays)} | "
                      f"{r.rmse:.4g} | {r.flip:.4g} |")
     return "\n".join(lines)

@@ -51,6 +51,13 @@ class ReportRow:
     reflector_pixels: int
     # neighbours whose samples each pixel reused (`preview.reuse`); 0 for traced rows
     reuse_neighbours: int = 0
+    # of the reflection pass (medians over the runs, wall seconds as `render --json` has
+    # them): inside embree, turning hits into radiance (the cache read and the rung's at-hit
+    # evaluation; traced: the shading, its shadow and AO rays included, so it overlaps the
+    # embree figure), and the spatial reuse; 0 where a method does not report them (vct)
+    seconds_reflect_in_embree: float = 0.0
+    seconds_reflect_in_lookup: float = 0.0
+    seconds_reflect_in_reuse: float = 0.0
 
     @property
     def curve_key(self) -> tuple[str, str | None, str | None]:
@@ -60,6 +67,14 @@ class ReportRow:
     @property
     def key(self) -> tuple[str, str | None, str | None, int]:
         return (*self.curve_key, self.samples)
+
+    def reflect_shares(self) -> tuple[float, float, float] | None:
+        """(embree, lookup, reuse) as fractions of the reflection pass; None if unknown."""
+        parts = (self.seconds_reflect_in_embree, self.seconds_reflect_in_lookup,
+                 self.seconds_reflect_in_reuse)
+        if self.seconds_reflect <= 0 or not any(parts):
+            return None
+        return tuple(p / self.seconds_reflect for p in parts)
 
     @property
     def uses_bake(self) -> bool:

@@ -82,15 +82,21 @@ def _timed(ctx, method, samples, repeats, **kw):
     camera pass, which the context computes once and every row reuses, at what it cost when it
     was computed (so rows compare like for like and none pays for the sweep's order)."""
 
-    first, runs, reflect = None, [], []
+    first, runs, parts = None, [], {k: [] for k in _REFLECT_PARTS}
     for _ in range(repeats):
         r = _render(ctx, method, samples, **kw)
         runs.append(r.seconds)
-        reflect.append(r.stats["seconds_reflect"])
+        for k, values in parts.items():
+            values.append(r.stats.get(k, 0.0))
         if first is None:
             first = r
-    first.stats["seconds_reflect_median"] = statistics.median(reflect)
+    first.stats.update({f"{k}_median": statistics.median(v) for k, v in parts.items()})
     return first, runs
+
+
+# the reflection pass's figures a row keeps, as `render --json` names them
+_REFLECT_PARTS = ("seconds_reflect", "seconds_reflect_in_embree", "seconds_reflect_in_lookup",
+                  "seconds_reflect_in_reuse")
 
 
 def _row(method, kernel, hit_lighting, samples, r, runs, bake_seconds, ref, mask) -> ReportRow:
@@ -102,7 +108,8 @@ def _row(method, kernel, hit_lighting, samples, r, runs, bake_seconds, ref, mask
                      seconds_with_bake=sec + bake_seconds if method != "traced" else sec,
                      rays=int(r.rays), rmse=rmse(ref, r.image, mask),
                      flip=flip(ref, r.image, mask), reflector_pixels=int(mask.sum()),
-                     reuse_neighbours=int(r.stats.get("reuse_neighbours", 0)))
+                     reuse_neighbours=int(r.stats.get("reuse_neighbours", 0)),
+                     **{k: r.stats[f"{k}_median"] for k in _REFLECT_PARTS[1:]})
 
 
 def _swept_rungs(rungs, hit_lighting, scene_rung) -> tuple[tuple[str, ...], str]:
