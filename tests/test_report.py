@@ -537,3 +537,33 @@ def test_rows_carry_the_reflection_pass_shares_and_the_table_prints_them(tiny):
     c16 = rows["cache", rep["claim"]["kernel"], rep["claim"]["hit_lighting"], 16]
     printed = " / ".join(f"{100 * x:.0f}%" for x in c16.reflect_shares())
     assert f"| {printed} |" in table
+
+
+def test_summary_says_which_half_of_the_claim_fails():
+    """Regression (the demo's line read "does not hold" with no reason: at the kitchen
+    camera's 320x180 the bake outweighs the render): the terminal line names the size and,
+    where the claim fails, which half and the two times."""
+    import io
+
+    from preview.report.markdown import _verdict
+
+    base = {"holds": True, "error_at_most_traced_rmse": True, "faster_with_bake": True,
+            "holds_bake_reused": True, "cache_seconds_with_bake": 6.44, "traced_seconds": 2.49}
+    assert _verdict(base) == "holds"
+    slow = {**base, "holds": False, "faster_with_bake": False}
+    line = _verdict(slow)
+    assert line.startswith("does not hold") and "faster with the bake: no" in line
+    assert "6.44 s against 2.49 s" in line and "error: yes" in line
+    assert "with the bake reused it holds" in line
+    worse = {**slow, "error_at_most_traced_rmse": False, "holds_bake_reused": False}
+    assert "error: no" in _verdict(worse) and "reused it does not hold" in _verdict(worse)
+    out = io.StringIO()
+    R.print_summary({"claim": {**slow, "cache_samples": 16, "traced_samples": 64,
+                               "hit_lighting": "material"},
+                     "speedup": {"with_bake": 0.64, "bake_reused": 4.6},
+                     "rungs": {"closer": "material", "faster": "material"},
+                     "bake": {"by_rung": {"material": {"seconds": {"total": 5.5}}}},
+                     "kernels": {"closer": "footprint"}, "size": [320, 180], "rows": [],
+                     "files": {k: k for k in ("markdown", "json", "plot", "side_by_side")}},
+                    out)
+    assert "claim at 320x180" in out.getvalue() and "6.44 s against 2.49 s" in out.getvalue()

@@ -228,6 +228,19 @@ def markdown(report) -> str:
     return "\n".join(lines)
 
 
+def _verdict(c) -> str:
+    """The claim's verdict, and which half fails where it does not hold (a lighter reading
+    "does not hold" should not have to open the report to learn it is the bake's time)."""
+    if c["holds"]:
+        return "holds"
+    error = "yes" if c["error_at_most_traced_rmse"] else "no"
+    faster = "yes" if c["faster_with_bake"] else "no"
+    reused = "holds" if c["holds_bake_reused"] else "does not hold"
+    return (f"does not hold (error: {error}; faster with the bake: {faster}, "
+            f"{fmt(c['cache_seconds_with_bake'])} s against {fmt(c['traced_seconds'])} s; "
+            f"with the bake reused it {reused})")
+
+
 def print_summary(report, stream=None):
     """The table and one line of conclusions, for the terminal."""
     stream = stream or sys.stdout
@@ -236,9 +249,10 @@ def print_summary(report, stream=None):
     rv = report["rungs"]
     bakes = ", ".join(f"{r} {b['seconds']['total']:.2f} s"
                       for r, b in report["bake"]["by_rung"].items())
-    print(f"bake: {bakes}; claim (cache@{c['cache_samples']}, {c['hit_lighting']} hit "
-          f"lighting, error <= traced@{c['traced_samples']}, faster with the bake): "
-          f"{'holds' if c['holds'] else 'does not hold'}; speedup at equal RMSE: "
+    w, h = report["size"]
+    print(f"bake: {bakes}; claim at {w}x{h} (cache@{c['cache_samples']}, {c['hit_lighting']} "
+          f"hit lighting, error <= traced@{c['traced_samples']}, faster with the bake): "
+          f"{_verdict(c)}; speedup at equal RMSE: "
           f"{fmt(sp['with_bake'])}x with bake, {fmt(sp['bake_reused'])}x bake reused; "
           f"closer kernel: {report['kernels']['closer']}; closer rung: {rv['closer']}, "
           f"faster rung (speed against error): {rv['faster']}", file=stream)
