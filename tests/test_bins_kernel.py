@@ -245,3 +245,27 @@ def test_attaching_bins_checks_and_packs_them(binned):
     np.testing.assert_allclose(lookup(m, q, 0.1, N=N[:50])[0], 1.0, rtol=1e-5)
     m.bins = None
     assert m._bins is None
+
+
+def test_a_binned_maps_plain_map_is_the_plain_build_of_its_points(binned):
+    """A binned build's plain map is its bins' sum (`brickmap.plain_of_bins`), not a
+    seventh splat: voxel for voxel it holds what a build of the same points without bins
+    holds (the bins split each point's area by weights summing to one), to float32
+    rounding of the summation order, with the same bricks at every level; so do its reads."""
+    bm, P, N = binned
+    rng = np.random.default_rng(3)
+    P2, N2, rad = scene_points(40000, rng)  # the fixture's points again
+    assert np.array_equal(P2, P)
+    size = np.where(P[:, 0] > 0, 0.08, 0.02)
+    plain = build_brickmap(P, np.full(len(P), 2e-5), rad, 0.02, point_size=size)
+    assert np.array_equal(plain.origin, bm.origin) and plain.size == bm.size
+    assert plain.depth == bm.depth
+    for a, b in zip(plain.levels, bm.levels, strict=True):
+        assert np.array_equal(a.keys, b.keys)
+        scale = float(np.abs(a.data).max())
+        np.testing.assert_allclose(b.data, a.data, rtol=1e-5, atol=1e-6 * scale)
+    Q, r, _ = queries(bm, P, N, 4000, rng)
+    want, want_cov = lookup(plain, Q, r)
+    got, got_cov = lookup(bm, Q, r)  # no normals: the plain map's read
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(got_cov, want_cov, rtol=1e-5, atol=1e-6)

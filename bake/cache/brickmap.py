@@ -296,32 +296,17 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
     size)``: exactly this root cube (as bounds, without recomputing it: the bins share their
     plain map's cube to the bit, which the viewer's one atlas relies on).
     """
+    P, area, rad = _checked(P, area, radiance, finest_voxel)
     if normal_bins:
-
         if normal_bins not in BIN_COUNTS or normals is None:
             raise ValueError(f"normal_bins must be one of {BIN_COUNTS} and needs normals")
-        bm = build_brickmap(P, area, radiance, finest_voxel, bounds=bounds, meta=meta,
-                            point_size=point_size, cube=cube)
-        bm.bins = _build_bins(P, area, radiance, normals, finest_voxel, bm.origin, bm.size,
-                             point_size)
+        if cube is None:
+            cube = _root_cube(P, finest_voxel, bounds)
+        bins = _build_bins(P, area, rad, normals, finest_voxel, *cube, point_size)
+        bm = plain_of_bins(bins, meta)
+        bm.bins = bins
         return bm
-    P = np.ascontiguousarray(P, dtype=np.float64)
-    area = np.ascontiguousarray(area, dtype=np.float64)
-    rad = np.ascontiguousarray(radiance, dtype=np.float32)
-    if rad.ndim == 1:
-        rad = rad[:, None]
     n = P.shape[0]
-    if P.ndim != 2 or P.shape[1] != 3 or area.shape != (n,) or rad.ndim != 2 or rad.shape[0] != n:
-        raise ValueError(f"shapes must be P (n,3), area (n,), radiance (n,C): got {P.shape},"
-                         f" {area.shape}, {rad.shape}")
-    if rad.shape[1] < 1:
-        raise ValueError("radiance needs at least one channel")
-    if not (math.isfinite(finest_voxel) and finest_voxel > 0):
-        raise ValueError(f"finest_voxel must be finite and > 0, got {finest_voxel}")
-    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(area)) and np.all(np.isfinite(rad))):
-        raise ValueError("P, area and radiance must be finite")
-    if np.any(area < 0):
-        raise ValueError("micropolygon areas must be >= 0")
     if cube is not None:
         origin, size = np.asarray(cube[0], np.float64).reshape(3).copy(), float(cube[1])
         bounds = (origin, origin + size)  # (only selects the points inside, below)
@@ -339,6 +324,54 @@ def build_brickmap(P, area, radiance, finest_voxel: float, *, bounds=None, meta=
     bm = _allocate([keys], origin, size, rad.shape[1], meta)[0]
     _splat(bm, P, area, plevel, rad, _use64(P.shape[0], bm))
     return bm
+
+
+def _checked(P, area, radiance, finest_voxel):
+    """A build's inputs as its kernels take them (P, area float64, radiance (n, C) float32),
+    or ValueError saying what is wrong with them."""
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    area = np.ascontiguousarray(area, dtype=np.float64)
+    rad = np.ascontiguousarray(radiance, dtype=np.float32)
+    if rad.ndim == 1:
+        rad = rad[:, None]
+    n = P.shape[0]
+    if P.ndim != 2 or P.shape[1] != 3 or area.shape != (n,) or rad.ndim != 2 or rad.shape[0] != n:
+        raise ValueError(f"shapes must be P (n,3), area (n,), radiance (n,C): got {P.shape},"
+                         f" {area.shape}, {rad.shape}")
+    if rad.shape[1] < 1:
+        raise ValueError("radiance needs at least one channel")
+    if not (math.isfinite(finest_voxel) and finest_voxel > 0):
+        raise ValueError(f"finest_voxel must be finite and > 0, got {finest_voxel}")
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(area)) and np.all(np.isfinite(rad))):
+        raise ValueError("P, area and radiance must be finite")
+    if np.any(area < 0):
+        raise ValueError("micropolygon areas must be >= 0")
+    return P, area, rad
+
+
+def plain_of_bins(bins, meta=None) -> Brickmap:
+    """The plain map of a binned build: the sum of its normal bins, voxel for voxel. The
+    bins split every point's area by weights that sum to one (`normal_bins.bin_weights`)
+    over one root cube, so each voxel's sums over all points are the sums of the bins' (to
+    float32 rounding), and its bricks are those of any bin: splatting every point once more
+    for it cost as much as all six bins together (each point falls in one or two)."""
+    first = bins[0]
+    keys = [np.unique(np.concatenate([m.levels[lvl].keys for m in bins]))
+            for lvl in range(first.depth + 1)]
+    bm = _allocate([keys], first.origin, first.size, first.channels, meta)[0]
+    for lvl, level in enumerate(bm.levels):
+        for m in bins:
+            add_bricks(level, m.levels[lvl])
+    return bm
+
+
+def add_bricks(into: BrickLevel, level: BrickLevel, block: int = 256):
+    """into.data += level.data for level's bricks, each of which `into` holds; `block`
+    bricks at a time, so the gathered temporary stays small (6 MiB at 11 channels) however
+    large the level (a streamed build's memory budget counts the map and one chunk)."""
+    at = np.searchsorted(into.keys, level.keys)
+    for b in range(0, len(at), block):
+        into.data[at[b:b + block]] += level.data[b:b + block]
 
 
 def _in_brick_order(arrays, P, origin, size, depth):

@@ -37,6 +37,7 @@ from bake.cache.brickmap import (
     _point_levels,
     _splat,
     _use64,
+    add_bricks,
 )
 from bake.cache.grid import pack_keys
 from bake.cache.normal_bins import AXES, BIN_COUNTS
@@ -111,6 +112,8 @@ class StreamingBuild:
             (P, area, rad, plevel) + (() if normals is None else (normals,)), P, self.origin,
             self.size, self.depth)
         for m, (rows, a) in enumerate(self._shares(area, N[0] if N else None)):
+            if m == 0 and self.bins:
+                continue  # the plain map is its bins' sum, made by `finish`
             Pm, rm, pl = (P, rad, plevel) if isinstance(rows, slice) else (
                 P[rows], rad[rows], plevel[rows])
             _splat(self._maps[m], Pm, a, pl, rm, _use64(len(Pm), self._maps[m]))
@@ -138,6 +141,10 @@ class StreamingBuild:
     def finish(self) -> Brickmap:
         """The map (with its bins) of the bricks that received weight: module docstring."""
         maps, self._maps = self._maps, None
+        if self.bins:  # the plain map: its bins' sum (`brickmap.plain_of_bins`)
+            for lvl, level in enumerate(maps[0].levels):
+                for m in maps[1:]:
+                    add_bricks(level, m.levels[lvl])
         flat = _flat_of(maps)
         keep = [[_has_weight(lv.data) for lv in bm.levels] for bm in maps]
         keys = [[lv.keys[k] for lv, k in zip(bm.levels, ks, strict=True)]
