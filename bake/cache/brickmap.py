@@ -353,8 +353,8 @@ def plain_of_bins(bins, meta=None) -> Brickmap:
     """The plain map of a binned build: the sum of its normal bins, voxel for voxel. The
     bins split every point's area by weights that sum to one (`normal_bins.bin_weights`)
     over one root cube, so each voxel's sums over all points are the sums of the bins' (to
-    float32 rounding), and its bricks are those of any bin: splatting every point once more
-    for it cost as much as all six bins together (each point falls in one or two)."""
+    float32 rounding), and its bricks are the union of theirs: splatting every point once
+    more for it cost as much as all six bins together (each point falls in one or two)."""
     first = bins[0]
     keys = [np.unique(np.concatenate([m.levels[lvl].keys for m in bins]))
             for lvl in range(first.depth + 1)]

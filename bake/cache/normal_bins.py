@@ -4,7 +4,9 @@ The seed paper's second known error: the filter is a voxelized sphere, so two su
 closer than the filter radius (the two sides of a thin wall) mix. Here every micropolygon is
 splatted with weight ``area * w_k(N)`` into bin k of six axis bins (+X, -X, +Y, -Y, +Z, -Z),
 ``w_k(N) = max(0, N . a_k)^2``, which sums to 1 over the bins for a unit normal: the bins
-partition each micropolygon's area, so the six maps' sums add up to the plain map's.
+partition each micropolygon's area, so the six maps' sums add up to the plain map's (and a
+binned build makes the plain map as that sum, `brickmap.plain_of_bins`, not by a seventh
+splat of every point).
 A read with the hit's normal N weighs bin k's normalized value by ``v_k(N) * coverage_k``:
 opposite faces (N and -N) share no bin, so a thin wall's sides never mix; surfaces at 90
 degrees overlap only through their shared bins' small weights. The read's weights are the
