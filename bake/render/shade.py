@@ -234,25 +234,29 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
         for j, ((light, count), drawn) in enumerate(zip(uses, draws, strict=True)):
             xi = drawn.points(count, strata, a, b)
             idx = owner(count, m)
-            if light is None:  # the AO
-                # Directions around the shading normal that fall under the geometric
-                # surface are mirrored above it (as reflection samples are), so an
-                # unoccluded smooth-shaded surface sees the whole sky (the furnace test
-                # holds exactly).
-                d = np.empty((len(idx), 3))
-                cosine_directions_above(N[part], Ng[part], idx, xi, d)
-                visible = ~geometry.tracer.occluded(P[part], d, scene.ao_distance,
-                                                    normals=Ng[part], index=idx)
-                if env.image is None:
-                    out[part] += albedo[part] * env.color * \
-                        visible.reshape(m, count).mean(axis=1)[:, None]
-                else:
-                    seen = environment_radiance(env, d) * visible[:, None]
-                    out[part] += albedo[part] * seen.reshape(m, count, 3).mean(axis=1)
-                continue
-            _light_chunk(geometry, light, j, count, part, idx, xi, P, facing[j], N, Ng, wo,
-                         albedo, spec, shin, hair, out, moments)
+            if light is None:
+                _ao_chunk(geometry, scene, count, part, idx, xi, P, N, Ng, albedo, out)
+            else:
+                _light_chunk(geometry, light, j, count, part, idx, xi, P, facing[j], N, Ng, wo,
+                             albedo, spec, shin, hair, out, moments)
     return np.nan_to_num(out, nan=0.0, posinf=0.0).astype(np.float32)
+
+
+def _ao_chunk(geometry, scene, count, part, idx, xi, P, N, Ng, albedo, out):
+    """The environment's `count` AO samples per point of the chunk `part` (rows idx, lattice
+    points xi), added to out[part]. Directions around the shading normal that fall under the
+    geometric surface are mirrored above it (as reflection samples are), so an unoccluded
+    smooth-shaded surface sees the whole sky (the furnace test holds exactly)."""
+    env, m = scene.environment, part.stop - part.start
+    d = np.empty((len(idx), 3))
+    cosine_directions_above(N[part], Ng[part], idx, xi, d)
+    visible = ~geometry.tracer.occluded(P[part], d, scene.ao_distance, normals=Ng[part],
+                                        index=idx)
+    if env.image is None:
+        out[part] += albedo[part] * env.color * visible.reshape(m, count).mean(axis=1)[:, None]
+    else:
+        seen = environment_radiance(env, d) * visible[:, None]
+        out[part] += albedo[part] * seen.reshape(m, count, 3).mean(axis=1)
 
 
 def _light_chunk(geometry, light, j, count, part, idx, xi, P, Nl, N, Ng, wo, albedo, spec, shin,

@@ -509,17 +509,21 @@ def _two_nearest(dist2, h, best, second, best_h):
 
 
 @njit(cache=True, inline="always")
+def _worley_result(best, second, best_h, channel1):
+    """(F1, F2, cell random) from the two nearest squared distances and the nearest's hash."""
+    return math.sqrt(best), math.sqrt(second), unit_float(splitmix64(best_h ^ channel1))
+
+
+@njit(cache=True, inline="always")
 def _worley_write(i, best, second, best_h, channel1, f1, f2, rnd):
-    f1[i] = math.sqrt(best)
-    f2[i] = math.sqrt(second)
-    hh = splitmix64(best_h ^ channel1)
-    rnd[i] = unit_float(hh)
+    f1[i], f2[i], rnd[i] = _worley_result(best, second, best_h, channel1)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def _worley_kernel3(p, s, primes, jitter, channel1, f1, f2, rnd):
     """`_worley_kernel` written out for d = 3 (textures at every shaded point): one point is
-    `worley3_at`."""
+    `worley3_at` (which reads the primes and channel 1 as module constants; the arguments
+    keep the general kernel's signature)."""
     for i in prange(p.shape[0]):
         f1[i], f2[i], rnd[i] = worley3_at(p[i, 0], p[i, 1], p[i, 2], s, jitter)
 
@@ -550,7 +554,7 @@ def worley3_at(x, y, z, s, jitter):
                 dist2 += dy * dy
                 dist2 += dz * dz
                 best, second, best_h = _two_nearest(dist2, h, best, second, best_h)
-    return math.sqrt(best), math.sqrt(second), unit_float(splitmix64(best_h ^ _CHANNEL1))
+    return _worley_result(best, second, best_h, _CHANNEL1)
 
 
 def _worley_numpy(p: np.ndarray, seed: int, jitter: float):

@@ -76,6 +76,11 @@ def _render(ctx, method, samples, *, brickmap, kernel, size, seed, progress, reu
                   progress=progress, reuse_neighbours=reuse_neighbours)
 
 
+# the reflection pass's figures a row keeps, as `render --json` names them
+_REFLECT_PARTS = ("seconds_reflect", "seconds_reflect_in_embree", "seconds_reflect_in_lookup",
+                  "seconds_reflect_in_reuse")
+
+
 def _timed(ctx, method, samples, repeats, **kw):
     """Render `repeats` times; the first render and the times of all runs. A run's time is
     what a single render costs (`Render.seconds`): its reflection pass, measured, plus the
@@ -93,10 +98,6 @@ def _timed(ctx, method, samples, repeats, **kw):
     first.stats.update({f"{k}_median": statistics.median(v) for k, v in parts.items()})
     return first, runs
 
-
-# the reflection pass's figures a row keeps, as `render --json` names them
-_REFLECT_PARTS = ("seconds_reflect", "seconds_reflect_in_embree", "seconds_reflect_in_lookup",
-                  "seconds_reflect_in_reuse")
 
 
 def _row(method, kernel, hit_lighting, samples, r, runs, bake_seconds, ref, mask) -> ReportRow:

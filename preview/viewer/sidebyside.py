@@ -80,9 +80,10 @@ def schedule(samples, size):
     below `samples`, then the full size at `samples`. Every step renders both methods
     afresh, so each one delays the final frame by its own cost: at half size a step costs a
     quarter of a full-size one (its own camera pass included), so the refinements add
-    under a tenth of the final frame's samples at s = 16 (full-size steps at s = 1 and 4
-    added 5/16, and the kitchen's 426x698 panels waited 9.8 s for the final frame, 7.9 s
-    with these)."""
+    under a tenth of the final frame's samples at s = 16. Timed step by step on the
+    kitchen's 426x698 panels: full-size steps at s = 1 and 4 took 1.64 and 1.86 s (the
+    first with the full-size camera pass, 0.85 s, which the final step then reuses), a
+    half-size s = 4 step 0.80 s."""
     w, h = size
     steps = [((max(1, w // 4), max(1, h // 4)), 1)]
     s = 4
