@@ -65,7 +65,12 @@ SHARED = 16  # samples per pixel offered to its neighbours (bounds the memory: k
 RADIUS = 3.0  # pixels: the disk the neighbours come from (28 pixels)
 _COS_NORMALS = math.cos(math.radians(25.0))
 _PARALLAX = 1.25  # largest ratio of the two reconnection distances
-_PARALLAX2 = _PARALLAX * _PARALLAX
+# The pair kernels compute in float32 (`F`): 8 lanes to a vector where float64 has 4, and
+# half the bytes to read (1.47x on the kitchen's pairs); their constants are float32 too, or
+# numba would promote each expression to float64. _TINY guards divisions (float32's 1e-300 is 0)
+F = np.float32
+_ZERO, _ONE, _TINY = F(0.0), F(1.0), F(1e-30)
+_PARALLAX2 = F(_PARALLAX * _PARALLAX)
 FULL_WEIGHT_BELOW = 16  # samples: see `canonical_count`
 BASELINE = 0.5  # largest |P_p - P_q| over (lobe tan x nearest hit distance)
 
@@ -100,21 +105,25 @@ def _row(G, j):
 @njit(cache=True, inline="always", fastmath=_FAST)
 def _pdf(g, u0, u1, u2, lu):
     """Solid-angle pdf in the lobe of point record g of the direction of u (length lu > 0),
-    as `bake.render.sampling`'s cone and ggx_reflect_pdf have it. Written on u itself, so no
-    normalising: the cone's test is u.R >= cos lu, and GGX's pdf, in the half vector
-    h = lu wo + u (lu times the unit one), is homogeneous of degree 0 in h:
+    as `bake.render.sampling`'s cone and ggx_reflect_pdf have it: the cone's test is
+    u.R >= cos lu, and GGX's pdf, in the unnormalised half vector h = wo + u / lu, is
+    homogeneous of degree 0 in h:
         D(h) (n.h) / (4 wo.h) = a2 |h|^4 (n.h) / (4 pi ((n.h)^2 (a2 - 1) + |h|^2)^2 (wo.h))
-    with the sampler's floor wo.h >= 1e-12 |h|."""
-    if g[_GGX] == 0.0:
+    with the sampler's floor wo.h >= 1e-12 |h|, and 0 where |h| < 1e-6 (d = -wo: no half
+    vector; float32 cannot resolve a smaller one). h is made from
+    the unit direction, not lu times it, so that its powers stay in float32's range at a
+    contact (lu = 1e-5 m: lu^5 underflows float32)."""
+    if g[_GGX] == _ZERO:
         inside = u0 * g[_R] + u1 * g[_R + 1] + u2 * g[_R + 2] >= g[_COS] * lu
-        return g[_INV_OMEGA] * inside
-    hx, hy, hz = g[_WO] * lu + u0, g[_WO + 1] * lu + u1, g[_WO + 2] * lu + u2
+        return g[_INV_OMEGA] * F(inside)
+    inv = _ONE / lu
+    hx, hy, hz = g[_WO] + u0 * inv, g[_WO + 1] + u1 * inv, g[_WO + 2] + u2 * inv
     hl2 = hx * hx + hy * hy + hz * hz
     hn = hx * g[_N] + hy * g[_N + 1] + hz * g[_N + 2]
-    hw = max(g[_WO] * hx + g[_WO + 1] * hy + g[_WO + 2] * hz, 1e-12 * math.sqrt(hl2))
-    den = hn * hn * (g[_A2] - 1.0) + hl2
-    pdf = g[_A2] * hl2 * hl2 * hn / (4.0 * math.pi * max(den * den * hw, 1e-300))
-    return pdf * ((hn > 0.0) & (hl2 >= 1e-24 * lu * lu))
+    hw = max(g[_WO] * hx + g[_WO + 1] * hy + g[_WO + 2] * hz, F(1e-12) * math.sqrt(hl2))
+    den = hn * hn * (g[_A2] - _ONE) + hl2
+    pdf = g[_A2] * hl2 * hl2 * hn / (F(4.0 * math.pi) * max(den * den * hw, _TINY))
+    return pdf * F((hn > _ZERO) & (hl2 >= F(1e-12)))
 
 
 @njit(cache=True, inline="always", fastmath=_FAST)
@@ -129,9 +138,9 @@ def _seen_from(g, S, i):
     u2 = S[_SX + 2, i] - h * g[_P + 2]
     lj2 = u0 * u0 + u1 * u1 + u2 * u2
     lo2 = S[_SD2, i]
-    ok = ((lj2 > 0.0) & (lo2 > 0.0) & (lj2 <= _PARALLAX2 * lo2) & (lo2 <= _PARALLAX2 * lj2)
-          & (u0 * g[_NG] + u1 * g[_NG + 1] + u2 * g[_NG + 2] > 0.0))
-    return u0, u1, u2, math.sqrt(lj2), lj2 / max(lo2, 1e-300) * ok
+    ok = ((lj2 > _ZERO) & (lo2 > _ZERO) & (lj2 <= _PARALLAX2 * lo2) & (lo2 <= _PARALLAX2 * lj2)
+          & (u0 * g[_NG] + u1 * g[_NG + 1] + u2 * g[_NG + 2] > _ZERO))
+    return u0, u1, u2, math.sqrt(lj2), lj2 / max(lo2, _TINY) * F(ok)
 
 
 @njit(parallel=True, cache=True)
@@ -146,15 +155,15 @@ def _own_densities(G, miss, shared, S, nearest):
         for t in range(shared):
             i = j * shared + t
             if miss[i]:
-                e0, e1, e2, length = S[_SX, i], S[_SX + 1, i], S[_SX + 2, i], 1.0
-                S[_SHIT, i], S[_SD2, i] = 0.0, 1.0
+                e0, e1, e2, length = S[_SX, i], S[_SX + 1, i], S[_SX + 2, i], _ONE
+                S[_SHIT, i], S[_SD2, i] = _ZERO, _ONE
             else:
                 e0, e1, e2 = S[_SX, i] - g[_P], S[_SX + 1, i] - g[_P + 1], S[_SX + 2, i] - g[_P + 2]
                 d2 = e0 * e0 + e1 * e1 + e2 * e2
-                S[_SHIT, i], S[_SD2, i] = 1.0, d2
+                S[_SHIT, i], S[_SD2, i] = _ONE, d2
                 length = math.sqrt(d2)
                 best = min(best, length)
-                length = max(length, 1e-300)
+                length = max(length, _TINY)
             S[_SSRC, i] = _pdf(g, e0, e1, e2, length)
         nearest[j] = best
 
@@ -167,20 +176,20 @@ def _one_way(g, S, first, shared, m, nc_a, k_a, nc_b, w_b):
     weights (p_a: a's density of the reconnected direction, p_b: b's own, times the
     measure change). Added to w_b[t]: b's own weight against a, nc_b p_b / (m p_a + nc_b p_b),
     or 1 where the reconnection is refused (a cannot sample it)."""
-    a0 = a1 = a2 = wsum = 0.0
+    a0 = a1 = a2 = wsum = _ZERO
     for t in range(shared):
         i = first + t
         d0, d1, d2, lu, jac = _seen_from(g, S, i)
         pa = _pdf(g, d0, d1, d2, lu)
         src = S[_SSRC, i]
         sj = src * jac
-        f = pa / (k_a * max(m * sj + nc_a * pa, 1e-300)) * ((src > 0.0) & (jac > 0.0))
+        f = pa / (k_a * max(m * sj + nc_a * pa, _TINY)) * F((src > _ZERO) & (jac > _ZERO))
         a0 += f * S[_SL, i]
         a1 += f * S[_SL + 1, i]
         a2 += f * S[_SL + 2, i]
         wsum += f
-        own = nc_b * sj / max(m * pa + nc_b * sj, 1e-300)
-        w_b[t] += own if jac > 0.0 else 1.0
+        own = nc_b * sj / max(m * pa + nc_b * sj, _TINY)
+        w_b[t] += own if jac > _ZERO else _ONE
     return a0, a1, a2, wsum
 
 
@@ -249,7 +258,7 @@ def _pair_sums(width, height, stripe, order, index, G, shared, S, half, half_bit
     two apart never write the same pixel: order[par] lists the stripes of parity par (-1:
     padding), run in parallel per parity; within a stripe one thread walks the pixels in
     order, so the sums do not depend on the thread count."""
-    m = float(shared)
+    m = F(shared)
     for par in range(2):
         for j in prange(order.shape[1]):
             s = order[par, j]
@@ -266,7 +275,7 @@ def _pair_sums(width, height, stripe, order, index, G, shared, S, half, half_bit
                         q = index[(y + half[o, 1]) * width + x + half[o, 0]]
                         for a, b in ((p, q), (q, p)):  # b's samples seen from a
                             b0, b1, b2, bw = _one_way(_row(G, a), S, b * shared, shared, m,
-                                                      nc[a], links[a], nc[b], wc[b])
+                                                      nc[a], F(links[a]), nc[b], wc[b])
                             sums[a, 0] += b0
                             sums[a, 1] += b1
                             sums[a, 2] += b2
@@ -353,7 +362,7 @@ class SharedSamples:
         self.stride = -(-int(samples) // max(int(shared), 1))
         self.shared = -(-int(samples) // self.stride)
         n = k * self.shared
-        self.S = np.zeros((9, n))
+        self.S = np.zeros((9, n), F)
         self.miss = np.zeros(n, np.bool_)
 
     @property
@@ -367,7 +376,7 @@ class SharedSamples:
 
 def point_records(surf, wo, lobe) -> np.ndarray:
     """Each point's record G (k, 19) as the kernels read it (the `_P`.. columns)."""
-    G = np.empty((len(wo), 19))
+    G = np.empty((len(wo), 19), F)
     for col, field in ((_P, surf.P), (_NG, surf.Ng), (_N, surf.N), (_R, lobe.R), (_WO, wo)):
         G[:, col:col + 3] = field
     cos_max = np.cos(lobe.theta)
@@ -411,10 +420,10 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     links, linked = np.empty(k, np.int64), np.empty(k, np.int64)
     _count_links(int(width), int(height), px, py, index, G, obj, offsets, seed, chance,
                  spread, nearest, baseline, eligible, links, linked)
-    nc = canonical_count(s) / np.maximum(links, 1)
+    nc = (canonical_count(s) / np.maximum(links, 1)).astype(F)
     stripe = max(1, int(np.floor(radius)))
     half_bit = np.flatnonzero((offsets[:, 1] > 0) | ((offsets[:, 1] == 0) & (offsets[:, 0] > 0)))
-    sums, wc = np.zeros((k, 4)), np.zeros((k, samples.shared))
+    sums, wc = np.zeros((k, 4)), np.zeros((k, samples.shared), F)
     _pair_sums(int(width), int(height), stripe, _stripe_order(-(-int(height) // stripe)),
                index, G, samples.shared, S, offsets[half_bit], half_bit, links, linked, nc,
                sums, wc)

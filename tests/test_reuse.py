@@ -185,7 +185,8 @@ def test_kept_samples_are_the_pixels_samples(ball, monkeypatch):
     on_ball = np.abs(np.linalg.norm(X - [0.0, 0.5, 0.0], axis=1) - 0.5) < 0.01
     on_floor = np.abs(X[:, 1]) < 1e-3
     assert (on_ball | on_floor).all()
-    np.testing.assert_allclose(np.linalg.norm(kept.X[kept.miss], axis=1), 1.0, rtol=1e-9)
+    # unit directions, as float32 keeps them (the pair kernels compute in float32)
+    np.testing.assert_allclose(np.linalg.norm(kept.X[kept.miss], axis=1), 1.0, rtol=1e-6)
 
 
 def test_reuse_lowers_the_error_and_keeps_the_mean(ball):
@@ -253,8 +254,14 @@ def test_densities_are_the_samplers_own():
     lengths = rng.uniform(0.01, 50.0, n)
     G = np.zeros((n, 19))
     G[:, 6:9], G[:, 12:15], G[:, 17], G[:, 18] = N, wo, alpha ** 2, 1.0
-    np.testing.assert_allclose(densities(G, d, lengths), ggx_reflect_pdf(N, wo, d, alpha),
-                               rtol=1e-9, atol=1e-12)
+    want = ggx_reflect_pdf(N, wo, d, alpha)
+    # in float64, as exact as the sampler; in float32 (the kernels' records) within 1e-4: GGX's
+    # denominator cancels where h is near n and alpha small (4e-5 seen at alpha = 0.02)
+    np.testing.assert_allclose(densities(G, d, lengths), want, rtol=1e-7, atol=1e-12)
+    for scale in (1.0, 1e-5):  # 1e-5: a contact's hit 0.1 um to 0.5 mm away
+        np.testing.assert_allclose(densities(G.astype(np.float32), d.astype(np.float32),
+                                             (scale * lengths).astype(np.float32)), want,
+                                   rtol=1e-4)
     # cones around R of half-angle theta: 1 / solid angle inside, 0 outside
     theta = rng.uniform(0.05, 1.0, n)
     G = np.zeros((n, 19))
@@ -315,7 +322,7 @@ def test_each_pair_once_is_the_per_pixel_estimator():
     args = (mean, kept, s, np.arange(k), w, h, surf, wo, lobe)
     out = reuse(*args, neighbours=100, radius=1.5)  # more than the disk's 8: all drawn
     want = _per_pixel_estimate(mean, kept, s, w, h, point_records(surf, wo, lobe), 1.5)
-    np.testing.assert_allclose(out, want, rtol=1e-9)
+    np.testing.assert_allclose(out, want, rtol=1e-5)  # the kernels' float32 sums
     assert np.abs(out - mean).max() > 0.05  # the neighbours did count
     threads = numba.get_num_threads()
     try:

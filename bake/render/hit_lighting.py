@@ -51,6 +51,7 @@ from bake.render.kernels import (
     area_light_normal,
     blinn_phong,
     blinn_phong_norm,
+    half_cos,
     kajiya_kay_specular,
     lattice_point,
 )
@@ -58,6 +59,7 @@ from bake.scene.noise import splitmix64, unit_float
 from bake.scene.types import HIT_LIGHTING
 
 RUNGS = HIT_LIGHTING  # cached hit-lighting rungs, cheapest first (defined with the scene)
+_LOG_TINY = math.log(5e-324)  # the smallest double's log: below it, pow gives 0
 AREA_SAMPLES = 4  # points per area light a read's specular is averaged over (`at_hit`)
 
 
@@ -130,6 +132,14 @@ def spread_ratio(kl, kappa_s, rmu):
 
 
 @njit(cache=True, inline="always")
+def spread_lobe_at(kl, kappa_s, rmu, log_f):
+    """The exact lobe at mu (its log, log_f) times `spread_ratio`, in one exp: the at-hit
+    read's hottest line (a pow and an exp per light point otherwise)."""
+    K = math.sqrt(kl * kl + kappa_s * kappa_s + 2.0 * kl * kappa_s * rmu)
+    return kl / K * math.exp(log_f + min(K - kl - kappa_s * rmu, 700.0))
+
+
+@njit(cache=True, inline="always")
 def spread_lobe(kl, kappa_s, rmu):
     """<f>_vMF itself, for where the exact lobe at mu is 0 (mu behind the surface's h)."""
     K = math.sqrt(kl * kl + kappa_s * kappa_s + 2.0 * kl * kappa_s * rmu)
@@ -150,17 +160,20 @@ def _surface_lobe(N, i, wo, lx, ly, lz, spec, n, spread, kl):
     """Blinn-Phong's specular at point i (normal N[i]) towards unit l, seen from wo[i];
     with `spread`, widened by light directions of concentration kl around l
     (`spread_ratio`, or `spread_lobe` where the exact lobe is 0)."""
-    f = blinn_phong(spec, n, N[i, 0], N[i, 1], N[i, 2], wo[i, 0], wo[i, 1], wo[i, 2], lx, ly, lz)
-    if spread:
-        # mirror direction of wo about N, and the light's spread around l
-        dn = N[i, 0] * wo[i, 0] + N[i, 1] * wo[i, 1] + N[i, 2] * wo[i, 2]
-        rmu = (2 * dn * N[i, 0] - wo[i, 0]) * lx + (2 * dn * N[i, 1] - wo[i, 1]) * ly \
-            + (2 * dn * N[i, 2] - wo[i, 2]) * lz
-        if f > 0:
-            f *= spread_ratio(kl, 0.25 * n, rmu)
-        else:
-            f = blinn_phong_norm(spec, n) * spread_lobe(kl, 0.25 * n, rmu)
-    return f
+    if not spread:
+        return blinn_phong(spec, n, N[i, 0], N[i, 1], N[i, 2], wo[i, 0], wo[i, 1], wo[i, 2],
+                           lx, ly, lz)
+    nh = half_cos(N[i, 0], N[i, 1], N[i, 2], wo[i, 0], wo[i, 1], wo[i, 2], lx, ly, lz)
+    # mirror direction of wo about N, and the light's spread around l
+    dn = N[i, 0] * wo[i, 0] + N[i, 1] * wo[i, 1] + N[i, 2] * wo[i, 2]
+    rmu = (2 * dn * N[i, 0] - wo[i, 0]) * lx + (2 * dn * N[i, 1] - wo[i, 1]) * ly \
+        + (2 * dn * N[i, 2] - wo[i, 2]) * lz
+    log_f = n * math.log(nh) if nh > 0 else -np.inf
+    # where (N.h)^n is 0 (or below the smallest double, as its pow would give) the spread
+    # lobe stands in
+    if log_f > _LOG_TINY:
+        return blinn_phong_norm(spec, n) * spread_lobe_at(kl, 0.25 * n, rmu, log_f)
+    return blinn_phong_norm(spec, n) * spread_lobe(kl, 0.25 * n, rmu)
 
 
 @njit(cache=True, inline="always")

@@ -280,13 +280,18 @@ def blinn_phong_norm(spec, n):
 
 
 @njit(cache=True, inline="always")
+def half_cos(nx, ny, nz, wx, wy, wz, lx, ly, lz):
+    """N.h, clamped at 0, for the half vector h of unit w and unit l: Blinn-Phong's cosine."""
+    hx, hy, hz = lx + wx, ly + wy, lz + wz
+    hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
+    return max((nx * hx + ny * hy + nz * hz) / hl, 0.0)
+
+
+@njit(cache=True, inline="always")
 def blinn_phong(spec, n, nx, ny, nz, wx, wy, wz, lx, ly, lz):
     """Blinn-Phong's specular spec (n+8)/(8 pi) (N.h)^n at unit normal N towards unit l,
     seen from unit w: the one definition the bake's shading and the at-hit read share."""
-    hx, hy, hz = lx + wx, ly + wy, lz + wz
-    hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
-    nh = max((nx * hx + ny * hy + nz * hz) / hl, 0.0)
-    return blinn_phong_norm(spec, n) * nh ** n
+    return blinn_phong_norm(spec, n) * half_cos(nx, ny, nz, wx, wy, wz, lx, ly, lz) ** n
 
 
 @njit(cache=True, inline="always")

@@ -19,6 +19,7 @@ applied whole: their slopes are far from Gaussian (flat between the grooves, ste
 and the Gaussian of their variance gave a third of that mean (2.8 against 8.0).
 """
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -170,14 +171,16 @@ class _Relief:
     left_out: np.ndarray
 
 
-def _relief(P, N, dents, scratches, footprint) -> _Relief | None:
-    """The bumps' shared start; None where there is no relief (N comes back as it is)."""
+def _relief(P, N, dents, scratches, footprint, unit=True) -> _Relief | None:
+    """The bumps' shared start; None where there is no relief (N comes back as it is).
+    unit=False leaves the normals as given (`relief_kernel` makes them unit as it reads)."""
     dents = _merged(dents, DENT_DEFAULTS, "dent")
     scratches = _merged(scratches, SCRATCH_DEFAULTS, "scratch")
     if dents is None and scratches is None:
         return None
     Nn = np.asarray(N).astype(np.float64).reshape(-1, 3)
-    Nn = Nn / np.maximum(np.linalg.norm(Nn, axis=1, keepdims=True), 1e-300)
+    if unit:
+        Nn = Nn / np.maximum(np.linalg.norm(Nn, axis=1, keepdims=True), 1e-300)
     weights, left_out = None, np.zeros(len(Nn))
     if dents is not None and footprint is not None:
         weights, left_out = _kept(np.asarray(footprint, np.float64).reshape(-1),
@@ -195,7 +198,7 @@ def _answer(N, normals, left_out) -> FilteredNormals:
 
 def _bumped(P, N, dents, scratches, footprint) -> FilteredNormals:
     """The bump of `_bumped_numpy` in one compiled pass (`relief_kernel`)."""
-    r = _relief(P, N, dents, scratches, footprint)
+    r = _relief(P, N, dents, scratches, footprint, unit=False)
     if r is None:
         return _answer(N, np.asarray(N), np.zeros(len(np.asarray(N).reshape(-1, 3))))
     dent_args, dent_seeds = np.zeros(0), np.zeros(0, np.uint64)
@@ -221,7 +224,13 @@ def _bumped(P, N, dents, scratches, footprint) -> FilteredNormals:
 
 def _seeds(seed, count):
     """The splitmix64 seeds of `count` sub-streams of `seed` (fbm's octaves, the layers)."""
-    return np.array([noise._mix_py(noise.sub_seed(seed, k)) for k in range(count)], np.uint64)
+    return np.array(_seed_list(int(seed), int(count)), np.uint64)
+
+
+@functools.lru_cache(maxsize=256)
+def _seed_list(seed, count):
+    # every shading call of a relief object asks again (0.3 ms each; ~70 per render)
+    return tuple(noise._mix_py(noise.sub_seed(seed, k)) for k in range(count))
 
 
 def _bumped_numpy(P, N, dents, scratches, footprint) -> FilteredNormals:
