@@ -12,8 +12,10 @@ Samples are a per-pixel rotated rank-1 lattice (stratified), seeded: same seed, 
 
 L_j, traced: shade the hit with `bake.render.shade` (one light and one AO sample per hit,
 stratified across the pixel's s samples). L_j, cached: read the brickmap at the hit with the
-kernel's filter radius. How lobes are sampled (and samples under the surface mirrored) and
-the kernels are written once, in `bake.render.lobes`.
+kernel's filter radius, each read taking one of the two MIP levels the radius falls between
+at random with the blend's weights (stochastic level selection, `brickmap.lookup`). How
+lobes are sampled (and samples under the surface mirrored) and the kernels are written once,
+in `bake.render.lobes`.
 Reflection rays see only `reflected` objects (what the cache holds); misses see the
 environment.
 
@@ -327,6 +329,14 @@ class _Buffers:
                    np.empty(n, np.int64))
 
 
+def level_seed(seed) -> int:
+    """A batch's seed for the cache reads' stochastic level selection (`brickmap.lookup`),
+    from its at-hit pattern seed `seed`, as a stream of its own: the at-hit patterns hash the
+    read's index with seed + light, so the same seed would tie each read's level to its
+    light pattern."""
+    return (int(seed) * 0x85EBCA6B + 0x2545F491) & 0xFFFFFFFF
+
+
 def _sharpness(scene, method, surf, lobe: Lobe):
     """Per reflector point, which of its hits are traced and shaded instead of read
     (`reflect_kernels.split_hits`' NEVER / ALWAYS / BY_SAMPLE), and its trace_below (deg).
@@ -382,7 +392,7 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
         hs = geometry.surface_at(buf.read_prim[:n_read], buf.read_u[:n_read],
                                       buf.read_v[:n_read], out=buf.read_surf)
         r = buf.read_r[:n_read]
-        read_L, _coverage = lookup(brickmap, hs.P, r, N=hs.N)
+        read_L, _coverage = lookup(brickmap, hs.P, r, N=hs.N, level_seed=level_seed(seed))
         if cache_rung(brickmap) == "material":  # the hit's material, for this ray's direction
             # the ray stands for a cone of directions, as wide (r / h) as the read's filter,
             # whose hits spread over the filter's footprint: relief finer than it is averaged

@@ -269,3 +269,20 @@ def test_a_binned_maps_plain_map_is_the_plain_build_of_its_points(binned):
     got, got_cov = lookup(bm, Q, r)  # no normals: the plain map's read
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(got_cov, want_cov, rtol=1e-5, atol=1e-6)
+
+
+def test_binned_read_with_a_level_seed_averages_to_the_blend(binned):
+    """Stochastic level selection in the binned read (`lookup(..., level_seed=)`): the same
+    seed gives the same reads, and over seeds they average to the blended read."""
+    bm, P, N = binned
+    rng = np.random.default_rng(8)
+    Q, r, M = queries(bm, P, N, 300, rng)
+    ok = np.isfinite(Q).all(axis=1) & np.isfinite(r) & (r > 0)
+    Q, r, M = Q[ok], r[ok], M[ok]
+    blend, cov = lookup(bm, Q, r, N=M)
+    a = lookup(bm, Q, r, N=M, level_seed=3)[0]
+    np.testing.assert_array_equal(a, lookup(bm, Q, r, N=M, level_seed=3)[0])
+    assert not np.array_equal(a, blend)
+    mean = np.mean([lookup(bm, Q, r, N=M, level_seed=s)[0] for s in range(300)], axis=0)
+    scale = np.abs(blend).max()
+    np.testing.assert_allclose(mean, blend, atol=0.05 * scale)

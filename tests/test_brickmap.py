@@ -523,3 +523,34 @@ def test_replace_points_equals_a_fresh_build(bins):
         (x, cx), (y, cy) = lookup(a, Q, r, N=NQ), lookup(b, Q, r, N=NQ)
         np.testing.assert_allclose(x, y, atol=2e-6)
         np.testing.assert_array_equal(cx, cy)
+
+
+def test_stochastic_level_selection_reads_one_level_and_averages_to_the_blend():
+    """With a level seed, each read is exactly one of the two single-level reads its radius
+    falls between (the finer as often as the blend weighs it), reads a constant back
+    exactly, and averages over seeds to the blended read."""
+    P, area = plane_points()
+    wavy = np.stack([np.sin(40 * P[:, 0]), np.cos(30 * P[:, 1]), P[:, 0] * P[:, 1]], 1) + 1
+    bm = build_brickmap(P, area, wavy, 1 / 64, bounds=UNIT)  # levels differ: not linear
+    rng = np.random.default_rng(11)
+    Q = random_plane_queries(rng, 4000)
+    r = np.full(len(Q), bm.voxel_size(1) * 2 ** -0.3)  # between levels 1 and 2: fr = 0.3
+    coarse, fine = lookup_level(bm, Q, 1)[0], lookup_level(bm, Q, 2)[0]
+    one, _ = lookup(bm, Q, r, level_seed=5)
+    is_fine = np.all(one == fine, axis=1)
+    assert np.all(is_fine | np.all(one == coarse, axis=1))
+    differ = np.any(coarse != fine, axis=1)
+    assert abs(is_fine[differ].mean() - 0.3) < 0.03  # 3 sigma of 4000 draws: 0.022
+    assert not np.array_equal(one, lookup(bm, Q, r, level_seed=6)[0])
+    np.testing.assert_array_equal(one, lookup(bm, Q, r, level_seed=5)[0])
+    blend, _ = lookup(bm, Q, r)
+    mean = np.mean([lookup(bm, Q[:200], r[:200], level_seed=s)[0] for s in range(400)], axis=0)
+    spread = np.abs(fine[:200] - coarse[:200]).max()
+    assert spread > 0.01  # the two levels differ: the test can fail
+    np.testing.assert_allclose(mean, blend[:200], atol=0.1 * spread)
+    # a constant reads back exactly, whichever level
+    P, area = plane_points(step=1 / 128)
+    c = np.array([0.25, 0.5, 2.0], np.float32)
+    flat = build_brickmap(P, area, np.tile(c, (len(P), 1)), 1 / 64, bounds=UNIT)
+    rgb, _ = lookup(flat, Q, rng.uniform(0, 0.2, len(Q)), level_seed=9)
+    np.testing.assert_allclose(rgb, np.tile(c, (len(Q), 1)), rtol=1e-5)

@@ -25,7 +25,7 @@ from bake.render.lobes import Lobe, face_forward, filter_radius, sample_lobe
 from bake.render.sampling import reflect
 from bake.render.shade import environment_radiance, filtered_detail, shade, with_detail
 from bake.scene.load import scene_from_dict
-from preview.reflect import Context, render
+from preview.reflect import Context, level_seed, render
 from tests.conftest import ball_on_floor
 
 RNG = np.random.default_rng(7)
@@ -108,7 +108,8 @@ def ref_reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng, clo
         soft = ~sharp
         h = hits.t[hit[soft]] * np.einsum("ij,ij->i", d[hit[soft]], lobe.R[rep[hit[soft]]])
         r = ref_filter_radius(kernel, h, tan_theta[hit[soft]], s)
-        values, _coverage = lookup(brickmap, hs.P[soft], r, N=hs.N[soft])
+        values, _coverage = lookup(brickmap, hs.P[soft], r, N=hs.N[soft],
+                                   level_seed=level_seed(seed))
         if cache_rung(brickmap) == "material":
             tan_view = r / np.maximum(h, 1e-300)
             detailed = filtered_detail(ctx.scene, hs.subset(soft), r)

@@ -440,16 +440,21 @@ def _query(P, r):
     return flat, r, lead
 
 
-def _read(bm, P, r, fixed):
+def _read(bm, P, r, fixed, level_seed=None):
     flat, r, lead = _query(P, r)
     rgb = np.empty((flat.shape[0], bm.channels), dtype=np.float32)
     cov = np.empty(flat.shape[0], dtype=np.float32)
     K.lookup_kernel(flat, r, fixed, bm.origin, bm.size, bm.depth, bm._data, bm._tk, bm._ti,
-                    bm._toff, bm._tbits, rgb, cov)
+                    bm._toff, bm._tbits, rgb, cov, _seed_arg(level_seed))
     return rgb.reshape(*lead, bm.channels), cov.reshape(lead)
 
 
-def _read_bins(bm, P, r, N):
+def _seed_arg(level_seed):
+    """The kernels' seed: -1 for the blend of two levels, else a 32-bit seed."""
+    return -1 if level_seed is None else int(level_seed) & 0xFFFFFFFF
+
+
+def _read_bins(bm, P, r, N, level_seed=None):
     """The normal-weighted read of bm's bins (`bake.cache.kernels.lookup_bins_kernel`)."""
     flat, r, lead = _query(P, r)
     N = np.asarray(N, dtype=np.float64).reshape(-1, 3)
@@ -460,21 +465,29 @@ def _read_bins(bm, P, r, N):
     cov = np.empty(flat.shape[0], dtype=np.float32)
     b = bm._bins
     K.lookup_bins_kernel(flat, r, N, bm.origin, bm.size, b.depths, b.tl, b.data, b.tk, b.ti,
-                         b.toff, b.tbits, rgb, cov)
+                         b.toff, b.tbits, rgb, cov, _seed_arg(level_seed))
     return rgb.reshape(*lead, bm.channels), cov.reshape(lead)
 
 
-def lookup(bm: Brickmap, P, r, N=None):
+def lookup(bm: Brickmap, P, r, N=None, level_seed=None):
     """Filtered radiance at P (..., 3) with filter radius r (scalar or P's leading shape).
 
     Returns (rgb (..., C) float32, coverage (...) float32). r <= 0 or NaN reads the finest
     level, r = inf the root; NaN or out-of-cube P gives rgb 0, coverage 0. N (the hits'
     normals, P's shape): a normal-weighted read of the map's normal bins where it has them
     (`bake.cache.normal_bins`); ignored by a map without bins.
+
+    level_seed (an int): stochastic level selection (Pharr et al. 2024, "Filtering After
+    Shading With Stochastic Texture Filtering"): each read takes one of the two levels its
+    radius falls between (the finer with the blend's weight fr) instead of blending both, so it
+    reads half the voxels and equals the blend in expectation. For reads averaged anyway (a
+    pixel's reflection samples): kitchen, 320x180, cache@16, 4 seeds, RMSE 0.00990 ->
+    0.00991, shiny 0.01532 -> 0.01532, for 0.34 -> 0.25 s over the 640x360 pass's 1.3 M reads.
+    None: the blend (a smooth function of P and r).
     """
     if N is not None and bm.bins:
-        return _read_bins(bm, P, r, N)
-    return _read(bm, P, r, -1)
+        return _read_bins(bm, P, r, N, level_seed)
+    return _read(bm, P, r, -1, level_seed)
 
 
 def lookup_level(bm: Brickmap, P, level: int):

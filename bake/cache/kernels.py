@@ -26,6 +26,7 @@ from numba import njit, prange
 
 from bake.cache.grid import pack_keys, read_level
 from bake.cache.normal_bins import read_weights
+from bake.scene.noise import splitmix64, unit_float
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing multiplier
 _CHUNK = 1024  # points per parallel work item: amortizes the per-item scratch arrays
@@ -269,9 +270,10 @@ def _read_level(px, py, pz, lvl, o, size, data, tk, ti, off, bits, bk, acc):
 
 
 @njit(cache=True, inline="always")
-def _level_pair(size, depth, r, fixed):
+def _level_pair(size, depth, r, fixed, u):
     """(l0, fr): a read blends level l0 (weight 1 - fr) and l0 + 1 (weight fr); fixed >= 0
-    reads only that level."""
+    reads only that level. u in [0, 1): the read picks one of the two instead, l0 + 1 with
+    probability fr (stochastic level selection; u < 0: the blend)."""
     if fixed >= 0:
         return np.int64(fixed), 0.0
     L = read_level(size, depth, r)
@@ -279,7 +281,18 @@ def _level_pair(size, depth, r, fixed):
     fr = L - l0
     if l0 >= depth:
         return np.int64(depth), 0.0
+    if u >= 0.0 and fr > 0.0:
+        return (l0 + 1, 0.0) if u < fr else (l0, 0.0)
     return l0, fr
+
+
+@njit(cache=True, inline="always")
+def _read_uniform(i, seed):
+    """Read i's uniform number for stochastic level selection (-1.0: none, seed < 0): a hash
+    of its index and the seed, so the reads do not depend on the thread count."""
+    if seed < 0:
+        return -1.0
+    return unit_float(splitmix64(np.uint64(i) * _GOLDEN + np.uint64(seed)))
 
 
 @njit(cache=True, inline="always")
@@ -314,8 +327,9 @@ def _filtered_read(px, py, pz, l0, fr, depth, o, size, data, tk, ti, toff, tbits
 
 # nogil: the viewer reads in a worker thread
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
-def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, cover):
-    """Filtered reads; r has length 1 (shared) or len(P). fixed >= 0 reads only that level."""
+def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, cover, seed):
+    """Filtered reads; r has length 1 (shared) or len(P). fixed >= 0 reads only that level;
+    seed >= 0: each read picks one of its two levels (`_level_pair`, `_read_uniform`)."""
     n = P.shape[0]
     C = data.shape[1] - 1
     hi_x, hi_y, hi_z = o[0] + size, o[1] + size, o[2] + size
@@ -330,14 +344,16 @@ def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, c
             # Written so NaN fails every comparison and counts as outside.
             if not (o[0] <= px <= hi_x and o[1] <= py <= hi_y and o[2] <= pz <= hi_z):
                 continue
-            l0, fr = _level_pair(size, depth, r[i] if r.shape[0] > 1 else r[0], fixed)
+            l0, fr = _level_pair(size, depth, r[i] if r.shape[0] > 1 else r[0], fixed,
+                                 _read_uniform(i, seed))
             _filtered_read(px, py, pz, l0, fr, depth, o, size, data, tk, ti, toff, tbits, 0,
                            bk, acc, rgb, cover, i)
 
 
 # nogil: the viewer reads in a worker thread
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
-def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, rgb, cover):
+def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, rgb, cover,
+                       seed):
     """Normal-weighted filtered reads of the normal bins, all six in one pass.
 
     The bins are packed like one map of several maps' levels (`Brickmap` does it once): bin
@@ -347,7 +363,8 @@ def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, 
     read (rgb_m, cov_m, rounded to float32 as a plain read's result is), summed as
     num = sum w_m cov_m rgb_m and den = sum w_m cov_m in bin order; rgb = num / den (0
     where den = 0), coverage = min(den, 1). A bin's coverage weighs its colour, so a bin
-    that holds nothing near P gives way to those that do.
+    that holds nothing near P gives way to those that do. seed >= 0: each read picks one of
+    its two levels, the same choice in every bin (`_level_pair`).
     """
     n = P.shape[0]
     C = data.shape[1] - 1
@@ -368,6 +385,7 @@ def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, 
             j = i if N.shape[0] > 1 else 0
             w = read_weights(N[j, 0], N[j, 1], N[j, 2])
             ri = r[i] if r.shape[0] > 1 else r[0]
+            u = _read_uniform(i, seed)
             for c in range(C):
                 num[c] = 0.0
             den = 0.0
@@ -375,7 +393,7 @@ def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, 
                 wm = w[m]
                 if not wm > 0.0:
                     continue
-                l0, fr = _level_pair(size, depths[m], ri, -1)
+                l0, fr = _level_pair(size, depths[m], ri, -1, u)
                 for c in range(C):
                     one[0, c] = 0.0
                 one_cov[0] = 0.0
