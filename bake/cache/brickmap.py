@@ -479,10 +479,11 @@ def lookup(bm: Brickmap, P, r, N=None, level_seed=None):
 
     level_seed (an int): stochastic level selection (Pharr et al. 2024, "Filtering After
     Shading With Stochastic Texture Filtering"): each read takes one of the two levels its
-    radius falls between (the finer with the blend's weight fr) instead of blending both, so it
-    reads half the voxels and equals the blend in expectation. For reads averaged anyway (a
-    pixel's reflection samples): kitchen, 320x180, cache@16, 4 seeds, RMSE 0.00990 ->
-    0.00991, shiny 0.01532 -> 0.01532, for 0.34 -> 0.25 s over the 640x360 pass's 1.3 M reads.
+    radius falls between (the finer with the blend's weight fr) instead of blending both,
+    so it reads half the voxels and equals the blend in expectation. For reads averaged
+    anyway (a pixel's reflection samples): kitchen, 320x180, cache@16, 4 seeds, RMSE
+    0.00990 -> 0.00991, shiny 0.01532 -> 0.01531, for a third less time (the 1.3 M reads
+    of its 640x360 pass, medians of 7, interleaved: 0.51-0.59 -> 0.35-0.38 s).
     None: the blend (a smooth function of P and r).
     """
     if N is not None and bm.bins:
