@@ -68,6 +68,7 @@ def _specular(N, wo, slope_var, n=400.0):
     V[:, 3], V[:, 4:] = 1.0, light * (1 - 1e-6)
     out = np.zeros((k, 3))
     specular_from_moments(out, np.arange(k), np.zeros(k, np.bool_), np.ones(k), np.full(k, n),
+                          np.ascontiguousarray(N, np.float64),
                           np.ascontiguousarray(N, np.float64), np.zeros((k, 3)),
                           np.ascontiguousarray(np.broadcast_to(wo, (k, 3))), V,
                           np.ones((1, 3)), True, np.zeros(k), slope_var, np.zeros((k, 3)),

@@ -156,18 +156,17 @@ def _strand_lobe(T, i, wo, lx, ly, lz, spec, n):
 
 
 @njit(cache=True, inline="always")
-def _surface_lobe(N, i, wo, lx, ly, lz, spec, n, spread, kl):
-    """Blinn-Phong's specular at point i (normal N[i]) towards unit l, seen from wo[i];
+def _surface_lobe(nx, ny, nz, wo, i, lx, ly, lz, spec, n, spread, kl):
+    """Blinn-Phong's specular at point i (unit normal n*) towards unit l, seen from wo[i];
     with `spread`, widened by light directions of concentration kl around l
     (`spread_ratio`, or `spread_lobe` where the exact lobe is 0)."""
     if not spread:
-        return blinn_phong(spec, n, N[i, 0], N[i, 1], N[i, 2], wo[i, 0], wo[i, 1], wo[i, 2],
-                           lx, ly, lz)
-    nh = half_cos(N[i, 0], N[i, 1], N[i, 2], wo[i, 0], wo[i, 1], wo[i, 2], lx, ly, lz)
+        return blinn_phong(spec, n, nx, ny, nz, wo[i, 0], wo[i, 1], wo[i, 2], lx, ly, lz)
+    nh = half_cos(nx, ny, nz, wo[i, 0], wo[i, 1], wo[i, 2], lx, ly, lz)
     # mirror direction of wo about N, and the light's spread around l
-    dn = N[i, 0] * wo[i, 0] + N[i, 1] * wo[i, 1] + N[i, 2] * wo[i, 2]
-    rmu = (2 * dn * N[i, 0] - wo[i, 0]) * lx + (2 * dn * N[i, 1] - wo[i, 1]) * ly \
-        + (2 * dn * N[i, 2] - wo[i, 2]) * lz
+    dn = nx * wo[i, 0] + ny * wo[i, 1] + nz * wo[i, 2]
+    rmu = (2 * dn * nx - wo[i, 0]) * lx + (2 * dn * ny - wo[i, 1]) * ly \
+        + (2 * dn * nz - wo[i, 2]) * lz
     log_f = n * math.log(nh) if nh > 0 else -np.inf
     # where (N.h)^n is 0 (or below the smallest double, as its pow would give) the spread
     # lobe stands in
@@ -177,7 +176,8 @@ def _surface_lobe(N, i, wo, lx, ly, lz, spec, n, spread, kl):
 
 
 @njit(cache=True, inline="always")
-def _area_lobe(i, j, hair, spec, n, N, T, wo, P, pos, eu, ev, nl, count, seed, spread, kv):
+def _area_lobe(i, j, hair, spec, n, nx, ny, nz, T, wo, P, pos, eu, ev, nl, count, seed,
+               spread, kv):
     """The specular lobe of hit i averaged over `count` points of area light j (corner
     pos[j], edges eu[j], ev[j], unit emitting normal nl[j]), each weighted by its unshadowed
     irradiance (cosines and 1/d^2; no receiver cosine on a strand, as the bake's moments
@@ -198,23 +198,25 @@ def _area_lobe(i, j, hair, spec, n, N, T, wo, P, pos, eu, ev, nl, count, seed, s
         lx, ly, lz = lx / dl, ly / dl, lz / dl
         w = max(-(lx * nlx + ly * nly + lz * nlz), 0.0) / d2
         if not hair:
-            w *= max(N[i, 0] * lx + N[i, 1] * ly + N[i, 2] * lz, 0.0)
+            w *= max(nx * lx + ny * ly + nz * lz, 0.0)
         if not w > 0:
             continue  # the light's back, or under the surface: no lobe to evaluate
         if hair:
             f = _strand_lobe(T, i, wo, lx, ly, lz, spec, n)
         else:
-            f = _surface_lobe(N, i, wo, lx, ly, lz, spec, n, widen, kv)
+            f = _surface_lobe(nx, ny, nz, wo, i, lx, ly, lz, spec, n, widen, kv)
         num += w * f
         den += w
     return num / den if den > 0 else 0.0
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, spread,
+def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rgb, spread,
                           tan_view, slope_var, P, area, area_pos, area_u, area_v, area_n,
                           area_samples, seed):
     """out[i] += sum_l f_spec(wo, mu_l) * spread * E_l * c_l for the points `rows`, with
+    the shading normal N[i] on the side the ray sees (the geometric normal Ng[i]'s side
+    facing wo[i], as the traced shading faces it), with
     light l's moments read from the cache values V (k, C), as `LightMoments.channels` lays
     them out after D: E_l = V[i, 3 + 4 l], M_l = V[i, 4 + 4 l : 7 + 4 l] (the read's float32,
     not copied), with
@@ -236,6 +238,9 @@ def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, s
     under the traced specular)."""
     for q in prange(rows.shape[0]):
         i = rows[q]
+        facing = Ng[i, 0] * wo[i, 0] + Ng[i, 1] * wo[i, 1] + Ng[i, 2] * wo[i, 2] < 0
+        side = -1.0 if facing else 1.0
+        nx, ny, nz = N[i, 0] * side, N[i, 1] * side, N[i, 2] * side
         kv = cone_kappa(tan_view[i]) if spread else np.inf
         if spread and slope_var[i] > 0:
             kv = 1.0 / (1.0 / kv + 4.0 * slope_var[i])
@@ -244,8 +249,8 @@ def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, s
             if not e > 0:
                 continue
             if area[j] and area_samples > 0:
-                f = _area_lobe(i, j, hair[i], spec[i], shin[i], N, T, wo, P, area_pos, area_u,
-                               area_v, area_n, area_samples, seed, spread, kv)
+                f = _area_lobe(i, j, hair[i], spec[i], shin[i], nx, ny, nz, T, wo, P, area_pos,
+                               area_u, area_v, area_n, area_samples, seed, spread, kv)
                 for c in range(3):
                     out[i, c] += f * e * light_rgb[j, c]
                 continue
@@ -259,7 +264,7 @@ def specular_from_moments(out, rows, hair, spec, shin, N, T, wo, V, light_rgb, s
             if hair[i]:
                 f = _strand_lobe(T, i, wo, lx, ly, lz, spec[i], shin[i])
             else:
-                f = _surface_lobe(N, i, wo, lx, ly, lz, spec[i], shin[i], spread,
+                f = _surface_lobe(nx, ny, nz, wo, i, lx, ly, lz, spec[i], shin[i], spread,
                                   combined_kappa(ml / e, kv) if spread else kv)
             for c in range(3):
                 out[i, c] += f * e * light_rgb[j, c]
@@ -288,7 +293,7 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None, spread=Tru
     `area_samples`: points per area light the lobe is averaged over (0: the moments' vMF
     spread instead); `seed` rotates their pattern (`specular_from_moments`)."""
     k = len(surf)
-    out = np.ascontiguousarray(values[:, :3], np.float64).copy()
+    out = values[:, :3].astype(np.float64)
     n_lights = len(scene.lights)
     if k == 0 or n_lights == 0:
         return out
@@ -299,9 +304,7 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None, spread=Tru
     if not len(rows):
         return out
     wo = np.ascontiguousarray(wo, np.float64)
-    # the side the ray sees, as the traced shading faces it
-    flip = np.where(np.einsum("ij,ij->i", surf.Ng, wo) < 0, -1.0, 1.0)[:, None]
-    N = np.ascontiguousarray(surf.N * flip, np.float64)
+    N, Ng = (np.ascontiguousarray(x, np.float64) for x in (surf.N, surf.Ng))
     hair = np.zeros(k, np.bool_)
     T = np.zeros((k, 3))
     fur = HairPoints.of(scene, surf)
@@ -309,7 +312,7 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None, spread=Tru
         hair[fur.rows] = True
         T = np.ascontiguousarray(fur.T, np.float64)
     area, pos, eu, ev, nl = _area_lights(scene)
-    specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, T, wo,
+    specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, Ng, T, wo,
                           np.ascontiguousarray(values), light_colors(scene), bool(spread),
                           _per_point(tan_view, k), _per_point(slope_var, k),
                           np.ascontiguousarray(surf.P, np.float64), area, pos, eu, ev, nl,
