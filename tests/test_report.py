@@ -567,3 +567,35 @@ def test_summary_says_which_half_of_the_claim_fails():
                      "files": {k: k for k in ("markdown", "json", "plot", "side_by_side")}},
                     out)
     assert "claim at 320x180" in out.getvalue() and "6.44 s against 2.49 s" in out.getvalue()
+
+
+def test_rows_are_timed_in_rounds():
+    """`repeats` runs are taken in rounds, every row once per round (a drifting machine then
+    slows all rows alike); each row keeps every run's time and its first render's error, and
+    only the images asked for are held."""
+    from types import SimpleNamespace
+
+    from preview.report.run import _row, _timed_rounds
+
+    order, count = [], {}
+    ref = np.zeros((2, 2, 3), np.float32)
+    mask = np.ones((2, 2), bool)
+
+    def render_row(row):
+        order.append(row)
+        count[row] = count.get(row, 0) + 1
+        image = np.full((2, 2, 3), 0.1 * count[row], np.float32)  # later runs differ
+        stats = {"seconds_reflect": 0.5 * count[row], "reuse_neighbours": 3}
+        return SimpleNamespace(image=image, rays=10, seconds=float(count[row] + len(row[0])),
+                               stats=stats)
+
+    plan = [("traced", None, None, 4), ("cache", "footprint", "material", 16)]
+    timed, images = _timed_rounds(plan, 3, render_row, ref, mask, lambda row: row[0] == "cache")
+    assert order == plan * 3
+    assert list(images) == [plan[1]] and np.allclose(images[plan[1]], 0.1)
+    t = timed[plan[1]]
+    assert t.runs == [6.0, 7.0, 8.0] and t.parts["seconds_reflect"] == [0.5, 1.0, 1.5]
+    assert t.rmse == pytest.approx(0.1)  # the first round's image, not a later one's
+    row = _row(*plan[1], t, 2.0, mask)
+    assert (row.seconds, row.seconds_reflect, row.seconds_with_bake) == (7.0, 1.0, 9.0)
+    assert row.reuse_neighbours == 3 and row.rays == 10

@@ -178,7 +178,7 @@ def _relief(P, N, dents, scratches, footprint, unit=True) -> _Relief | None:
     scratches = _merged(scratches, SCRATCH_DEFAULTS, "scratch")
     if dents is None and scratches is None:
         return None
-    Nn = np.asarray(N).astype(np.float64).reshape(-1, 3)
+    Nn = np.asarray(N, np.float64).reshape(-1, 3)  # (not copied: nothing writes to it)
     if unit:
         Nn = Nn / np.maximum(np.linalg.norm(Nn, axis=1, keepdims=True), 1e-300)
     weights, left_out = None, np.zeros(len(Nn))

@@ -66,7 +66,7 @@ def register(sub):
                    help="comma-separated sample counts (default 1,4,16,64,256)")
     p.add_argument("--reference-samples", type=positive_int, default=DEFAULT_REFERENCE_SAMPLES)
     p.add_argument("--repeats", type=positive_int, default=1,
-                   help="runs per timing; the median is reported")
+                   help="runs per timing, in rounds of one run per row; the median is reported")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--hit-lighting", choices=HIT_LIGHTING, default=None,
                    help="the rung the claim and the speedup are made for (default: the scene's)")

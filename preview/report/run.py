@@ -1,7 +1,8 @@
 """Running the sweep: render, time and measure every row, then write the report.
 
 Timing rules (DESIGN.md, "Error and speed, measured the same way everywhere"): every render
-is timed by wall clock, the median of `repeats` runs; before the first row both methods
+is timed by wall clock, the median of `repeats` runs (in rounds: every row once per
+round, `_timed_rounds`); before the first row both methods
 render once untimed (the cache once per rung: each rung's read runs its own code), so no row
 pays for compiling the numba kernels or committing the embree scenes; each bake is timed on
 its own (after an untimed coarse bake of the same rung, which compiles its kernels) and each
@@ -29,7 +30,7 @@ import json
 import os
 import statistics
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from bake.errors import BakeError
@@ -81,36 +82,55 @@ _REFLECT_PARTS = ("seconds_reflect", "seconds_reflect_in_embree", "seconds_refle
                   "seconds_reflect_in_reuse")
 
 
-def _timed(ctx, method, samples, repeats, **kw):
-    """Render `repeats` times; the first render and the times of all runs. A run's time is
-    what a single render costs (`Render.seconds`): its reflection pass, measured, plus the
-    camera pass, which the context computes once and every row reuses, at what it cost when it
-    was computed (so rows compare like for like and none pays for the sweep's order)."""
+@dataclass
+class _Timed:
+    """One row's runs: its first render's measures (error, rays, reuse) and every run's
+    time (`Render.seconds`: the reflection pass, measured, plus the camera pass the context
+    computed once, at what it cost then, so rows compare like for like) and its parts."""
 
-    first, runs, parts = None, [], {k: [] for k in _REFLECT_PARTS}
-    for _ in range(repeats):
-        r = _render(ctx, method, samples, **kw)
-        runs.append(r.seconds)
-        for k, values in parts.items():
+    rmse: float
+    flip: float
+    rays: int
+    reuse_neighbours: int
+    runs: list = field(default_factory=list)
+    parts: dict = field(default_factory=lambda: {k: [] for k in _REFLECT_PARTS})
+
+    def add(self, r):
+        self.runs.append(r.seconds)
+        for k, values in self.parts.items():
             values.append(r.stats.get(k, 0.0))
-        if first is None:
-            first = r
-    first.stats.update({f"{k}_median": statistics.median(v) for k, v in parts.items()})
-    return first, runs
 
 
+def _timed_rounds(plan, repeats, render_row, ref, mask, keep):
+    """Every row of `plan` rendered `repeats` times, in rounds of one render per row, so a
+    machine whose speed drifts (this VM's spells: 30-40% within minutes) slows each round's
+    rows alike and each row's median is over the same stretches of time as every other's
+    (back to back, the traced rows ran in one stretch and the cache rows in a later one).
+    The first round measures the errors; only the images `keep(row)` asks for are held.
+    Returns ({row: _Timed}, {row: image})."""
+    timed, images = {}, {}
+    for round_ in range(repeats):
+        for row in plan:
+            r = render_row(row)
+            if round_ == 0:
+                timed[row] = _Timed(rmse(ref, r.image, mask), flip(ref, r.image, mask),
+                                    int(r.rays), int(r.stats.get("reuse_neighbours", 0)))
+                if keep(row):
+                    images[row] = r.image
+            timed[row].add(r)
+    return timed, images
 
-def _row(method, kernel, hit_lighting, samples, r, runs, bake_seconds, ref, mask) -> ReportRow:
-    """The row of render `r` (timed over `runs`), measured against the reference `ref`."""
-    sec = statistics.median(runs)
+
+def _row(method, kernel, hit_lighting, samples, t: _Timed, bake_seconds, mask) -> ReportRow:
+    """The row of `t`'s runs: the medians of its times, its first render's errors."""
+    sec = statistics.median(t.runs)
+    med = {k: statistics.median(v) for k, v in t.parts.items()}
     return ReportRow(method=method, kernel=kernel, hit_lighting=hit_lighting, samples=samples,
-                     seconds=sec, seconds_runs=runs,
-                     seconds_reflect=r.stats["seconds_reflect_median"],
+                     seconds=sec, seconds_runs=t.runs, seconds_reflect=med["seconds_reflect"],
                      seconds_with_bake=sec + bake_seconds if method != "traced" else sec,
-                     rays=int(r.rays), rmse=rmse(ref, r.image, mask),
-                     flip=flip(ref, r.image, mask), reflector_pixels=int(mask.sum()),
-                     reuse_neighbours=int(r.stats.get("reuse_neighbours", 0)),
-                     **{k: r.stats[f"{k}_median"] for k in _REFLECT_PARTS[1:]})
+                     rays=t.rays, rmse=t.rmse, flip=t.flip, reflector_pixels=int(mask.sum()),
+                     reuse_neighbours=t.reuse_neighbours,
+                     **{k: med[k] for k in _REFLECT_PARTS[1:]})
 
 
 def _swept_rungs(rungs, hit_lighting, scene_rung) -> tuple[tuple[str, ...], str]:
@@ -207,20 +227,22 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
             plan += [("cache", k, r, s) for s in sorted(set(samples) | {CACHE_SAMPLES})]
     plan += [("vct", None, rung, s)
              for s in sorted({s for s in samples if s <= VCT_MAX_SUB_CONES} | {1})]
-    rows, images = Rows(), {}
-    for method, k, r, s in plan:
+    shown = {("cache", kernel, rung, CACHE_SAMPLES): "cache",
+             ("traced", None, None, TRACED_SAMPLES): "traced", ("vct", None, rung, 1): "vct"}
+
+    def render_row(row):
+        method, k, r, s = row
         label = f"{method}{'/' + k if k else ''}{'/' + r if r else ''} {s}"
-        r_img, runs = _timed(ctx, method, s, repeats,
-                             brickmap=bakes[r].brickmap if r else None,
-                             kernel=k, size=size, seed=seed, progress=stage(label),
-                             reuse_neighbours=reuse_neighbours if method == "cache" else 0)
-        rows.add(_row(method, k, r, s, r_img, runs,
-                      bake_seconds[r] if r else 0.0, ref, mask))
-        if (method, k, r, s) in (("cache", kernel, rung, CACHE_SAMPLES),
-                                 ("traced", None, None, TRACED_SAMPLES)):
-            images[method] = r_img.image
-        if (method, s) == ("vct", 1):
-            images["vct"] = r_img.image
+        return _render(ctx, method, s, brickmap=bakes[r].brickmap if r else None, kernel=k,
+                       size=size, seed=seed, progress=stage(label),
+                       reuse_neighbours=reuse_neighbours if method == "cache" else 0)
+
+    timed, kept = _timed_rounds(plan, repeats, render_row, ref, mask, shown.__contains__)
+    images = {shown[row]: image for row, image in kept.items()}
+    rows = Rows()
+    for method, k, r, s in plan:
+        rows.add(_row(method, k, r, s, timed[method, k, r, s],
+                      bake_seconds[r] if r else 0.0, mask))
 
     claim, speedup = claim_and_speedup(rows, bake_seconds[rung], kernel, rung)
     files = {"markdown": str(out / "report.md"), "json": str(out / "report.json"),
