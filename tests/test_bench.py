@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from preview.bench import ab as bench_ab
 from preview.bench import bake as bench_bake
 from preview.bench import bake_memory as bench_bake_memory
 from preview.bench import brickmap as bench_brickmap
@@ -238,3 +239,26 @@ def test_bake_memory(potato, capsys):
         assert finite_positive([r["peak_bytes"], r["seconds"], r["cache_bytes"]]), r
         line = next(ln for ln in out.splitlines() if ln.startswith(r["mode"]))
         assert len(numbers(line.split(None, 1)[1])) == 10, line  # (with the warm peak)
+
+
+def test_ab(potato, tmp_path, capsys):
+    """Two trees interleaved (this one against itself here): every round of both methods
+    ran in each tree, and the table has every stage with a range per method and tree."""
+    results = bench_ab.main([str(ROOT), str(potato), "--rounds", "2", "--size", "24x14",
+                             "--samples", "2"])
+    out = capsys.readouterr().out
+    machine_line(out)
+    assert set(results) == {"other", "this"}
+    for tree in results.values():
+        assert {m: len(r) for m, r in tree.items()} == {"cache": 2, "traced": 2}
+        for r in tree["cache"] + tree["traced"]:
+            assert r["seconds"] >= r["seconds_reflect"] > 0
+    assert results["this"]["traced"][0]["seconds_reflect_in_reuse"] == 0.0
+    table = [ln for ln in out.splitlines() if ln.startswith("| ")]
+    # the header, a row per stage, the steal share (the |---| rule starts otherwise)
+    assert table[0].count("|") == 6 and len(table) == 1 + len(bench_ab.STAGES) + 1
+    for ln in table[1:-1]:
+        cells = [c.strip() for c in ln.strip("|").split("|")[1:]]
+        assert all(re.fullmatch(rf"{NUMBER}-{NUMBER}", c) for c in cells), ln
+    with pytest.raises(SystemExit):
+        bench_ab.main([str(tmp_path)])  # not a source tree: a usage error
