@@ -251,7 +251,8 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     batches = list(range(0, len(rpix), per_batch))
     buffers = _Buffers.empty(min(per_batch, len(rpix)), samples)
     neighbours = default_reuse(method) if reuse_neighbours is None else int(reuse_neighbours)
-    kept = SharedSamples(len(rpix) if neighbours > 0 else 0, samples)
+    kept = SharedSamples(len(rpix) if neighbours > 0 else 0, samples,
+                         origin=rs.P.mean(axis=0) if len(rpix) else (0.0, 0.0, 0.0))
     sharp, below = _sharpness(scene, method, rs, lobe)
     for b, first in enumerate(batches):
         sl = slice(first, min(first + per_batch, len(rpix)))
@@ -409,5 +410,5 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
         m = kept.shared
         rows = slice(first * m, (first + k) * m)
         keep_samples(s, m, kept.stride, buf.bucket[:n], moff, miss_L, roff, read_L, soff, shade_L,
-                     np.ascontiguousarray(surf.P), d, hits.t, kept.X[rows], kept.miss[rows],
-                     kept.L[rows])
+                     np.ascontiguousarray(surf.P - kept.origin), d, hits.t, kept.X[rows],
+                     kept.miss[rows], kept.L[rows])

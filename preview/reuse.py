@@ -354,16 +354,20 @@ def canonical_count(s: int) -> float:
 class SharedSamples:
     """Up to `shared` of the s samples of each of k reflector pixels (every `stride`-th),
     kept by the reflection pass for its neighbours: radiance `L` (k*shared, 3), `miss`, and
-    `X`: the hit point (a miss: its direction). Rows of pixel j: [j*shared, (j+1)*shared).
-    X and L are views of the columns the reuse kernel reads (S, one row per field), so the
-    pass writes them where they are read."""
+    `X`: the hit point less `origin` (a miss: its direction). Rows of pixel j:
+    [j*shared, (j+1)*shared). X and L are views of the columns the reuse kernel reads (S,
+    one row per field, float32), so the pass writes them where they are read. Positions are
+    kept relative to `origin` (the reflectors' centre) because float32 holds a coordinate
+    to 6e-8 of its size: 10 km from the scene's origin that is a millimetre, a contact's
+    whole reconnection."""
 
-    def __init__(self, k: int, samples: int, shared: int = SHARED):
+    def __init__(self, k: int, samples: int, shared: int = SHARED, origin=(0.0, 0.0, 0.0)):
         self.stride = -(-int(samples) // max(int(shared), 1))
         self.shared = -(-int(samples) // self.stride)
         n = k * self.shared
         self.S = np.zeros((9, n), F)
         self.miss = np.zeros(n, np.bool_)
+        self.origin = np.asarray(origin, np.float64).reshape(3)
 
     @property
     def X(self) -> np.ndarray:
@@ -374,10 +378,12 @@ class SharedSamples:
         return self.S[_SL:_SL + 3].T
 
 
-def point_records(surf, wo, lobe) -> np.ndarray:
-    """Each point's record G (k, 19) as the kernels read it (the `_P`.. columns)."""
+def point_records(surf, wo, lobe, origin=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Each point's record G (k, 19) as the kernels read it (the `_P`.. columns; positions
+    less `origin`, as `SharedSamples` keeps them)."""
     G = np.empty((len(wo), 19), F)
-    for col, field in ((_P, surf.P), (_NG, surf.Ng), (_N, surf.N), (_R, lobe.R), (_WO, wo)):
+    P = np.asarray(surf.P, np.float64) - np.asarray(origin, np.float64)
+    for col, field in ((_P, P), (_NG, surf.Ng), (_N, surf.N), (_R, lobe.R), (_WO, wo)):
         G[:, col:col + 3] = field
     cos_max = np.cos(lobe.theta)
     G[:, _COS] = cos_max
@@ -404,7 +410,7 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
         return out
     index = np.full(width * height, -1, np.int64)
     index[rpix] = np.arange(k)
-    G = point_records(surf, wo, lobe)
+    G = point_records(surf, wo, lobe, samples.origin)
     S, nearest = samples.S, np.empty(k)
     _own_densities(G, samples.miss, samples.shared, S, nearest)
     # the lobe's angular half-width as a tangent: the cone's, or about 2 alpha for GGX

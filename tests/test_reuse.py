@@ -181,7 +181,8 @@ def test_kept_samples_are_the_pixels_samples(ball, monkeypatch):
                                atol=1e-6)
     hit = ~kept.miss
     assert hit.any() and kept.miss.any()
-    X = kept.X[hit]
+    X = kept.X[hit] + kept.origin  # kept relative to the reflectors' centre
+    assert np.abs(kept.origin).max() > 0.01
     on_ball = np.abs(np.linalg.norm(X - [0.0, 0.5, 0.0], axis=1) - 0.5) < 0.01
     on_floor = np.abs(X[:, 1]) < 1e-3
     assert (on_ball | on_floor).all()
@@ -341,3 +342,26 @@ def test_pairs_are_drawn_for_both_pixels_with_the_asked_chance():
     back = [_drawn(y, x, 9, 0.3) for x, y in zip(a[:500], b[:500], strict=True)]
     np.testing.assert_array_equal(back, drawn[:500])
     assert abs(drawn.mean() - 0.3) < 0.015
+
+
+def test_reuse_does_not_depend_on_where_the_scene_is():
+    """Float32 records keep positions relative to `SharedSamples.origin`: the same pixels
+    and samples 10 km from the world's origin give the same estimate (at world positions
+    in float32, a millimetre's rounding there would scramble every reconnection)."""
+    rng = np.random.default_rng(5)
+    w, h, s = 6, 5, 8
+    k = w * h
+    surf, wo, lobe, kept = _jittered_plane(w, h, s, rng)
+    kept.L[:] = rng.uniform(0.0, 2.0, (k * s, 3))
+    mean = rng.uniform(0.0, 2.0, (k, 3))
+    here = reuse(mean, kept, s, np.arange(k), w, h, surf, wo, lobe, neighbours=100, radius=1.5)
+    shift = np.array([1.0e4, 20.0, -1.0e4])
+    far = SharedSamples(k, samples=s, origin=shift)
+    far.S[:], far.miss[:] = kept.S, kept.miss  # the hits, relative to the origin, as before
+    moved = Surface(surf.P + shift, surf.Ng, surf.N, surf.uv, surf.obj)
+    there = reuse(mean, far, s, np.arange(k), w, h, moved, wo, lobe, neighbours=100, radius=1.5)
+    np.testing.assert_allclose(there, here, rtol=1e-4)
+    assert np.abs(here - mean).max() > 0.05  # the neighbours did count
+    # positions in float32 at the far place: the estimate would not survive it
+    P32 = (surf.P + shift).astype(np.float32).astype(np.float64) - shift
+    assert np.abs(P32 - surf.P).max() > 1e-4
