@@ -94,6 +94,15 @@ def _jittered_plane(w, h, s, rng):
     return surf, wo, lobe, kept
 
 
+def _radiant_plane(w, h, s, seed):
+    """`_jittered_plane` with random kept radiance and pixel means: (surf, wo, lobe, kept,
+    mean)."""
+    rng = np.random.default_rng(seed)
+    surf, wo, lobe, kept = _jittered_plane(w, h, s, rng)
+    kept.L[:] = rng.uniform(0.0, 2.0, (w * h * s, 3))
+    return surf, wo, lobe, kept, rng.uniform(0.0, 2.0, (w * h, 3))
+
+
 def test_constant_radiance_reads_back_exactly():
     """Whatever the weights (jittered normals, GGX and cone lobes, hits at random distances,
     misses), samples that all carry the same radiance give it back to rounding."""
@@ -314,12 +323,9 @@ def test_each_pair_once_is_the_per_pixel_estimator():
     5x4 image with every disk pair drawn and linked, each pixel's estimate is the per-pixel
     formula's, neighbours' sums and own weights alike; and it does not depend on the thread
     count (the stripes' order is fixed)."""
-    rng = np.random.default_rng(3)
     w, h, s = 5, 4, 8
     k = w * h
-    surf, wo, lobe, kept = _jittered_plane(w, h, s, rng)
-    kept.L[:] = rng.uniform(0.0, 2.0, (k * s, 3))
-    mean = rng.uniform(0.0, 2.0, (k, 3))
+    surf, wo, lobe, kept, mean = _radiant_plane(w, h, s, 3)
     args = (mean, kept, s, np.arange(k), w, h, surf, wo, lobe)
     out = reuse(*args, neighbours=100, radius=1.5)  # more than the disk's 8: all drawn
     want = _per_pixel_estimate(mean, kept, s, w, h, point_records(surf, wo, lobe), 1.5)
@@ -348,12 +354,9 @@ def test_reuse_does_not_depend_on_where_the_scene_is():
     """Float32 records keep positions relative to `SharedSamples.origin`: the same pixels
     and samples 10 km from the world's origin give the same estimate (at world positions
     in float32, a millimetre's rounding there would scramble every reconnection)."""
-    rng = np.random.default_rng(5)
     w, h, s = 6, 5, 8
     k = w * h
-    surf, wo, lobe, kept = _jittered_plane(w, h, s, rng)
-    kept.L[:] = rng.uniform(0.0, 2.0, (k * s, 3))
-    mean = rng.uniform(0.0, 2.0, (k, 3))
+    surf, wo, lobe, kept, mean = _radiant_plane(w, h, s, 5)
     here = reuse(mean, kept, s, np.arange(k), w, h, surf, wo, lobe, neighbours=100, radius=1.5)
     shift = np.array([1.0e4, 20.0, -1.0e4])
     far = SharedSamples(k, samples=s, origin=shift)
