@@ -119,9 +119,29 @@ def test_the_relief_kernel_is_the_numpy_definition(which):
     fast = detail._bumped(P, N, dents, scratches, footprint)
     ref = detail._bumped_numpy(P, N, dents, scratches, footprint)
     np.testing.assert_allclose(fast.N, ref.N, rtol=0, atol=1e-10)
-    np.testing.assert_array_equal(fast.slope_var, ref.slope_var)
+    # the variance left out, summed band by band (numpy's matmul sums in its own order)
+    np.testing.assert_allclose(fast.slope_var, ref.slope_var, rtol=1e-14, atol=0)
     N32 = N.astype(np.float32)  # float32 normals come back float32, as the definition's
     f32 = detail.perturb_normal(P, N32, dents, scratches)
     ref32 = detail._bumped_numpy(P, N32, dents, scratches, None).N
     assert f32.dtype == ref32.dtype == np.float32
     np.testing.assert_allclose(f32, ref32, rtol=0, atol=1e-6)
+
+
+def test_bumping_rows_in_place_is_the_gathered_bump():
+    """`detail.bump_rows` (one material's rows of a shading call's arrays, read and written
+    in place) gives those rows what `filtered_normal` of them gathered gives, footprint
+    and all, and leaves every other row as it was."""
+    k = 5000
+    P = np.c_[RNG.uniform(-0.5, 0.5, k), RNG.normal(0, 0.01, k), RNG.uniform(-0.5, 0.5, k)]
+    N = np.tile([0.0, 1.0, 0.0], (k, 1)) + 0.3 * RNG.normal(size=(k, 3))
+    footprint = RNG.uniform(0, 0.02, k)
+    rows = np.flatnonzero(RNG.random(k) < 0.4)
+    N_out, var_out = np.full((k, 3), 7.0), np.full(k, 7.0)
+    detail.bump_rows(P, N, rows, DENTS, SCRATCHES, footprint, N_out, var_out)
+    want = detail.filtered_normal(P[rows], N[rows], DENTS, SCRATCHES, footprint[rows])
+    np.testing.assert_array_equal(N_out[rows], want.N)
+    np.testing.assert_array_equal(var_out[rows], want.slope_var)
+    others = np.setdiff1d(np.arange(k), rows)
+    assert np.all(N_out[others] == 7.0) and np.all(var_out[others] == 7.0)
+    assert (var_out[rows] > 0).mean() > 0.9  # the footprint filtered something out

@@ -32,7 +32,7 @@ from bake.render.kernels import (
     repeated_lattice_points,
 )
 from bake.render.kernels import light_samples as light_samples_kernel
-from bake.scene.detail import filtered_normal
+from bake.scene.detail import bump_rows
 from bake.scene.textures import evaluate_texture
 
 
@@ -99,16 +99,17 @@ def filtered_detail(scene, surf: Surface, footprint) -> DetailedSurface:
     """`with_detail` for points that stand for a footprint of radius `footprint` (k,) metres
     (a cache read's filter radius): relief finer than it becomes slope variance (None: all
     relief applied, variance 0)."""
-    N = surf.N.copy()
+    N = np.array(surf.N, np.float64)  # a copy: rows without relief keep their normal
     slope_var = np.zeros(len(surf))
     relief = [i for i, o in enumerate(scene.objects)
               if o.material.dents is not None or o.material.scratches is not None]
+    P = np.ascontiguousarray(surf.P, np.float64)
+    fp = None if footprint is None else np.ascontiguousarray(footprint, np.float64)
     for i, rows in surf.rows_of(relief):
         m = scene.objects[i].material
-        f = filtered_normal(surf.P[rows], surf.N[rows], m.dents, m.scratches,
-                            None if footprint is None else footprint[rows])
-        N[rows], slope_var[rows] = f.N, f.slope_var
-    return DetailedSurface(Surface(surf.P, surf.Ng, N, surf.uv, surf.obj), slope_var)
+        bump_rows(P, surf.N, rows, m.dents, m.scratches, fp, N, slope_var)
+    return DetailedSurface(Surface(surf.P, surf.Ng, N.astype(surf.N.dtype, copy=False),
+                                   surf.uv, surf.obj), slope_var)
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bake.scene import noise
-from bake.scene.relief_kernel import relief_kernel
+from bake.scene.relief_kernel import FILTER_DROP, FILTER_KEEP, relief_kernel
 
 DENT_DEFAULTS = dict(amplitude=0.002, scale=0.05, seed=0)  # metres; scale = feature size
 SCRATCH_DEFAULTS = dict(depth=0.3, density=400.0, direction=[1.0, 0.0, 0.0], seed=0)
@@ -41,7 +41,7 @@ _SCRATCH_LAYERS = ((1.0, 1.0), (2.7, 0.5))  # (frequency, amplitude): grooves an
 # Per-axis RMS of `noise.noise3_grad` (in lattice units), measured over 4e5 random points
 # (0.585, 0.568, 0.570); tests/test_relief_filter.py holds every band's variance to a sample.
 _NOISE_GRAD_RMS = 0.575
-_FILTER_KEEP, _FILTER_DROP = 4.0, 1.0  # wavelength / footprint: whole above, dropped below
+_FILTER_KEEP, _FILTER_DROP = FILTER_KEEP, FILTER_DROP  # (the kernel's, defined with it)
 
 
 def _merged(params: dict | None, defaults: dict, what: str) -> dict | None:
@@ -198,28 +198,48 @@ def _answer(N, normals, left_out) -> FilteredNormals:
 
 def _bumped(P, N, dents, scratches, footprint) -> FilteredNormals:
     """The bump of `_bumped_numpy` in one compiled pass (`relief_kernel`)."""
-    r = _relief(P, N, dents, scratches, footprint, unit=False)
+    r = _relief(P, N, dents, scratches, None, unit=False)
     if r is None:
         return _answer(N, np.asarray(N), np.zeros(len(np.asarray(N).reshape(-1, 3))))
-    dent_args, dent_seeds = np.zeros(0), np.zeros(0, np.uint64)
-    if r.dents is not None:
-        dent_args = np.array([float(r.dents["amplitude"]), float(r.dents["scale"])])
-        dent_seeds = _seeds(r.dents["seed"], _DENT_OCTAVES)
+    out, left_out = np.empty_like(r.N), np.zeros(len(r.N))
+    fp = None if footprint is None else np.asarray(footprint, np.float64).reshape(-1)
+    _run_kernel(r.P, r.N, np.arange(len(r.N)), r.dents, r.scratches, fp, out, left_out)
+    return _answer(N, out, left_out)
+
+
+def bump_rows(P, N, rows, dents, scratches, footprint, N_out, var_out) -> None:
+    """`filtered_normal` of the points `rows` of P, N (n, 3) float64 (footprint (n,), None:
+    the whole relief), written into N_out[rows] and var_out[rows]: the kernel reads and
+    writes the full arrays at those rows, so a shading call with several relief materials
+    (`shade.filtered_detail`) gathers and scatters nothing. Rows without relief are left."""
+    dents = _merged(dents, DENT_DEFAULTS, "dent")
+    scratches = _merged(scratches, SCRATCH_DEFAULTS, "scratch")
+    if dents is not None or scratches is not None:
+        _run_kernel(P, N, np.asarray(rows, np.int64), dents, scratches, footprint, N_out,
+                    var_out)
+
+
+def _run_kernel(P, N, rows, dents, scratches, footprint, out, left_out):
+    """`relief_kernel` on merged parameters (`_merged`; either may be None)."""
+    dent_args, dent_seeds, bands = np.zeros(0), np.zeros(0, np.uint64), np.zeros((2, 0))
+    if dents is not None:
+        dent_args = np.array([float(dents["amplitude"]), float(dents["scale"])])
+        dent_seeds = _seeds(dents["seed"], _DENT_OCTAVES)
+        b = dent_bands(**dents)
+        bands = np.stack([b.wavelength, b.slope_var]).astype(np.float64)
     scratch_args, direction, scratch_seeds = np.zeros(0), np.zeros(3), np.zeros(0, np.uint64)
-    if r.scratches is not None:
-        scratch_args = np.array([float(r.scratches["depth"]) * _SCRATCH_GAIN,
-                                 float(r.scratches["density"]), _SCRATCH_STRETCH,
+    if scratches is not None:
+        scratch_args = np.array([float(scratches["depth"]) * _SCRATCH_GAIN,
+                                 float(scratches["density"]), _SCRATCH_STRETCH,
                                  _SCRATCH_WIDTH])
-        direction = np.asarray(r.scratches["direction"], np.float64).reshape(3)
+        direction = np.asarray(scratches["direction"], np.float64).reshape(3)
         direction = direction / max(np.linalg.norm(direction), 1e-300)
-        scratch_seeds = _seeds(r.scratches["seed"], len(_SCRATCH_LAYERS))
-    weights = np.zeros((0, 0)) if r.weights is None else np.ascontiguousarray(r.weights)
-    out = np.empty_like(r.N)
-    relief_kernel(r.P, r.N, dent_args, dent_seeds, weights, scratch_args, direction,
-                  np.array(_SCRATCH_LAYERS, np.float64), scratch_seeds,
+        scratch_seeds = _seeds(scratches["seed"], len(_SCRATCH_LAYERS))
+    footprint = np.zeros(0) if footprint is None or dents is None else footprint
+    relief_kernel(P, N, rows, dent_args, dent_seeds, footprint, bands, scratch_args,
+                  direction, np.array(_SCRATCH_LAYERS, np.float64), scratch_seeds,
                   noise.GRADIENTS_3D, np.array(noise.HASH_PRIMES, np.uint64),
-                  float(np.tan(np.radians(MAX_TILT_DEG))), out)
-    return _answer(N, out, r.left_out)
+                  float(np.tan(np.radians(MAX_TILT_DEG))), out, left_out)
 
 
 def _seeds(seed, count):

@@ -16,21 +16,28 @@ from numba import njit, prange
 from bake.scene.noise import noise3_at
 
 _NOISE3_SCALE = 2.0 / math.sqrt(3.0)  # `noise._gradient_noise`'s scale to [-1, 1] for d = 3
+# wavelength / footprint: a band is whole above FILTER_KEEP, dropped below FILTER_DROP
+# (`bake.scene.detail`'s filtering; defined here, where the kernel reads them)
+FILTER_KEEP, FILTER_DROP = 4.0, 1.0
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def relief_kernel(P, N, dents, dent_seeds, weights, scratches, scratch_dir, layers,
-                  scratch_seeds, table, primes, max_slope, out):
-    """out (n, 3) = the bumped unit normals of P (n, 3) with normals N (n, 3).
+def relief_kernel(P, N, rows, dents, dent_seeds, footprint, bands, scratches, scratch_dir,
+                  layers, scratch_seeds, table, primes, max_slope, out, left_out):
+    """out[i] = the bumped unit normal of point i (P[i], normal N[i]) for each i in `rows`,
+    and left_out[i] the dents' slope variance filtered out there (the full arrays are read
+    and written at those rows only, so a caller with several materials gathers nothing).
 
-    dents: (amplitude, scale) or empty; dent_seeds (octaves,): each octave's
-    splitmix64 seed; weights (n, octaves) each point's share of each octave, or (0, 0) for
-    all. scratches: (depth x gain, density, stretch, groove half-width) or empty;
-    scratch_dir (3,) unit; layers (L, 2): (frequency, amplitude); scratch_seeds (L,)."""
-    n = P.shape[0]
+    dents: (amplitude, scale) or empty; dent_seeds (octaves,): each octave's splitmix64
+    seed; footprint (n,): each point's filter radius, or empty for the whole relief; bands
+    (2, octaves): each octave's wavelength and slope variance (`detail.dent_bands`), from
+    which a point's share of an octave is `detail._kept`'s smoothstep. scratches: (depth x
+    gain, density, stretch, groove half-width) or empty; scratch_dir (3,) unit; layers
+    (L, 2): (frequency, amplitude); scratch_seeds (L,)."""
     has_dents, has_scratches = dents.shape[0] > 0, scratches.shape[0] > 0
-    weighted = weights.shape[0] > 0
-    for i in prange(n):
+    filtered = footprint.shape[0] > 0
+    for q in prange(rows.shape[0]):
+        i = rows[q]
         nx, ny, nz = N[i, 0], N[i, 1], N[i, 2]
         ln = max(math.sqrt(nx * nx + ny * ny + nz * nz), 1e-300)
         nx, ny, nz = nx / ln, ny / ln, nz / ln
@@ -38,9 +45,12 @@ def relief_kernel(P, N, dents, dent_seeds, weights, scratches, scratch_dir, laye
         if has_dents:
             amplitude, scale = dents[0], dents[1]
             ax = ay = az = 0.0
-            amp, freq, total = 1.0, 1.0, 0.0
+            amp, freq, total, lost = 1.0, 1.0, 0.0, 0.0
             for o in range(dent_seeds.shape[0]):
-                w = weights[i, o] if weighted else 1.0
+                w = 1.0
+                if filtered:
+                    w = _band_share(bands[0, o], footprint[i])
+                    lost += (1.0 - w * w) * bands[1, o]
                 if w > 0.0:
                     _v, g0, g1, g2 = noise3_at(P[i, 0] / scale * freq, P[i, 1] / scale * freq,
                                                P[i, 2] / scale * freq, dent_seeds[o], table,
@@ -54,6 +64,8 @@ def relief_kernel(P, N, dents, dent_seeds, weights, scratches, scratch_dir, laye
                 freq *= 2.0
             k = amplitude / scale / max(total, 1e-300)
             gx, gy, gz = ax * k, ay * k, az * k
+            if filtered:
+                left_out[i] = lost
         if has_scratches:
             gain_depth, density, stretch, width = scratches[0], scratches[1], scratches[2], \
                 scratches[3]
@@ -90,6 +102,15 @@ def relief_kernel(P, N, dents, dent_seeds, weights, scratches, scratch_dir, laye
         ox, oy, oz = nx - gx, ny - gy, nz - gz
         lo = math.sqrt(ox * ox + oy * oy + oz * oz)
         out[i, 0], out[i, 1], out[i, 2] = ox / lo, oy / lo, oz / lo
+
+
+@njit(cache=True, inline="always")
+def _band_share(wavelength, footprint):
+    """`detail._kept`'s share of one band at one point, in its arithmetic (NaN stays NaN)."""
+    f = footprint if not footprint < 1e-300 else 1e-300
+    x = (wavelength / f - FILTER_DROP) / (FILTER_KEEP - FILTER_DROP)
+    x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+    return x * x * (3.0 - 2.0 * x)
 
 
 @njit(cache=True, inline="always")
