@@ -10,7 +10,7 @@ rays whose hits spread over a footprint of radius r (the read's filter radius). 
 finer than r is averaged away over that footprint: what stays of it is a spread of normals,
 which widens the specular lobe (Toksvig 2005; LEAN mapping, Olano and Baker 2010). The
 dents are a sum of bands (fbm's octaves) of known wavelength and slope variance; a band
-whose wavelength is under `_FILTER_DROP` r is not evaluated, one above `_FILTER_KEEP` r is
+whose wavelength is under `FILTER_DROP` r is not evaluated, one above `FILTER_KEEP` r is
 kept whole, and in between it is faded out (smoothstep). What is left out is returned as a
 slope variance, so the total slope variance is conserved. The dents' slopes are close to
 Gaussian, as the vMF widening assumes: a sharp lobe's (n = 400) mean over a dented plane is
@@ -41,7 +41,6 @@ _SCRATCH_LAYERS = ((1.0, 1.0), (2.7, 0.5))  # (frequency, amplitude): grooves an
 # Per-axis RMS of `noise.noise3_grad` (in lattice units), measured over 4e5 random points
 # (0.585, 0.568, 0.570); tests/test_relief_filter.py holds every band's variance to a sample.
 _NOISE_GRAD_RMS = 0.575
-_FILTER_KEEP, _FILTER_DROP = FILTER_KEEP, FILTER_DROP  # (the kernel's, defined with it)
 
 
 def _merged(params: dict | None, defaults: dict, what: str) -> dict | None:
@@ -150,10 +149,10 @@ def filtered_normal(P, N, dents: dict | None, scratches: dict | None,
 
 
 def _kept(footprint, bands: ReliefBands):
-    """(n, bands) each point's share of each band: 1 above `_FILTER_KEEP` footprints, 0
-    under `_FILTER_DROP`, smoothstep between; and (n,) the slope variance left out."""
-    x = (bands.wavelength[None, :] / np.maximum(footprint[:, None], 1e-300) - _FILTER_DROP)
-    x = np.clip(x / (_FILTER_KEEP - _FILTER_DROP), 0.0, 1.0)
+    """(n, bands) each point's share of each band: 1 above `FILTER_KEEP` footprints, 0
+    under `FILTER_DROP`, smoothstep between; and (n,) the slope variance left out."""
+    x = (bands.wavelength[None, :] / np.maximum(footprint[:, None], 1e-300) - FILTER_DROP)
+    x = np.clip(x / (FILTER_KEEP - FILTER_DROP), 0.0, 1.0)
     w = x * x * (3.0 - 2.0 * x)
     return w, (1.0 - w * w) @ bands.slope_var
 
@@ -171,16 +170,14 @@ class _Relief:
     left_out: np.ndarray
 
 
-def _relief(P, N, dents, scratches, footprint, unit=True) -> _Relief | None:
-    """The bumps' shared start; None where there is no relief (N comes back as it is).
-    unit=False leaves the normals as given (`relief_kernel` makes them unit as it reads)."""
+def _relief(P, N, dents, scratches, footprint) -> _Relief | None:
+    """The numpy bump's start; None where there is no relief (N comes back as it is)."""
     dents = _merged(dents, DENT_DEFAULTS, "dent")
     scratches = _merged(scratches, SCRATCH_DEFAULTS, "scratch")
     if dents is None and scratches is None:
         return None
-    Nn = np.asarray(N, np.float64).reshape(-1, 3)  # (not copied: nothing writes to it)
-    if unit:
-        Nn = Nn / np.maximum(np.linalg.norm(Nn, axis=1, keepdims=True), 1e-300)
+    Nn = np.asarray(N, np.float64).reshape(-1, 3)
+    Nn = Nn / np.maximum(np.linalg.norm(Nn, axis=1, keepdims=True), 1e-300)
     weights, left_out = None, np.zeros(len(Nn))
     if dents is not None and footprint is not None:
         weights, left_out = _kept(np.asarray(footprint, np.float64).reshape(-1),
@@ -198,12 +195,11 @@ def _answer(N, normals, left_out) -> FilteredNormals:
 
 def _bumped(P, N, dents, scratches, footprint) -> FilteredNormals:
     """The bump of `_bumped_numpy` in one compiled pass (`relief_kernel`)."""
-    r = _relief(P, N, dents, scratches, None, unit=False)
-    if r is None:
-        return _answer(N, np.asarray(N), np.zeros(len(np.asarray(N).reshape(-1, 3))))
-    out, left_out = np.empty_like(r.N), np.zeros(len(r.N))
+    P = np.ascontiguousarray(np.asarray(P, np.float64).reshape(-1, 3))
+    Nf = np.ascontiguousarray(np.asarray(N, np.float64).reshape(-1, 3))
     fp = None if footprint is None else np.asarray(footprint, np.float64).reshape(-1)
-    _run_kernel(r.P, r.N, np.arange(len(r.N)), r.dents, r.scratches, fp, out, left_out)
+    out, left_out = Nf.copy(), np.zeros(len(Nf))  # no relief: N comes back as it is
+    bump_rows(P, Nf, np.arange(len(Nf)), dents, scratches, fp, out, left_out)
     return _answer(N, out, left_out)
 
 
