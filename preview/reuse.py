@@ -89,9 +89,10 @@ _COS, _INV_OMEGA, _A2, _GGX = 15, 16, 17, 18
 # NaN keep their meaning.
 _FAST = {"reassoc", "contract", "nsz", "arcp"}
 # Each kept sample's record, one column of S (9, n): x (the hit point, or a miss's
-# direction), hit (1; 0 for a miss), |x - its own point|^2 (1 for a miss), its density in its
-# own point's lobe, its radiance.
-_SX, _SHIT, _SD2, _SSRC, _SL = 0, 3, 4, 5, 6
+# direction), hit (1; 0 for a miss), 1 / |x - its own point|^2 (1 for a miss; 0 for x at
+# the point: refused), its density in its own point's lobe, its radiance. The reciprocal
+# is taken once per sample (`_own_densities`), not once per pair it enters (`_seen_from`).
+_SX, _SHIT, _SINV2, _SSRC, _SL = 0, 3, 4, 5, 6
 
 
 @njit(cache=True, inline="always")
@@ -109,8 +110,11 @@ def _pdf(g, u0, u1, u2, lu):
     u.R >= cos lu, and GGX's pdf, in the unnormalised half vector h = wo + u / lu, is
     homogeneous of degree 0 in h:
         D(h) (n.h) / (4 wo.h) = a2 |h|^4 (n.h) / (4 pi ((n.h)^2 (a2 - 1) + |h|^2)^2 (wo.h))
-    with the sampler's floor wo.h >= 1e-12 |h|, and 0 where |h| < 1e-6 (d = -wo: no half
-    vector; float32 cannot resolve a smaller one). h is made from
+    and 0 where |h| < 1e-6 (d = -wo: no half vector; float32 cannot resolve a smaller one).
+    Both wo and u / lu are unit, so wo.h = 1 + wo.u/lu = |h|^2 / 2 and the pdf is
+    a2 |h|^2 (n.h) / (2 pi (...)^2): no wo.h to compute (and round), and the sampler's floor
+    wo.h >= 1e-12 |h| never binds where |h| >= 1e-6 (a sqrt and a division saved per
+    sample, 7% of the pair pass). h is made from
     the unit direction, not lu times it, so that its powers stay in float32's range at a
     contact (lu = 1e-5 m: lu^5 underflows float32)."""
     if g[_GGX] == _ZERO:
@@ -120,9 +124,8 @@ def _pdf(g, u0, u1, u2, lu):
     hx, hy, hz = g[_WO] + u0 * inv, g[_WO + 1] + u1 * inv, g[_WO + 2] + u2 * inv
     hl2 = hx * hx + hy * hy + hz * hz
     hn = hx * g[_N] + hy * g[_N + 1] + hz * g[_N + 2]
-    hw = max(g[_WO] * hx + g[_WO + 1] * hy + g[_WO + 2] * hz, F(1e-12) * math.sqrt(hl2))
     den = hn * hn * (g[_A2] - _ONE) + hl2
-    pdf = g[_A2] * hl2 * hl2 * hn / (F(4.0 * math.pi) * max(den * den * hw, _TINY))
+    pdf = g[_A2] * hl2 * hn / (F(2.0 * math.pi) * max(den * den, _TINY))
     return pdf * F((hn > _ZERO) & (hl2 >= F(1e-12)))
 
 
@@ -137,16 +140,17 @@ def _seen_from(g, S, i):
     u1 = S[_SX + 1, i] - h * g[_P + 1]
     u2 = S[_SX + 2, i] - h * g[_P + 2]
     lj2 = u0 * u0 + u1 * u1 + u2 * u2
-    lo2 = S[_SD2, i]
-    ok = ((lj2 > _ZERO) & (lo2 > _ZERO) & (lj2 <= _PARALLAX2 * lo2) & (lo2 <= _PARALLAX2 * lj2)
+    jac = lj2 * S[_SINV2, i]
+    ok = ((lj2 > _ZERO) & (S[_SINV2, i] > _ZERO) & (jac <= _PARALLAX2)
+          & (jac * _PARALLAX2 >= _ONE)
           & (u0 * g[_NG] + u1 * g[_NG + 1] + u2 * g[_NG + 2] > _ZERO))
-    return u0, u1, u2, math.sqrt(lj2), lj2 / max(lo2, _TINY) * F(ok)
+    return u0, u1, u2, math.sqrt(lj2), jac * F(ok)
 
 
 @njit(parallel=True, cache=True)
 def _own_densities(G, miss, shared, S, nearest):
     """Fill the columns of S that the pass did not (`SharedSamples`: x and L are there) for
-    the kept samples of every point j (its rows j*shared on): hit, |x - P_j|^2 and their
+    the kept samples of every point j (its rows j*shared on): hit, 1 / |x - P_j|^2 and their
     density in j's own lobe (0 outside what the lobe's pdf says: mirrored under the surface);
     per point, nearest[j], its nearest kept hit (inf: none)."""
     for j in prange(G.shape[0]):
@@ -156,11 +160,11 @@ def _own_densities(G, miss, shared, S, nearest):
             i = j * shared + t
             if miss[i]:
                 e0, e1, e2, length = S[_SX, i], S[_SX + 1, i], S[_SX + 2, i], _ONE
-                S[_SHIT, i], S[_SD2, i] = _ZERO, _ONE
+                S[_SHIT, i], S[_SINV2, i] = _ZERO, _ONE
             else:
                 e0, e1, e2 = S[_SX, i] - g[_P], S[_SX + 1, i] - g[_P + 1], S[_SX + 2, i] - g[_P + 2]
                 d2 = e0 * e0 + e1 * e1 + e2 * e2
-                S[_SHIT, i], S[_SD2, i] = _ONE, d2
+                S[_SHIT, i], S[_SINV2, i] = _ONE, _ONE / d2 if d2 > _ZERO else _ZERO
                 length = math.sqrt(d2)
                 best = min(best, length)
                 length = max(length, _TINY)
@@ -435,3 +439,4 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
                sums, wc)
     _finish(samples.shared, S, np.ascontiguousarray(mean, np.float64), links, sums, wc, out)
     return out
+

@@ -193,10 +193,10 @@ def _area_lobe(i, j, hair, spec, n, nx, ny, nz, T, wo, P, pos, eu, ev, nl, count
         lx = pos[j, 0] + x0 * eu[j, 0] + x1 * ev[j, 0] - P[i, 0]
         ly = pos[j, 1] + x0 * eu[j, 1] + x1 * ev[j, 1] - P[i, 1]
         lz = pos[j, 2] + x0 * eu[j, 2] + x1 * ev[j, 2] - P[i, 2]
-        d2 = max(lx * lx + ly * ly + lz * lz, 1e-300)
-        dl = math.sqrt(d2)
-        lx, ly, lz = lx / dl, ly / dl, lz / dl
-        w = max(-(lx * nlx + ly * nly + lz * nlz), 0.0) / d2
+        # one division for the unit direction and the 1/d^2 falloff both
+        inv = 1.0 / math.sqrt(max(lx * lx + ly * ly + lz * lz, 1e-300))
+        lx, ly, lz = lx * inv, ly * inv, lz * inv
+        w = max(-(lx * nlx + ly * nly + lz * nlz), 0.0) * (inv * inv)
         if not hair:
             w *= max(nx * lx + ny * ly + nz * lz, 0.0)
         if not w > 0:
