@@ -101,6 +101,22 @@ def spawn_local(P, n, d, index, start, center, scale, use_normals, out, out_bits
                     bits, d32)
 
 
+@njit(nogil=True, cache=True, error_model="numpy")
+def local_distances(values, start, scale, stop_short, cap, short, out):
+    """out[i] = float32 local-frame distance of ray start + i's world tmax values[start + i]
+    (divided by the tracer's scale, rounded to float32); with `stop_short` (occlusion),
+    capped at `cap` (float32's largest) and times `short` (float32, a step short of the
+    target), in float32 as numpy's minimum and multiply were. One pass per chunk on the
+    tracer's threads, where three numpy passes and a float64 temporary were."""
+    for i in range(out.shape[0]):
+        v = np.float32(values[start + i] / scale)
+        if stop_short:
+            if v > cap:  # NaN stays NaN, as under np.minimum
+                v = cap
+            v = v * short
+        out[i] = v
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def keep_above(d, Ng, index):
     """Mirror directions under the geometric surface Ng[index[i]] through its plane, tilt

@@ -28,7 +28,7 @@ import numpy as np
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
-from bake.render.kernels import spawn_local
+from bake.render.kernels import local_distances, spawn_local
 
 # Rays per embree call: large enough to amortize the call, small enough to balance threads.
 CHUNK = 1 << 15
@@ -176,18 +176,16 @@ class Tracer:
         surface does not shadow itself. A scalar tmax is converted once: the same arithmetic
         on one element, then filled."""
 
-        def convert(values, out):
-            out[:] = values / self.scale
-            if stop_short:
-                np.minimum(out, _FLOAT32_MAX, out=out)
-                out *= _SHORT_OF_TARGET
+        def convert(values, s, out):
+            local_distances(values, s, self.scale, stop_short, _FLOAT32_MAX, _SHORT_OF_TARGET,
+                            out)
 
-        far = np.broadcast_to(tmax, (k,))
         if np.ndim(tmax) == 0 and k:
             value = np.empty(1, np.float32)
-            convert(far[:1], value)
+            convert(np.full(1, tmax, np.float64), 0, value)
             return lambda s, e, out: out.fill(value[0])
-        return lambda s, e, out: convert(far[s:e], out)
+        far = np.ascontiguousarray(np.broadcast_to(tmax, (k,)), np.float64)
+        return lambda s, e, out: convert(far, s, out)
 
     # -- queries ------------------------------------------------------------------------
     def intersect(self, origins, directions, normals=None, tmax=None, index=None) -> Hits:
