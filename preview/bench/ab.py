@@ -11,7 +11,9 @@ lookup and reuse parts) with the machine and the CPU time the hypervisor stole m
 Rerun: `python -m preview.bench.ab OTHER_TREE [SCENE] [--method cache traced] [--rounds 3]
 [--size 640x360] [--samples 16] [--cache FILE]` (OTHER_TREE: a checkout, e.g. made with
 `git worktree add /tmp/base COMMIT`; the cache method reads FILE, else one bake by this
-tree, which both read). Not a test: it prints figures with the machine they ran on.
+tree, which both read). Each tree renders once untimed first, so numba's compiling a
+changed kernel is not a round's figure. Not a test: it prints figures with the machine
+they ran on.
 """
 
 from __future__ import annotations
@@ -105,6 +107,11 @@ def main(argv=None):
             subprocess.run([sys.executable, "-m", "bake.cli", str(scene), "-o", str(cache)],
                            cwd=ROOT, check=True, capture_output=True)
         results = {t: {m: [] for m in a.method} for t in trees}
+        # one untimed render per tree and method first: a tree whose kernels changed (or a
+        # fresh checkout) compiles them into numba's cache on its first run (a minute here)
+        for m in a.method:
+            for tree in trees.values():
+                render_once(tree, scene, m, a.size, a.samples, cache, Path(tmp) / "ab.png")
         for _ in range(a.rounds):
             for m in a.method:
                 for name, tree in trees.items():
