@@ -14,6 +14,7 @@ from bake.progress import Progress
 from bake.scene.load import load_scene
 from bake.scene.types import KERNELS
 from preview import demo, report, watch
+from preview.allocate import MODES as ALLOCATIONS
 from preview.caches import add_hit_lighting_option, load_cache_for, with_hit_lighting
 from preview.images import write_image
 from preview.reflect import COMPONENTS, Context, render
@@ -41,7 +42,8 @@ def cmd_render(args):
     else:
         result = render(ctx, args.method, args.samples, brickmap=brickmap, cone_deg=args.cone,
                         kernel=args.kernel, size=args.size, seed=args.seed,
-                        progress=progress.stage("reflect"), reuse_neighbours=args.reuse)
+                        progress=progress.stage("reflect"), reuse_neighbours=args.reuse,
+                        allocation=args.allocate)
     image = result.component(args.component)
     write_image(out, image)
     other = out.with_suffix(".png" if out.suffix.lower() == ".exr" else ".exr")
@@ -80,6 +82,11 @@ def build_parser():
                    help="reflected: reflectivity x the mean reflected radiance alone (0 off the "
                         "reflectors), so methods compare without the reflectors' own shading")
     add_hit_lighting_option(r)
+    r.add_argument("--allocate", choices=ALLOCATIONS, default=None,
+                   help="objects: at most --samples, fewer for a reflector whose reflection "
+                        "a pilot finds quiet (the image's variance grows at most 2%%); "
+                        "uniform: --samples for every reflector pixel (default: the cache "
+                        "method by object, traced uniformly)")
     r.add_argument("--reuse", type=count, default=None,
                    help="neighbours whose samples each reflector pixel reuses (0: none; "
                         "default: the cache method reuses, traced does not)")

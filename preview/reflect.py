@@ -62,9 +62,19 @@ from bake.render.reflect_kernels import (
 )
 from bake.render.shade import environment_radiance, filtered_detail, shade, with_detail
 from bake.scene.types import Scene
+from preview.allocate import MODES as ALLOCATIONS
+from preview.allocate import (
+    PILOT_SAMPLES,
+    Allocation,
+    allocate,
+    pilot_rows,
+    pixel_variance,
+    ray_cost,
+)
 from preview.reuse import NEIGHBOURS, SharedSamples, reuse
 
 RAYS_PER_BATCH = 1 << 18
+PILOT_STREAM = 0x7FFF5117  # the pilot's random stream: no batch has this number
 # Material fields only the reflection pass reads: the camera pass (own shading) never does.
 REFLECTION_ONLY_FIELDS = ("reflectivity", "lobe", "cone", "roughness", "trace_below")
 OWN_LIGHT_SAMPLES = 8  # samples for the reflectors' own (non-reflected) shading
@@ -215,6 +225,48 @@ def compose(cp: CameraPass, w, h, rpix, reflectivity, reflected, *, seconds, ray
                   seconds=cp.seconds + seconds, rays=cp.rays + rays, stats=stats)
 
 
+def default_allocation(method: str) -> str:
+    """How a method shares its samples out unless told (`preview.allocate`): the cache
+    method by object; the traced reference uniformly."""
+    return "objects" if method == "cache" else "uniform"
+
+
+def _batches(counts: np.ndarray) -> list[tuple[int, int]]:
+    """The reflection pass's chunks (first, stop) of pixels whose sample counts `counts` are
+    sorted: per count, its pixels in chunks of RAYS_PER_BATCH rays (one count: the chunks
+    the pass always had)."""
+    out = []
+    values, starts = np.unique(counts, return_index=True)
+    ends = [*starts[1:], len(counts)] if len(counts) else []
+    for s, a, e in zip(values, starts, ends, strict=True):
+        per_batch = max(1, RAYS_PER_BATCH // int(s))
+        out += [(int(f), int(min(f + per_batch, e))) for f in range(int(a), int(e), per_batch)]
+    return out
+
+
+def _pilot(ctx, method, samples, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, below,
+           seed) -> Allocation:
+    """Each reflector pixel's sample count (`preview.allocate`), from a pilot: PILOT_SAMPLES
+    rays of `method` at each pilot pixel (`pilot_rows`), every one kept for its radiance,
+    on a random stream of its own (`PILOT_STREAM`), none of them in the image."""
+    t0 = time.perf_counter()
+    rows = pilot_rows(len(rs))
+    k, sp = len(rows), PILOT_SAMPLES
+    kept = SharedSamples(k, sp, shared=sp, origin=rs.P[rows].mean(axis=0))
+    clock = {"lookup": 0.0, "reuse": 0.0, "hits_read": 0, "hits_shaded": 0}
+    per_batch = max(1, RAYS_PER_BATCH // sp)
+    buffers = _Buffers.empty(min(per_batch, k), sp)
+    rng = np.random.default_rng([seed, PILOT_STREAM])
+    for first in range(0, k, per_batch):
+        at = rows[first:first + per_batch]
+        _reflect_batch(ctx, method, sp, brickmap, kernel, rs.subset(at), rwo[at],
+                       lobe.subset(at), sharp[at], below[at], rng, clock, buffers,
+                       np.zeros((len(at), 3)), kept, first, pattern_seed(seed, PILOT_STREAM))
+    var = pixel_variance(kept.L.reshape(k, sp, 3), lobe.reflectivity[rows])
+    cost = ray_cost(1.0 - kept.miss.reshape(k, sp).mean(axis=1))
+    return allocate(rs.obj, samples, rows, var, cost, time.perf_counter() - t0)
+
+
 def default_reuse(method: str) -> int:
     """Neighbours whose samples each pixel reuses (`preview.reuse`) unless told: the cache
     method's default; none for the traced reference."""
@@ -222,10 +274,14 @@ def default_reuse(method: str) -> int:
 
 
 def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=None,
-           kernel=None, size=None, seed=0, progress=None, reuse_neighbours=None) -> Render:
+           kernel=None, size=None, seed=0, progress=None, reuse_neighbours=None,
+           allocation=None) -> Render:
     """Render the scene's camera view with reflections traced ('traced') or cached ('cache').
     `reuse_neighbours`: how many neighbouring pixels' samples each pixel reuses (None: the
-    method's `default_reuse`; 0: none)."""
+    method's `default_reuse`; 0: none). `allocation`: 'uniform' (`samples` rays for every
+    reflector pixel) or 'objects' (at most `samples`, fewer for a reflector object whose
+    reflection a pilot finds quiet: `preview.allocate`); None: the method's
+    `default_allocation`."""
     if method not in ("traced", "cache"):
         raise ValueError(f"method must be 'traced' or 'cache', got {method!r}")
     if samples < 1:
@@ -246,20 +302,35 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     rwo = wo[is_refl]
     rs = face_forward(surf.subset(is_refl), rwo)
     lobe = reflection_lobe(scene, rs, rwo, cone_deg)
-    reflected = np.zeros((len(rpix), 3))
-    per_batch = max(1, RAYS_PER_BATCH // samples)
-    batches = list(range(0, len(rpix), per_batch))
-    buffers = _Buffers.empty(min(per_batch, len(rpix)), samples)
-    neighbours = default_reuse(method) if reuse_neighbours is None else int(reuse_neighbours)
-    kept = SharedSamples(len(rpix) if neighbours > 0 else 0, samples,
-                         origin=rs.P.mean(axis=0) if len(rpix) else (0.0, 0.0, 0.0))
     sharp, below = _sharpness(scene, method, rs, lobe)
-    for b, first in enumerate(batches):
-        sl = slice(first, min(first + per_batch, len(rpix)))
+    neighbours = default_reuse(method) if reuse_neighbours is None else int(reuse_neighbours)
+    mode = default_allocation(method) if allocation is None else allocation
+    if mode not in ALLOCATIONS:
+        raise ValueError(f"allocation must be one of {ALLOCATIONS}, got {allocation!r}")
+    alloc = (_pilot(ctx, method, samples, brickmap, kernel, rs, rwo, lobe, sharp, below, seed)
+             if mode == "objects" and len(rpix) else Allocation.uniform(len(rpix), samples))
+    # the pixels in order of their counts (`preview.allocate`; none moves when uniform), so
+    # each count's pixels are consecutive batches and their kept samples consecutive rows
+    robj = rs.obj  # the camera pass's order, as alloc.samples is
+    order = np.argsort(alloc.samples, kind="stable")
+    moved = not np.array_equal(order, np.arange(len(rpix)))
+    if moved:
+        rpix, rwo, rs, lobe = rpix[order], rwo[order], rs.subset(order), lobe.subset(order)
+        sharp, below = sharp[order], below[order]
+    counts = alloc.samples[order]
+    reflected = np.zeros((len(rpix), 3))
+    kept = SharedSamples(len(rpix), counts, origin=rs.P.mean(axis=0) if len(rpix) else
+                         (0.0, 0.0, 0.0)) if neighbours > 0 else None
+    batches = _batches(counts)
+    buffers = None
+    for b, (first, stop) in enumerate(batches):
+        sl, s = slice(first, stop), int(counts[first])
+        if buffers is None or buffers.samples != s:  # a count's first batch is its largest
+            buffers = _Buffers.empty(stop - first, s)
         rng = np.random.default_rng([seed, b])
-        _reflect_batch(ctx, method, samples, brickmap, kernel, rs.subset(sl), rwo[sl],
-                       lobe.subset(sl), sharp[sl], below[sl], rng, clock, buffers, reflected[sl],
-                       kept if neighbours > 0 else None, first, pattern_seed(seed, b))
+        _reflect_batch(ctx, method, s, brickmap, kernel, rs.subset(sl), rwo[sl],
+                       lobe.subset(sl), sharp[sl], below[sl], rng, clock, buffers,
+                       reflected[sl], kept, first, pattern_seed(seed, b))
         if progress:
             progress(b + 1, len(batches))
     if neighbours > 0:
@@ -267,9 +338,13 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
         # the traced reference has them (asked of the traced method, every pixel reuses)
         eligible = sharp != ALWAYS if method == "cache" else None
         t0 = time.perf_counter()
-        reflected = reuse(reflected, kept, samples, rpix, w, h, rs, rwo, lobe,
+        reflected = reuse(reflected, kept, counts, rpix, w, h, rs, rwo, lobe,
                           neighbours=neighbours, seed=seed, eligible=eligible)
         clock["reuse"] = time.perf_counter() - t0
+    if moved:  # back to the camera pass's order
+        back = np.empty_like(order)
+        back[order] = np.arange(len(order))
+        rpix, lobe, reflected = rpix[back], lobe.subset(back), reflected[back]
     reflect_seconds = time.perf_counter() - start
     return compose(cp, w, h, rpix, lobe.reflectivity, reflected, seconds=reflect_seconds,
                    rays=ctx.rays() - rays0,
@@ -277,6 +352,15 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
                           "hit_lighting": cache_rung(brickmap) if method == "cache" else None,
                           "reflector_pixels": int(len(rpix)),
                           "reuse_neighbours": neighbours,
+                          # how the samples were shared out over the reflectors, their
+                          # realised mean per pixel and each object's count (by name)
+                          "allocation": mode, "samples_mean": alloc.mean,
+                          "samples_per_object": {
+                              scene.objects[o].name: {"least": a, "mean": round(m, 2),
+                                                      "most": b}
+                              for o, (a, m, b) in alloc.per_object(robj).items()},
+                          "seconds_reflect_in_pilot": alloc.seconds,
+                          "allocation_saving": alloc.saving,
                           # the camera pass (primary rays and every pixel's own shading) is
                           # the same work for both methods; the reflection pass is what differs
                           "seconds_primary": cp.seconds, "camera_pass_reused": reused,
@@ -319,6 +403,7 @@ class _Buffers:
     read_wo: np.ndarray  # (n, 3) -d
     read_surf: Surface  # (n,) the reads' hit points
     shade_rows: np.ndarray  # (n,) int64 rows of the shaded samples
+    samples: int = 0  # what they are sized for: chunks of this many samples a pixel
 
     @classmethod
     def empty(cls, points, samples):
@@ -327,7 +412,7 @@ class _Buffers:
                    *(np.empty(points + 1, np.int64) for _ in range(3)), np.empty((n, 3)),
                    np.empty(n, np.int64), np.empty(n, np.float32), np.empty(n, np.float32),
                    np.empty(n), np.empty(n), np.empty((n, 3)), Surface.empty(n),
-                   np.empty(n, np.int64))
+                   np.empty(n, np.int64), int(samples))
 
 
 def level_seed(seed) -> int:
@@ -407,8 +492,8 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     clock["hits_shaded"] += n_shade
     pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out)
     if kept is not None:
-        m = kept.shared
-        rows = slice(first * m, (first + k) * m)
-        keep_samples(s, m, kept.stride, buf.bucket[:n], moff, miss_L, roff, read_L, soff, shade_L,
-                     np.ascontiguousarray(surf.P - kept.origin), d, hits.t, kept.X[rows],
-                     kept.miss[rows], kept.L[rows])
+        slots = kept.slots
+        rows = slice(first * slots, (first + k) * slots)
+        keep_samples(s, min(s, slots), slots, buf.bucket[:n], moff, miss_L, roff, read_L, soff,
+                     shade_L, np.ascontiguousarray(surf.P - kept.origin), d, hits.t,
+                     kept.X[rows], kept.miss[rows], kept.L[rows])

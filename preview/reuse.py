@@ -4,7 +4,7 @@ A glossy reflection at 16 samples is noisy mostly where the lobe straddles a vis
 (the cup's silhouette against the wall): the cache's filter radius smooths what each ray
 reads, not which object it hits. The rays of nearby pixels sample almost the same lobe, and
 their hits are already paid for, so each pixel p also takes the kept samples (`SHARED` of
-its s, every stride-th) of about `neighbours` pixels q around it, reconnected to its own
+its s, spread evenly) of about `neighbours` pixels q around it, reconnected to its own
 point (Stachowiak 2015, "Stochastic screen-space reflections"; Lumen reconstructs its
 reflections the same way):
 
@@ -148,16 +148,16 @@ def _seen_from(g, S, i):
 
 
 @njit(parallel=True, cache=True)
-def _own_densities(G, miss, shared, S, nearest):
+def _own_densities(G, miss, slots, kept, S, nearest):
     """Fill the columns of S that the pass did not (`SharedSamples`: x and L are there) for
-    the kept samples of every point j (its rows j*shared on): hit, 1 / |x - P_j|^2 and their
+    the kept[j] samples of every point j (its rows j*slots on): hit, 1 / |x - P_j|^2 and their
     density in j's own lobe (0 outside what the lobe's pdf says: mirrored under the surface);
     per point, nearest[j], its nearest kept hit (inf: none)."""
     for j in prange(G.shape[0]):
         g = _row(G, j)
         best = np.inf
-        for t in range(shared):
-            i = j * shared + t
+        for t in range(kept[j]):
+            i = j * slots + t
             if miss[i]:
                 e0, e1, e2, length = S[_SX, i], S[_SX + 1, i], S[_SX + 2, i], _ONE
                 S[_SHIT, i], S[_SINV2, i] = _ZERO, _ONE
@@ -173,26 +173,29 @@ def _own_densities(G, miss, shared, S, nearest):
 
 
 @njit(cache=True, inline="always", fastmath=_FAST)
-def _one_way(g, S, first, shared, m, nc_a, k_a, nc_b, w_b):
-    """The kept samples of point b (S columns first..first+shared) reconnected to point a
-    (record g): both uses a linked pair (a, b) has for them, from one density each.
-    Returned: a's neighbour sum, sum of (1/K_a) p_a L / (m p_b + nc_a p_a) and of its
-    weights (p_a: a's density of the reconnected direction, p_b: b's own, times the
-    measure change). Added to w_b[t]: b's own weight against a, nc_b p_b / (m p_a + nc_b p_b),
-    or 1 where the reconnection is refused (a cannot sample it)."""
+def _one_way(g, S, first, m_b, m_a, nc_a, k_a, nc_b, w_b):
+    """The m_b kept samples of point b (S columns first..first+m_b) reconnected to point a
+    (record g; m_a kept samples of its own): both uses a linked pair (a, b) has for them,
+    from one density each. Returned: a's neighbour sum, sum of
+    (1/K_a) p_a L / (m_b p_b + nc_a p_a) and of its weights (p_a: a's density of the
+    reconnected direction, p_b: b's own, times the measure change). Added to w_b[t]: b's own
+    weight against a, nc_b p_b / (m_a p_a + nc_b p_b), or 1 where the reconnection is
+    refused (a cannot sample it). Each technique counts its own kept samples: pixels of
+    different sample counts (`preview.allocate`) reuse each other."""
     a0 = a1 = a2 = wsum = _ZERO
-    for t in range(shared):
+    mb, ma = F(m_b), F(m_a)
+    for t in range(m_b):
         i = first + t
         d0, d1, d2, lu, jac = _seen_from(g, S, i)
         pa = _pdf(g, d0, d1, d2, lu)
         src = S[_SSRC, i]
         sj = src * jac
-        f = pa / (k_a * max(m * sj + nc_a * pa, _TINY)) * F((src > _ZERO) & (jac > _ZERO))
+        f = pa / (k_a * max(mb * sj + nc_a * pa, _TINY)) * F((src > _ZERO) & (jac > _ZERO))
         a0 += f * S[_SL, i]
         a1 += f * S[_SL + 1, i]
         a2 += f * S[_SL + 2, i]
         wsum += f
-        own = nc_b * sj / max(m * pa + nc_b * sj, _TINY)
+        own = nc_b * sj / max(ma * pa + nc_b * sj, _TINY)
         w_b[t] += own if jac > _ZERO else _ONE
     return a0, a1, a2, wsum
 
@@ -253,7 +256,7 @@ def _count_links(width, height, px, py, index, G, obj, offsets, seed, chance, sp
 
 
 @njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
-def _pair_sums(width, height, stripe, order, index, G, shared, S, half, half_bit, links,
+def _pair_sums(width, height, stripe, order, index, G, slots, kept, S, half, half_bit, links,
                linked, nc, sums, wc):
     """Every linked pair once, from the pixel whose offset to the other is in `half` (the
     disk's offsets with dy > 0, or dy = 0 and dx > 0; half_bit: their bits in `linked`):
@@ -262,7 +265,6 @@ def _pair_sums(width, height, stripe, order, index, G, shared, S, half, half_bit
     two apart never write the same pixel: order[par] lists the stripes of parity par (-1:
     padding), run in parallel per parity; within a stripe one thread walks the pixels in
     order, so the sums do not depend on the thread count."""
-    m = F(shared)
     for par in range(2):
         for j in prange(order.shape[1]):
             s = order[par, j]
@@ -278,8 +280,9 @@ def _pair_sums(width, height, stripe, order, index, G, shared, S, half, half_bit
                             continue
                         q = index[(y + half[o, 1]) * width + x + half[o, 0]]
                         for a, b in ((p, q), (q, p)):  # b's samples seen from a
-                            b0, b1, b2, bw = _one_way(_row(G, a), S, b * shared, shared, m,
-                                                      nc[a], F(links[a]), nc[b], wc[b])
+                            b0, b1, b2, bw = _one_way(_row(G, a), S, b * slots, kept[b],
+                                                      kept[a], nc[a], F(links[a]), nc[b],
+                                                      wc[b])
                             sums[a, 0] += b0
                             sums[a, 1] += b1
                             sums[a, 2] += b2
@@ -287,10 +290,10 @@ def _pair_sums(width, height, stripe, order, index, G, shared, S, half, half_bit
 
 
 @njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
-def _finish(shared, S, mean, links, sums, wc, out):
+def _finish(slots, kept, S, mean, links, sums, wc, out):
     """Each pixel's estimate from its neighbour sums and own weights (module docstring)."""
-    m = float(shared)
     for p in prange(mean.shape[0]):
+        m = float(kept[p])
         out[p, 0], out[p, 1], out[p, 2] = mean[p, 0], mean[p, 1], mean[p, 2]
         K = links[p]
         if K == 0:
@@ -303,14 +306,14 @@ def _finish(shared, S, mean, links, sums, wc, out):
         # all s stay whole (exactly (1/s) sum w_c L when all are kept)
         w = wc[p]
         wbar = 0.0
-        for t in range(shared):
-            w[t] = w[t] / K if S[_SSRC, p * shared + t] > 0.0 else 1.0
+        for t in range(kept[p]):
+            w[t] = w[t] / K if S[_SSRC, p * slots + t] > 0.0 else 1.0
             wbar += w[t]
         wbar /= m
         a0, a1, a2, wsum = a0 + wbar * mean[p, 0], a1 + wbar * mean[p, 1], \
             a2 + wbar * mean[p, 2], wsum + wbar
-        for t in range(shared):
-            i = p * shared + t
+        for t in range(kept[p]):
+            i = p * slots + t
             f = (w[t] - wbar) / m
             a0, a1, a2 = a0 + f * S[_SL, i], a1 + f * S[_SL + 1, i], a2 + f * S[_SL + 2, i]
         # normalised by the weights' sum (1 in expectation): a constant reads back exactly
@@ -351,27 +354,35 @@ def canonical_count(s: int) -> float:
     so as s grows a neighbour's few kept samples, as noisy as s's radius makes them, should
     count for less; any positive count keeps the weights a partition of unity (unbiased), and
     with this one the neighbours' share falls as 1/s."""
-    s = float(s)
-    return s if s <= FULL_WEIGHT_BELOW else s * s / FULL_WEIGHT_BELOW
+    s = np.asarray(s, np.float64)
+    out = np.where(s <= FULL_WEIGHT_BELOW, s, s * s / FULL_WEIGHT_BELOW)
+    return float(out) if out.ndim == 0 else out
 
 
 class SharedSamples:
-    """Up to `shared` of the s samples of each of k reflector pixels (every `stride`-th),
-    kept by the reflection pass for its neighbours: radiance `L` (k*shared, 3), `miss`, and
-    `X`: the hit point less `origin` (a miss: its direction). Rows of pixel j:
-    [j*shared, (j+1)*shared). X and L are views of the columns the reuse kernel reads (S,
-    one row per field, float32), so the pass writes them where they are read. Positions are
-    kept relative to `origin` (the reflectors' centre) because float32 holds a coordinate
-    to 6e-8 of its size: 10 km from the scene's origin that is a millimetre, a contact's
-    whole reconnection."""
+    """min(s, `shared`) of the s samples of each of k reflector pixels, spread evenly
+    (`reflect_kernels.kept_slot`), kept by the reflection pass for its neighbours: radiance
+    `L` (k*slots, 3), `miss`, and `X`: the hit point less `origin` (a miss: its direction).
+    `samples` is one count or one per pixel (`preview.allocate`); `kept` (k,) how many each
+    pixel keeps, in the first of its `slots` rows: [j*slots, j*slots + kept[j]). X and L are
+    views of the columns the reuse kernel reads (S, one row per field, float32), so the pass
+    writes them where they are read. Positions are kept relative to `origin` (the
+    reflectors' centre) because float32 holds a coordinate to 6e-8 of its size: 10 km from
+    the scene's origin that is a millimetre, a contact's whole reconnection."""
 
-    def __init__(self, k: int, samples: int, shared: int = SHARED, origin=(0.0, 0.0, 0.0)):
-        self.stride = -(-int(samples) // max(int(shared), 1))
-        self.shared = -(-int(samples) // self.stride)
-        n = k * self.shared
+    def __init__(self, k: int, samples, shared: int = SHARED, origin=(0.0, 0.0, 0.0)):
+        counts = np.broadcast_to(np.asarray(samples, np.int64), (int(k),))
+        self.kept = np.minimum(counts, max(int(shared), 0)).astype(np.int64)
+        self.slots = int(self.kept.max()) if k else min(int(np.max(samples)), int(shared))
+        n = k * self.slots
         self.S = np.zeros((9, n), F)
         self.miss = np.zeros(n, np.bool_)
         self.origin = np.asarray(origin, np.float64).reshape(3)
+
+    @property
+    def shared(self) -> int:
+        """Rows per pixel (its most kept samples)."""
+        return self.slots
 
     @property
     def X(self) -> np.ndarray:
@@ -400,7 +411,8 @@ def point_records(surf, wo, lobe, origin=(0.0, 0.0, 0.0)) -> np.ndarray:
 def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, *,
           neighbours=NEIGHBOURS, radius=RADIUS, baseline=None, seed=0, eligible=None):
     """Each reflector pixel's mean reflected radiance (k,3) with its neighbours' samples
-    reused (the module docstring); `mean` is its own s samples' mean, `rpix` the pixels
+    reused (the module docstring); `mean` is its own s samples' mean (s: one count, or one
+    per pixel), `rpix` the pixels
     (flat, row-major), `surf`/`wo`/`lobe` their surface, view and lobe records; `eligible`
     (k,) bool, the pixels that take part (default all): a pixel whose rays are all traced
     and shaded (a lobe sharper than its trace_below) keeps its own mean, as the traced
@@ -416,7 +428,8 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     index[rpix] = np.arange(k)
     G = point_records(surf, wo, lobe, samples.origin)
     S, nearest = samples.S, np.empty(k)
-    _own_densities(G, samples.miss, samples.shared, S, nearest)
+    slots, kept = samples.slots, samples.kept
+    _own_densities(G, samples.miss, slots, kept, S, nearest)
     # the lobe's angular half-width as a tangent: the cone's, or about 2 alpha for GGX
     spread = np.where(lobe.is_ggx, 2.0 * lobe.alpha, np.tan(lobe.theta))
     px, py = (rpix % width).astype(np.int64), (rpix // width).astype(np.int64)
@@ -433,10 +446,10 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     nc = (canonical_count(s) / np.maximum(links, 1)).astype(F)
     stripe = max(1, int(np.floor(radius)))
     half_bit = np.flatnonzero((offsets[:, 1] > 0) | ((offsets[:, 1] == 0) & (offsets[:, 0] > 0)))
-    sums, wc = np.zeros((k, 4)), np.zeros((k, samples.shared), F)
+    sums, wc = np.zeros((k, 4)), np.zeros((k, slots), F)
     _pair_sums(int(width), int(height), stripe, _stripe_order(-(-int(height) // stripe)),
-               index, G, samples.shared, S, offsets[half_bit], half_bit, links, linked, nc,
+               index, G, slots, kept, S, offsets[half_bit], half_bit, links, linked, nc,
                sums, wc)
-    _finish(samples.shared, S, np.ascontiguousarray(mean, np.float64), links, sums, wc, out)
+    _finish(slots, kept, S, np.ascontiguousarray(mean, np.float64), links, sums, wc, out)
     return out
 

@@ -210,14 +210,24 @@ def pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out):
             out[j, c] = acc / s
 
 
+@njit(cache=True, inline="always")
+def kept_slot(q, s, m):
+    """Which of m kept slots sample q of s fills, or -1: slot o keeps sample floor(o s / m)
+    (every (s/m)-th when m divides s; any s keeps m, where a whole stride kept fewer: 12 of
+    24). The one definition `SharedSamples` and the kernel share."""
+    o = (q * m + s - 1) // s  # ceil(q m / s): the only slot that can hold q (s >= m)
+    return o if o * s < (q + 1) * m else -1
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
-def keep_samples(s, m, stride, bucket, moff, miss_L, roff, read_L, soff, shade_L, P, d, t, X,
+def keep_samples(s, m, slots, bucket, moff, miss_L, roff, read_L, soff, shade_L, P, d, t, X,
                  miss, L):
-    """Every `stride`-th of each pixel's s samples (m of them), for spatial reuse
-    (`preview.reuse`): their radiance L (k*m, 3) gathered back from the three buckets
-    (`split_hits`), whether each missed, and X: the hit point P[j] + t d, or a miss's
-    direction d. Pixel j's rows: [j*m, (j+1)*m). A stride, not the first m: the first m
-    points of an s-point lattice cover only m/s of its first axis (a band of the lobe)."""
+    """m (<= s) of each pixel's s samples, spread evenly over them (`kept_slot`), for
+    spatial reuse (`preview.reuse`): their radiance L (k*slots, 3) gathered back from the
+    three buckets (`split_hits`), whether each missed, and X: the hit point P[j] + t d, or a
+    miss's direction d. Pixel j's rows: [j*slots, j*slots + m) (slots >= m: pixels of other
+    counts keep more). Spread, not the first m: the first m points of an s-point lattice
+    cover only m/s of its first axis (a band of the lobe)."""
     for j in prange(moff.shape[0] - 1):
         a, b, c = moff[j], roff[j], soff[j]
         for q in range(s):
@@ -232,9 +242,10 @@ def keep_samples(s, m, stride, bucket, moff, miss_L, roff, read_L, soff, shade_L
             else:
                 v0, v1, v2 = read_L[b, 0], read_L[b, 1], read_L[b, 2]
                 b += 1
-            if q % stride != 0:
+            slot = kept_slot(q, s, m)
+            if slot < 0:
                 continue
-            o = j * m + q // stride
+            o = j * slots + slot
             L[o, 0], L[o, 1], L[o, 2] = v0, v1, v2
             miss[o] = kind == 0
             if kind == 0:
