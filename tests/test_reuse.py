@@ -74,6 +74,61 @@ def test_estimator_on_hand_made_samples():
                                       rel=1e-12)
 
 
+def test_estimator_on_hand_made_samples_of_two_counts():
+    """As above with pixel 0 at s = 2 (both kept) and pixel 1 at s = 4: each technique
+    counts its own kept samples. Pixel 0: its own weigh 2 / (4 + 2) = 1/3 against pixel 1,
+    each of pixel 1's inside samples 1 / (4 + 2), so L_0 = (1/3 + 9/6) / (1/3 + 3/6) = 11/5.
+    Pixel 1: its inside own weigh 4 / (2 + 4), its outside one 1 (w_bar 3/4), pixel 0's two
+    1 / 6 each: L_1 = (3/4 109/4 + (1/4)(-(1/12) 9 + (1/4) 100) + 2/6) / (3/4 + 2/6)."""
+    surf, wo, lobe = _plane_pixels(2)
+    kept = SharedSamples(2, samples=np.array([2, 4]), shared=4)
+    assert kept.slots == 4 and kept.kept.tolist() == [2, 4]
+    kept.miss[:] = True
+    inside = np.array([0.1, 1.0, 0.0]) / np.linalg.norm([0.1, 1.0, 0.0])
+    outside = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    kept.X[:] = inside
+    kept.X[4 + 3] = outside
+    kept.L[:2] = [1.0, 0, 0]
+    kept.L[2:4] = [1e6, 0, 0]  # pixel 0's unused rows: never read
+    kept.L[4:8] = [[2.0, 0, 0], [3.0, 0, 0], [4.0, 0, 0], [100.0, 0, 0]]
+    mean = np.array([[1.0, 0, 0], [109.0 / 4, 0, 0]])
+    out = reuse(mean, kept, np.array([2, 4]), np.array([0, 1]), 2, 1, surf, wo, lobe,
+                neighbours=4, radius=1.0)
+    assert out[0, 0] == pytest.approx(11.0 / 5.0, rel=1e-6)
+    own = 0.75 * 109.0 / 4 + 0.25 * (-9.0 / 12 + 0.25 * 100.0)
+    assert out[1, 0] == pytest.approx((own + 2.0 / 6) / (0.75 + 2.0 / 6), rel=1e-6)
+
+
+def test_one_count_per_pixel_is_the_one_count():
+    """Per-pixel counts all equal to s give the scalar count's estimate, to the bit."""
+    w, h, s = 7, 5, 8
+    surf, wo, lobe, kept, mean = _radiant_plane(w, h, s, 11)
+    args = (kept, s, np.arange(w * h), w, h, surf, wo, lobe)
+    one = reuse(mean, *args)
+    per = reuse(mean, kept, np.full(w * h, s), *args[2:])
+    np.testing.assert_array_equal(one, per)
+
+
+def test_constant_radiance_reads_back_exactly_with_mixed_counts():
+    """Pixels of 4, 8 and 16 samples reusing each other: the same radiance everywhere still
+    reads back to rounding (the weights stay a partition of unity)."""
+    w, h = 12, 9
+    k = w * h
+    counts = np.array([4, 8, 16])[np.arange(k) % 3]
+    rng = np.random.default_rng(3)
+    surf, wo, lobe, _ = _jittered_plane(w, h, 16, rng)
+    kept = SharedSamples(k, samples=counts)
+    d = np.array([0.0, 1.0, 0.0]) + 0.2 * rng.normal(size=(k * 16, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    kept.miss[:] = rng.random(k * 16) < 0.3
+    dist = rng.uniform(0.5, 2.0, k * 16)[:, None]
+    kept.X[:] = np.where(kept.miss[:, None], d, np.repeat(surf.P, 16, axis=0) + dist * d)
+    c = np.array([0.3, 0.5, 0.7])
+    kept.L[:] = c
+    out = reuse(np.tile(c, (k, 1)), kept, counts, np.arange(k), w, h, surf, wo, lobe)
+    np.testing.assert_allclose(out, np.tile(c, (k, 1)), rtol=1e-6)
+
+
 def _jittered_plane(w, h, s, rng):
     """A w x h image of plane pixels 1 cm apart with jittered normals, half GGX and half
     cone lobes, and s kept samples each: hits at random distances and 30% misses."""
