@@ -126,6 +126,17 @@ def _reuse_line(rows) -> str:
             f"`preview.reuse`); traced rows average their own samples only.")
 
 
+def _allocation_line(rows) -> str | None:
+    """Where the cache rows took fewer samples than their count (`preview.allocate`)."""
+    fewer = [f"{r.samples} -> {r.samples_mean:.1f}" for r in rows
+             if r.method == "cache" and 0 < r.samples_mean < r.samples]
+    if not fewer:
+        return None
+    return (f"- Sample allocation (cache rows): fewer rays where a pilot finds a reflector "
+            f"quiet (`preview.allocate`), per reflector pixel on average: {', '.join(fewer)}; "
+            f"traced rows take their count everywhere.")
+
+
 def markdown(report) -> str:
     m, ref, b, c, sp = (report["machine"], report["reference"], report["bake"], report["claim"],
                         report["speedup"])
@@ -150,6 +161,7 @@ def markdown(report) -> str:
         f"Errors on the "
         f"{next(iter(rows)).reflector_pixels:,} reflector pixels only.",
         _reuse_line(rows),
+        *filter(None, [_allocation_line(rows)]),
         "",
         f"**Bake** (one run per hit-lighting rung): "
         f"{'; '.join(_bake_line(r, rb) for r, rb in b['by_rung'].items())}.",

@@ -58,6 +58,9 @@ class ReportRow:
     seconds_reflect_in_embree: float = 0.0
     seconds_reflect_in_lookup: float = 0.0
     seconds_reflect_in_reuse: float = 0.0
+    # reflection rays per reflector pixel on average (`preview.allocate`: the cache rows
+    # take fewer where a pilot finds a reflector quiet; 0 where unknown, vct)
+    samples_mean: float = 0.0
 
     @property
     def curve_key(self) -> tuple[str, str | None, str | None]:

@@ -92,6 +92,7 @@ class _Timed:
     flip: float
     rays: int
     reuse_neighbours: int
+    samples_mean: float
     runs: list = field(default_factory=list)
     parts: dict = field(default_factory=lambda: {k: [] for k in _REFLECT_PARTS})
 
@@ -114,7 +115,8 @@ def _timed_rounds(plan, repeats, render_row, ref, mask, keep):
             r = render_row(row)
             if round_ == 0:
                 timed[row] = _Timed(rmse(ref, r.image, mask), flip(ref, r.image, mask),
-                                    int(r.rays), int(r.stats.get("reuse_neighbours", 0)))
+                                    int(r.rays), int(r.stats.get("reuse_neighbours", 0)),
+                                    float(r.stats.get("samples_mean", 0.0)))
                 if keep(row):
                     images[row] = r.image
             timed[row].add(r)
@@ -129,7 +131,7 @@ def _row(method, kernel, hit_lighting, samples, t: _Timed, bake_seconds, mask) -
                      seconds=sec, seconds_runs=t.runs, seconds_reflect=med["seconds_reflect"],
                      seconds_with_bake=sec + bake_seconds if method != "traced" else sec,
                      rays=t.rays, rmse=t.rmse, flip=t.flip, reflector_pixels=int(mask.sum()),
-                     reuse_neighbours=t.reuse_neighbours,
+                     reuse_neighbours=t.reuse_neighbours, samples_mean=t.samples_mean,
                      **{k: med[k] for k in _REFLECT_PARTS[1:]})
 
 
