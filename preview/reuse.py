@@ -373,7 +373,8 @@ class SharedSamples:
     def __init__(self, k: int, samples, shared: int = SHARED, origin=(0.0, 0.0, 0.0)):
         counts = np.broadcast_to(np.asarray(samples, np.int64), (int(k),))
         self.kept = np.minimum(counts, max(int(shared), 0)).astype(np.int64)
-        self.slots = int(self.kept.max()) if k else min(int(np.max(samples)), int(shared))
+        self.slots = int(self.kept.max(initial=0)) if k else \
+            min(int(np.max(samples, initial=0)), max(int(shared), 0))
         n = k * self.slots
         self.S = np.zeros((9, n), F)
         self.miss = np.zeros(n, np.bool_)

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from preview.bench import ab as bench_ab
+from preview.bench import allocate as bench_allocate
 from preview.bench import bake as bench_bake
 from preview.bench import bake_memory as bench_bake_memory
 from preview.bench import brickmap as bench_brickmap
@@ -262,3 +263,22 @@ def test_ab(potato, tmp_path, capsys):
         assert all(re.fullmatch(rf"{NUMBER}-{NUMBER}", c) for c in cells), ln
     with pytest.raises(SystemExit):
         bench_ab.main([str(tmp_path)])  # not a source tree: a usage error
+
+
+def test_allocate(potato, tmp_path, capsys):
+    """Both allocations on every seed, against a reference kept in --out (the second run
+    reads it back), and a table row per allocation of positive figures."""
+    args = [str(potato), "--size", "48x27", "--samples", "4", "--seeds", "2",
+            "--reference-samples", "8", "--out", str(tmp_path / "ref")]
+    rows = bench_allocate.main(args)
+    out = capsys.readouterr().out
+    machine_line(out)
+    assert {m: len(r) for m, r in rows.items()} == {"objects": 2, "uniform": 2}
+    for e, t, pilot, n in rows["objects"] + rows["uniform"]:
+        assert e > 0 and t > 0 and pilot >= 0 and 0 < n <= 4
+    assert all(pilot == 0 and n == 4 for _e, _t, pilot, n in rows["uniform"])
+    table = [ln for ln in out.splitlines() if ln.startswith("| ")]
+    assert len(table) == 1 + 2 and all(len(numbers(ln)) >= 5 for ln in table[1:])
+    assert len(list((tmp_path / "ref").glob("reference-*.npz"))) == 1
+    bench_allocate.main(args)
+    assert len(list((tmp_path / "ref").glob("reference-*.npz"))) == 1

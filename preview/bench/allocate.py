@@ -1,0 +1,80 @@
+"""The sample allocation against the uniform count: error and time, seed by seed.
+
+`preview.allocate` drops samples where a pilot finds a reflector quiet. Whether that pays is
+a question of both error and time on the same machine in one sitting: this renders the
+cache method with `--allocate uniform` and `objects` alternately over several seeds (the
+allocation's pilot has the seed's random numbers, so it can decide differently per seed),
+and prints per mode the mean RMSE against a traced reference (made once and kept in
+`--out`, as the report keeps its own), the median reflection pass, the pilot's share and
+the rays per reflector pixel.
+
+Rerun: `python -m preview.bench.allocate [SCENE] [--cache FILE] [--size 320x180]
+[--samples 16] [--seeds 6] [--reference-samples 256] [--out DIR]`. Not a test: it prints
+figures with the machine they ran on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+from pathlib import Path
+
+import numpy as np
+
+from bake.args import image_size
+from bake.cache.cachefile import load_brickmap
+from bake.machine import describe
+from bake.pipeline.bakery import bake_scene
+from bake.scene.load import load_scene
+from preview.allocate import MODES
+from preview.metrics import rmse
+from preview.reflect import Context, render
+from preview.report.digest import scene_hash
+from preview.report.reference import reference_image
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m preview.bench.allocate", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scene", nargs="?", type=Path, default=ROOT / "assets" / "kitchen.toml")
+    p.add_argument("--cache", type=Path, help="the scene's cache (default: a bake)")
+    p.add_argument("--size", type=image_size, default=(320, 180))
+    p.add_argument("--samples", type=int, default=16)
+    p.add_argument("--seeds", type=int, default=6)
+    p.add_argument("--reference-samples", type=int, default=256)
+    p.add_argument("--out", type=Path, default=Path("bench-allocate"),
+                   help="where the reference is kept between runs")
+    a = p.parse_args(argv)
+    if a.seeds < 1 or a.samples < 1:
+        p.error("--seeds and --samples must be positive")
+    scene = load_scene(a.scene)
+    ctx = Context.build(scene)
+    brickmap = load_brickmap(a.cache) if a.cache else bake_scene(scene).brickmap
+    a.out.mkdir(parents=True, exist_ok=True)
+    _info, ref, mask = reference_image(ctx, a.size, a.reference_samples, 0, a.out,
+                                       scene_hash(scene))
+    render(ctx, "cache", a.samples, brickmap=brickmap, size=a.size, seed=10_000)  # warm up
+    rows = {m: [] for m in MODES}
+    for seed in range(1, a.seeds + 1):
+        for mode in MODES:
+            r = render(ctx, "cache", a.samples, brickmap=brickmap, size=a.size, seed=seed,
+                       allocation=mode)
+            rows[mode].append((rmse(ref, r.image, mask), r.stats["seconds_reflect"],
+                               r.stats["seconds_reflect_in_pilot"], r.stats["samples_mean"]))
+    print(f"{a.scene.name}, {a.size[0]}x{a.size[1]}, cache@{a.samples}, {a.seeds} seeds "
+          f"alternately, against traced@{a.reference_samples}")
+    print("| allocation | RMSE (mean, sd) | reflection pass s (median) | pilot s | rays a pixel |")
+    print("|---|---|---|---|---|")
+    for mode, got in rows.items():
+        e, t, pilot, n = (np.array(x) for x in zip(*got, strict=True))
+        print(f"| {mode} | {e.mean():.5f} +- {e.std(ddof=1) if len(e) > 1 else 0:.5f} | "
+              f"{statistics.median(t):.3f} | {statistics.median(pilot):.3f} | "
+              f"{n.mean():.2f} |")
+    print(f"machine: {describe()}")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
