@@ -9,6 +9,9 @@ arriving along the j-th of `s` directions drawn from the lobe:
 - ggx: half vectors importance-sampled from D(h)(n.h); the lobe is the sampling density
   itself (no Fresnel or masking), so the estimator is a plain mean as for the cone.
 Samples are a per-pixel rotated rank-1 lattice (stratified), seeded: same seed, same image.
+s is the pixel's own: `samples` for every pixel (traced), or at most that, fewer for a
+reflector a pilot finds quiet (the cache method's default, `preview.allocate`); the pass
+then runs the pixels in order of their counts and puts them back.
 
 L_j, traced: shade the hit with `bake.render.shade` (one light and one AO sample per hit,
 stratified across the pixel's s samples). L_j, cached: read the brickmap at the hit with the
