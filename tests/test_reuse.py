@@ -49,6 +49,21 @@ def _plane_pixels(n, obj=None):
     return surf, up.copy(), lobe
 
 
+def _two_pixels_kept(first):
+    """Two pixels' kept samples, all misses: pixel 0's `first` (of radiance 1, inside both
+    cones), pixel 1's four (2, 3, 4 inside, 100 outside both); pixel 0's unused rows hold a
+    value no estimate may read. Returns (kept, each pixel's own mean)."""
+    kept = SharedSamples(2, samples=np.array([first, 4]), shared=4)
+    kept.miss[:] = True
+    inside = np.array([0.1, 1.0, 0.0]) / np.linalg.norm([0.1, 1.0, 0.0])
+    kept.X[:] = inside
+    kept.X[4 + 3] = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    kept.L[:4] = [1e6, 0, 0]
+    kept.L[:first] = [1.0, 0, 0]
+    kept.L[4:8] = [[2.0, 0, 0], [3.0, 0, 0], [4.0, 0, 0], [100.0, 0, 0]]
+    return kept, np.array([[1.0, 0, 0], [109.0 / 4, 0, 0]])
+
+
 def test_estimator_on_hand_made_samples():
     """Two pixels 1 cm apart of a 2x1 image, s = 4 samples each, all kept, all misses.
     Pixel 0's own samples (radiance 1) and three of pixel 1's (2, 3, 4) lie inside both
@@ -58,15 +73,7 @@ def test_estimator_on_hand_made_samples():
     normalised by the weights' sum; pixel 1's own outside sample is not in its lobe (kept
     whole) and pixel 0's reuse of it weighs 0."""
     surf, wo, lobe = _plane_pixels(2)
-    kept = SharedSamples(2, samples=4, shared=4)
-    kept.miss[:] = True
-    inside = np.array([0.1, 1.0, 0.0]) / np.linalg.norm([0.1, 1.0, 0.0])
-    outside = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    kept.X[:] = inside
-    kept.X[4 + 3] = outside
-    kept.L[:4] = [1.0, 0, 0]
-    kept.L[4:8] = [[2.0, 0, 0], [3.0, 0, 0], [4.0, 0, 0], [100.0, 0, 0]]
-    mean = np.array([[1.0, 0, 0], [109.0 / 4, 0, 0]])
+    kept, mean = _two_pixels_kept(4)
     out = reuse(mean, kept, 4, np.array([0, 1]), 2, 1, surf, wo, lobe, neighbours=4,
                 radius=1.0)
     assert out[0, 0] == pytest.approx(13.0 / 7.0, rel=1e-12)
@@ -81,17 +88,8 @@ def test_estimator_on_hand_made_samples_of_two_counts():
     Pixel 1: its inside own weigh 4 / (2 + 4), its outside one 1 (w_bar 3/4), pixel 0's two
     1 / 6 each: L_1 = (3/4 109/4 + (1/4)(-(1/12) 9 + (1/4) 100) + 2/6) / (3/4 + 2/6)."""
     surf, wo, lobe = _plane_pixels(2)
-    kept = SharedSamples(2, samples=np.array([2, 4]), shared=4)
+    kept, mean = _two_pixels_kept(2)
     assert kept.slots == 4 and kept.kept.tolist() == [2, 4]
-    kept.miss[:] = True
-    inside = np.array([0.1, 1.0, 0.0]) / np.linalg.norm([0.1, 1.0, 0.0])
-    outside = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    kept.X[:] = inside
-    kept.X[4 + 3] = outside
-    kept.L[:2] = [1.0, 0, 0]
-    kept.L[2:4] = [1e6, 0, 0]  # pixel 0's unused rows: never read
-    kept.L[4:8] = [[2.0, 0, 0], [3.0, 0, 0], [4.0, 0, 0], [100.0, 0, 0]]
-    mean = np.array([[1.0, 0, 0], [109.0 / 4, 0, 0]])
     out = reuse(mean, kept, np.array([2, 4]), np.array([0, 1]), 2, 1, surf, wo, lobe,
                 neighbours=4, radius=1.0)
     assert out[0, 0] == pytest.approx(11.0 / 5.0, rel=1e-6)
