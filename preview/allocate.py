@@ -48,7 +48,12 @@ PILOT_SAMPLES = 8  # rays per pilot pixel
 MIN_PILOT = 4  # pilot pixels an object needs for its own sigma
 FLOOR = 4  # fewest samples a pixel is given
 ALPHA = 1.5  # a pixel's variance ~ n^-ALPHA below s (measured n^-1.4: a little cautious)
-TOLERANCE = 0.02  # the variance the steps down may add, a share of the image's at s
+# The variance the steps down may add, a share of the image's at s. Swept on the kitchen
+# (`preview.bench.allocate`, 4 seeds at 640x360 against traced@256; RMSE / reflection pass
+# against uniform's 0.01040 / 1.41-1.57 s): 0.02: 0.01037 / -13%; 0.05: 0.01044 / -26%;
+# 0.1: 0.01058 / -23%. At 320x180 (6 seeds) 0.05 took the kitchen +1.3% / -22%, shiny
+# +0.7% / -3%, and left potato uniform.
+TOLERANCE = 0.05
 # A ray that hits something costs 1 + HIT_COST misses (its hit read or shaded): the
 # kitchen's cached pass at 640x360, moving 0.93 M of 3.15 M rays from misses to hits, took
 # 0.37 s more (0.36 us a hit, 0.24 us a ray, warm, 2 cores)

@@ -84,7 +84,7 @@ def build_parser():
     add_hit_lighting_option(r)
     r.add_argument("--allocate", choices=ALLOCATIONS, default=None,
                    help="objects: at most --samples, fewer for a reflector whose reflection "
-                        "a pilot finds quiet (the image's variance grows at most 2%%); "
+                        "a pilot finds quiet (its model lets the image's variance grow 5%%); "
                         "uniform: --samples for every reflector pixel (default: the cache "
                         "method by object, traced uniformly)")
     r.add_argument("--reuse", type=count, default=None,
