@@ -7,6 +7,7 @@ No timing asserts: only the structure, the errors' behaviour and the bookkeeping
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -22,6 +23,7 @@ from bake.errors import BakeError
 from preview import report as R
 from preview.report import reference as reference_module
 from preview.report.digest import ROOT
+from preview.report.markdown import _allocation_line
 from preview.report.run import _swept_rungs
 
 SIZE = (48, 27)
@@ -599,3 +601,16 @@ def test_rows_are_timed_in_rounds():
     row = _row(*plan[1], t, 2.0, mask)
     assert (row.seconds, row.seconds_reflect, row.seconds_with_bake) == (7.0, 1.0, 9.0)
     assert row.reuse_neighbours == 3 and row.rays == 10
+
+
+def test_the_report_says_where_the_cache_rows_took_fewer_samples():
+    """A row's mean samples below its count (the allocation) is said once per count; rows
+    at their count (uniform, traced) say nothing."""
+    rows = _synthetic_rows(1.0, 10.0, 2.0)
+    assert _allocation_line(rows) is None  # every row at its count (0: not reported)
+    fewer = [dataclasses.replace(r, samples_mean=r.samples * 0.625 if r.samples >= 4
+                                 else float(r.samples)) if r.method == "cache" else r
+             for r in rows]
+    line = _allocation_line(fewer)
+    assert line.count("16 -> 10.0") == 1 and "4 -> 2.5" in line and "64 -> 40.0" in line
+    assert "1 ->" not in line

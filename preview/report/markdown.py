@@ -128,10 +128,11 @@ def _reuse_line(rows) -> str:
 
 def _allocation_line(rows) -> str | None:
     """Where the cache rows took fewer samples than their count (`preview.allocate`)."""
-    fewer = [f"{r.samples} -> {r.samples_mean:.1f}" for r in rows
-             if r.method == "cache" and 0 < r.samples_mean < r.samples]
-    if not fewer:
+    means = {r.samples: r.samples_mean for r in rows
+             if r.method == "cache" and 0 < r.samples_mean < r.samples}
+    if not means:
         return None
+    fewer = [f"{s} -> {m:.1f}" for s, m in sorted(means.items())]
     return (f"- Sample allocation (cache rows): fewer rays where a pilot finds a reflector "
             f"quiet (`preview.allocate`), per reflector pixel on average: {', '.join(fewer)}; "
             f"traced rows take their count everywhere.")
