@@ -70,6 +70,7 @@ from preview.allocate import (
     PILOT_SAMPLES,
     Allocation,
     allocate,
+    ladder,
     pilot_rows,
     pixel_variance,
     ray_cost,
@@ -310,8 +311,10 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     mode = default_allocation(method) if allocation is None else allocation
     if mode not in ALLOCATIONS:
         raise ValueError(f"allocation must be one of {ALLOCATIONS}, got {allocation!r}")
+    # (no pilot where no count can be lower: s at or under the ladder's floor)
     alloc = (_pilot(ctx, method, samples, brickmap, kernel, rs, rwo, lobe, sharp, below, seed)
-             if mode == "objects" and len(rpix) else Allocation.uniform(len(rpix), samples))
+             if mode == "objects" and len(rpix) and len(ladder(samples)) > 1
+             else Allocation.uniform(len(rpix), samples))
     # the pixels in order of their counts (`preview.allocate`; none moves when uniform), so
     # each count's pixels are consecutive batches and their kept samples consecutive rows
     robj = rs.obj  # the camera pass's order, as alloc.samples is

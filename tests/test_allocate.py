@@ -192,3 +192,14 @@ def test_mixed_counts_put_every_pixel_back_in_its_place(mesh_dir):
                                atol=1e-6)
     assert not np.allclose(alloc.image[alloc.reflector & ~floor],
                            uniform.image[alloc.reflector & ~floor])  # other seeds: other noise
+
+
+def test_no_pilot_where_no_count_can_be_lower(mesh_dir):
+    """At s <= FLOOR the ladder has one count: the pilot would decide nothing, so none runs
+    (the viewer's progressive side-by-side renders its early steps at s = 4)."""
+    scene = scene_from_dict(_two_reflectors(mesh_dir), mesh_dir / "s.toml")
+    ctx = Context.build(scene)
+    r = render(ctx, "traced", FLOOR, size=(96, 72), seed=1, allocation="objects")
+    assert r.stats["seconds_reflect_in_pilot"] == 0.0 and r.stats["samples_mean"] == FLOOR
+    r = render(ctx, "traced", 2 * FLOOR, size=(96, 72), seed=1, allocation="objects")
+    assert r.stats["seconds_reflect_in_pilot"] > 0.0

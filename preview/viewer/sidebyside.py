@@ -50,7 +50,10 @@ class Comparison:
 
     def captions(self):
         c, t = self.cached, self.traced
-        return [f"cached  s={self.samples}  {c.seconds:.3f} s  RMSE {self.error:.4f}",
+        mean = c.stats.get("samples_mean", self.samples)
+        # the cache's allocation can take fewer where a reflector is quiet: say how many
+        s = f"{self.samples}" if mean >= self.samples else f"{self.samples} ({mean:.1f} mean)"
+        return [f"cached  s={s}  {c.seconds:.3f} s  RMSE {self.error:.4f}",
                 f"traced  s={self.samples}  {t.seconds:.3f} s  ({t.rays} rays)",
                 f"|cached - traced|  top = {self.scale:.3g}  RMSE {self.error:.4f}"]
 
