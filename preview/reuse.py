@@ -16,14 +16,15 @@ reflections the same way):
 be biased wherever q's lobe covers only part of p's (a scratched counter: every pixel's
 mirror direction differs), since the overlap would count twice. The weights are pairwise
 MIS instead (Bitterli 2022, ch. 9.1), O(K) per sample for K neighbours, with p's own s
-samples as the canonical technique, counted n_c (`canonical_count`), each neighbour's m:
+samples as the canonical technique, counted n_c (`canonical_count`), each neighbour q's
+m_q (its kept samples: pixels may have counts of their own, `preview.allocate`):
 
-    neighbour sample x of q:  (1/K) p_c L / (m p_q + (n_c/K) p_c)
-    own sample x:             weight w_c = (1/K) sum_q (n_c/K) p_c / (m p_q + (n_c/K) p_c)
+    neighbour sample x of q:  (1/K) p_c L / (m_q p_q + (n_c/K) p_c)
+    own sample x:             weight w_c = (1/K) sum_q (n_c/K) p_c / (m_q p_q + (n_c/K) p_c)
 
 These sum to one at every direction (a partition of unity), so the estimate is unbiased
 where p's own samples can reach and the reconnection holds. Own samples enter as the mean of
-all s minus (1/m) sum over the kept ones of (1 - w_c) L, so their strata stay whole; the sum
+all s minus (1/m_p) sum over the kept ones of (1 - w_c) L, so their strata stay whole; the sum
 is divided by the sum of the weights (1 in expectation), so a constant reads back exactly.
 
 What makes a neighbour unusable for p, because reconnecting assumes the segment from P_p to
