@@ -85,8 +85,8 @@ class Allocation:
     def per_object(self, obj) -> dict:
         """Object index -> (least, mean, most) of its pixels' counts."""
         obj = np.asarray(obj)
-        return {int(o): (int(self.samples[obj == o].min()), float(self.samples[obj == o].mean()),
-                         int(self.samples[obj == o].max())) for o in np.unique(obj)}
+        own = {int(o): self.samples[obj == o] for o in np.unique(obj)}
+        return {o: (int(n.min()), float(n.mean()), int(n.max())) for o, n in own.items()}
 
 
 def ladder(s: int, floor: int = FLOOR) -> np.ndarray:

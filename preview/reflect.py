@@ -248,6 +248,26 @@ def _batches(counts: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
+def _run_batches(ctx, method, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, below, counts,
+                 streams, clock, out, kept, progress=None):
+    """The reflection pass over pixels whose sample counts `counts` are sorted: each of
+    `_batches`' chunks through `_reflect_batch`, with the buffers of its count (made when the
+    count changes: a count's first chunk is its largest) and `streams(b)`, chunk b's
+    (rng, at-hit pattern seed); the pixels' means into out, their kept samples into kept."""
+    batches = _batches(counts)
+    buffers = None
+    for b, (first, stop) in enumerate(batches):
+        sl, s = slice(first, stop), int(counts[first])
+        if buffers is None or buffers.samples != s:
+            buffers = _Buffers.empty(stop - first, s)
+        rng, pattern = streams(b)
+        _reflect_batch(ctx, method, s, brickmap, kernel, rs.subset(sl), rwo[sl],
+                       lobe.subset(sl), sharp[sl], below[sl], rng, clock, buffers, out[sl],
+                       kept, first, pattern)
+        if progress:
+            progress(b + 1, len(batches))
+
+
 def _pilot(ctx, method, samples, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, below,
            seed) -> Allocation:
     """Each reflector pixel's sample count (`preview.allocate`), from a pilot: PILOT_SAMPLES
@@ -258,14 +278,10 @@ def _pilot(ctx, method, samples, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, b
     k, sp = len(rows), PILOT_SAMPLES
     kept = SharedSamples(k, sp, shared=sp, origin=rs.P[rows].mean(axis=0))
     clock = {"lookup": 0.0, "reuse": 0.0, "hits_read": 0, "hits_shaded": 0}
-    per_batch = max(1, RAYS_PER_BATCH // sp)
-    buffers = _Buffers.empty(min(per_batch, k), sp)
-    rng = np.random.default_rng([seed, PILOT_STREAM])
-    for first in range(0, k, per_batch):
-        at = rows[first:first + per_batch]
-        _reflect_batch(ctx, method, sp, brickmap, kernel, rs.subset(at), rwo[at],
-                       lobe.subset(at), sharp[at], below[at], rng, clock, buffers,
-                       np.zeros((len(at), 3)), kept, first, pattern_seed(seed, PILOT_STREAM))
+    rng, pattern = np.random.default_rng([seed, PILOT_STREAM]), pattern_seed(seed, PILOT_STREAM)
+    _run_batches(ctx, method, brickmap, kernel, rs.subset(rows), rwo[rows], lobe.subset(rows),
+                 sharp[rows], below[rows], np.full(k, sp), lambda b: (rng, pattern), clock,
+                 np.zeros((k, 3)), kept)
     var = pixel_variance(kept.L.reshape(k, sp, 3), lobe.reflectivity[rows])
     cost = ray_cost(1.0 - kept.miss.reshape(k, sp).mean(axis=1))
     return allocate(rs.obj, samples, rows, var, cost, time.perf_counter() - t0)
@@ -327,18 +343,9 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     reflected = np.zeros((len(rpix), 3))
     kept = SharedSamples(len(rpix), counts, origin=rs.P.mean(axis=0) if len(rpix) else
                          (0.0, 0.0, 0.0)) if neighbours > 0 else None
-    batches = _batches(counts)
-    buffers = None
-    for b, (first, stop) in enumerate(batches):
-        sl, s = slice(first, stop), int(counts[first])
-        if buffers is None or buffers.samples != s:  # a count's first batch is its largest
-            buffers = _Buffers.empty(stop - first, s)
-        rng = np.random.default_rng([seed, b])
-        _reflect_batch(ctx, method, s, brickmap, kernel, rs.subset(sl), rwo[sl],
-                       lobe.subset(sl), sharp[sl], below[sl], rng, clock, buffers,
-                       reflected[sl], kept, first, pattern_seed(seed, b))
-        if progress:
-            progress(b + 1, len(batches))
+    _run_batches(ctx, method, brickmap, kernel, rs, rwo, lobe, sharp, below, counts,
+                 lambda b: (np.random.default_rng([seed, b]), pattern_seed(seed, b)), clock,
+                 reflected, kept, progress)
     if neighbours > 0:
         # cached pixels whose every ray is shaded (lobes sharper than trace_below) stay as
         # the traced reference has them (asked of the traced method, every pixel reuses)

@@ -365,11 +365,12 @@ class SharedSamples:
     (`reflect_kernels.kept_slot`), kept by the reflection pass for its neighbours: radiance
     `L` (k*slots, 3), `miss`, and `X`: the hit point less `origin` (a miss: its direction).
     `samples` is one count or one per pixel (`preview.allocate`); `kept` (k,) how many each
-    pixel keeps, in the first of its `slots` rows: [j*slots, j*slots + kept[j]). X and L are
-    views of the columns the reuse kernel reads (S, one row per field, float32), so the pass
-    writes them where they are read. Positions are kept relative to `origin` (the
-    reflectors' centre) because float32 holds a coordinate to 6e-8 of its size: 10 km from
-    the scene's origin that is a millimetre, a contact's whole reconnection."""
+    pixel keeps, in the first of its `slots` rows (the most any pixel keeps):
+    [j*slots, j*slots + kept[j]). X and L are views of the columns the reuse kernel reads
+    (S, one row per field, float32), so the pass writes them where they are read.
+    Positions are kept relative to `origin` (the reflectors' centre) because float32 holds a
+    coordinate to 6e-8 of its size: 10 km from the scene's origin that is a millimetre, a
+    contact's whole reconnection."""
 
     def __init__(self, k: int, samples, shared: int = SHARED, origin=(0.0, 0.0, 0.0)):
         counts = np.broadcast_to(np.asarray(samples, np.int64), (int(k),))
@@ -380,11 +381,6 @@ class SharedSamples:
         self.S = np.zeros((9, n), F)
         self.miss = np.zeros(n, np.bool_)
         self.origin = np.asarray(origin, np.float64).reshape(3)
-
-    @property
-    def shared(self) -> int:
-        """Rows per pixel (its most kept samples)."""
-        return self.slots
 
     @property
     def X(self) -> np.ndarray:
@@ -423,7 +419,7 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     the disk's pixel count; as many or more: all of them)."""
     k = len(rpix)
     out = np.empty((k, 3))
-    if k == 0 or neighbours <= 0 or samples.shared == 0:
+    if k == 0 or neighbours <= 0 or samples.slots == 0:
         out[:] = mean
         return out
     index = np.full(width * height, -1, np.int64)

@@ -238,7 +238,7 @@ def test_kept_samples_are_the_pixels_samples(ball, monkeypatch):
     monkeypatch.setattr(reflect_module, "reuse", capture)
     render(ctx, "cache", 16, brickmap=bm, size=SIZE, seed=4)
     kept, mean = seen["kept"], seen["mean"]
-    assert kept.shared == 16
+    assert kept.slots == 16
     np.testing.assert_allclose(kept.L.reshape(-1, 16, 3).mean(axis=1), mean, rtol=1e-5,
                                atol=1e-6)
     hit = ~kept.miss
@@ -339,7 +339,7 @@ def _per_pixel_estimate(mean, kept, s, width, height, G, radius):
     """The estimator of `preview.reuse`'s docstring written per pixel, in plain Python: each
     pixel p with every pixel of its disk as a neighbour (all linked here), its neighbours'
     samples summed and its own weights made against each of them, one pixel at a time."""
-    m, S = kept.shared, kept.S
+    m, S = kept.slots, kept.S
     nc_all = canonical_count(s)
     out = mean.copy()
     for p in range(width * height):

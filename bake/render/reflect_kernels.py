@@ -214,7 +214,7 @@ def pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out):
 def kept_slot(q, s, m):
     """Which of m kept slots sample q of s fills, or -1: slot o keeps sample floor(o s / m)
     (every (s/m)-th when m divides s; any s keeps m, where a whole stride kept fewer: 12 of
-    24). The one definition `SharedSamples` and the kernel share."""
+    24), so m = min(s, SHARED) is what `SharedSamples` counts for a pixel of s."""
     o = (q * m + s - 1) // s  # ceil(q m / s): the only slot that can hold q (s >= m)
     return o if o * s < (q + 1) * m else -1
 
