@@ -319,7 +319,9 @@ def test_shading_in_chunks_changes_no_bit(monkeypatch, strata):
     """`shade` traces its points in chunks of about SAMPLE_ROWS sample rows, every random
     number drawn first: the result (radiance and the material rung's light moments) is the
     same to the bit for any chunk size, here with chunk edges inside the groom's points, an
-    area light and, with strata, the reference's per-pixel permutations."""
+    area light and, with strata, the reference's per-pixel permutations; and the same
+    whether the chunks run on the tracer's two workers or one after another on the caller
+    (a one-thread tracer, its kernels on numba's threads)."""
     from bake.render import shade as shading
     from bake.render.hit_lighting import LightMoments
 
@@ -331,13 +333,16 @@ def test_shading_in_chunks_changes_no_bit(monkeypatch, strata):
     if strata:
         rng = np.random.default_rng(5)
         layout = (rng.integers(0, of, k), of, rng.integers(0, k // 3, k), k // 3)
+    assert ctx.visible.tracer.threads == 2
+    serial = Geometry(ctx.scene, threads=1)
     runs = []
-    for rows in (1 << 30, 37):
+    for rows, geometry in ((1 << 30, ctx.visible), (37, ctx.visible), (37, serial)):
         monkeypatch.setattr(shading, "SAMPLE_ROWS", rows)
         moments = LightMoments.zeros(k, len(ctx.scene.lights))
-        out = shading.shade(ctx.scene, ctx.visible, cp.surf, cp.wo, np.random.default_rng(9),
+        out = shading.shade(ctx.scene, geometry, cp.surf, cp.wo, np.random.default_rng(9),
                             light_samples=4, ao_samples=4, strata=layout, moments=moments)
         runs.append((out, moments.E, moments.M))
-    for a, b in zip(*runs, strict=True):
-        assert np.array_equal(a, b)
+    for run in runs[1:]:
+        for a, b in zip(runs[0], run, strict=True):
+            assert np.array_equal(a, b)
     assert runs[0][0].any() and runs[0][1].any()

@@ -1,11 +1,12 @@
 """The ray engine against analytic geometry, at any scale and distance from the origin."""
 
 
+import numba
 import numpy as np
 import pytest
 import trimesh
 
-from bake.render.trace import CHUNK, Tracer, offset_ray_origin
+from bake.render.trace import CHUNK, Tracer, in_worker, offset_ray_origin
 
 
 def plane(size=2.0, y=0.0):
@@ -103,6 +104,36 @@ def test_threaded_batches_match_single_thread_and_count_rays():
     a, b = one.intersect(o, d), many.intersect(o, d)
     assert np.array_equal(a.prim, b.prim) and np.array_equal(a.t, b.t)
     assert one.rays == many.rays == len(d)
+
+
+def test_workers_trace_themselves_and_count_every_ray():
+    """`map_workers` runs tasks on the pool; a worker's own traces (more than a chunk of
+    rays) and nested `map_workers` run on it, so no worker waits on its own pool (this
+    would hang if they were queued), its numba kernels run on one thread, and the ray
+    count is exact however the workers interleave (the counter is locked)."""
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    tracer = Tracer(sphere.vertices, sphere.faces, 2)
+    rng = np.random.default_rng(4)
+    n = CHUNK + 1000
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    o = rng.uniform(-0.8, 0.8, d.shape)
+    want = tracer.occluded(o, d, 0.5)
+    tasks = 8
+    got, seen = [None] * tasks, [None] * tasks
+
+    def task(i):
+        inner = []
+        tracer.map_workers(inner.append, range(3))  # nested: inline, in order
+        seen[i] = (in_worker(), numba.get_num_threads(), inner)
+        got[i] = tracer.occluded(o, d, 0.5)
+
+    rays0 = tracer.rays
+    tracer.map_workers(task, range(tasks))
+    assert all(s == (True, 1, [0, 1, 2]) for s in seen)
+    assert all(np.array_equal(g, want) for g in got) and want.any() and not want.all()
+    assert tracer.rays - rays0 == tasks * n
+    assert not in_worker() and numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
 
 
 

@@ -149,11 +149,13 @@ class _Draws:
         return out
 
 
-# Sample rows (points x samples) a chunk of a `shade` call traces at once (see `shade`).
-# The kitchen's 640x360 camera pass (8 light and 8 AO samples), first in a process / later:
-# unchunked 0.80-1.16 / 0.57-0.66 s, 2^19 rows 0.72-0.81 / 0.56-0.64 s, 2^17 rows
-# 0.77-0.84 / 0.60-0.62 s (smaller embree calls wait on each other more).
-SAMPLE_ROWS = 1 << 19
+# Sample rows (points x samples) of a `shade` chunk: one worker's samples, trace and sums at a
+# time (see `shade`). When the chunks ran one after another, each stage's kernel and embree
+# call split over the threads, 2^19 rows did best (the kitchen's 640x360 camera pass, 8 light
+# and 8 AO samples, later in a process: 0.56-0.64 s; 2^17: 0.60-0.62). On the workers 2^15
+# (a chunk's arrays stay in cache; 54 chunks share out evenly): 0.40-0.45 s, same sitting as
+# 0.47-0.65 s for the old way; 2^14 and 2^16 within the noise of it.
+SAMPLE_ROWS = 1 << 15
 
 _LIGHT_KIND = {"point": 0, "spot": 1, "directional": 2, "area": 3}
 
@@ -217,9 +219,11 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
     draws = [_Draws.draw(k, rng, strata) for _ in uses]
     facing = [N if fur is None or light is None else fur.facing(N, P, light)
               for light, _ in uses]
-    # Points in chunks of about SAMPLE_ROWS sample rows: a chunk's arrays are reused by the
-    # allocator (one 8-sample pass over a 640x360 view made ~40 MB arrays, which a fresh
-    # process pays for in page faults, and glibc maps anew each time above 32 MB)
+    # Points in chunks of about SAMPLE_ROWS sample rows, each a task for the tracer's workers
+    # (`Tracer.map_workers`: its kernels and embree calls on that worker alone); a chunk
+    # writes its points' rows of `out` (and of `moments`) only. Small chunks' arrays are
+    # reused by the allocator (one 8-sample pass over a 640x360 view made ~40 MB arrays,
+    # which a fresh process pays for in page faults, and glibc maps anew above 32 MB)
     step = max(1, SAMPLE_ROWS // max([c for _, c in uses], default=1))
     owners = {}  # (count, points) -> the point each sample row of a chunk belongs to
 
@@ -228,7 +232,7 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
             owners[count, m] = np.repeat(np.arange(m), count)
         return owners[count, m]
 
-    for a in range(0, k, step):
+    def run(a):
         b = min(k, a + step)
         m, part = b - a, slice(a, b)
         hair = None if fur is None else fur.within(a, b)
@@ -240,6 +244,8 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
             else:
                 _light_chunk(geometry, light, j, count, part, idx, xi, P, facing[j], N, Ng, wo,
                              albedo, spec, shin, hair, out, moments)
+
+    geometry.tracer.map_workers(run, range(0, k, step))
     return np.nan_to_num(out, nan=0.0, posinf=0.0).astype(np.float32)
 
 

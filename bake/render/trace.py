@@ -14,6 +14,12 @@ Conventions (written once, here):
   chunk is made and consumed on its worker: origins spawned by a GIL-free numba kernel into
   that thread's reused buffers, then embree, then its hit records written into slices of
   the batch's outputs, so nothing per ray runs on the calling thread.
+- The same pool runs whole stages of work (`Tracer.map_workers`: a shading chunk's samples,
+  trace and sums). A pool thread is a *worker*: the batches it traces run on it alone, and
+  the numba kernels it calls run on one thread (the pool is the parallelism), so work is
+  never split twice and a worker never waits on the pool it belongs to. Embree's seconds
+  are wall time: a call on the pool counts its wall clock, a call traced by one of the
+  workers its wall clock over the pool's threads (summed over the workers, the same).
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
@@ -45,6 +52,32 @@ _SHORT_OF_TARGET = np.float32(1 - 1e-5)
 # spawn_local reads an empty index as "ray i starts at origins[i]", and then vectorizes; an
 # np.arange would cost an array and the gathers through it.
 _NO_INDEX = np.empty(0, np.int64)
+
+
+# Whether the calling thread is a tracer pool's worker (module docstring).
+_WORKER = threading.local()
+
+
+def _become_worker():
+    """A pool thread's set-up: it traces what it is given itself, and the numba kernels it
+    calls run on it alone (numba's thread count is per calling thread)."""
+    _WORKER.active = True
+    numba.set_num_threads(1)
+
+
+def in_worker() -> bool:
+    """True on a tracer pool's worker thread (any tracer's)."""
+    return getattr(_WORKER, "active", False)
+
+
+def concurrent_kernels_are_safe():
+    """Whether numba's threading layer takes parallel kernels from two threads at once (omp,
+    tbb; the workqueue fallback aborts the process). Unknown before the first parallel
+    kernel has run: then no."""
+    try:
+        return numba.threading_layer() != "workqueue"
+    except ValueError:
+        return False
 
 
 def offset_ray_origin(p: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -110,7 +143,9 @@ class Tracer:
         # is the scene's preparation, not a cost of whichever pass traces first
         self._scene.run(np.empty((0, 3), np.float32), np.empty((0, 3), np.float32))
         self.threads = threads or os.cpu_count() or 1
-        self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        self._pool = (ThreadPoolExecutor(self.threads, initializer=_become_worker)
+                      if self.threads > 1 else None)
+        self._count_lock = threading.Lock()  # rays and seconds, added to from workers
         self._local = threading.local()  # per-thread chunk buffers (see _buffers)
         self.rays = 0  # rays traced so far, and wall seconds inside embree (for reports)
         self.seconds = 0.0
@@ -140,7 +175,8 @@ class Tracer:
     def _map(self, rays, trace):
         """trace(s, e, origins, directions, dist) for consecutive chunks s..e of the batch,
         each on a worker: its rays spawned there into that thread's buffers (`_buffers`), its
-        results written by `trace` into slices of the outputs. The calling thread only waits.
+        results written by `trace` into slices of the outputs. The calling thread only waits (a
+        worker calling traces them itself, one after another).
         """
         k = len(rays.d)
         if k == 0:
@@ -162,12 +198,25 @@ class Tracer:
         t0 = time.perf_counter()
         if n == 1:
             chunk(0)
-        elif self._pool is None:
+        elif self._pool is None or in_worker():
             for s in range(0, k, size):
                 chunk(s)
         else:
             list(self._pool.map(chunk, range(0, k, size)))
-        self.seconds += time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        with self._count_lock:
+            self.seconds += dt / self.threads if in_worker() else dt
+
+    def map_workers(self, fn, items):
+        """fn(item) for every item, on this tracer's worker threads, which trace and run
+        kernels alone (module docstring); serially, in order, where there is no pool, the
+        caller is itself a worker, or numba's threading layer cannot take kernels from
+        several threads. fn writes its results (disjoint rows of arrays)."""
+        if self._pool is None or in_worker() or not concurrent_kernels_are_safe():
+            for item in items:
+                fn(item)
+        else:
+            list(self._pool.map(fn, items))
 
     def _distances(self, tmax, k, stop_short):
         """A function (s, e, out) writing rays s..e's tmax as float32 local-frame distances
@@ -192,7 +241,8 @@ class Tracer:
         """Closest hits. `directions` unit (k,3); `normals`: offset origins off that surface;
         `index`: ray i starts at origins[index[i]] (saves gathering per-sample copies)."""
         k = len(directions)
-        self.rays += k
+        with self._count_lock:
+            self.rays += k
         rays = _Rays(origins, directions, normals, index)
         far = None if tmax is None else self._distances(tmax, k, stop_short=False)
         hit, prim, t = np.empty(k, bool), np.empty(k, np.int32), np.empty(k, np.float64)
@@ -213,7 +263,8 @@ class Tracer:
         """True where something lies between each origin and `tmax` (world units) along its
         ray; `index` as for `intersect`."""
         k = len(directions)
-        self.rays += k
+        with self._count_lock:
+            self.rays += k
         rays = _Rays(origins, directions, normals, index)
         far = self._distances(tmax, k, stop_short=True)
         blocked = np.empty(k, bool)

@@ -27,6 +27,7 @@ import numpy as np
 from bake.cache.brickmap import lookup, lookup_level
 from bake.cache.grid import continuous_level
 from bake.pipeline.dice import longest_edges, subdivisions
+from bake.render.trace import concurrent_kernels_are_safe
 
 WIDTH = 4096  # 1 << LAT_SHIFT in cache_lattice.frag.glsl: texels a row of both textures
 BUDGET = 6_000_000  # lattice points (8 bytes each on the GPU as RGBA16F)
@@ -69,18 +70,6 @@ def read_level(bm, level, radius):
         return 0
     L = continuous_level(bm.size, radius)
     return int(min(bm.depth, max(0.0, math.ceil(L - 1e-9))))
-
-
-def concurrent_kernels_are_safe():
-    """Whether numba's threading layer takes parallel kernels from two threads at once (omp,
-    tbb; the workqueue fallback aborts the process). Unknown before the first parallel
-    kernel has run: then no."""
-    import numba
-
-    try:
-        return numba.threading_layer() != "workqueue"
-    except ValueError:
-        return False
 
 
 class Lattice:
