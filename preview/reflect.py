@@ -23,8 +23,11 @@ Reflection rays see only `reflected` objects (what the cache holds); misses see 
 environment.
 
 The pass runs over chunks of reflector pixels (`RAYS_PER_BATCH` rays, each chunk seeded by
-its number, so the chunking is part of the image). In a chunk every stage writes into arrays
-allocated once per render (`_Buffers`) and the next reads them: one kernel makes the lattice
+its number, so the chunking is part of the image, and which thread runs it is not), each
+chunk on one of the tracer's workers (`Tracer.map_workers`: its kernels and embree calls
+there alone; the glue between stages was a quarter of the traced reference's pass, run on
+one core while the other waited). In a chunk every stage writes into arrays allocated once
+per render and worker (`_Buffers`) and the next reads them: one kernel makes the lattice
 points, lobe directions and keep-above of all samples (`bake.render.lobes.sample_lobe`),
 embree traces them, one kernel sorts the rays into misses, cache reads (their filter radius
 and view footprint computed on the way) and shaded hits, the reads' hit surfaces are
@@ -37,6 +40,7 @@ implementation as the reference the images must equal.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, field, replace
 
@@ -248,24 +252,46 @@ def _batches(counts: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
+def _clock() -> dict:
+    """A pass's (or a chunk's) tally: wall seconds turning hits into radiance and in
+    spatial reuse, and the hits read and shaded."""
+    return {"lookup": 0.0, "reuse": 0.0, "hits_read": 0, "hits_shaded": 0}
+
+
 def _run_batches(ctx, method, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, below, counts,
                  streams, clock, out, kept, progress=None):
     """The reflection pass over pixels whose sample counts `counts` are sorted: each of
-    `_batches`' chunks through `_reflect_batch`, with the buffers of its count (made when the
-    count changes: a count's first chunk is its largest) and `streams(b)`, chunk b's
-    (rng, at-hit pattern seed); the pixels' means into out, their kept samples into kept."""
+    `_batches`' chunks through `_reflect_batch` on the tracer's workers
+    (`Tracer.map_workers`: a chunk's kernels and embree calls on one worker), with that
+    worker's buffers for the chunk's count (each count's sized for its largest chunk) and
+    `streams(b)`, chunk b's (rng, at-hit pattern seed), so no chunk's numbers depend on
+    which worker ran it or when; the pixels' means into out, their kept samples into kept,
+    the chunks' tallies summed into `clock` (seconds over the workers: wall time)."""
     batches = _batches(counts)
-    buffers = None
-    for b, (first, stop) in enumerate(batches):
+    largest = {}
+    for first, stop in batches:
+        s = int(counts[first])
+        largest[s] = max(largest.get(s, 0), stop - first)
+    local = threading.local()
+    tallies = [_clock() for _ in batches]
+
+    def run(b):
+        first, stop = batches[b]
         sl, s = slice(first, stop), int(counts[first])
+        buffers = getattr(local, "buffers", None)
         if buffers is None or buffers.samples != s:
-            buffers = _Buffers.empty(stop - first, s)
+            buffers = local.buffers = _Buffers.empty(largest[s], s)
         rng, pattern = streams(b)
         _reflect_batch(ctx, method, s, brickmap, kernel, rs.subset(sl), rwo[sl],
-                       lobe.subset(sl), sharp[sl], below[sl], rng, clock, buffers, out[sl],
-                       kept, first, pattern)
-        if progress:
-            progress(b + 1, len(batches))
+                       lobe.subset(sl), sharp[sl], below[sl], rng, tallies[b], buffers,
+                       out[sl], kept, first, pattern)
+
+    threads = ctx.reflection_rays(method).tracer.map_workers(
+        run, range(len(batches)),
+        done=None if progress is None else lambda i: progress(i + 1, len(batches)))
+    for tally in tallies:
+        for key, value in tally.items():
+            clock[key] += value / threads if isinstance(value, float) else value
 
 
 def _pilot(ctx, method, samples, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, below,
@@ -277,10 +303,10 @@ def _pilot(ctx, method, samples, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, b
     rows = pilot_rows(len(rs))
     k, sp = len(rows), PILOT_SAMPLES
     kept = SharedSamples(k, sp, shared=sp, origin=rs.P[rows].mean(axis=0))
-    clock = {"lookup": 0.0, "reuse": 0.0, "hits_read": 0, "hits_shaded": 0}
-    rng, pattern = np.random.default_rng([seed, PILOT_STREAM]), pattern_seed(seed, PILOT_STREAM)
+    pattern = pattern_seed(seed, PILOT_STREAM)
     _run_batches(ctx, method, brickmap, kernel, rs.subset(rows), rwo[rows], lobe.subset(rows),
-                 sharp[rows], below[rows], np.full(k, sp), lambda b: (rng, pattern), clock,
+                 sharp[rows], below[rows], np.full(k, sp),
+                 lambda b: (np.random.default_rng([seed, PILOT_STREAM, b]), pattern), _clock(),
                  np.zeros((k, 3)), kept)
     var = pixel_variance(kept.L.reshape(k, sp, 3), lobe.reflectivity[rows])
     cost = ray_cost(1.0 - kept.miss.reshape(k, sp).mean(axis=1))
@@ -314,7 +340,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     if w < 1 or h < 1:
         raise ValueError(f"image size must be positive, got {w}x{h}")
     cp, reused = ctx.camera_pass(w, h)
-    clock = {"lookup": 0.0, "reuse": 0.0, "hits_read": 0, "hits_shaded": 0}
+    clock = _clock()
     start, rays0, embree0 = time.perf_counter(), ctx.rays(), ctx.embree_seconds()
     pix, surf, wo = cp.pix, cp.surf, cp.wo
     is_refl = scene.reflector_mask()[surf.obj]

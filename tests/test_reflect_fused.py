@@ -283,3 +283,41 @@ def test_split_hits_buckets_rows_in_order(near):
     np.testing.assert_allclose(buf.read_tan_view[:nr], r / np.maximum(h, 1e-300), rtol=1e-12)
     assert np.array_equal(buf.read_wo[:nr], -d[read])
 
+
+
+@pytest.mark.parametrize("allocation", ["uniform", "objects"])
+def test_chunks_on_workers_equal_one_thread(mesh_dir, monkeypatch, allocation):
+    """The pass's chunks run on the tracer's two workers (`Tracer.map_workers`), each with
+    its own buffers and random stream: the image is the same to the bit as on a one-thread
+    context, for both methods, with several chunks, of several sample counts where the
+    pilot's allocation gives each object its own (4, 8, 16 here), and `progress` hears of
+    every chunk, in order, on the calling thread."""
+    import threading
+
+    from preview.allocate import Allocation
+
+    def by_object(obj, s, *_):
+        return Allocation(np.array([4, 8, 16])[np.asarray(obj) % 3], 3, 0.0, 0.5)
+
+    monkeypatch.setattr(reflect_module, "allocate", by_object)
+    scene = every_bucket_scene(mesh_dir, "material", 6)
+    two, one = Context.build(scene), Context.build(scene, threads=1)
+    assert two.reflected.tracer.threads == 2 and one.reflected.tracer.threads == 1
+    bm = bake_scene(scene, rate=0.1, geometry=two.visible).brickmap
+    monkeypatch.setattr(reflect_module, "RAYS_PER_BATCH", 1000)
+    for method in ("cache", "traced"):
+        calls = []
+        a = render(two, method, 16, brickmap=bm, size=(48, 27), seed=3, reuse_neighbours=0,
+                   allocation=allocation,
+                   progress=lambda i, n, calls=calls: calls.append(
+                       (i, n, threading.current_thread())))
+        b = render(one, method, 16, brickmap=bm, size=(48, 27), seed=3, reuse_neighbours=0,
+                   allocation=allocation)
+        assert np.array_equal(a.image, b.image) and a.reflected.any()
+        assert a.stats["samples_mean"] == b.stats["samples_mean"]
+        assert (a.stats["samples_mean"] < 16) == (allocation == "objects")
+        n = calls[0][1]
+        assert n > 2 and [c[:2] for c in calls] == [(i + 1, n) for i in range(n)]
+        assert all(c[2] is threading.main_thread() for c in calls)
+        assert a.stats["hits_read"] == b.stats["hits_read"]
+        assert a.stats["hits_shaded"] == b.stats["hits_shaded"]

@@ -207,16 +207,24 @@ class Tracer:
         with self._count_lock:
             self.seconds += dt / self.threads if in_worker() else dt
 
-    def map_workers(self, fn, items):
+    def map_workers(self, fn, items, done=None) -> int:
         """fn(item) for every item, on this tracer's worker threads, which trace and run
         kernels alone (module docstring); serially, in order, where there is no pool, the
         caller is itself a worker, or numba's threading layer cannot take kernels from
-        several threads. fn writes its results (disjoint rows of arrays)."""
+        several threads. fn writes its results (disjoint rows of arrays); `done(i)` is called
+        on the calling thread as item i's task ends, in order. Returns the threads they ran
+        on (wall time is their summed time over it)."""
+        items = list(items)
         if self._pool is None or in_worker() or not concurrent_kernels_are_safe():
-            for item in items:
+            for i, item in enumerate(items):
                 fn(item)
-        else:
-            list(self._pool.map(fn, items))
+                if done is not None:
+                    done(i)
+            return 1
+        for i, _ in enumerate(self._pool.map(fn, items)):
+            if done is not None:
+                done(i)
+        return self.threads
 
     def _distances(self, tmax, k, stop_short):
         """A function (s, e, out) writing rays s..e's tmax as float32 local-frame distances
