@@ -81,7 +81,13 @@ from preview.allocate import (
 )
 from preview.reuse import NEIGHBOURS, SharedSamples, reuse
 
-RAYS_PER_BATCH = 1 << 18
+# Rays per chunk of the pass. On the workers (one chunk each at a time) 2^16: the kitchen's
+# 320x180 s = 4 pass (the viewer's first progressive steps) 0.15 s against 0.24 s at 2^18,
+# which made one chunk (one worker, the other core idle) and 0.21 s for chunks run one after
+# another with their kernels split over the threads; at 640x360 s = 16 2^16 and 2^18 are
+# within the noise (cache 1.29-1.49 / 1.17-1.58 s, traced 1.12-1.42 / 1.14-1.48), 2^14
+# slower (1.56-1.93 / 1.43-1.91: per-chunk costs).
+RAYS_PER_BATCH = 1 << 16
 PILOT_STREAM = 0x7FFF5117  # the pilot's random stream: no batch has this number
 # Material fields only the reflection pass reads: the camera pass (own shading) never does.
 REFLECTION_ONLY_FIELDS = ("reflectivity", "lobe", "cone", "roughness", "trace_below")

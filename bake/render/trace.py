@@ -209,13 +209,15 @@ class Tracer:
 
     def map_workers(self, fn, items, done=None) -> int:
         """fn(item) for every item, on this tracer's worker threads, which trace and run
-        kernels alone (module docstring); serially, in order, where there is no pool, the
-        caller is itself a worker, or numba's threading layer cannot take kernels from
-        several threads. fn writes its results (disjoint rows of arrays); `done(i)` is called
-        on the calling thread as item i's task ends, in order. Returns the threads they ran
-        on (wall time is their summed time over it)."""
+        kernels alone (module docstring); serially, in order, on the caller where there is
+        no pool, one item, the caller is itself a worker, or numba's threading layer cannot
+        take kernels from several threads. fn writes its results (disjoint rows of
+        arrays); `done(i)` is called on the calling thread as item i's task ends, in order.
+        Returns the threads they ran on (wall time is their summed time over it)."""
         items = list(items)
-        if self._pool is None or in_worker() or not concurrent_kernels_are_safe():
+        # (one task: the caller's, whose kernels and traces then use every thread)
+        if self._pool is None or in_worker() or len(items) < 2 \
+                or not concurrent_kernels_are_safe():
             for i, item in enumerate(items):
                 fn(item)
                 if done is not None:
