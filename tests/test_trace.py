@@ -136,6 +136,30 @@ def test_workers_trace_themselves_and_count_every_ray():
     assert not in_worker() and numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
 
 
+def test_tasks_stay_on_the_caller_where_workers_cannot_run_kernels(monkeypatch):
+    """numba's workqueue threading layer aborts the process when two threads launch
+    parallel kernels: then (and for a single task) `map_workers` runs every task on the
+    calling thread, in order, and says it used one thread."""
+    import threading
+
+    import bake.render.trace as trace_module
+
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    tracer = Tracer(sphere.vertices, sphere.faces, 2)
+    ran = []
+
+    def task(i):
+        ran.append((i, threading.current_thread()))
+
+    assert tracer.map_workers(task, [7]) == 1 and ran == [(7, threading.current_thread())]
+    assert tracer.map_workers(task, range(4)) == 2
+    monkeypatch.setattr(trace_module, "concurrent_kernels_are_safe", lambda: False)
+    ran.clear()
+    done = []
+    assert tracer.map_workers(task, range(4), done=done.append) == 1
+    assert ran == [(i, threading.current_thread()) for i in range(4)] and done == [0, 1, 2, 3]
+
+
 
 def reference_rays(tracer, origins, d, normals=None, index=None):
     """The rays the tracer traces, by the definitions (the code path before the spawn kernel
