@@ -9,6 +9,7 @@ import math
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from preview.bench import ab as bench_ab
@@ -18,6 +19,7 @@ from preview.bench import bake_memory as bench_bake_memory
 from preview.bench import brickmap as bench_brickmap
 from preview.bench import hair as bench_hair
 from preview.bench import scaling as bench_scaling
+from preview.bench import tiles as bench_tiles
 from preview.bench import trace as bench_trace
 from preview.bench import viewer as bench_viewer
 
@@ -282,3 +284,30 @@ def test_allocate(potato, tmp_path, capsys):
     assert len(list((tmp_path / "ref").glob("reference-*.npz"))) == 1
     bench_allocate.main(args)
     assert len(list((tmp_path / "ref").glob("reference-*.npz"))) == 1
+
+
+def test_tiles(potato, capsys):
+    """The per-tile prediction: one row per pair of seeds, each allocation within its
+    budget (twice --low rays a reflector pixel, on the ladder), a variance ratio to the
+    uniform count that is positive, and the machine named."""
+    rows = bench_tiles.main([str(potato), "--size", "48x27", "--low", "2", "--seeds", "4",
+                             "--tile", "4"])
+    out = capsys.readouterr().out
+    machine_line(out)
+    assert len(rows) == 2
+    for corr, p10, p50, p90, ratio, rays in rows:
+        assert -1.0 <= corr <= 1.0 and p10 <= p50 <= p90
+        assert ratio > 0 and 2.0 <= rays <= 4.0 + 1e-9
+    assert "oracle allocation" in out
+
+
+def test_tile_allocation_spends_its_budget_where_variance_falls_most():
+    """`bench.tiles.allocate` on three tiles of one pixel: the tile whose variance falls
+    most per added ray is upgraded first, the mean stays within budget."""
+    count = np.array([[1.0, 1.0, 1.0]])
+    ladder = [1, 2, 4, 8]
+    predicted = {n: np.array([[1.0, 10.0, 0.1]]) / n for n in ladder}
+    choice = bench_tiles.allocate(predicted, count, ladder, 2)
+    assert choice == {(0, 0): 0, (0, 1): 2, (0, 2): 0}  # 1 + 4 + 1 = 6 rays: a mean of 2
+    v, rays = bench_tiles.variance_of(choice, predicted, count, ladder)
+    assert rays == 2.0 and v == 1.0 + 2.5 + 0.1
