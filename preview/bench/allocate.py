@@ -15,32 +15,22 @@ figures with the machine they ran on.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 from pathlib import Path
 
 import numpy as np
 
-from bake.args import image_size
-from bake.cache.cachefile import load_brickmap
 from bake.machine import describe
-from bake.pipeline.bakery import bake_scene
-from bake.scene.load import load_scene
 from preview.allocate import MODES
+from preview.bench.common import cache_bench_parser, load_cache_bench
 from preview.metrics import rmse
-from preview.reflect import Context, render
+from preview.reflect import render
 from preview.report.digest import scene_hash
 from preview.report.reference import reference_image
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m preview.bench.allocate", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("scene", nargs="?", type=Path, default=ROOT / "assets" / "kitchen.toml")
-    p.add_argument("--cache", type=Path, help="the scene's cache (default: a bake)")
-    p.add_argument("--size", type=image_size, default=(320, 180))
+    p = cache_bench_parser("python -m preview.bench.allocate", __doc__)
     p.add_argument("--samples", type=int, default=16)
     p.add_argument("--seeds", type=int, default=6)
     p.add_argument("--reference-samples", type=int, default=256)
@@ -49,9 +39,7 @@ def main(argv=None):
     a = p.parse_args(argv)
     if a.seeds < 1 or a.samples < 1:
         p.error("--seeds and --samples must be positive")
-    scene = load_scene(a.scene)
-    ctx = Context.build(scene)
-    brickmap = load_brickmap(a.cache) if a.cache else bake_scene(scene).brickmap
+    scene, ctx, brickmap = load_cache_bench(a)
     a.out.mkdir(parents=True, exist_ok=True)
     _info, ref, mask = reference_image(ctx, a.size, a.reference_samples, 0, a.out,
                                        scene_hash(scene))

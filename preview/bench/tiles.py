@@ -29,20 +29,14 @@ Rerun: `python -m preview.bench.tiles [SCENE] [--cache FILE] [--size 320x180] [-
 
 from __future__ import annotations
 
-import argparse
 import heapq
-from pathlib import Path
 
 import numpy as np
 
-from bake.args import image_size
-from bake.cache.cachefile import load_brickmap
 from bake.machine import describe
-from bake.pipeline.bakery import bake_scene
-from bake.scene.load import load_scene
-from preview.reflect import Context, render
+from preview.bench.common import cache_bench_parser, load_cache_bench
+from preview.reflect import render
 
-ROOT = Path(__file__).resolve().parents[2]
 ALPHA = 1.4  # a tile's variance ~ n^-ALPHA between counts (`preview.allocate`'s measure)
 
 
@@ -94,20 +88,14 @@ def variance_of(choice, truth, count, ladder):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m preview.bench.tiles", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("scene", nargs="?", type=Path, default=ROOT / "assets" / "kitchen.toml")
-    p.add_argument("--cache", type=Path, help="the scene's cache (default: a bake)")
-    p.add_argument("--size", type=image_size, default=(320, 180))
+    p = cache_bench_parser("python -m preview.bench.tiles", __doc__)
     p.add_argument("--low", type=int, default=8)
     p.add_argument("--seeds", type=int, default=12)
     p.add_argument("--tile", type=int, default=4)
     a = p.parse_args(argv)
     if a.low < 1 or a.seeds < 2 or a.tile < 1:
         p.error("--low and --tile must be positive, --seeds at least 2")
-    scene = load_scene(a.scene)
-    ctx = Context.build(scene)
-    brickmap = load_brickmap(a.cache) if a.cache else bake_scene(scene).brickmap
+    scene, ctx, brickmap = load_cache_bench(a)
     ladder = [a.low << i for i in range(4)]
     images, mask = {}, None
     for n in ladder:

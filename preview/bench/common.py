@@ -1,0 +1,33 @@
+"""What the cache benchmarks share: a scene, its cache (a file, or a bake) and an image size
+on the command line, and the loaded context."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from bake.args import image_size
+from bake.cache.cachefile import load_brickmap
+from bake.pipeline.bakery import bake_scene
+from bake.scene.load import load_scene
+from preview.reflect import Context
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def cache_bench_parser(prog: str, doc: str) -> argparse.ArgumentParser:
+    """A parser with the scene (default: the kitchen), `--cache FILE` and `--size WxH`."""
+    p = argparse.ArgumentParser(prog=prog, description=doc,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scene", nargs="?", type=Path, default=ROOT / "assets" / "kitchen.toml")
+    p.add_argument("--cache", type=Path, help="the scene's cache (default: a bake)")
+    p.add_argument("--size", type=image_size, default=(320, 180))
+    return p
+
+
+def load_cache_bench(a):
+    """(scene, context, brickmap) of parsed arguments: the cache file, else one bake."""
+    scene = load_scene(a.scene)
+    ctx = Context.build(scene)
+    brickmap = load_brickmap(a.cache) if a.cache else bake_scene(scene).brickmap
+    return scene, ctx, brickmap
