@@ -48,7 +48,7 @@ import numpy as np
 
 from bake.cache.brickmap import lookup
 from bake.digest import digest
-from bake.render.geometry import Geometry, Surface, reflection_geometry
+from bake.render.geometry import Geometry, Surface, reflection_geometry, take_rows
 from bake.render.hit_lighting import at_hit, cache_rung, pattern_seed
 from bake.render.lobes import (
     Lobe,
@@ -186,7 +186,7 @@ class Context:
         image[~hits.hit] = environment_radiance(scene.environment, D[~hits.hit])
         pix = np.flatnonzero(hits.hit)
         surf = with_detail(scene, self.visible.hits_surface(hits))
-        wo = -D[pix]
+        wo = -take_rows(D, pix)
         # Own shading is seeded apart from the reflection samples: identical for both methods.
         own_rng = np.random.default_rng([scene.seed, 0x5EED])
         image[pix] = shade(scene, self.visible, surf, wo, own_rng,
@@ -351,7 +351,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     pix, surf, wo = cp.pix, cp.surf, cp.wo
     is_refl = scene.reflector_mask()[surf.obj]
     rpix = pix[is_refl]
-    rwo = wo[is_refl]
+    rwo = take_rows(wo, is_refl)
     rs = face_forward(surf.subset(is_refl), rwo)
     lobe = reflection_lobe(scene, rs, rwo, cone_deg)
     sharp, below = _sharpness(scene, method, rs, lobe)
@@ -369,7 +369,8 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     order = np.argsort(alloc.samples, kind="stable")
     moved = not np.array_equal(order, np.arange(len(rpix)))
     if moved:
-        rpix, rwo, rs, lobe = rpix[order], rwo[order], rs.subset(order), lobe.subset(order)
+        rpix, rwo, rs, lobe = rpix[order], take_rows(rwo, order), rs.subset(order), \
+            lobe.subset(order)
         sharp, below = sharp[order], below[order]
     counts = alloc.samples[order]
     reflected = np.zeros((len(rpix), 3))
@@ -389,7 +390,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     if moved:  # back to the camera pass's order
         back = np.empty_like(order)
         back[order] = np.arange(len(order))
-        rpix, lobe, reflected = rpix[back], lobe.subset(back), reflected[back]
+        rpix, lobe, reflected = rpix[back], lobe.subset(back), take_rows(reflected, back)
     reflect_seconds = time.perf_counter() - start
     return compose(cp, w, h, rpix, lobe.reflectivity, reflected, seconds=reflect_seconds,
                    rays=ctx.rays() - rays0,

@@ -261,3 +261,18 @@ def test_auto_view_directions_are_continuous_across_cell_borders():
     step = np.linalg.norm(np.diff(wo, axis=0), axis=1)
     assert step.max() < 5e-3, f"direction jumps by {step.max():.3g} between neighbours"
     assert np.linalg.norm(wo[0] - wo[-1]) > 0.1  # ...while still following the arrivals
+
+
+def test_take_rows_is_indexing_by_slice_mask_or_rows():
+    """`take_rows` (what `Surface.subset` and `Lobe.subset` gather with) is a[rows] for a
+    slice (a view), a mask and integer rows (copies), on (n, 3) and (n,) arrays."""
+    from bake.render.geometry import take_rows
+
+    rng = np.random.default_rng(2)
+    for a in (rng.random((50, 3)), rng.integers(0, 9, 50)):
+        mask = rng.random(50) < 0.4
+        rows = rng.permutation(50)[:17]
+        for sel in (mask, rows, rows.astype(np.int32), slice(3, 40, 2)):
+            assert np.array_equal(take_rows(a, sel), a[sel])
+        assert np.shares_memory(take_rows(a, slice(3, 9)), a)
+        assert not np.shares_memory(take_rows(a, rows), a)

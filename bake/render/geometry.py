@@ -19,6 +19,17 @@ from bake.render.trace import Hits, Tracer
 _SMOOTH_COS = float(np.cos(np.radians(40.0)))
 
 
+def take_rows(a: np.ndarray, rows) -> np.ndarray:
+    """a[rows] for a slice (a view), a boolean mask or integer rows (a copy, by np.take:
+    4-5x faster than fancy indexing rows of an (n, 3) array; the same values)."""
+    if isinstance(rows, slice):
+        return a[rows]
+    rows = np.asarray(rows)
+    if rows.dtype == np.bool_:
+        rows = np.flatnonzero(rows)
+    return np.take(a, rows, axis=0)
+
+
 @dataclass
 class Surface:
     P: np.ndarray  # (n,3) float64 world position
@@ -36,8 +47,10 @@ class Surface:
         return cls(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 2)),
                    np.empty(n, np.int32))
 
-    def subset(self, mask):
-        return Surface(self.P[mask], self.Ng[mask], self.N[mask], self.uv[mask], self.obj[mask])
+    def subset(self, rows):
+        """The points `rows` (a slice: views; a mask or indices: copies)."""
+        return Surface(*(take_rows(x, rows) for x in (self.P, self.Ng, self.N, self.uv,
+                                                        self.obj)))
 
     def rows_of(self, objects):
         """(object index, its rows) for each of `objects` with points here, in that order:

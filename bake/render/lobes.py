@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bake.render.geometry import Surface
+from bake.render.geometry import Surface, take_rows
 from bake.render.reflect_kernels import KERNEL_CODES, filter_radii, lobe_samples
 from bake.render.sampling import reflect
 from bake.render.shade import with_detail
@@ -69,9 +69,9 @@ class Lobe:
     alpha: np.ndarray  # (n,) GGX roughness
     reflectivity: np.ndarray  # (n,)
 
-    def subset(self, idx) -> Lobe:
-        return Lobe(self.R[idx], self.is_ggx[idx], self.theta[idx], self.alpha[idx],
-                    self.reflectivity[idx])
+    def subset(self, rows) -> Lobe:
+        return Lobe(*(take_rows(x, rows) for x in (self.R, self.is_ggx, self.theta,
+                                                     self.alpha, self.reflectivity)))
 
 
 def reflection_lobe(scene, surf: Surface, wo, cone_deg=None) -> Lobe:
