@@ -85,8 +85,20 @@ class Allocation:
     def per_object(self, obj) -> dict:
         """Object index -> (least, mean, most) of its pixels' counts."""
         obj = np.asarray(obj)
-        own = {int(o): self.samples[obj == o] for o in np.unique(obj)}
+        objects, inverse, _ = _objects_of(obj)
+        own = {int(o): self.samples[inverse == g] for g, o in enumerate(objects)}
         return {o: (int(n.min()), float(n.mean()), int(n.max())) for o, n in own.items()}
+
+
+def _objects_of(obj):
+    """np.unique(obj, return_inverse=True, return_counts=True) for object indices (small
+    non-negative ints) by counting, not sorting: 9 ms -> 1 ms for the kitchen's 200k pixels."""
+    obj = np.asarray(obj, np.int64).ravel()
+    present = np.bincount(obj)
+    objects = np.flatnonzero(present)
+    group = np.zeros(len(present), np.int64)
+    group[objects] = np.arange(len(objects))
+    return objects, group[obj], present[objects]
 
 
 def ladder(s: int, floor: int = FLOOR) -> np.ndarray:
@@ -164,8 +176,7 @@ def allocate(obj, s: int, pilot: np.ndarray, var: np.ndarray, cost: np.ndarray,
     pixels' rows `pilot`, variances `var` (`pixel_variance`) and ray costs `cost`
     (`ray_cost`): each object's sigma^2 and cost pooled over its pilot pixels, then
     `economise` over the objects with at least MIN_PILOT of them; the others keep s."""
-    obj = np.asarray(obj)
-    objects, inverse, pixels = np.unique(obj, return_inverse=True, return_counts=True)
+    objects, inverse, pixels = _objects_of(obj)
     ok = np.isfinite(var) & np.isfinite(cost)
     at = inverse[pilot][ok]
     n = np.bincount(at, minlength=len(objects))

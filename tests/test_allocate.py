@@ -203,3 +203,14 @@ def test_no_pilot_where_no_count_can_be_lower(mesh_dir):
     assert r.stats["seconds_reflect_in_pilot"] == 0.0 and r.stats["samples_mean"] == FLOOR
     r = render(ctx, "traced", 2 * FLOOR, size=(96, 72), seed=1, allocation="objects")
     assert r.stats["seconds_reflect_in_pilot"] > 0.0
+
+
+def test_objects_are_counted_as_unique_counts_them():
+    """`_objects_of` (by counting) gives np.unique's objects, inverse and counts."""
+    from preview.allocate import _objects_of
+
+    obj = np.random.default_rng(3).integers(0, 7, 1000)
+    obj[obj == 4] = 6  # an absent object among present ones
+    want = np.unique(obj, return_inverse=True, return_counts=True)
+    for a, b in zip(_objects_of(obj), want, strict=True):
+        assert np.array_equal(a, b)
