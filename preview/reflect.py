@@ -25,17 +25,18 @@ environment.
 The pass runs over chunks of reflector pixels (`RAYS_PER_BATCH` rays, each chunk seeded by
 its number, so the chunking is part of the image, and which thread runs it is not), each
 chunk on one of the tracer's workers (`Tracer.map_workers`: its kernels and embree calls
-there alone; the glue between stages was a quarter of the traced reference's pass, run on
-one core while the other waited). In a chunk every stage writes into arrays allocated once
-per render and worker (`_Buffers`) and the next reads them: one kernel makes the lattice
-points, lobe directions and keep-above of all samples (`bake.render.lobes.sample_lobe`),
-embree traces them, one kernel sorts the rays into misses, cache reads (their filter radius
-and view footprint computed on the way) and shaded hits, the reads' hit surfaces are
-interpolated into a reused `Surface`, and one kernel averages each pixel's samples
-(`bake.render.reflect_kernels`). Numpy glue between the stages (owner and index arrays
-repeated per sample, `Surface.subset` copies, per-sample passes for h, r and the footprint)
-used to cost more than the cache read; `tests/test_reflect_fused.py` keeps that
-implementation as the reference the images must equal.
+there alone: the glue between stages ran on one core while the other waited, and the traced
+reference's pass kept 1.7 of 2 cores busy). In a chunk every stage writes into arrays
+allocated once per render and worker (`_Buffers`) and the next reads them: one kernel makes
+the lattice points, lobe directions and keep-above of all samples
+(`bake.render.lobes.sample_lobe`), embree traces them, one kernel sorts the rays into
+misses, cache reads (their filter radius and view footprint computed on the way) and shaded
+hits, the reads' hit surfaces are interpolated into a reused `Surface`, and one kernel
+averages each pixel's samples (`bake.render.reflect_kernels`). Numpy glue between the
+stages (owner and index arrays repeated per sample, `Surface.subset` copies, per-sample
+passes for h, r and the footprint) used to cost more than the cache read;
+`tests/test_reflect_fused.py` keeps that implementation as the reference the images must
+equal.
 """
 
 from __future__ import annotations
