@@ -153,8 +153,9 @@ class _Draws:
 # time (see `shade`). When the chunks ran one after another, each stage's kernel and embree
 # call split over the threads, 2^19 rows did best (the kitchen's 640x360 camera pass, 8 light
 # and 8 AO samples, later in a process: 0.56-0.64 s; 2^17: 0.60-0.62). On the workers 2^15
-# (a chunk's arrays stay in cache; 54 chunks share out evenly): 0.40-0.45 s, same sitting as
-# 0.47-0.65 s for the old way; 2^14 and 2^16 within the noise of it.
+# (a chunk's arrays stay in cache; 54 chunks share out evenly): 0.46-0.56 s against the old
+# way's 0.54-0.66 s, interleaved; swept alone, 2^13 0.51-0.67, 2^14 0.43-0.56, 2^15
+# 0.41-0.45, 2^16 0.41-0.55, 2^17 0.53-0.55 s.
 SAMPLE_ROWS = 1 << 15
 
 _LIGHT_KIND = {"point": 0, "spot": 1, "directional": 2, "area": 3}
