@@ -138,8 +138,9 @@ def test_workers_trace_themselves_and_count_every_ray():
 
 def test_tasks_stay_on_the_caller_where_workers_cannot_run_kernels(monkeypatch):
     """numba's workqueue threading layer aborts the process when two threads launch
-    parallel kernels: then (and for a single task) `map_workers` runs every task on the
-    calling thread, in order, and says it used one thread."""
+    parallel kernels: then (and for fewer tasks than threads, which would leave workers
+    idle) `map_workers` runs every task on the calling thread, in order, and says it used
+    one thread."""
     import threading
 
     import bake.render.trace as trace_module
@@ -153,6 +154,11 @@ def test_tasks_stay_on_the_caller_where_workers_cannot_run_kernels(monkeypatch):
 
     assert tracer.map_workers(task, [7]) == 1 and ran == [(7, threading.current_thread())]
     assert tracer.map_workers(task, range(4)) == 2
+    wide = Tracer(sphere.vertices, sphere.faces, 8)
+    ran.clear()
+    assert wide.map_workers(task, range(7)) == 1  # 7 tasks, 8 threads: on the caller
+    assert ran == [(i, threading.current_thread()) for i in range(7)]
+    assert wide.map_workers(task, range(8)) == 8
     monkeypatch.setattr(trace_module, "concurrent_kernels_are_safe", lambda: False)
     ran.clear()
     done = []

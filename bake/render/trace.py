@@ -210,13 +210,16 @@ class Tracer:
     def map_workers(self, fn, items, done=None) -> int:
         """fn(item) for every item, on this tracer's worker threads, which trace and run
         kernels alone (module docstring); serially, in order, on the caller where there is
-        no pool, one item, the caller is itself a worker, or numba's threading layer cannot
-        take kernels from several threads. fn writes its results (disjoint rows of
-        arrays); `done(i)` is called on the calling thread as item i's task ends, in order.
-        Returns the threads they ran on (wall time is their summed time over it)."""
+        no pool, fewer items than threads, the caller is itself a worker, or numba's
+        threading layer cannot take kernels from several threads. fn writes its results
+        (disjoint rows of arrays); `done(i)` is called on the calling thread as item i's
+        task ends, in order. Returns the threads they ran on (wall time is their summed time
+        over it)."""
         items = list(items)
-        # (one task: the caller's, whose kernels and traces then use every thread)
-        if self._pool is None or in_worker() or len(items) < 2 \
+        # Fewer tasks than threads would leave workers idle (on 2 cores: one task; on 64, a
+        # small render's few chunks): then the caller runs them, its kernels and traces on
+        # every thread, as the pass did before it had workers. The images are the same.
+        if self._pool is None or in_worker() or len(items) < self.threads \
                 or not concurrent_kernels_are_safe():
             for i, item in enumerate(items):
                 fn(item)
