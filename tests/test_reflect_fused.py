@@ -321,3 +321,30 @@ def test_chunks_on_workers_equal_one_thread(mesh_dir, monkeypatch, allocation):
         assert all(c[2] is threading.main_thread() for c in calls)
         assert a.stats["hits_read"] == b.stats["hits_read"]
         assert a.stats["hits_shaded"] == b.stats["hits_shaded"]
+
+
+def test_a_render_cancelled_from_progress_leaves_the_next_one_whole(mesh_dir, monkeypatch):
+    """The viewer cancels a render by raising from its `progress` (called on the calling
+    thread as each chunk ends): the exception reaches the caller, the chunks still queued on
+    the workers are dropped, and the next render on the same context is the same image as
+    on a fresh one."""
+    scene = every_bucket_scene(mesh_dir, "material", 6)
+    ctx = Context.build(scene)
+    bm = bake_scene(scene, rate=0.1, geometry=ctx.visible).brickmap
+    monkeypatch.setattr(reflect_module, "RAYS_PER_BATCH", 500)
+
+    class Stop(Exception):
+        pass
+
+    def stop(i, n):
+        assert n > 4
+        if i == 1:
+            raise Stop
+
+    with pytest.raises(Stop):
+        render(ctx, "cache", 16, brickmap=bm, size=(48, 27), seed=3, progress=stop)
+    after = render(ctx, "cache", 16, brickmap=bm, size=(48, 27), seed=3)
+    fresh = render(Context.build(scene), "cache", 16, brickmap=bm, size=(48, 27), seed=3)
+    # (to float rounding: the reuse's vectorised sums follow its arrays' alignment)
+    np.testing.assert_allclose(after.image, fresh.image, rtol=1e-6, atol=1e-7)
+    assert after.stats["hits_read"] == fresh.stats["hits_read"]
