@@ -341,8 +341,16 @@ def test_a_render_cancelled_from_progress_leaves_the_next_one_whole(mesh_dir, mo
         if i == 1:
             raise Stop
 
+    chunks, total = [], []
+    batch = reflect_module._reflect_batch
+    monkeypatch.setattr(reflect_module, "_reflect_batch",
+                        lambda *a, **k: (chunks.append(1), batch(*a, **k)))
     with pytest.raises(Stop):
-        render(ctx, "cache", 16, brickmap=bm, size=(48, 27), seed=3, progress=stop)
+        render(ctx, "cache", 16, brickmap=bm, size=(48, 27), seed=3,
+               progress=lambda i, n: (total.append(n), stop(i, n)))
+    time.sleep(0.5)  # the chunks already running finish; none queued starts
+    assert len(chunks) <= 2 + ctx.reflected.tracer.threads < total[0]
+    monkeypatch.setattr(reflect_module, "_reflect_batch", batch)
     after = render(ctx, "cache", 16, brickmap=bm, size=(48, 27), seed=3)
     fresh = render(Context.build(scene), "cache", 16, brickmap=bm, size=(48, 27), seed=3)
     # (to float rounding: the reuse's vectorised sums follow its arrays' alignment)
