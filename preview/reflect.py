@@ -296,9 +296,10 @@ def _run_batches(ctx, method, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, belo
     threads = ctx.reflection_rays(method).tracer.map_workers(
         run, range(len(batches)),
         done=None if progress is None else lambda i: progress(i + 1, len(batches)))
-    for tally in tallies:
-        for key, value in tally.items():
-            clock[key] += value / threads if isinstance(value, float) else value
+    # seconds: each worker's summed over the workers (wall time); hits: counted
+    clock["lookup"] += sum(t["lookup"] for t in tallies) / threads
+    for key in ("hits_read", "hits_shaded"):
+        clock[key] += sum(t[key] for t in tallies)
 
 
 def _pilot(ctx, method, samples, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, below,
@@ -311,8 +312,8 @@ def _pilot(ctx, method, samples, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, b
     k, sp = len(rows), PILOT_SAMPLES
     kept = SharedSamples(k, sp, shared=sp, origin=rs.P[rows].mean(axis=0))
     pattern = pattern_seed(seed, PILOT_STREAM)
-    _run_batches(ctx, method, brickmap, kernel, rs.subset(rows), rwo[rows], lobe.subset(rows),
-                 sharp[rows], below[rows], np.full(k, sp),
+    _run_batches(ctx, method, brickmap, kernel, rs.subset(rows), take_rows(rwo, rows),
+                 lobe.subset(rows), sharp[rows], below[rows], np.full(k, sp),
                  lambda b: (np.random.default_rng([seed, PILOT_STREAM, b]), pattern), _clock(),
                  np.zeros((k, 3)), kept)
     var = pixel_variance(kept.L.reshape(k, sp, 3), lobe.reflectivity[rows])

@@ -302,12 +302,12 @@ def test_tiles(potato, capsys):
 
 
 def test_tile_allocation_spends_its_budget_where_variance_falls_most():
-    """`bench.tiles.allocate` on three tiles of one pixel: the tile whose variance falls
+    """`bench.tiles.allocate_tiles` on three tiles of one pixel: the tile whose variance falls
     most per added ray is upgraded first, the mean stays within budget."""
     count = np.array([[1.0, 1.0, 1.0]])
     ladder = [1, 2, 4, 8]
     predicted = {n: np.array([[1.0, 10.0, 0.1]]) / n for n in ladder}
-    choice = bench_tiles.allocate(predicted, count, ladder, 2)
+    choice = bench_tiles.allocate_tiles(predicted, count, ladder, 2)
     assert choice == {(0, 0): 0, (0, 1): 2, (0, 2): 0}  # 1 + 4 + 1 = 6 rays: a mean of 2
     v, rays = bench_tiles.variance_of(choice, predicted, count, ladder)
     assert rays == 2.0 and v == 1.0 + 2.5 + 0.1

@@ -226,7 +226,9 @@ def shade(scene, geometry, surf: Surface, wo, rng, *, light_samples=None, ao_sam
     # reused by the allocator (one 8-sample pass over a 640x360 view made ~40 MB arrays,
     # which a fresh process pays for in page faults, and glibc maps anew above 32 MB)
     step = max(1, SAMPLE_ROWS // max([c for _, c in uses], default=1))
-    owners = {}  # (count, points) -> the point each sample row of a chunk belongs to
+    # (count, points) -> the point each sample row of a chunk belongs to; two workers may
+    # both make one entry: the same array
+    owners = {}
 
     def owner(count, m):
         if (count, m) not in owners:

@@ -53,7 +53,7 @@ def tile_means(a, mask, tile):
     return blocks(a[..., :h, :w] * m) / np.maximum(count, 1.0), count
 
 
-def allocate(predicted: dict, count, ladder, mean):
+def allocate_tiles(predicted: dict, count, ladder, mean):
     """Per tile an index into `ladder`: all start at ladder[0], then the upgrade with the
     largest predicted variance drop per added ray, while the mean rays per reflector pixel
     stay within `mean`. predicted: {n: per-tile variance per pixel}."""
@@ -118,7 +118,7 @@ def main(argv=None):
     spread = np.percentile(np.log10(truth[full][noisy]), [10, 50, 90])
     print(f"truth at {full}: log10 variance per pixel over the {int(noisy.sum())} tiles with "
           "any, 10/50/90%: " + " / ".join(f"{x:.2f}" for x in spread))
-    oracle = allocate(truth, count, ladder, full)
+    oracle = allocate_tiles(truth, count, ladder, full)
     v, rays = variance_of(oracle, truth, count, ladder)
     print(f"oracle allocation at a mean of {full}: {v / uniform:.3f} of uniform's variance "
           f"({rays:.2f} rays a pixel)")
@@ -132,7 +132,7 @@ def main(argv=None):
         corr = float(np.corrcoef(lp, lt)[0, 1]) if len(lp) > 1 else float("nan")
         ratio = lp - np.log10(truth[low][both])
         model = {n: pred * (low / n) ** ALPHA for n in ladder}
-        v, rays = variance_of(allocate(model, count, ladder, full), truth, count, ladder)
+        v, rays = variance_of(allocate_tiles(model, count, ladder, full), truth, count, ladder)
         rows.append((corr, *np.percentile(ratio, [10, 50, 90]), v / uniform, rays))
         print(f"seeds {s0},{s1}: corr(log prediction, log truth at {full}) {corr:.3f}; "
               f"log10 prediction / truth at {low}, 10/50/90%: "
