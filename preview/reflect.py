@@ -540,8 +540,7 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     clock["hits_shaded"] += n_shade
     pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out)
     if kept is not None:
-        slots = kept.slots
-        rows = slice(first * slots, (first + k) * slots)
-        keep_samples(s, min(s, slots), slots, buf.bucket[:n], moff, miss_L, roff, read_L, soff,
+        rows = kept.rows(first, first + k)
+        keep_samples(s, int(kept.kept[first]), buf.bucket[:n], moff, miss_L, roff, read_L, soff,
                      shade_L, np.ascontiguousarray(surf.P - kept.origin), d, hits.t,
                      kept.X[rows], kept.miss[rows], kept.L[rows])

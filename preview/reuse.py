@@ -41,8 +41,9 @@ Neighbours are drawn per pair: each pixel pair {p, q} of a disk of `radius` is d
 probability `neighbours` / (the disk's pixel count), a hash of the pair and the seed, and
 the tests above are symmetric, so q reuses p exactly when p reuses q. That halves the work:
 p's samples seen from q give q's neighbour sum and p's own weights against q from the
-same densities (and the other way round), so each linked pair is evaluated once, for both
-(`_pair_sums`). The image stays a function of the seed, not of the thread count. The
+same densities (and the other way round), so each sample is reconnected once per linked
+neighbour, for both (`_pair_sums`, which reads a row of neighbours' samples as one run).
+The image stays a function of the seed, not of the thread count. The
 traced method does not reuse by default: it is the reference the cache is measured against.
 """
 
@@ -149,16 +150,15 @@ def _seen_from(g, S, i):
 
 
 @njit(parallel=True, cache=True)
-def _own_densities(G, miss, slots, kept, S, nearest):
+def _own_densities(G, miss, start, S, nearest):
     """Fill the columns of S that the pass did not (`SharedSamples`: x and L are there) for
-    the kept[j] samples of every point j (its rows j*slots on): hit, 1 / |x - P_j|^2 and their
+    the samples of every point j (columns start[j] to start[j + 1]): hit, 1 / |x - P_j|^2 and their
     density in j's own lobe (0 outside what the lobe's pdf says: mirrored under the surface);
     per point, nearest[j], its nearest kept hit (inf: none)."""
     for j in prange(G.shape[0]):
         g = _row(G, j)
         best = np.inf
-        for t in range(kept[j]):
-            i = j * slots + t
+        for i in range(start[j], start[j + 1]):
             if miss[i]:
                 e0, e1, e2, length = S[_SX, i], S[_SX + 1, i], S[_SX + 2, i], _ONE
                 S[_SHIT, i], S[_SINV2, i] = _ZERO, _ONE
@@ -174,30 +174,34 @@ def _own_densities(G, miss, slots, kept, S, nearest):
 
 
 @njit(cache=True, inline="always", fastmath=_FAST)
-def _one_way(g, S, first, m_b, m_a, nc_a, k_a, nc_b, w_b):
-    """The m_b kept samples of point b (S columns first..first+m_b) reconnected to point a
-    (record g; m_a kept samples of its own): both uses a linked pair (a, b) has for them,
-    from one density each. Returned: a's neighbour sum, sum of
+def _seen_by(g, S, first, n, m_a, nc_a, k_a, mb, ncb, wc):
+    """The n kept samples in S's columns first.. (a run of point a's neighbours, each
+    sample's point b's kept count in mb and canonical count in ncb, per column) reconnected
+    to point a (record g; m_a kept samples of its own): both uses the linked pair of a and b
+    has for each, from one density. Returned: a's neighbour sum, sum of
     (1/K_a) p_a L / (m_b p_b + nc_a p_a) and of its weights (p_a: a's density of the
-    reconnected direction, p_b: b's own, times the measure change). Added to w_b[t]: b's own
-    weight against a, nc_b p_b / (m_a p_a + nc_b p_b), or 1 where the reconnection is
-    refused (a cannot sample it). Each technique counts its own kept samples: pixels of
-    different sample counts (`preview.allocate`) reuse each other."""
+    reconnected direction, p_b: b's own, times the measure change). Added to wc (per
+    column): b's own weight against a, nc_b p_b / (m_a p_a + nc_b p_b), or 1 where the
+    reconnection is refused (a cannot sample it). Each technique counts its own kept
+    samples: pixels of different sample counts (`preview.allocate`) reuse each other."""
     a0 = a1 = a2 = wsum = _ZERO
-    mb, ma = F(m_b), F(m_a)
-    for t in range(m_b):
-        i = first + t
+    ma = F(m_a)
+    # an unsigned index: numba wraps a possibly negative signed one lane by lane, which
+    # keeps LLVM from loading consecutive columns as one vector (3.9x slower pairs)
+    base = np.uint64(first)
+    for t in range(n):
+        i = base + np.uint64(t)
         d0, d1, d2, lu, jac = _seen_from(g, S, i)
         pa = _pdf(g, d0, d1, d2, lu)
         src = S[_SSRC, i]
         sj = src * jac
-        f = pa / (k_a * max(mb * sj + nc_a * pa, _TINY)) * F((src > _ZERO) & (jac > _ZERO))
+        f = pa / (k_a * max(mb[i] * sj + nc_a * pa, _TINY)) * F((src > _ZERO) & (jac > _ZERO))
         a0 += f * S[_SL, i]
         a1 += f * S[_SL + 1, i]
         a2 += f * S[_SL + 2, i]
         wsum += f
-        own = nc_b * sj / max(ma * pa + nc_b * sj, _TINY)
-        w_b[t] += own if jac > _ZERO else _ONE
+        own = ncb[i] * sj / max(ma * pa + ncb[i] * sj, _TINY)
+        wc[i] += own if jac > _ZERO else _ONE
     return a0, a1, a2, wsum
 
 
@@ -257,44 +261,54 @@ def _count_links(width, height, px, py, index, G, obj, offsets, seed, chance, sp
 
 
 @njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
-def _pair_sums(width, height, stripe, order, index, G, slots, kept, S, half, half_bit, links,
-               linked, nc, sums, wc):
-    """Every linked pair once, from the pixel whose offset to the other is in `half` (the
-    disk's offsets with dy > 0, or dy = 0 and dx > 0; half_bit: their bits in `linked`):
-    both directions' samples, added to both pixels' neighbour sums (sums[., :4]) and own
-    weights (wc). A pair reaches at most `stripe` rows down, so stripes of that many rows
-    two apart never write the same pixel: order[par] lists the stripes of parity par (-1:
-    padding), run in parallel per parity; within a stripe one thread walks the pixels in
-    order, so the sums do not depend on the thread count."""
-    for par in range(2):
+def _pair_sums(width, height, stripe, order, index, offsets, G, start, kept, S, links, linked,
+               nc, mb, ncb, sums, wc):
+    """Each point a's neighbour sums (sums[a, :4]) from its linked neighbours' kept samples
+    (`_seen_by`), and each neighbour's own weights against a, added to wc: every ordered
+    pair once. Linked neighbours of consecutive indices (a row of the disk, within one
+    object) have consecutive columns (`SharedSamples`), so they are read as one run: loops
+    of tens of samples with a's record fixed, which LLVM's vectors pipeline (a loop per
+    neighbour, of 4-16 samples, runs at its latency: 2.2x slower on the kitchen). A point
+    writes at most `stripe` rows up or down, so stripes of that many rows three apart never
+    write the same pixel: order[c] lists the stripes of colour c (-1: padding), run in
+    parallel per colour; within a stripe one thread walks the pixels in order, so the sums
+    do not depend on the thread count."""
+    for c in range(order.shape[0]):
         for j in prange(order.shape[1]):
-            s = order[par, j]
+            s = order[c, j]
             if s < 0:
                 continue
             for y in range(s * stripe, min((s + 1) * stripe, height)):
                 for x in range(width):
-                    p = index[y * width + x]
-                    if p < 0 or links[p] == 0:
+                    a = index[y * width + x]
+                    if a < 0 or links[a] == 0:
                         continue
-                    for o in range(half.shape[0]):
-                        if not (linked[p] >> half_bit[o]) & 1:
-                            continue
-                        q = index[(y + half[o, 1]) * width + x + half[o, 0]]
-                        for a, b in ((p, q), (q, p)):  # b's samples seen from a
-                            b0, b1, b2, bw = _one_way(_row(G, a), S, b * slots, kept[b],
-                                                      kept[a], nc[a], F(links[a]), nc[b],
-                                                      wc[b])
-                            sums[a, 0] += b0
-                            sums[a, 1] += b1
-                            sums[a, 2] += b2
-                            sums[a, 3] += bw
+                    g, ka = _row(G, a), F(links[a])
+                    a0 = a1 = a2 = aw = _ZERO
+                    lo = hi = -1  # the run of neighbour indices [lo, hi)
+                    for o in range(offsets.shape[0] + 1):
+                        b = -1
+                        if o < offsets.shape[0] and (linked[a] >> o) & 1:
+                            b = index[(y + offsets[o, 1]) * width + x + offsets[o, 0]]
+                            if b == hi:
+                                hi += 1
+                                continue
+                        if hi > lo:
+                            r0, r1, r2, rw = _seen_by(g, S, start[lo], start[hi] - start[lo],
+                                                      kept[a], nc[a], ka, mb, ncb, wc)
+                            a0, a1, a2, aw = a0 + r0, a1 + r1, a2 + r2, aw + rw
+                        lo, hi = (b, b + 1) if b >= 0 else (-1, -1)
+                    sums[a, 0] += a0
+                    sums[a, 1] += a1
+                    sums[a, 2] += a2
+                    sums[a, 3] += aw
 
 
 @njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
-def _finish(slots, kept, S, mean, links, sums, wc, out):
+def _finish(start, S, mean, links, sums, wc, out):
     """Each pixel's estimate from its neighbour sums and own weights (module docstring)."""
     for p in prange(mean.shape[0]):
-        m = float(kept[p])
+        first, m = start[p], float(start[p + 1] - start[p])
         out[p, 0], out[p, 1], out[p, 2] = mean[p, 0], mean[p, 1], mean[p, 2]
         K = links[p]
         if K == 0:
@@ -305,32 +319,31 @@ def _finish(slots, kept, S, mean, links, sums, wc, out):
         # of them are in the mean, only the kept m are known one by one: the mean weighs
         # their average w_c and the kept ones add their deviation from it, so the strata of
         # all s stay whole (exactly (1/s) sum w_c L when all are kept)
-        w = wc[p]
         wbar = 0.0
-        for t in range(kept[p]):
-            w[t] = w[t] / K if S[_SSRC, p * slots + t] > 0.0 else 1.0
-            wbar += w[t]
+        for i in range(first, start[p + 1]):
+            wc[i] = wc[i] / K if S[_SSRC, i] > 0.0 else 1.0
+            wbar += wc[i]
         wbar /= m
         a0, a1, a2, wsum = a0 + wbar * mean[p, 0], a1 + wbar * mean[p, 1], \
             a2 + wbar * mean[p, 2], wsum + wbar
-        for t in range(kept[p]):
-            i = p * slots + t
-            f = (w[t] - wbar) / m
+        for i in range(first, start[p + 1]):
+            f = (wc[i] - wbar) / m
             a0, a1, a2 = a0 + f * S[_SL, i], a1 + f * S[_SL + 1, i], a2 + f * S[_SL + 2, i]
         # normalised by the weights' sum (1 in expectation): a constant reads back exactly
         if wsum > 1e-6:
             out[p, 0], out[p, 1], out[p, 2] = a0 / wsum, a1 / wsum, a2 / wsum
 
 
-def _stripe_order(n: int) -> np.ndarray:
-    """(2, ceil(n/2)): the even stripes of n, then the odd ones (-1 padding), each in a
-    fixed shuffled order so that the threads' contiguous shares of a parity hold about as
-    many reflector pixels (reflectors crowd into some rows: a counter, a floor)."""
+def _stripe_order(n: int, colours: int = 3) -> np.ndarray:
+    """(colours, ceil(n / colours)): stripes 0, 3, 6.. of n, then 1, 4, 7.., then 2, 5, 8..
+    (-1 padding), each colour in a fixed shuffled order so that the threads' contiguous
+    shares of it hold about as many reflector pixels (reflectors crowd into some rows: a
+    counter, a floor)."""
     rng = np.random.default_rng(0x57121E)
-    order = np.full((2, -(-n // 2)), -1, np.int64)
-    for par in range(2):
-        own = np.arange(par, n, 2)
-        order[par, :len(own)] = rng.permutation(own)
+    order = np.full((colours, -(-n // colours)), -1, np.int64)
+    for c in range(colours):
+        own = np.arange(c, n, colours)
+        order[c, :len(own)] = rng.permutation(own)
     return order
 
 
@@ -363,11 +376,13 @@ def canonical_count(s: int) -> float:
 class SharedSamples:
     """min(s, `shared`) of the s samples of each of k reflector pixels, spread evenly
     (`reflect_kernels.kept_slot`), kept by the reflection pass for its neighbours: radiance
-    `L` (k*slots, 3), `miss`, and `X`: the hit point less `origin` (a miss: its direction).
+    `L` (n, 3), `miss`, and `X`: the hit point less `origin` (a miss: its direction).
     `samples` is one count or one per pixel (`preview.allocate`); `kept` (k,) how many each
-    pixel keeps, in the first of its `slots` rows (the most any pixel keeps):
-    [j*slots, j*slots + kept[j]). X and L are views of the columns the reuse kernel reads
-    (S, one row per field, float32), so the pass writes them where they are read.
+    pixel keeps, in rows [start[j], start[j + 1]) (`rows`), pixel after pixel with no gaps,
+    so the samples of consecutive pixels are consecutive rows (the pair pass reads a row of
+    neighbours as one run); `slots`, the most any pixel keeps. X and L are views of the
+    columns the reuse kernel reads (S, one row per field, float32), so the pass writes them
+    where they are read.
     Positions are kept relative to `origin` (the reflectors' centre) because float32 holds a
     coordinate to 6e-8 of its size: 10 km from the scene's origin that is a millimetre, a
     contact's whole reconnection."""
@@ -375,12 +390,18 @@ class SharedSamples:
     def __init__(self, k: int, samples, shared: int = SHARED, origin=(0.0, 0.0, 0.0)):
         counts = np.broadcast_to(np.asarray(samples, np.int64), (int(k),))
         self.kept = np.minimum(counts, max(int(shared), 0)).astype(np.int64)
+        self.start = np.zeros(int(k) + 1, np.int64)
+        np.cumsum(self.kept, out=self.start[1:])
         self.slots = int(self.kept.max(initial=0)) if k else \
             min(int(np.max(samples, initial=0)), max(int(shared), 0))
-        n = k * self.slots
+        n = int(self.start[-1])
         self.S = np.zeros((9, n), F)
         self.miss = np.zeros(n, np.bool_)
         self.origin = np.asarray(origin, np.float64).reshape(3)
+
+    def rows(self, first: int, stop: int) -> slice:
+        """The rows of pixels first..stop-1."""
+        return slice(int(self.start[first]), int(self.start[stop]))
 
     @property
     def X(self) -> np.ndarray:
@@ -426,8 +447,8 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     index[rpix] = np.arange(k)
     G = point_records(surf, wo, lobe, samples.origin)
     S, nearest = samples.S, np.empty(k)
-    slots, kept = samples.slots, samples.kept
-    _own_densities(G, samples.miss, slots, kept, S, nearest)
+    start, kept = samples.start, samples.kept
+    _own_densities(G, samples.miss, start, S, nearest)
     # the lobe's angular half-width as a tangent: the cone's, or about 2 alpha for GGX
     spread = np.where(lobe.is_ggx, 2.0 * lobe.alpha, np.tan(lobe.theta))
     px, py = (rpix % width).astype(np.int64), (rpix // width).astype(np.int64)
@@ -442,12 +463,12 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     _count_links(int(width), int(height), px, py, index, G, obj, offsets, seed, chance,
                  spread, nearest, baseline, eligible, links, linked)
     nc = (canonical_count(s) / np.maximum(links, 1)).astype(F)
+    # each column's point's kept and canonical counts: a run of neighbours is read per column
+    mb, ncb = np.repeat(kept.astype(F), kept), np.repeat(nc, kept)
     stripe = max(1, int(np.floor(radius)))
-    half_bit = np.flatnonzero((offsets[:, 1] > 0) | ((offsets[:, 1] == 0) & (offsets[:, 0] > 0)))
-    sums, wc = np.zeros((k, 4)), np.zeros((k, slots), F)
+    sums, wc = np.zeros((k, 4)), np.zeros(len(mb), F)
     _pair_sums(int(width), int(height), stripe, _stripe_order(-(-int(height) // stripe)),
-               index, G, slots, kept, S, offsets[half_bit], half_bit, links, linked, nc,
-               sums, wc)
-    _finish(slots, kept, S, np.ascontiguousarray(mean, np.float64), links, sums, wc, out)
+               index, offsets, G, start, kept, S, links, linked, nc, mb, ncb, sums, wc)
+    _finish(start, S, np.ascontiguousarray(mean, np.float64), links, sums, wc, out)
     return out
 

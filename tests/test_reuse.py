@@ -51,16 +51,17 @@ def _plane_pixels(n, obj=None):
 
 def _two_pixels_kept(first):
     """Two pixels' kept samples, all misses: pixel 0's `first` (of radiance 1, inside both
-    cones), pixel 1's four (2, 3, 4 inside, 100 outside both); pixel 0's unused rows hold a
-    value no estimate may read. Returns (kept, each pixel's own mean)."""
+    cones), pixel 1's four (2, 3, 4 inside, 100 outside both), pixel after pixel in the
+    rows (`SharedSamples.rows`). Returns (kept, each pixel's own mean)."""
     kept = SharedSamples(2, samples=np.array([first, 4]), shared=4)
+    assert len(kept.miss) == first + 4  # no unused rows between the pixels
     kept.miss[:] = True
     inside = np.array([0.1, 1.0, 0.0]) / np.linalg.norm([0.1, 1.0, 0.0])
     kept.X[:] = inside
-    kept.X[4 + 3] = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    kept.L[:4] = [1e6, 0, 0]
-    kept.L[:first] = [1.0, 0, 0]
-    kept.L[4:8] = [[2.0, 0, 0], [3.0, 0, 0], [4.0, 0, 0], [100.0, 0, 0]]
+    own, other = kept.rows(0, 1), kept.rows(1, 2)
+    kept.X[other.stop - 1] = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    kept.L[own] = [1.0, 0, 0]
+    kept.L[other] = [[2.0, 0, 0], [3.0, 0, 0], [4.0, 0, 0], [100.0, 0, 0]]
     return kept, np.array([[1.0, 0, 0], [109.0 / 4, 0, 0]])
 
 
@@ -116,11 +117,13 @@ def test_constant_radiance_reads_back_exactly_with_mixed_counts():
     rng = np.random.default_rng(3)
     surf, wo, lobe, _ = _jittered_plane(w, h, 16, rng)
     kept = SharedSamples(k, samples=counts)
-    d = np.array([0.0, 1.0, 0.0]) + 0.2 * rng.normal(size=(k * 16, 3))
+    n = len(kept.miss)  # each pixel's own count of rows
+    d = np.array([0.0, 1.0, 0.0]) + 0.2 * rng.normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    kept.miss[:] = rng.random(k * 16) < 0.3
-    dist = rng.uniform(0.5, 2.0, k * 16)[:, None]
-    kept.X[:] = np.where(kept.miss[:, None], d, np.repeat(surf.P, 16, axis=0) + dist * d)
+    kept.miss[:] = rng.random(n) < 0.3
+    dist = rng.uniform(0.5, 2.0, n)[:, None]
+    kept.X[:] = np.where(kept.miss[:, None], d,
+                         np.repeat(surf.P, kept.kept, axis=0) + dist * d)
     c = np.array([0.3, 0.5, 0.7])
     kept.L[:] = c
     out = reuse(np.tile(c, (k, 1)), kept, counts, np.arange(k), w, h, surf, wo, lobe)
@@ -335,38 +338,47 @@ def test_densities_are_the_samplers_own():
     assert 0 < inside.sum() < n
 
 
-def _per_pixel_estimate(mean, kept, s, width, height, G, radius):
+def _per_pixel_estimate(mean, kept, s, width, height, G, radius, rpix=None, obj=None):
     """The estimator of `preview.reuse`'s docstring written per pixel, in plain Python: each
-    pixel p with every pixel of its disk as a neighbour (all linked here), its neighbours'
-    samples summed and its own weights made against each of them, one pixel at a time."""
-    m, S = kept.slots, kept.S
-    nc_all = canonical_count(s)
+    reflector pixel p (rpix[p], row-major; default every pixel) with every reflector pixel
+    of its disk on its object (obj; default all one) as a neighbour (all linked here), its
+    neighbours' samples summed and its own weights made against each of them, one pixel at
+    a time; s is one count or one per pixel, each pixel's own count of kept rows."""
+    k = len(mean)
+    rpix = np.arange(k) if rpix is None else np.asarray(rpix)
+    obj = np.zeros(k, np.int64) if obj is None else np.asarray(obj)
+    s = np.broadcast_to(s, (k,))
+    at = {int(x): j for j, x in enumerate(rpix)}
+    S, m, rows = kept.S, kept.kept, [range(*kept.rows(j, j + 1).indices(len(kept.miss)))
+                                     for j in range(k)]
     out = mean.copy()
-    for p in range(width * height):
-        px, py = p % width, p // width
-        qs = [qy * width + qx for qy in range(height) for qx in range(width)
-              if 0 < (qx - px) ** 2 + (qy - py) ** 2 <= radius * radius]
+    for p in range(k):
+        px, py = rpix[p] % width, rpix[p] // width
+        qs = [at[qy * width + qx] for qy in range(height) for qx in range(width)
+              if 0 < (qx - px) ** 2 + (qy - py) ** 2 <= radius * radius
+              and qy * width + qx in at and obj[at[qy * width + qx]] == obj[p]]
+        if not qs:
+            continue
         K, gp = len(qs), _row(G, p)
-        nc = nc_all / K
-        acc, wsum, w = np.zeros(3), 0.0, np.zeros(m)
+        nc = canonical_count(s[p]) / K
+        acc, wsum, w = np.zeros(3), 0.0, np.zeros(m[p])
         for q in qs:
             gq = _row(G, q)
-            for t in range(m):
-                i = q * m + t  # q's sample, seen from p
+            for i in rows[q]:  # q's samples, seen from p
                 d0, d1, d2, lu, jac = _seen_from(gp, S, i)
                 pc, src = _pdf(gp, d0, d1, d2, lu), S[_SSRC, i]
                 if src > 0 and jac > 0:
-                    f = pc / (K * (m * src * jac + nc * pc))
+                    f = pc / (K * (m[q] * src * jac + nc * pc))
                     acc, wsum = acc + f * S[_SL:_SL + 3, i], wsum + f
-                i = p * m + t  # p's own sample, seen from q
+            for t, i in enumerate(rows[p]):  # p's own samples, seen from q
                 d0, d1, d2, lu, jac = _seen_from(gq, S, i)
                 pq = _pdf(gq, d0, d1, d2, lu) / jac if jac > 0 else 0.0
                 if S[_SSRC, i] > 0:
-                    w[t] += nc * S[_SSRC, i] / (m * pq + nc * S[_SSRC, i])
-        own = S[_SSRC, p * m:(p + 1) * m]
+                    w[t] += nc * S[_SSRC, i] / (m[q] * pq + nc * S[_SSRC, i])
+        own = S[_SSRC, rows[p]]
         w = np.where(own > 0, w / K, 1.0)
         wbar = w.mean()
-        acc = acc + wbar * mean[p] + ((w - wbar) / m) @ S[_SL:_SL + 3, p * m:(p + 1) * m].T
+        acc = acc + wbar * mean[p] + ((w - wbar) / m[p]) @ S[_SL:_SL + 3, rows[p]].T
         out[p] = acc / (wsum + wbar)
     return out
 
@@ -421,3 +433,36 @@ def test_reuse_does_not_depend_on_where_the_scene_is():
     # positions in float32 at the far place: the estimate would not survive it
     P32 = (surf.P + shift).astype(np.float32).astype(np.float64) - shift
     assert np.abs(P32 - surf.P).max() > 1e-4
+
+
+def test_runs_of_neighbours_are_the_per_pixel_estimator():
+    """The pair pass reads linked neighbours of consecutive indices as one run of columns
+    (`_pair_sums`); runs break at non-reflector pixels, at an object's border and at the
+    pixel itself. On a 9x7 image with holes, two objects in bands and a count per object
+    (8 and 4 samples), each pixel's estimate is the per-pixel formula's."""
+    w, h = 9, 7
+    rng = np.random.default_rng(12)
+    full = w * h
+    holes = np.array([5, 13, 14, 30, 47, 61])
+    rpix = np.setdiff1d(np.arange(full), holes)
+    k = len(rpix)
+    obj = ((rpix % w) // 3 == 1).astype(np.int32)  # a band three pixels wide
+    counts = np.where(obj == 1, 4, 8)
+    surf, wo, lobe, _ = _jittered_plane(w, h, 8, rng)
+    surf = surf.subset(rpix)
+    surf = Surface(surf.P, surf.Ng, surf.N, surf.uv, obj)
+    wo, lobe = wo[rpix], lobe.subset(rpix)
+    kept = SharedSamples(k, samples=counts)
+    n = len(kept.miss)
+    d = np.array([0.0, 1.0, 0.0]) + 0.2 * rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    kept.miss[:] = rng.random(n) < 0.3
+    dist = rng.uniform(0.5, 2.0, n)[:, None]
+    kept.X[:] = np.where(kept.miss[:, None], d, np.repeat(surf.P, kept.kept, axis=0) + dist * d)
+    kept.L[:] = rng.uniform(0.0, 2.0, (n, 3))
+    mean = rng.uniform(0.0, 2.0, (k, 3))
+    out = reuse(mean, kept, counts, rpix, w, h, surf, wo, lobe, neighbours=100, radius=2.0)
+    want = _per_pixel_estimate(mean, kept, counts, w, h, point_records(surf, wo, lobe), 2.0,
+                               rpix, obj)
+    np.testing.assert_allclose(out, want, rtol=2e-5)
+    assert np.abs(out - mean).max() > 0.05  # the neighbours did count
