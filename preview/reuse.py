@@ -412,18 +412,31 @@ class SharedSamples:
         return self.S[_SL:_SL + 3].T
 
 
+@njit(parallel=True, cache=True)
+def _fill_records(P, Ng, N, R, wo, theta, alpha, is_ggx, origin, G):
+    """`point_records`' rows, in one pass over the points."""
+    for j in prange(G.shape[0]):
+        for c in range(3):
+            G[j, _P + c] = P[j, c] - origin[c]
+            G[j, _NG + c] = Ng[j, c]
+            G[j, _N + c] = N[j, c]
+            G[j, _R + c] = R[j, c]
+            G[j, _WO + c] = wo[j, c]
+        cos_max = math.cos(theta[j])
+        G[j, _COS] = cos_max
+        G[j, _INV_OMEGA] = 1.0 / (2.0 * math.pi * max(1.0 - cos_max, 1e-12))
+        G[j, _A2] = max(alpha[j], 1e-4) ** 2
+        G[j, _GGX] = is_ggx[j]
+
+
 def point_records(surf, wo, lobe, origin=(0.0, 0.0, 0.0)) -> np.ndarray:
     """Each point's record G (k, 19) as the kernels read it (the `_P`.. columns; positions
-    less `origin`, as `SharedSamples` keeps them)."""
+    less `origin`, as `SharedSamples` keeps them; each float rounded once, to float32)."""
     G = np.empty((len(wo), 19), F)
-    P = np.asarray(surf.P, np.float64) - np.asarray(origin, np.float64)
-    for col, field in ((_P, P), (_NG, surf.Ng), (_N, surf.N), (_R, lobe.R), (_WO, wo)):
-        G[:, col:col + 3] = field
-    cos_max = np.cos(lobe.theta)
-    G[:, _COS] = cos_max
-    G[:, _INV_OMEGA] = 1.0 / (2.0 * np.pi * np.maximum(1.0 - cos_max, 1e-12))
-    G[:, _A2] = np.maximum(lobe.alpha, 1e-4) ** 2
-    G[:, _GGX] = lobe.is_ggx
+    _fill_records(np.asarray(surf.P, np.float64), surf.Ng, surf.N, lobe.R, np.asarray(wo),
+                  np.asarray(lobe.theta, np.float64), np.asarray(lobe.alpha, np.float64),
+                  np.asarray(lobe.is_ggx, np.bool_), np.asarray(origin, np.float64).reshape(3),
+                  G)
     return G
 
 
