@@ -554,3 +554,32 @@ def test_stochastic_level_selection_reads_one_level_and_averages_to_the_blend():
     flat = build_brickmap(P, area, np.tile(c, (len(P), 1)), 1 / 64, bounds=UNIT)
     rgb, _ = lookup(flat, Q, rng.uniform(0, 0.2, len(Q)), level_seed=9)
     np.testing.assert_allclose(rgb, np.tile(c, (len(Q), 1)), rtol=1e-5)
+
+
+def test_voxels_without_weight_are_never_read(ramp_plane):
+    """A read sums only the corners whose voxels hold weight: with NaN stored in every
+    weightless voxel's sums, every read (both levels' blend, each level alone, near the
+    plane and in empty space around it) is the same to the bit (the level read's branch-free
+    sum gives a left-out corner an included corner's row and weight 0, never its own row:
+    0 * NaN would poison the sum)."""
+    bm = ramp_plane
+    levels = []
+    for lv in bm.levels:
+        data = lv.data.copy()
+        empty = data[..., -1] == 0
+        assert empty.any() and (~empty).any()
+        data[..., :-1][empty] = np.nan
+        levels.append(BrickLevel(lv.keys, data))
+    poisoned = Brickmap(bm.origin, bm.size, levels, bm.meta)
+    rng = np.random.default_rng(4)
+    Q = random_plane_queries(rng, 4000, 0.0, 1.0)
+    Q[::2, 2] += rng.normal(0.0, 0.03, len(Q[::2]))  # off the plane: partly covered corners
+    r = np.exp(rng.uniform(np.log(1e-3), np.log(0.3), len(Q)))
+    for args in ((r,), (r, None, 3)):
+        want, got = lookup(bm, Q, *args), lookup(poisoned, Q, *args)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        assert 0 < np.mean(want[1] > 0.999) < np.mean(want[1] > 0)  # partial corners read
+    for lvl in range(bm.depth + 1):
+        np.testing.assert_array_equal(lookup_level(poisoned, Q, lvl)[0],
+                                      lookup_level(bm, Q, lvl)[0])

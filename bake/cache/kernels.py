@@ -229,9 +229,32 @@ def splat_all(P, area, plevel, rad, o, size, order, data, acc64, row64, tk, ti, 
 
 
 @njit(cache=True, inline="always")
+def _corner(data, bk, C, dx, dy, dz, cx, cy, cz, ix, iy, iz, t):
+    """Trilinear corner (cx, cy, cz) of a read: its data row and weight t (its product of
+    tent fractions), or (-1, 0) where its brick is missing, t is 0 or its voxel holds no
+    weight."""
+    b = bk[(cz & dz) * 4 + (cy & dy) * 2 + (cx & dx)]
+    if b < 0 or t == 0.0:
+        return np.int64(-1), 0.0
+    row = b * 512 + (iz & 7) * 64 + (iy & 7) * 8 + (ix & 7)
+    if not np.float64(data[row, C]) > 0.0:
+        return np.int64(-1), 0.0
+    return row, t
+
+
+@njit(cache=True, inline="always")
+def _or(row, other):
+    return row if row >= 0 else other
+
+
+@njit(cache=True, inline="always")
 def _read_level(px, py, pz, lvl, o, size, data, tk, ti, off, bits, bk, acc):
-    """Trilinear read of one level (its table at `off`, `bits`): fills acc with sum t*S,
-    returns (sum t*W, coverage)."""
+    """Trilinear read of one level (its table at `off`, `bits`): fills acc (C + 1) with
+    sum t*S and, last, sum t*W over the corners that hold weight; returns (sum t*W,
+    coverage). The eight corners are found first, then every column is one branch-free sum
+    over them (a corner left out reads an included one's row with weight 0), written once:
+    summed column by column into acc corner after corner, it stored 8x as often (the
+    kitchen's level read 0.13 -> 0.11 us on one thread, 0.088 -> 0.051 us on two)."""
     n = np.int64(8) << lvl
     scale = n / size
     C = data.shape[1] - 1
@@ -242,31 +265,26 @@ def _read_level(px, py, pz, lvl, o, size, data, tk, ti, off, bits, bk, acc):
     dx, dy, dz = (x1 >> 3) - bx, (y1 >> 3) - by, (z1 >> 3) - bz
     # One hash probe per distinct brick among the 8 corners (usually just one).
     _corner_bricks(tk, ti, off, bits, bx, by, bz, dx, dy, dz, 0, bk)
-    for c in range(C):
-        acc[c] = 0.0
-    wsum = 0.0
-    cov = 0.0
-    for cz in range(2):
-        iz = z0 if cz == 0 else z1
-        tz = 1.0 - fz if cz == 0 else fz
-        for cy in range(2):
-            iy = y0 if cy == 0 else y1
-            ty = 1.0 - fy if cy == 0 else fy
-            for cx in range(2):
-                ix = x0 if cx == 0 else x1
-                tx = 1.0 - fx if cx == 0 else fx
-                b = bk[(cz & dz) * 4 + (cy & dy) * 2 + (cx & dx)]
-                t = tz * ty * tx
-                if b < 0 or t == 0.0:
-                    continue
-                row = b * 512 + (iz & 7) * 64 + (iy & 7) * 8 + (ix & 7)
-                w = np.float64(data[row, C])
-                if w > 0.0:
-                    cov += t
-                    wsum += t * w
-                    for c in range(C):
-                        acc[c] += t * data[row, c]
-    return wsum, cov
+    gx, gy, gz = 1.0 - fx, 1.0 - fy, 1.0 - fz
+    r0, t0 = _corner(data, bk, C, dx, dy, dz, 0, 0, 0, x0, y0, z0, gz * gy * gx)
+    r1, t1 = _corner(data, bk, C, dx, dy, dz, 1, 0, 0, x1, y0, z0, gz * gy * fx)
+    r2, t2 = _corner(data, bk, C, dx, dy, dz, 0, 1, 0, x0, y1, z0, gz * fy * gx)
+    r3, t3 = _corner(data, bk, C, dx, dy, dz, 1, 1, 0, x1, y1, z0, gz * fy * fx)
+    r4, t4 = _corner(data, bk, C, dx, dy, dz, 0, 0, 1, x0, y0, z1, fz * gy * gx)
+    r5, t5 = _corner(data, bk, C, dx, dy, dz, 1, 0, 1, x1, y0, z1, fz * gy * fx)
+    r6, t6 = _corner(data, bk, C, dx, dy, dz, 0, 1, 1, x0, y1, z1, fz * fy * gx)
+    r7, t7 = _corner(data, bk, C, dx, dy, dz, 1, 1, 1, x1, y1, z1, fz * fy * fx)
+    some = max(r0, r1, r2, r3, r4, r5, r6, r7)
+    if some < 0:
+        for c in range(C + 1):
+            acc[c] = 0.0
+        return 0.0, 0.0
+    r0, r1, r2, r3 = _or(r0, some), _or(r1, some), _or(r2, some), _or(r3, some)
+    r4, r5, r6, r7 = _or(r4, some), _or(r5, some), _or(r6, some), _or(r7, some)
+    for c in range(C + 1):
+        acc[c] = (t0 * data[r0, c] + t1 * data[r1, c] + t2 * data[r2, c] + t3 * data[r3, c]
+                  + t4 * data[r4, c] + t5 * data[r5, c] + t6 * data[r6, c] + t7 * data[r7, c])
+    return acc[C], t0 + t1 + t2 + t3 + t4 + t5 + t6 + t7
 
 
 @njit(cache=True, inline="always")
@@ -335,7 +353,7 @@ def lookup_kernel(P, r, fixed, o, size, depth, data, tk, ti, toff, tbits, rgb, c
     hi_x, hi_y, hi_z = o[0] + size, o[1] + size, o[2] + size
     for chunk in prange((n + _CHUNK - 1) // _CHUNK):
         bk = np.empty(8, np.int64)
-        acc = np.empty(C, np.float64)
+        acc = np.empty(C + 1, np.float64)
         for i in range(chunk * _CHUNK, min(n, (chunk + 1) * _CHUNK)):
             for c in range(C):
                 rgb[i, c] = 0.0
@@ -371,7 +389,7 @@ def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, 
     hi_x, hi_y, hi_z = o[0] + size, o[1] + size, o[2] + size
     for chunk in prange((n + _CHUNK - 1) // _CHUNK):
         bk = np.empty(8, np.int64)
-        acc = np.empty(C, np.float64)
+        acc = np.empty(C + 1, np.float64)
         num = np.empty(C, np.float64)
         one = np.empty((1, C), np.float32)  # one bin's read, in the plain read's precision
         one_cov = np.empty(1, np.float32)
