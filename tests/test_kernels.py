@@ -276,3 +276,32 @@ def test_take_rows_is_indexing_by_slice_mask_or_rows():
             assert np.array_equal(take_rows(a, sel), a[sel])
         assert np.shares_memory(take_rows(a, slice(3, 9)), a)
         assert not np.shares_memory(take_rows(a, rows), a)
+
+
+def test_lobe_axes_and_facing_normals_equal_numpy_definitions():
+    """`reflect_kernels.mirror_axes` is -wo mirrored about N (`sampling.reflect`), mirrored
+    again about Ng where that left it under the geometric surface, normalised; and
+    `facing_normals` flips both normals to wo's side (to the bit); grazing views and normals
+    that tilt the mirror under the surface included."""
+    from bake.render.reflect_kernels import facing_normals, mirror_axes
+
+    k = 4000
+    Ng = unit(k)
+    N = Ng + 0.6 * RNG.normal(size=(k, 3))  # tilted shading normals: some mirrors go under
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    wo = unit(k)
+    wo[: k // 2] *= np.sign(np.einsum("ij,ij->i", wo[: k // 2], Ng[: k // 2]))[:, None]
+    R = sampling.reflect(-wo, N)
+    below = np.einsum("ij,ij->i", R, Ng) <= 0
+    assert 0.05 < below.mean() < 0.95
+    R[below] = sampling.reflect(R[below], Ng[below])
+    R /= np.linalg.norm(R, axis=1, keepdims=True)
+    got = np.empty((k, 3))
+    mirror_axes(wo, N, Ng, got)
+    np.testing.assert_allclose(got, R, rtol=1e-12, atol=1e-15)  # numpy's dot: another order
+    flip = np.where(np.einsum("ij,ij->i", Ng, wo) < 0, -1.0, 1.0)[:, None]
+    assert (flip < 0).any() and (flip > 0).any()
+    Ng_out, N_out = np.empty((k, 3)), np.empty((k, 3))
+    facing_normals(Ng, N, wo, Ng_out, N_out)
+    np.testing.assert_array_equal(Ng_out, Ng * flip)
+    np.testing.assert_array_equal(N_out, N * flip)

@@ -30,14 +30,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from bake.render.geometry import Surface, take_rows
-from bake.render.reflect_kernels import KERNEL_CODES, filter_radii, lobe_samples
-from bake.render.sampling import reflect
+from bake.render.reflect_kernels import (
+    KERNEL_CODES,
+    facing_normals,
+    filter_radii,
+    lobe_samples,
+    mirror_axes,
+)
 from bake.render.shade import with_detail
 from bake.render.trace import Hits
-
-
-def _dot(a, b):
-    return np.einsum("ij,ij->i", a, b)
 
 
 def camera_rays(camera, width=None, height=None):
@@ -55,8 +56,9 @@ def camera_rays(camera, width=None, height=None):
 
 def face_forward(surf: Surface, wo) -> Surface:
     """The surface with both normals flipped to the side `wo` leaves from (back faces)."""
-    flip = np.where(_dot(surf.Ng, wo) < 0, -1.0, 1.0)[:, None]
-    return Surface(surf.P, surf.Ng * flip, surf.N * flip, surf.uv, surf.obj)
+    Ng, N = np.empty(surf.Ng.shape), np.empty(surf.N.shape)
+    facing_normals(np.asarray(surf.Ng), np.asarray(surf.N), np.asarray(wo), Ng, N)
+    return Surface(surf.P, Ng, N, surf.uv, surf.obj)
 
 
 @dataclass(frozen=True)
@@ -77,10 +79,8 @@ class Lobe:
 def reflection_lobe(scene, surf: Surface, wo, cone_deg=None) -> Lobe:
     """The lobe of each reflector point (`cone_deg` overrides every cone half-angle)."""
     mats = [o.material for o in scene.objects]
-    R = reflect(-wo, surf.N)
-    below = _dot(R, surf.Ng) <= 0
-    R[below] = reflect(R[below], surf.Ng[below])
-    R /= np.linalg.norm(R, axis=1, keepdims=True)
+    R = np.empty((len(surf), 3))
+    mirror_axes(np.asarray(wo), np.asarray(surf.N), np.asarray(surf.Ng), R)
     # per object, then gathered by each point's object (one pass per field, not per point)
     is_ggx = np.array([m.lobe == "ggx" for m in mats], bool)[surf.obj]
     theta = np.radians(np.array([m.cone if cone_deg is None else cone_deg for m in mats],

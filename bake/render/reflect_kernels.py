@@ -46,6 +46,35 @@ FILTER_SCALE = 0.71
 NEVER, ALWAYS, BY_SAMPLE = 0, 1, 2
 
 
+@njit(parallel=True, cache=True, error_model="numpy")
+def facing_normals(Ng, N, wo, Ng_out, N_out):
+    """Both normals of each point flipped to the side wo leaves from (`lobes.face_forward`)."""
+    for i in prange(Ng.shape[0]):
+        f = -1.0 if Ng[i, 0] * wo[i, 0] + Ng[i, 1] * wo[i, 1] + Ng[i, 2] * wo[i, 2] < 0 else 1.0
+        for c in range(3):
+            Ng_out[i, c] = Ng[i, c] * f
+            N_out[i, c] = N[i, c] * f
+
+
+@njit(cache=True, inline="always")
+def _mirror(dx, dy, dz, nx, ny, nz):
+    """d mirrored about the plane of unit normal n: d - 2 (d.n) n (`sampling.reflect`)."""
+    t = 2.0 * (dx * nx + dy * ny + dz * nz)
+    return dx - t * nx, dy - t * ny, dz - t * nz
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def mirror_axes(wo, N, Ng, R):
+    """Each point's unit lobe axis (`lobes.reflection_lobe`): -wo mirrored about the shading
+    normal N, and about the geometric normal Ng too where that left it under the surface."""
+    for i in prange(wo.shape[0]):
+        rx, ry, rz = _mirror(-wo[i, 0], -wo[i, 1], -wo[i, 2], N[i, 0], N[i, 1], N[i, 2])
+        if rx * Ng[i, 0] + ry * Ng[i, 1] + rz * Ng[i, 2] <= 0:
+            rx, ry, rz = _mirror(rx, ry, rz, Ng[i, 0], Ng[i, 1], Ng[i, 2])
+        length = math.sqrt(rx * rx + ry * ry + rz * rz)
+        R[i, 0], R[i, 1], R[i, 2] = rx / length, ry / length, rz / length
+
+
 @njit(cache=True, inline="always")
 def radius(code, h, tan_theta, s):
     """The cache read's filter radius for hit distance h projected on the lobe axis (negative
