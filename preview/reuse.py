@@ -284,7 +284,7 @@ def _pair_sums(width, height, stripe, order, index, offsets, G, start, kept, S, 
                     if a < 0 or links[a] == 0:
                         continue
                     g, ka = _row(G, a), F(links[a])
-                    a0 = a1 = a2 = aw = _ZERO
+                    a0 = a1 = a2 = aw = 0.0  # float64, as sums: the runs add up there
                     lo = hi = -1  # the run of neighbour indices [lo, hi)
                     for o in range(offsets.shape[0] + 1):
                         b = -1
