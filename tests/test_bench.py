@@ -18,6 +18,7 @@ from preview.bench import bake as bench_bake
 from preview.bench import bake_memory as bench_bake_memory
 from preview.bench import brickmap as bench_brickmap
 from preview.bench import hair as bench_hair
+from preview.bench import noise as bench_noise
 from preview.bench import scaling as bench_scaling
 from preview.bench import tiles as bench_tiles
 from preview.bench import trace as bench_trace
@@ -311,3 +312,38 @@ def test_tile_allocation_spends_its_budget_where_variance_falls_most():
     assert choice == {(0, 0): 0, (0, 1): 2, (0, 2): 0}  # 1 + 4 + 1 = 6 rays: a mean of 2
     v, rays = bench_tiles.variance_of(choice, predicted, count, ladder)
     assert rays == 2.0 and v == 1.0 + 2.5 + 0.1
+
+
+def test_noise(potato, tmp_path, capsys):
+    """The error split: MSE = variance + the rest to rounding, every object's row, the
+    noisiest pixels' shares rising with their fraction, the machine named; the reference
+    kept in --out for the next run."""
+    args = [str(potato), "--size", "48x27", "--samples", "4", "--seeds", "3",
+            "--reference-samples", "8", "--probe", "2", "--area-samples", "2",
+            "--out", str(tmp_path / "ref")]
+    got = bench_noise.main(args)
+    out = capsys.readouterr().out
+    machine_line(out)
+    assert got["mse"] > 0 and got["variance"] > 0 and got["reference_noise"] > 0
+    assert got["mse"] == pytest.approx(got["variance"] + got["rest"], rel=1e-9)
+    assert sum(share for *_, share in got["objects"].values()) == pytest.approx(1.0)
+    held = got["concentration"]
+    assert all(0 < a <= b <= 1 for a, b in zip(held, held[1:], strict=False))
+    assert "(area points 2)" in out
+    assert len(list((tmp_path / "ref").glob("reference-*.npz"))) == 1
+
+
+def test_noise_split_is_the_seeds_variance_and_their_mean_against_the_reference():
+    """`bench.noise.decompose` on made-up renders: a reference of zeros, three seeds of one
+    pixel at 0, 1, 2: MSE (0 + 1 + 4) / 3, variance 1 (unbiased), the rest the mean's squared
+    error 1 less the noise expected in a mean of three, 1/3; MSE their sum. And
+    `concentration` of one large and three small variances."""
+    ref = np.zeros((1, 1, 3))
+    mask = np.ones((1, 1), bool)
+    images = np.array([[[[b, b, b]]] for b in (0.0, 1.0, 2.0)])
+    mse, var, rest = bench_noise.decompose(images, ref, mask)
+    assert var[0] == pytest.approx(1.0) and rest[0] == pytest.approx(1.0 - 1.0 / 3.0)
+    assert mse[0] == pytest.approx((0.0 + 1.0 + 4.0) / 3.0)
+    assert mse[0] == pytest.approx(var[0] + rest[0])
+    assert bench_noise.concentration([97.0, 1.0, 1.0, 1.0], (0.25, 0.5)) == \
+        pytest.approx([0.97, 0.98])

@@ -283,7 +283,7 @@ def light_colors(scene) -> np.ndarray:
 
 
 def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None, spread=True,
-           area_samples=AREA_SAMPLES, seed=0) -> np.ndarray:
+           area_samples=None, seed=0) -> np.ndarray:
     """Radiance (k,3) leaving hit points `surf` (a `Surface` with its dents and scratches
     applied) towards `wo` (k,3), from a cache read `values` (k, C) of a ``material`` map:
     D plus the hit material's specular for the ray's own direction (see the module).
@@ -291,7 +291,10 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None, spread=Tru
     same share of the lobe the cache's filter radius is made from); None: exact directions.
     `slope_var` (k,): the relief filtered out of `surf`'s normals (`shade.filtered_detail`).
     `area_samples`: points per area light the lobe is averaged over (0: the moments' vMF
-    spread instead); `seed` rotates their pattern (`specular_from_moments`)."""
+    spread instead; None: AREA_SAMPLES, read at the call, so a benchmark can set it);
+    `seed` rotates their pattern (`specular_from_moments`)."""
+    if area_samples is None:
+        area_samples = AREA_SAMPLES
     k = len(surf)
     out = values[:, :3].astype(np.float64)
     n_lights = len(scene.lights)
