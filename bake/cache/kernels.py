@@ -228,22 +228,31 @@ def splat_all(P, area, plevel, rad, o, size, order, data, acc64, row64, tk, ti, 
                          tgt32, bk)
 
 
-@njit(cache=True, inline="always")
-def _corner(data, bk, C, dx, dy, dz, cx, cy, cz, ix, iy, iz, t):
-    """Trilinear corner (cx, cy, cz) of a read: its data row and weight t (its product of
-    tent fractions), or (-1, 0) where its brick is missing, t is 0 or its voxel holds no
-    weight."""
-    b = bk[(cz & dz) * 4 + (cy & dy) * 2 + (cx & dx)]
+@njit(cache=True)
+def _corner_row(b, t, ix, iy, iz):
+    """The data row of a trilinear corner in brick b (-1: no brick) at voxel (ix, iy, iz),
+    or -1 where its weight t is 0. Scalars only: a helper taking arrays would be passed them
+    with atomic reference counts, which serializes parallel callers."""
     if b < 0 or t == 0.0:
-        return np.int64(-1), 0.0
-    row = b * 512 + (iz & 7) * 64 + (iy & 7) * 8 + (ix & 7)
-    if not np.float64(data[row, C]) > 0.0:
-        return np.int64(-1), 0.0
-    return row, t
+        return np.int64(-1)
+    return b * 512 + (iz & 7) * 64 + (iy & 7) * 8 + (ix & 7)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
+def _weighed(row, w):
+    """row, or -1 where its voxel holds no weight w."""
+    return row if row >= 0 and w > 0.0 else np.int64(-1)
+
+
+@njit(cache=True)
+def _in(row, t):
+    """A corner's weight t, or 0 where it was left out (row -1)."""
+    return t if row >= 0 else 0.0
+
+
+@njit(cache=True)
 def _or(row, other):
+    """A corner's row, or another's where it was left out (read with weight 0)."""
     return row if row >= 0 else other
 
 
@@ -254,7 +263,9 @@ def _read_level(px, py, pz, lvl, o, size, data, tk, ti, off, bits, bk, acc):
     coverage). The eight corners are found first, then every column is one branch-free sum
     over them (a corner left out reads an included one's row with weight 0), written once:
     summed column by column into acc corner after corner, it stored 8x as often (the
-    kitchen's level read 0.13 -> 0.11 us on one thread, 0.088 -> 0.051 us on two)."""
+    kitchen's captured reads, one level each, interleaved in one process: 0.128 -> 0.116 us
+    on one thread, 0.098 -> 0.077 us on two). The corners' helpers take scalars and are not
+    inlined by numba: inlined, the two lookup kernels took twice as long to compile."""
     n = np.int64(8) << lvl
     scale = n / size
     C = data.shape[1] - 1
@@ -266,19 +277,28 @@ def _read_level(px, py, pz, lvl, o, size, data, tk, ti, off, bits, bk, acc):
     # One hash probe per distinct brick among the 8 corners (usually just one).
     _corner_bricks(tk, ti, off, bits, bx, by, bz, dx, dy, dz, 0, bk)
     gx, gy, gz = 1.0 - fx, 1.0 - fy, 1.0 - fz
-    r0, t0 = _corner(data, bk, C, dx, dy, dz, 0, 0, 0, x0, y0, z0, gz * gy * gx)
-    r1, t1 = _corner(data, bk, C, dx, dy, dz, 1, 0, 0, x1, y0, z0, gz * gy * fx)
-    r2, t2 = _corner(data, bk, C, dx, dy, dz, 0, 1, 0, x0, y1, z0, gz * fy * gx)
-    r3, t3 = _corner(data, bk, C, dx, dy, dz, 1, 1, 0, x1, y1, z0, gz * fy * fx)
-    r4, t4 = _corner(data, bk, C, dx, dy, dz, 0, 0, 1, x0, y0, z1, fz * gy * gx)
-    r5, t5 = _corner(data, bk, C, dx, dy, dz, 1, 0, 1, x1, y0, z1, fz * gy * fx)
-    r6, t6 = _corner(data, bk, C, dx, dy, dz, 0, 1, 1, x0, y1, z1, fz * fy * gx)
-    r7, t7 = _corner(data, bk, C, dx, dy, dz, 1, 1, 1, x1, y1, z1, fz * fy * fx)
+    t0, t1, t2, t3 = gz * gy * gx, gz * gy * fx, gz * fy * gx, gz * fy * fx
+    t4, t5, t6, t7 = fz * gy * gx, fz * gy * fx, fz * fy * gx, fz * fy * fx
+    # corner (cx, cy, cz)'s brick is bk[(cz & dz) * 4 + (cy & dy) * 2 + (cx & dx)]
+    r0 = _corner_row(bk[0], t0, x0, y0, z0)
+    r1 = _corner_row(bk[dx], t1, x1, y0, z0)
+    r2 = _corner_row(bk[2 * dy], t2, x0, y1, z0)
+    r3 = _corner_row(bk[2 * dy + dx], t3, x1, y1, z0)
+    r4 = _corner_row(bk[4 * dz], t4, x0, y0, z1)
+    r5 = _corner_row(bk[4 * dz + dx], t5, x1, y0, z1)
+    r6 = _corner_row(bk[4 * dz + 2 * dy], t6, x0, y1, z1)
+    r7 = _corner_row(bk[4 * dz + 2 * dy + dx], t7, x1, y1, z1)
+    r0, r1 = _weighed(r0, data[max(r0, 0), C]), _weighed(r1, data[max(r1, 0), C])
+    r2, r3 = _weighed(r2, data[max(r2, 0), C]), _weighed(r3, data[max(r3, 0), C])
+    r4, r5 = _weighed(r4, data[max(r4, 0), C]), _weighed(r5, data[max(r5, 0), C])
+    r6, r7 = _weighed(r6, data[max(r6, 0), C]), _weighed(r7, data[max(r7, 0), C])
     some = max(r0, r1, r2, r3, r4, r5, r6, r7)
     if some < 0:
         for c in range(C + 1):
             acc[c] = 0.0
         return 0.0, 0.0
+    t0, t1, t2, t3 = _in(r0, t0), _in(r1, t1), _in(r2, t2), _in(r3, t3)
+    t4, t5, t6, t7 = _in(r4, t4), _in(r5, t5), _in(r6, t6), _in(r7, t7)
     r0, r1, r2, r3 = _or(r0, some), _or(r1, some), _or(r2, some), _or(r3, some)
     r4, r5, r6, r7 = _or(r4, some), _or(r5, some), _or(r6, some), _or(r7, some)
     for c in range(C + 1):
