@@ -583,3 +583,17 @@ def test_voxels_without_weight_are_never_read(ramp_plane):
     for lvl in range(bm.depth + 1):
         np.testing.assert_array_equal(lookup_level(poisoned, Q, lvl)[0],
                                       lookup_level(bm, Q, lvl)[0])
+
+
+def test_a_map_without_bricks_reads_nothing():
+    """A map whose levels hold no brick (nothing was baked into its cube) reads rgb 0 and
+    coverage 0 everywhere, both levels' blend, stochastic and one level: the read never
+    touches a voxel that does not exist (there is none to touch)."""
+    levels = [BrickLevel(np.empty(0, np.int64), np.zeros((0, 8, 8, 8, 4), np.float32))
+              for _ in range(3)]
+    bm = Brickmap(np.zeros(3), 1.0, levels, {})
+    Q = np.random.default_rng(2).uniform(0.0, 1.0, (500, 3))
+    for args in ((0.05,), (0.05, None, 7)):
+        rgb, cov = lookup(bm, Q, *args)
+        assert not rgb.any() and not cov.any()
+    assert not lookup_level(bm, Q, 2)[1].any()
