@@ -16,33 +16,31 @@ figures with the machine they ran on.
 from __future__ import annotations
 
 import statistics
-from pathlib import Path
 
 import numpy as np
 
 from bake.machine import describe
 from preview.allocate import MODES
-from preview.bench.common import cache_bench_parser, load_cache_bench
+from preview.bench.common import (
+    add_reference_options,
+    cache_bench_parser,
+    load_cache_bench,
+    load_reference,
+)
 from preview.metrics import rmse
 from preview.reflect import render
-from preview.report.digest import scene_hash
-from preview.report.reference import reference_image
 
 
 def main(argv=None):
     p = cache_bench_parser("python -m preview.bench.allocate", __doc__)
     p.add_argument("--samples", type=int, default=16)
     p.add_argument("--seeds", type=int, default=6)
-    p.add_argument("--reference-samples", type=int, default=256)
-    p.add_argument("--out", type=Path, default=Path("bench-allocate"),
-                   help="where the reference is kept between runs")
+    add_reference_options(p, 256, "bench-allocate")
     a = p.parse_args(argv)
     if a.seeds < 1 or a.samples < 1:
         p.error("--seeds and --samples must be positive")
     scene, ctx, brickmap = load_cache_bench(a)
-    a.out.mkdir(parents=True, exist_ok=True)
-    _info, ref, mask = reference_image(ctx, a.size, a.reference_samples, 0, a.out,
-                                       scene_hash(scene))
+    ref, mask = load_reference(a, scene, ctx)
     render(ctx, "cache", a.samples, brickmap=brickmap, size=a.size, seed=10_000)  # warm up
     rows = {m: [] for m in MODES}
     for seed in range(1, a.seeds + 1):

@@ -1,5 +1,5 @@
 """What the cache benchmarks share: a scene, its cache (a file, or a bake) and an image size
-on the command line, and the loaded context."""
+on the command line, the loaded context, and a traced reference kept between runs."""
 
 from __future__ import annotations
 
@@ -11,6 +11,8 @@ from bake.cache.cachefile import load_brickmap
 from bake.pipeline.bakery import bake_scene
 from bake.scene.load import load_scene
 from preview.reflect import Context
+from preview.report.digest import scene_hash
+from preview.report.reference import reference_image
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -31,3 +33,20 @@ def load_cache_bench(a):
     ctx = Context.build(scene)
     brickmap = load_brickmap(a.cache) if a.cache else bake_scene(scene).brickmap
     return scene, ctx, brickmap
+
+
+def add_reference_options(p: argparse.ArgumentParser, samples: int, out: str):
+    """`--reference-samples` (default `samples`) and `--out` (default `out`): the traced
+    reference a benchmark measures errors against, and where it is kept between runs."""
+    p.add_argument("--reference-samples", type=int, default=samples)
+    p.add_argument("--out", type=Path, default=Path(out),
+                   help="where the reference is kept between runs")
+
+
+def load_reference(a, scene, ctx):
+    """(image, reflector mask) of the traced reference the parsed options ask for: read
+    from `--out` when rendered before (as the report keeps its own), else rendered there."""
+    a.out.mkdir(parents=True, exist_ok=True)
+    _info, image, mask = reference_image(ctx, a.size, a.reference_samples, 0, a.out,
+                                         scene_hash(scene))
+    return image, mask

@@ -23,16 +23,17 @@ Rerun: `python -m preview.bench.noise [SCENE] [--cache FILE] [--size 320x180]
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from bake.machine import describe
 from bake.render import hit_lighting
-from preview.bench.common import cache_bench_parser, load_cache_bench
+from preview.bench.common import (
+    add_reference_options,
+    cache_bench_parser,
+    load_cache_bench,
+    load_reference,
+)
 from preview.reflect import render
-from preview.report.digest import scene_hash
-from preview.report.reference import reference_image
 
 SHARES = (0.01, 0.05, 0.1, 0.25)  # noisiest pixels' fractions whose variance share is printed
 
@@ -62,22 +63,18 @@ def main(argv=None):
     p = cache_bench_parser("python -m preview.bench.noise", __doc__)
     p.add_argument("--samples", type=int, default=16)
     p.add_argument("--seeds", type=int, default=6)
-    p.add_argument("--reference-samples", type=int, default=1024)
     p.add_argument("--probe", type=int, default=16,
                    help="traced samples of the two renders the reference's noise is judged by")
     p.add_argument("--area-samples", type=int, default=None,
                    help="at-hit area-light points (default: hit_lighting.AREA_SAMPLES)")
-    p.add_argument("--out", type=Path, default=Path("bench-noise"),
-                   help="where the reference is kept between runs")
+    add_reference_options(p, 1024, "bench-noise")
     a = p.parse_args(argv)
     if a.seeds < 2 or a.samples < 1 or a.probe < 1 or a.reference_samples < 1:
         p.error("--seeds must be at least 2; --samples, --probe, --reference-samples positive")
     if a.area_samples is not None and a.area_samples < 0:
         p.error("--area-samples must not be negative")
     scene, ctx, brickmap = load_cache_bench(a)
-    a.out.mkdir(parents=True, exist_ok=True)
-    _info, ref, mask = reference_image(ctx, a.size, a.reference_samples, 0, a.out,
-                                       scene_hash(scene))
+    ref, mask = load_reference(a, scene, ctx)
     area = hit_lighting.AREA_SAMPLES
     try:
         if a.area_samples is not None:
