@@ -13,6 +13,7 @@ from preview.allocate import (
     FLOOR,
     MIN_PILOT,
     TOLERANCE,
+    _objects_of,
     allocate,
     economise,
     ladder,
@@ -207,8 +208,6 @@ def test_no_pilot_where_no_count_can_be_lower(mesh_dir):
 
 def test_objects_are_counted_as_unique_counts_them():
     """`_objects_of` (by counting) gives np.unique's objects, inverse and counts."""
-    from preview.allocate import _objects_of
-
     obj = np.random.default_rng(3).integers(0, 7, 1000)
     obj[obj == 4] = 6  # an absent object among present ones
     want = np.unique(obj, return_inverse=True, return_counts=True)

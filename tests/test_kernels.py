@@ -3,6 +3,8 @@
 import numpy as np
 
 from bake.render import kernels, sampling
+from bake.render.geometry import take_rows
+from bake.render.reflect_kernels import facing_normals, mirror_axes
 from bake.render.trace import offset_ray_origin
 
 RNG = np.random.default_rng(11)
@@ -266,8 +268,6 @@ def test_auto_view_directions_are_continuous_across_cell_borders():
 def test_take_rows_is_indexing_by_slice_mask_or_rows():
     """`take_rows` (what `Surface.subset` and `Lobe.subset` gather with) is a[rows] for a
     slice (a view), a mask and integer rows (copies), on (n, 3) and (n,) arrays."""
-    from bake.render.geometry import take_rows
-
     rng = np.random.default_rng(2)
     for a in (rng.random((50, 3)), rng.integers(0, 9, 50)):
         mask = rng.random(50) < 0.4
@@ -283,8 +283,6 @@ def test_lobe_axes_and_facing_normals_equal_numpy_definitions():
     again about Ng where that left it under the geometric surface, normalised; and
     `facing_normals` flips both normals to wo's side (to the bit); grazing views and normals
     that tilt the mirror under the surface included."""
-    from bake.render.reflect_kernels import facing_normals, mirror_axes
-
     k = 4000
     Ng = unit(k)
     N = Ng + 0.6 * RNG.normal(size=(k, 3))  # tilted shading normals: some mirrors go under

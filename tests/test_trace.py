@@ -1,11 +1,14 @@
 """The ray engine against analytic geometry, at any scale and distance from the origin."""
 
 
+import threading
+
 import numba
 import numpy as np
 import pytest
 import trimesh
 
+import bake.render.trace as trace_module
 from bake.render.trace import CHUNK, Tracer, in_worker, offset_ray_origin
 
 
@@ -141,10 +144,6 @@ def test_tasks_stay_on_the_caller_where_workers_cannot_run_kernels(monkeypatch):
     parallel kernels: then (and for fewer tasks than threads, which would leave workers
     idle) `map_workers` runs every task on the calling thread, in order, and says it used
     one thread."""
-    import threading
-
-    import bake.render.trace as trace_module
-
     sphere = trimesh.creation.icosphere(subdivisions=1)
     tracer = Tracer(sphere.vertices, sphere.faces, 2)
     ran = []
