@@ -319,7 +319,7 @@ def test_noise(potato, tmp_path, capsys):
     noisiest pixels' shares rising with their fraction, the machine named; the reference
     kept in --out for the next run."""
     args = [str(potato), "--size", "48x27", "--samples", "4", "--seeds", "3",
-            "--reference-samples", "8", "--probe", "2", "--area-samples", "2",
+            "--reference-samples", "8", "--area-samples", "2",
             "--out", str(tmp_path / "ref")]
     got = bench_noise.main(args)
     out = capsys.readouterr().out

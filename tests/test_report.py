@@ -248,7 +248,7 @@ def test_reference_is_cached_and_keyed(tiny, monkeypatch, tmp_path):
     # Another seed (or size, or sample count) is another reference.
     info2, _i, _m = R.reference_image(ctx, SIZE, 16, 1, tmp_path, digest)
     assert info2["cached"] is False and Path(info2["path"]).name != path.name
-    assert calls == [("traced", 16)]
+    assert calls == [("traced", 8), ("traced", 8)]  # its two independent halves
 
 
 def test_every_output_honours_the_umask(tiny):
@@ -437,6 +437,61 @@ def test_scene_hash_follows_content(ball_scene_dict, mesh_dir):
     ball_scene_dict["materials"]["ball"]["color"] = [0.1, 0.9, 0.1]
     c = scene_from_dict(ball_scene_dict, mesh_dir / "scene.toml")
     assert R.scene_hash(c) != R.scene_hash(a)
+
+
+def test_reference_is_two_halves_whose_difference_is_its_noise(tiny, tmp_path):
+    """The reference is the sample-weighted mean of two traced renders on seeds of their
+    own, and its noise (what it adds to every row's MSE) their difference's mean square over
+    1 / n1 + 1 / n2, times 1 / N: checked against the renders themselves, and on made-up
+    halves of known variance (the mean of two halves of variance v each has v / 2)."""
+    from preview import reflect
+    from preview.report.reference import halves, noise_of_halves
+
+    scene, _out, rep = tiny
+    ref = rep["reference"]
+    ctx = reflect.Context.build(scene)
+    a, b = (reflect.render(ctx, "traced", 8, size=SIZE, seed=s) for s in (0, 1))
+    with np.load(ref["path"]) as z:
+        image, mask = z["image"], z["reflector"]
+    assert np.allclose(image, (a.image.astype(np.float64) + b.image) / 2, atol=1e-6)
+    d = a.image[mask].astype(np.float64) - b.image[mask]
+    assert ref["noise_mse"] == pytest.approx((d * d).mean() / 4) and ref["noise_mse"] > 0
+    assert rep["speedup"]["rmse_less_reference_noise"]["reference_noise_mse"] == \
+        ref["noise_mse"]
+    rng = np.random.default_rng(0)
+    v, m = 0.04, np.ones(200_000, bool)
+    x, y = (1.0 + rng.normal(0, math.sqrt(v), 200_000) for _ in range(2))
+    assert noise_of_halves(x, y, 16, m) == pytest.approx(v / 2, rel=0.02)
+    n1, n2 = halves(15)  # odd: 7 and 8 samples, variances c / 7 and c / 8, the mean's c / 15
+    x = 1.0 + rng.normal(0, math.sqrt(1.0 / n1), 200_000)
+    y = 1.0 + rng.normal(0, math.sqrt(1.0 / n2), 200_000)
+    assert noise_of_halves(x, y, 15, m) == pytest.approx(1.0 / 15, rel=0.02)
+    assert halves(1) == (0, 1) and noise_of_halves(x, y, 1, m) is None
+
+
+def test_speedup_on_errors_less_the_reference_noise():
+    """Every RMSE less the reference's noise (its mean square) is what the speedup is also
+    given on: the same as the plain speedup on rows whose RMSE were those; a traced row
+    whose error is within the noise drops out of the curve; no noise, no entry."""
+    rows = _synthetic_rows(0.1, 10.0, 1.0, errors={("cache", "footprint", "material"): 0.08})
+    c = rows["cache", "footprint", "material", R.CACHE_SAMPLES]  # RMSE 0.08 / 4 = 0.02
+    assert "rmse_less_reference_noise" not in R.speedup_at_equal_error(rows, c, 3.0)
+    noise = 0.01 ** 2  # traced@64's RMSE is 0.1 / 8 = 0.0125: resolved; none is within it
+    got = R.speedup_at_equal_error(rows, c, 3.0, noise)["rmse_less_reference_noise"]
+    less = R.Rows(dataclasses.replace(r, rmse=math.sqrt(r.rmse ** 2 - noise)) for r in rows)
+    want = R.speedup_at_equal_error(less, less["cache", "footprint", "material", 16], 3.0)
+    assert got["cache_error"] == pytest.approx(math.sqrt(c.rmse ** 2 - noise))
+    assert got["bake_reused"] == pytest.approx(want["rmse"]["bake_reused"])
+    assert got["reference_noise_mse"] == noise
+    assert R.less_reference_noise(0.05, 0.03 ** 2) == pytest.approx(0.04)
+    assert R.less_reference_noise(0.03, 0.03 ** 2) is None
+    # traced@64 (0.0125) within the noise: its curve ends at traced@16 (0.025)
+    loud = 0.013 ** 2
+    got = R.speedup_at_equal_error(rows, c, 3.0, loud)["rmse_less_reference_noise"]
+    kept = R.Rows(dataclasses.replace(r, rmse=math.sqrt(r.rmse ** 2 - loud)) for r in rows
+                  if r.rmse ** 2 > loud)
+    want = R.speedup_at_equal_error(kept, kept["cache", "footprint", "material", 16], 3.0)
+    assert got["bake_reused"] == pytest.approx(want["rmse"]["bake_reused"])
 
 
 def test_interpolate_time():

@@ -40,7 +40,7 @@ def main(argv=None):
     if a.seeds < 1 or a.samples < 1:
         p.error("--seeds and --samples must be positive")
     scene, ctx, brickmap = load_cache_bench(a)
-    ref, mask = load_reference(a, scene, ctx)
+    ref, mask, _noise = load_reference(a, scene, ctx)
     render(ctx, "cache", a.samples, brickmap=brickmap, size=a.size, seed=10_000)  # warm up
     rows = {m: [] for m in MODES}
     for seed in range(1, a.seeds + 1):

@@ -44,9 +44,10 @@ def add_reference_options(p: argparse.ArgumentParser, samples: int, out: str):
 
 
 def load_reference(a, scene, ctx):
-    """(image, reflector mask) of the traced reference the parsed options ask for: read
-    from `--out` when rendered before (as the report keeps its own), else rendered there."""
+    """(image, reflector mask, its own noise's mean square or None) of the traced reference
+    the parsed options ask for: read from `--out` when rendered before (as the report keeps
+    its own), else rendered there (`preview.report.reference.reference_image`)."""
     a.out.mkdir(parents=True, exist_ok=True)
-    _info, image, mask = reference_image(ctx, a.size, a.reference_samples, 0, a.out,
-                                         scene_hash(scene))
-    return image, mask
+    info, image, mask = reference_image(ctx, a.size, a.reference_samples, 0, a.out,
+                                        scene_hash(scene))
+    return image, mask, info["noise_mse"]

@@ -7,17 +7,16 @@ as the report keeps its own) on the reflector pixels, as the report measures it:
     MSE (mean over seeds) = variance (over seeds, unbiased) + bias^2 + the reference's noise
 
 The last two are one figure from the renders alone (the seeds' mean image against the
-reference, less its variance share); the reference's own noise is estimated apart, from two
-traced renders at `--probe` samples: their halved squared difference is traced's variance
-there, and traced@N's is that times probe / N (traced is unbiased and its noise falls as
-1/N). What is left is the bias the reference can resolve. Then per reflector object its
+reference, less its variance share); the reference's own noise is known apart, from the
+difference of its two independent halves (`preview.report.reference.noise_of_halves`).
+What is left is the bias the reference can resolve. Then per reflector object its
 pixels' share of the MSE and its variance, and how concentrated the variance is: the share
 held by the noisiest 1, 5, 10 and 25% of reflector pixels (the lever for where samples go).
 `--area-samples` sets the at-hit area-light points (`hit_lighting.AREA_SAMPLES`) to see
 their share of the noise.
 
 Rerun: `python -m preview.bench.noise [SCENE] [--cache FILE] [--size 320x180]
-[--samples 16] [--seeds 6] [--reference-samples 1024] [--probe 16] [--area-samples N]
+[--samples 16] [--seeds 6] [--reference-samples 1024] [--area-samples N]
 [--out DIR]`. Not a test: it prints figures with the machine they ran on.
 """
 
@@ -63,18 +62,17 @@ def main(argv=None):
     p = cache_bench_parser("python -m preview.bench.noise", __doc__)
     p.add_argument("--samples", type=int, default=16)
     p.add_argument("--seeds", type=int, default=6)
-    p.add_argument("--probe", type=int, default=16,
-                   help="traced samples of the two renders the reference's noise is judged by")
     p.add_argument("--area-samples", type=int, default=None,
                    help="at-hit area-light points (default: hit_lighting.AREA_SAMPLES)")
     add_reference_options(p, 1024, "bench-noise")
     a = p.parse_args(argv)
-    if a.seeds < 2 or a.samples < 1 or a.probe < 1 or a.reference_samples < 1:
-        p.error("--seeds must be at least 2; --samples, --probe, --reference-samples positive")
+    if a.seeds < 2 or a.samples < 1 or a.reference_samples < 2:
+        p.error("--seeds and --reference-samples must be at least 2 (the reference's noise "
+                "is its halves' difference); --samples positive")
     if a.area_samples is not None and a.area_samples < 0:
         p.error("--area-samples must not be negative")
     scene, ctx, brickmap = load_cache_bench(a)
-    ref, mask = load_reference(a, scene, ctx)
+    ref, mask, ref_noise = load_reference(a, scene, ctx)
     area = hit_lighting.AREA_SAMPLES
     try:
         if a.area_samples is not None:
@@ -83,11 +81,7 @@ def main(argv=None):
                                   seed=1 + s).image for s in range(a.seeds)])
     finally:
         hit_lighting.AREA_SAMPLES = area
-    probe = np.array([render(ctx, "traced", a.probe, size=a.size, seed=1 + s).image
-                      for s in range(2)])
     mse, var, rest = decompose(images, ref, mask)
-    ref_noise = float(((probe[0][mask].astype(np.float64) - probe[1][mask]) ** 2).mean() / 2
-                      * a.probe / a.reference_samples)
     cp, _ = ctx.camera_pass(*a.size)
     obj = np.full(a.size[0] * a.size[1], -1)
     obj[cp.pix] = cp.surf.obj
@@ -96,8 +90,8 @@ def main(argv=None):
           f"(area points {a.area_samples if a.area_samples is not None else area}), against "
           f"traced@{a.reference_samples}; {int(mask.sum())} reflector pixels")
     print(f"MSE {mse.mean():.4g} = variance {var.mean():.4g} + bias^2 and the reference's "
-          f"noise {rest.mean():.4g}; the reference's noise alone {ref_noise:.4g} (traced@"
-          f"{a.probe} x2), so bias^2 {rest.mean() - ref_noise:.4g}")
+          f"noise {rest.mean():.4g}; the reference's noise alone {ref_noise:.4g} (its halves' "
+          f"difference), so bias^2 {rest.mean() - ref_noise:.4g}")
     print("| object | pixels | MSE | variance | share of MSE |")
     print("|---|---:|---:|---:|---:|")
     rows = {}

@@ -39,6 +39,7 @@ from preview.report.analysis import (
     compare_kernels,
     compare_rungs,
     interpolate_time,
+    less_reference_noise,
     speedup_at_equal_error,
 )
 from preview.report.command import register
@@ -56,5 +57,5 @@ __all__ = [
     "compare_kernels", "compare_rungs", "draw_error_vs_time", "interpolate_time",
     "machine_info", "markdown", "markdown_table", "plot_error_vs_time", "print_summary",
     "reference_image", "reference_sources", "register", "run_report", "scene_hash",
-    "side_by_side", "speedup_at_equal_error",
+    "side_by_side", "speedup_at_equal_error", "less_reference_noise",
 ]

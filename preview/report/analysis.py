@@ -110,20 +110,42 @@ def compare_kernels(rows: Rows, hit_lighting) -> dict:
             "per_samples": per}
 
 
-def speedup_at_equal_error(rows: Rows, c: ReportRow, bake_seconds) -> dict:
-    """Per metric: how much longer tracing takes to reach the error of cache row `c`, over
-    `c`'s time (with its bake, with the bake reused, and for the reflection pass alone)."""
-    traced = rows.curve("traced", None, None)
-    out = {}
-    for metric in METRICS:
-        error = getattr(c, metric)
-        tt, extra = interpolate_time([(r.seconds, getattr(r, metric)) for r in traced], error)
-        tr, _ = interpolate_time([(r.seconds_reflect, getattr(r, metric)) for r in traced], error)
-        out[metric] = {
-            "cache_error": error, "traced_seconds_at_equal_error": tt, "extrapolated": extra,
+def less_reference_noise(rmse, noise_mse):
+    """What an RMSE measured against a noisy reference would be against the noise-free
+    image: the reference's noise is independent of the render's error, so it adds its mean
+    square `noise_mse` to every MSE; sqrt(rmse^2 - noise_mse), None where the error is
+    within the reference's noise (unresolved)."""
+    left = rmse * rmse - noise_mse
+    return math.sqrt(left) if left > 0 else None
+
+
+def _speedup(traced, c: ReportRow, bake_seconds, error_of) -> dict:
+    """How much longer tracing takes to reach `c`'s error (`error_of(row)`) than `c` takes."""
+    error = error_of(c)
+    tt, extra = interpolate_time([(r.seconds, error_of(r) or 0.0) for r in traced],
+                                 error or 0.0)
+    tr, _ = interpolate_time([(r.seconds_reflect, error_of(r) or 0.0) for r in traced],
+                             error or 0.0)
+    return {"cache_error": error, "traced_seconds_at_equal_error": tt, "extrapolated": extra,
             "with_bake": tt / (c.seconds + bake_seconds) if tt else None,
             "bake_reused": tt / c.seconds if tt else None,
             "reflection_pass": tr / c.seconds_reflect if tr else None}
+
+
+def speedup_at_equal_error(rows: Rows, c: ReportRow, bake_seconds, reference_noise=None) -> dict:
+    """Per metric: how much longer tracing takes to reach the error of cache row `c`, over
+    `c`'s time (with its bake, with the bake reused, and for the reflection pass alone).
+    With the reference's own noise (`reference_noise`, its mean square on the reflector
+    pixels) also ``rmse_less_reference_noise``: the same on every RMSE less that noise
+    (`less_reference_noise`; traced rows whose error it leaves unresolved drop out)."""
+    traced = rows.curve("traced", None, None)
+    out = {metric: _speedup(traced, c, bake_seconds, lambda r, m=metric: getattr(r, m))
+           for metric in METRICS}
+    if reference_noise:
+        out["rmse_less_reference_noise"] = {
+            **_speedup(traced, c, bake_seconds,
+                       lambda r: less_reference_noise(r.rmse, reference_noise)),
+            "reference_noise_mse": reference_noise}
     return out
 
 
@@ -165,7 +187,7 @@ def compare_rungs(rows: Rows, kernel, default, bake_seconds: dict) -> dict:
     return out
 
 
-def claim_and_speedup(rows: Rows, bake_seconds, kernel, hit_lighting):
+def claim_and_speedup(rows: Rows, bake_seconds, kernel, hit_lighting, reference_noise=None):
     """The paper's claim (cache@16 with `kernel` on rung `hit_lighting`, vs traced@64) and the
     speedups at equal error; `bake_seconds` is that rung's bake."""
     c = rows["cache", kernel, hit_lighting, CACHE_SAMPLES]
@@ -183,7 +205,7 @@ def claim_and_speedup(rows: Rows, bake_seconds, kernel, hit_lighting):
     claim["holds"] = claim["error_at_most_traced_rmse"] and claim["faster_with_bake"]
     claim["holds_bake_reused"] = claim["error_at_most_traced_rmse"] and claim["faster_bake_reused"]
     speedup = {"kernel": kernel, "hit_lighting": hit_lighting, "cache_samples": CACHE_SAMPLES,
-               **speedup_at_equal_error(rows, c, bake_seconds)}
+               **speedup_at_equal_error(rows, c, bake_seconds, reference_noise)}
     speedup["with_bake"] = speedup["rmse"]["with_bake"]
     speedup["bake_reused"] = speedup["rmse"]["bake_reused"]
     speedup["at_traced_samples"] = {"with_bake": t.seconds / (c.seconds + bake_seconds),

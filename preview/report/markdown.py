@@ -138,6 +138,23 @@ def _allocation_line(rows) -> str | None:
             f"traced rows take their count everywhere.")
 
 
+def _reference_noise(ref, claim) -> str:
+    """The reference line's account of its own noise (`reference.noise_of_halves`)."""
+    noise = ref.get("noise_mse")
+    if noise is None:
+        return ""
+    share = noise / max(claim["cache_rmse"] ** 2, 1e-300)
+    return (f"; its own noise, from its two independent halves: MSE {noise:.3g}, "
+            f"{share:.0%} of cache@{claim['cache_samples']}'s (it adds to every row's; "
+            "the speedup below is also given on errors less it)")
+
+
+def _less_noise(sp) -> str:
+    less = sp.get("rmse_less_reference_noise")
+    return (f" ({fmt(less['bake_reused'])}x on errors less the reference's noise)"
+            if less else "")
+
+
 def markdown(report) -> str:
     m, ref, b, c, sp = (report["machine"], report["reference"], report["bake"], report["claim"],
                         report["speedup"])
@@ -151,7 +168,8 @@ def markdown(report) -> str:
         f"- Scene: `{report['scene']}` (content hash `{report['scene_hash'][:16]}`), "
         f"{w}x{h}, seed {report['seed']}.",
         f"- Reference: ray-traced, {ref['samples']} samples, {fmt(ref['seconds'])} s "
-        f"({'reused from' if ref['cached'] else 'saved to'} `{Path(ref['path']).name}`).",
+        f"({'reused from' if ref['cached'] else 'saved to'} `{Path(ref['path']).name}`)"
+        f"{_reference_noise(ref, c)}.",
         f"- Machine: {m['platform']}; {m['cpu']}; {m['cores']} cores "
         f"({m['usable_cores']} usable); Python {m['python']}, numpy {m['numpy']}, "
         f"flip-evaluator {m['flip_evaluator']}.",
@@ -191,10 +209,14 @@ def markdown(report) -> str:
         "| reflection pass alone |",
         "|---|---:|---:|---:|---:|---:|",
     ]
-    for metric in ("rmse", "flip"):
+    names = {"rmse": "RMSE", "flip": "FLIP",
+             "rmse_less_reference_noise": "RMSE less the reference's noise"}
+    for metric, name in names.items():
+        if metric not in sp:  # (no noise known: a one-sample reference, an old report)
+            continue
         s = sp[metric]
-        lines.append(f"| {metric.upper()}{' (extrapolated)' if s['extrapolated'] else ''} | "
-                     f"{s['cache_error']:.4g} | {fmt(s['traced_seconds_at_equal_error'])} | "
+        lines.append(f"| {name}{' (extrapolated)' if s['extrapolated'] else ''} | "
+                     f"{fmt(s['cache_error'], 4)} | {fmt(s['traced_seconds_at_equal_error'])} | "
                      f"{fmt(s['with_bake'])}x | {fmt(s['bake_reused'])}x | "
                      f"{fmt(s['reflection_pass'])}x |")
     stalls = rmse_stalls(rows)
@@ -266,8 +288,9 @@ def print_summary(report, stream=None):
     print(f"bake: {bakes}; claim at {w}x{h} (cache@{c['cache_samples']}, {c['hit_lighting']} "
           f"hit lighting, error <= traced@{c['traced_samples']}, faster with the bake): "
           f"{_verdict(c)}; speedup at equal RMSE: "
-          f"{fmt(sp['with_bake'])}x with bake, {fmt(sp['bake_reused'])}x bake reused; "
-          f"closer kernel: {report['kernels']['closer']}; closer rung: {rv['closer']}, "
+          f"{fmt(sp['with_bake'])}x with bake, {fmt(sp['bake_reused'])}x bake reused"
+          f"{_less_noise(sp)}; closer kernel: {report['kernels']['closer']}; "
+          f"closer rung: {rv['closer']}, "
           f"faster rung (speed against error): {rv['faster']}", file=stream)
     print(f"wrote {report['files']['markdown']}, {report['files']['json']}, "
           f"{report['files']['plot']}, {report['files']['side_by_side']}", file=stream)

@@ -246,7 +246,8 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
         rows.add(_row(method, k, r, s, timed[method, k, r, s],
                       bake_seconds[r] if r else 0.0, mask))
 
-    claim, speedup = claim_and_speedup(rows, bake_seconds[rung], kernel, rung)
+    claim, speedup = claim_and_speedup(rows, bake_seconds[rung], kernel, rung,
+                                       ref_info["noise_mse"])
     files = {"markdown": str(out / "report.md"), "json": str(out / "report.json"),
              "plot": str(out / "error_vs_time.png"),
              "side_by_side": str(out / "side_by_side.png"),
