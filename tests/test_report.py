@@ -441,16 +441,17 @@ def test_scene_hash_follows_content(ball_scene_dict, mesh_dir):
 
 def test_reference_is_two_halves_whose_difference_is_its_noise(tiny, tmp_path):
     """The reference is the sample-weighted mean of two traced renders on seeds of their
-    own, and its noise (what it adds to every row's MSE) their difference's mean square over
-    1 / n1 + 1 / n2, times 1 / N: checked against the renders themselves, and on made-up
-    halves of known variance (the mean of two halves of variance v each has v / 2)."""
+    own (the rows' seed + 1 and + 2), and its noise (what it adds to every row's MSE) their
+    difference's mean square over 1 / n1 + 1 / n2, times 1 / N: checked against the renders
+    themselves, and on made-up halves of known variance (the mean of two halves of variance
+    v each has v / 2)."""
     from preview import reflect
     from preview.report.reference import halves, noise_of_halves
 
     scene, _out, rep = tiny
     ref = rep["reference"]
     ctx = reflect.Context.build(scene)
-    a, b = (reflect.render(ctx, "traced", 8, size=SIZE, seed=s) for s in (0, 1))
+    a, b = (reflect.render(ctx, "traced", 8, size=SIZE, seed=s) for s in (1, 2))
     with np.load(ref["path"]) as z:
         image, mask = z["image"], z["reflector"]
     assert np.allclose(image, (a.image.astype(np.float64) + b.image) / 2, atol=1e-6)

@@ -7,8 +7,8 @@ and reuses it on the next run. A file that cannot be read, or holds another size
 rendered again. An EXR of it is written beside it for looking at.
 
 Its own noise is part of every error measured against it: independent of a row's error, it
-adds its mean square to every row's MSE (at 1024 samples on the kitchen, 640x360, about a
-sixth of cache@16's). So the reference is two independent half renders averaged, and their
+adds its mean square to every row's MSE (at 1024 samples on the kitchen, 640x360, 12% of
+cache@16's). So the reference is two independent half renders averaged, and their
 difference says exactly how much (`noise_of_halves`; the report then gives the speedup on
 errors less it). Extrapolating a cheap probe's variance as 1 / N instead overstated it by
 1.45x at 1024 samples (the kitchen's 1024- and 4096-sample references differ by less than
@@ -50,9 +50,10 @@ def reference_image(ctx, size, samples, seed, directory, digest, progress=None):
     """The traced reference: loaded from `directory` when this scene/size/samples/seed was
     rendered before, else rendered and saved there. Returns (dict, image, reflector); the
     dict's ``noise_mse`` is the reference's own noise (`noise_of_halves`; None for one
-    sample): it is rendered as two independent halves (seeds `seed` and `seed` + 1) and
-    their sample-weighted mean, so that what its own noise adds to every error measured
-    against it is known, not guessed (a file from before, without it, is rendered again)."""
+    sample): it is rendered as two independent halves (seeds `seed` + 1 and `seed` + 2,
+    streams no row at `seed` draws from) and their sample-weighted mean, so that what its
+    own noise adds to every error measured against it is known, not guessed (a file from
+    before, without it, is rendered again)."""
 
     w, h = size
     key = f"{digest[:16]}-{w}x{h}-s{samples}-seed{seed}"
@@ -71,9 +72,9 @@ def reference_image(ctx, size, samples, seed, directory, digest, progress=None):
             pass  # unreadable, or from before the halves: render it again
     t0 = time.perf_counter()
     n1, n2 = halves(samples)
-    b = render(ctx, "traced", n2, size=size, seed=seed + 1, progress=progress)
+    b = render(ctx, "traced", n2, size=size, seed=seed + 2, progress=progress)
     if n1:
-        a = render(ctx, "traced", n1, size=size, seed=seed, progress=progress)
+        a = render(ctx, "traced", n1, size=size, seed=seed + 1, progress=progress)
         image = ((n1 * a.image.astype(np.float64) + n2 * b.image) / samples).astype(np.float32)
         noise, rays = noise_of_halves(a.image, b.image, samples, b.reflector), a.rays + b.rays
     else:
