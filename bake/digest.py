@@ -1,6 +1,8 @@
 """Content digests: what a value *is*, hashed, so a stored result can tell whether its inputs
-changed. Dataclasses, dicts, sequences, numpy arrays and scalars are hashed by content, in a
-fixed order; a field named ``path`` (where a scene file lives, not what it is) is skipped.
+changed. Dataclasses, dicts, sequences, sets, numpy arrays and scalars are hashed by
+content, in a fixed order (a set's members by their own digests, sorted: a set's iteration
+order, and so its repr, changes from one process to the next with Python's string hashing);
+a field named ``path`` (where a scene file lives, not what it is) is skipped.
 Used by the cache's stale check (`bake.pipeline.fingerprint`) and the report's reference key.
 """
 
@@ -32,6 +34,11 @@ def feed(h, value) -> None:
         for v in value:
             feed(h, v)
         h.update(b"]")
+    elif isinstance(value, (set, frozenset)):
+        h.update(b"(")
+        for member in sorted(digest(v) for v in value):
+            h.update(member.encode())
+        h.update(b")")
     elif isinstance(value, np.ndarray):
         a = np.ascontiguousarray(value)
         h.update(f"{a.dtype.str}{a.shape}".encode())

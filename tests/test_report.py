@@ -13,6 +13,8 @@ import math
 import os
 import shutil
 import stat
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -493,6 +495,21 @@ def test_speedup_on_errors_less_the_reference_noise():
                   if r.rmse ** 2 > loud)
     want = R.speedup_at_equal_error(kept, kept["cache", "footprint", "material", 16], 3.0)
     assert got["bake_reused"] == pytest.approx(want["rmse"]["bake_reused"])
+
+
+def test_reference_key_is_the_same_in_every_process():
+    """Regression: an object's visibility is a frozenset, whose iteration order (and repr,
+    which the digest hashed) follows Python's per-process string hashing, so the kitchen's
+    key changed from one run to the next and the report re-rendered a reference it had
+    (minutes at 1024 samples). Four hash seeds, one key."""
+    code = ("from bake.scene.load import load_scene; "
+            "from preview.report.digest import scene_hash; "
+            f"print(scene_hash(load_scene({str(ROOT / 'assets' / 'kitchen.toml')!r})))")
+    keys = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           check=True, cwd=ROOT,
+                           env={**os.environ, "PYTHONHASHSEED": str(seed)}).stdout.strip()
+            for seed in range(4)}
+    assert len(keys) == 1 and len(next(iter(keys))) == 64
 
 
 def test_interpolate_time():
