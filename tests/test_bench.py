@@ -18,6 +18,7 @@ from preview.bench import bake as bench_bake
 from preview.bench import bake_memory as bench_bake_memory
 from preview.bench import brickmap as bench_brickmap
 from preview.bench import hair as bench_hair
+from preview.bench import hits as bench_hits
 from preview.bench import noise as bench_noise
 from preview.bench import scaling as bench_scaling
 from preview.bench import tiles as bench_tiles
@@ -312,6 +313,37 @@ def test_tile_allocation_spends_its_budget_where_variance_falls_most():
     assert choice == {(0, 0): 0, (0, 1): 2, (0, 2): 0}  # 1 + 4 + 1 = 6 rays: a mean of 2
     v, rays = bench_tiles.variance_of(choice, predicted, count, ladder)
     assert rays == 2.0 and v == 1.0 + 2.5 + 0.1
+
+
+def test_hits(potato, tmp_path, capsys):
+    """Reads against shading at the table's reflection hits on the potato scene: a row per
+    object hit, each with positive means; the flat wall, lit evenly, reads within 15% of its
+    shading (the counter and backsplash of the kitchen: within 1.2%); the hits and the
+    near-field ones are at most the rays traced; a wrong object, band or a missing cache is
+    a usage error."""
+    from bake.cli import main as bake_main
+
+    cache = tmp_path / "potato.rcache"
+    assert bake_main([str(potato), "-o", str(cache), "--rate", "0.03"]) == 0
+    args = [str(potato), "--cache", str(cache), "--size", "48x27", "--object", "table",
+            "--samples", "4", "--shade-samples", "8"]
+    got, near = bench_hits.main(args)
+    out = capsys.readouterr().out
+    machine_line(out)
+    assert "wall" in got  # (at 48x27 and 4 rays the table's other hits are near field)
+    for n, shaded, read, _share in got.values():
+        assert n > 0 and shaded > 0 and read > 0
+    n, shaded, read, _ = got["wall"]
+    assert abs(read / shaded - 1) < 0.15, (read, shaded)
+    table = [ln for ln in out.splitlines() if ln.startswith("| ")]
+    assert len(table) == 1 + len(got)
+    pixels = int(re.search(r"\((\d+) pixels\)", out).group(1))
+    assert sum(v[0] for v in got.values()) + near <= pixels * 4
+    for bad in (["--object", "nothing"], ["--rows", "0.5,0.2"]):
+        with pytest.raises(SystemExit):
+            bench_hits.main(args + bad)
+    with pytest.raises(SystemExit):
+        bench_hits.main([str(potato), "--object", "table", "--size", "48x27"])
 
 
 def test_noise(potato, tmp_path, capsys):
