@@ -13,9 +13,10 @@ The rays are the cached pass's stand-ins' (a groom's coarse strands): the traced
 traces the full groom, so a groom's row compares the read with the stand-in's shading.
 
 Measured with it (kitchen, 640x360, the pot's upper half, cache@16, 16 shading samples):
-the pot's reflection of itself reads 17.7% under its shading, the board 35%, the pan 24%,
-nearly all of the upper pot's bias (-0.0025 of -0.0027) and none of it from the footprint
-(halving the filter radius left it), the reuse or the relief filtering.
+flat surfaces read within 1.2% of their shading, the pot seen in itself 17% under it (most
+of the upper pot's bias), the board 34%, the pan 23%. Split further (README, "Where the bias
+is, read by read"): the pot's inner floor shares its voxels and normal bin with the
+counter 4 mm below, and the board's top is mixed with the counter by the filter radius.
 
 Rerun: `python -m preview.bench.hits [SCENE] --cache FILE --object NAME [--rows 0,1]
 [--size 320x180] [--samples 16] [--shade-samples 16] [--seed 1]`. Not a test: it prints
