@@ -471,6 +471,27 @@ def level_seed(seed) -> int:
     return (int(seed) * 0x85EBCA6B + 0x2545F491) & 0xFFFFFFFF
 
 
+def near_field_radius(scene, brickmap) -> float:
+    """The footprint under which a cached pass shades a hit instead of reading it
+    (`Scene.near_field` finest voxels): there the reflection is sharper than the cache holds."""
+    return scene.near_field * brickmap.voxel_size(len(brickmap.levels) - 1)
+
+
+def read_at_hits(scene, brickmap, hs: Surface, wo, r, tan_view, seed):
+    """Radiance (n, 3) the cache returns at reflection hits `hs` seen along -`wo`: the read
+    with filter radius `r`, then on the ``material`` rung the hit's material for the ray's
+    own direction (`hit_lighting.at_hit`; `seed`: the batch's light patterns). The ray
+    stands for a cone of directions, as wide (`tan_view` = r / h) as the read's filter,
+    whose hits spread over the filter's footprint: relief finer than it is averaged into a
+    spread of normals."""
+    values, _coverage = lookup(brickmap, hs.P, r, N=hs.N, level_seed=level_seed(seed))
+    if cache_rung(brickmap) != "material":
+        return values
+    detailed = filtered_detail(scene, hs, r)
+    return at_hit(scene, detailed.surface, wo, values, tan_view=tan_view,
+                  slope_var=detailed.slope_var, seed=seed)
+
+
 def _sharpness(scene, method, surf, lobe: Lobe):
     """Per reflector point, which of its hits are traced and shaded instead of read
     (`reflect_kernels.split_hits`' NEVER / ALWAYS / BY_SAMPLE), and its trace_below (deg).
@@ -505,8 +526,7 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     moff, roff, soff = buf.moff[: k + 1], buf.roff[: k + 1], buf.soff[: k + 1]
     # the near field (`Scene.near_field`) is shaded: there the lobe's footprint is narrower
     # than the cache's finest voxel
-    near = ctx.scene.near_field * brickmap.voxel_size(len(brickmap.levels) - 1) \
-        if method == "cache" else 0.0
+    near = near_field_radius(ctx.scene, brickmap) if method == "cache" else 0.0
     split_hits(s, hits.prim, hits.u, hits.v, hits.t, d, lobe.R, ls.tan_theta, sharp, below,
                KERNEL_CODES[kernel], near, geometry.tri_stand_in, buf.bucket[:n], moff, roff,
                soff, buf.miss_d, buf.read_prim, buf.read_u, buf.read_v, buf.read_r,
@@ -525,16 +545,8 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
     if n_read:
         hs = geometry.surface_at(buf.read_prim[:n_read], buf.read_u[:n_read],
                                       buf.read_v[:n_read], out=buf.read_surf)
-        r = buf.read_r[:n_read]
-        read_L, _coverage = lookup(brickmap, hs.P, r, N=hs.N, level_seed=level_seed(seed))
-        if cache_rung(brickmap) == "material":  # the hit's material, for this ray's direction
-            # the ray stands for a cone of directions, as wide (r / h) as the read's filter,
-            # whose hits spread over the filter's footprint: relief finer than it is averaged
-            # into a spread of normals
-            detailed = filtered_detail(ctx.scene, hs, r)
-            read_L = at_hit(ctx.scene, detailed.surface, buf.read_wo[:n_read], read_L,
-                            tan_view=buf.read_tan_view[:n_read], slope_var=detailed.slope_var,
-                            seed=seed)
+        read_L = read_at_hits(ctx.scene, brickmap, hs, buf.read_wo[:n_read],
+                              buf.read_r[:n_read], buf.read_tan_view[:n_read], seed)
     clock["lookup"] += time.perf_counter() - t0
     clock["hits_read"] += n_read
     clock["hits_shaded"] += n_shade

@@ -27,13 +27,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from bake.cache.brickmap import lookup
 from bake.machine import describe
-from bake.render.hit_lighting import at_hit, cache_rung, pattern_seed
+from bake.render.hit_lighting import pattern_seed
 from bake.render.lobes import face_forward, filter_radius, reflection_lobe, trace_lobe
-from bake.render.shade import filtered_detail, shade, with_detail
+from bake.render.shade import shade, with_detail
 from preview.bench.common import cache_bench_parser, load_cache_bench
-from preview.reflect import level_seed
+from preview.reflect import near_field_radius, read_at_hits
 
 
 def _band(text):
@@ -74,15 +73,11 @@ def compare(ctx, brickmap, cp, rows, samples, shade_samples, seed):
     hs = ctx.reflected.hits_surface(ls.hits)  # the hit rows only, in order
     d, rep = ls.d[hit], ls.rep[hit]
     h = ls.hits.t[hit] * np.einsum("ij,ij->i", d, lobe.R[rep])
-    near = scene.near_field * brickmap.voxel_size(len(brickmap.levels) - 1)
-    far = ~(h * ls.tan_theta[hit] < near)
+    far = ~(h * ls.tan_theta[hit] < near_field_radius(scene, brickmap))
     hs, d, h, rep = hs.subset(far), d[far], h[far], rep[far]
     r = filter_radius(scene.kernel, h, ls.tan_theta[hit][far], samples)
-    read, _coverage = lookup(brickmap, hs.P, r, N=hs.N, level_seed=level_seed(seed))
-    if cache_rung(brickmap) == "material":
-        detail = filtered_detail(scene, hs, r)
-        read = at_hit(scene, detail.surface, -d, read, tan_view=r / np.maximum(h, 1e-300),
-                      slope_var=detail.slope_var, seed=pattern_seed(seed, 0))
+    read = read_at_hits(scene, brickmap, hs, -d, r, r / np.maximum(h, 1e-300),
+                        pattern_seed(seed, 0))
     read = np.asarray(read, np.float64)[:, :3]
     shaded = np.asarray(shade(scene, ctx.visible, with_detail(scene, hs), -d, rng,
                               light_samples=shade_samples, ao_samples=shade_samples),
