@@ -43,7 +43,7 @@ def cmd_render(args):
         result = render(ctx, args.method, args.samples, brickmap=brickmap, cone_deg=args.cone,
                         kernel=args.kernel, size=args.size, seed=args.seed,
                         progress=progress.stage("reflect"), reuse_neighbours=args.reuse,
-                        allocation=args.allocate)
+                        allocation=args.allocate, smoothing=args.smooth)
     image = result.component(args.component)
     write_image(out, image)
     other = out.with_suffix(".png" if out.suffix.lower() == ".exr" else ".exr")
@@ -90,6 +90,9 @@ def build_parser():
     r.add_argument("--reuse", type=count, default=None,
                    help="neighbours whose samples each reflector pixel reuses (0: none; "
                         "default: the cache method reuses, traced does not)")
+    r.add_argument("--smooth", type=count, default=None,
+                   help="a-trous levels of lobe-guided smoothing after the reuse (0: none; "
+                        "default: the cache method smooths, traced does not)")
     r.add_argument("--cache", default=None)
     r.add_argument("--allow-stale", action="store_true",
                    help="read a cache whose scene changed since the bake (warns)")

@@ -81,6 +81,7 @@ from preview.allocate import (
     ray_cost,
 )
 from preview.reuse import NEIGHBOURS, SharedSamples, reuse
+from preview.smoothing import LEVELS, smooth
 
 # Rays per chunk of the pass. On the workers (one chunk each at a time) 2^16: the kitchen's
 # 320x180 s = 4 pass (the viewer's first progressive steps) 0.15 s against 0.24 s at 2^18,
@@ -260,9 +261,10 @@ def _batches(counts: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _clock() -> dict:
-    """A pass's (or a chunk's) tally: wall seconds turning hits into radiance and in
-    spatial reuse, and the hits read and shaded."""
-    return {"lookup": 0.0, "reuse": 0.0, "hits_read": 0, "hits_shaded": 0}
+    """A pass's (or a chunk's) tally: wall seconds turning hits into radiance, in spatial
+    reuse and in smoothing, and the hits read and shaded."""
+    return {"lookup": 0.0, "reuse": 0.0, "smoothing": 0.0, "hits_read": 0,
+            "hits_shaded": 0}
 
 
 def _run_batches(ctx, method, brickmap, kernel, rs, rwo, lobe: Lobe, sharp, below, counts,
@@ -327,15 +329,22 @@ def default_reuse(method: str) -> int:
     return NEIGHBOURS if method == "cache" else 0
 
 
+def default_smoothing(method: str) -> int:
+    """A-trous levels of lobe-guided smoothing (`preview.smoothing`) unless told: the cache
+    method's default; none for the traced reference."""
+    return LEVELS if method == "cache" else 0
+
+
 def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=None,
            kernel=None, size=None, seed=0, progress=None, reuse_neighbours=None,
-           allocation=None) -> Render:
+           allocation=None, smoothing=None) -> Render:
     """Render the scene's camera view with reflections traced ('traced') or cached ('cache').
     `reuse_neighbours`: how many neighbouring pixels' samples each pixel reuses (None: the
     method's `default_reuse`; 0: none). `allocation`: 'uniform' (`samples` rays for every
     reflector pixel) or 'objects' (at most `samples`, fewer for a reflector object whose
     reflection a pilot finds quiet: `preview.allocate`); None: the method's
-    `default_allocation`."""
+    `default_allocation`. `smoothing`: a-trous levels of lobe-guided smoothing after reuse
+    (`preview.smoothing`; None: the method's `default_smoothing`; 0: none)."""
     if method not in ("traced", "cache"):
         raise ValueError(f"method must be 'traced' or 'cache', got {method!r}")
     if samples < 1:
@@ -358,6 +367,9 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     lobe = reflection_lobe(scene, rs, rwo, cone_deg)
     sharp, below = _sharpness(scene, method, rs, lobe)
     neighbours = default_reuse(method) if reuse_neighbours is None else int(reuse_neighbours)
+    levels = default_smoothing(method) if smoothing is None else int(smoothing)
+    if levels < 0:
+        raise ValueError(f"smoothing must be 0 or more levels, got {levels}")
     mode = default_allocation(method) if allocation is None else allocation
     if mode not in ALLOCATIONS:
         raise ValueError(f"allocation must be one of {ALLOCATIONS}, got {allocation!r}")
@@ -377,18 +389,24 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     counts = alloc.samples[order]
     reflected = np.zeros((len(rpix), 3))
     kept = SharedSamples(len(rpix), counts, origin=rs.P.mean(axis=0) if len(rpix) else
-                         (0.0, 0.0, 0.0)) if neighbours > 0 else None
+                         (0.0, 0.0, 0.0)) if neighbours > 0 or levels > 0 else None
     _run_batches(ctx, method, brickmap, kernel, rs, rwo, lobe, sharp, below, counts,
                  lambda b: (np.random.default_rng([seed, b]), pattern_seed(seed, b)), clock,
                  reflected, kept, progress)
+    # cached pixels whose every ray is shaded (lobes sharper than trace_below) stay as the
+    # traced reference has them (asked of the traced method, every pixel takes part)
+    eligible = sharp != ALWAYS if method == "cache" else None
+    nearest = kept.nearest(rs.P) if kept is not None else None
     if neighbours > 0:
-        # cached pixels whose every ray is shaded (lobes sharper than trace_below) stay as
-        # the traced reference has them (asked of the traced method, every pixel reuses)
-        eligible = sharp != ALWAYS if method == "cache" else None
         t0 = time.perf_counter()
         reflected = reuse(reflected, kept, counts, rpix, w, h, rs, rwo, lobe,
-                          neighbours=neighbours, seed=seed, eligible=eligible)
+                          neighbours=neighbours, seed=seed, eligible=eligible, nearest=nearest)
         clock["reuse"] = time.perf_counter() - t0
+    if levels > 0:
+        t0 = time.perf_counter()
+        reflected = smooth(reflected, rpix, w, h, rs, lobe, nearest, levels=levels,
+                           eligible=eligible)
+        clock["smoothing"] = time.perf_counter() - t0
     if moved:  # back to the camera pass's order
         back = np.empty_like(order)
         back[order] = np.arange(len(order))
@@ -399,7 +417,7 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
                    stats={"method": method, "samples": samples, "kernel": kernel,
                           "hit_lighting": cache_rung(brickmap) if method == "cache" else None,
                           "reflector_pixels": int(len(rpix)),
-                          "reuse_neighbours": neighbours,
+                          "reuse_neighbours": neighbours, "smoothing_levels": levels,
                           # how the samples were shared out over the reflectors, their
                           # realised mean per pixel and each object's count (by name)
                           "allocation": mode, "samples_mean": alloc.mean,
@@ -423,6 +441,8 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
                           "seconds_reflect_in_lookup": clock["lookup"],
                           # spatial reuse of the samples (`preview.reuse`), after the pass
                           "seconds_reflect_in_reuse": clock["reuse"],
+                          # lobe-guided smoothing (`preview.smoothing`), after the reuse
+                          "seconds_reflect_in_smoothing": clock["smoothing"],
                           # reflection hits read from the cache and shaded (traced: all)
                           "hits_read": clock["hits_read"], "hits_shaded": clock["hits_shaded"],
                           "seconds_in_embree": cp.seconds_in_embree + ctx.embree_seconds()

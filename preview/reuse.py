@@ -150,14 +150,12 @@ def _seen_from(g, S, i):
 
 
 @njit(parallel=True, cache=True)
-def _own_densities(G, miss, start, S, nearest):
+def _own_densities(G, miss, start, S):
     """Fill the columns of S that the pass did not (`SharedSamples`: x and L are there) for
     the samples of every point j (columns start[j] to start[j + 1]): hit, 1 / |x - P_j|^2 and their
-    density in j's own lobe (0 outside what the lobe's pdf says: mirrored under the surface);
-    per point, nearest[j], its nearest kept hit (inf: none)."""
+    density in j's own lobe (0 outside what the lobe's pdf says: mirrored under the surface)."""
     for j in prange(G.shape[0]):
         g = _row(G, j)
-        best = np.inf
         for i in range(start[j], start[j + 1]):
             if miss[i]:
                 e0, e1, e2, length = S[_SX, i], S[_SX + 1, i], S[_SX + 2, i], _ONE
@@ -166,11 +164,20 @@ def _own_densities(G, miss, start, S, nearest):
                 e0, e1, e2 = S[_SX, i] - g[_P], S[_SX + 1, i] - g[_P + 1], S[_SX + 2, i] - g[_P + 2]
                 d2 = e0 * e0 + e1 * e1 + e2 * e2
                 S[_SHIT, i], S[_SINV2, i] = _ONE, _ONE / d2 if d2 > _ZERO else _ZERO
-                length = math.sqrt(d2)
-                best = min(best, length)
-                length = max(length, _TINY)
+                length = max(math.sqrt(d2), _TINY)
             S[_SSRC, i] = _pdf(g, e0, e1, e2, length)
-        nearest[j] = best
+
+
+@njit(parallel=True, cache=True)
+def _nearest_hits(P, miss, start, S, out):
+    """out[j]: the distance from P[j] (less the samples' origin) to its nearest kept hit."""
+    for j in prange(P.shape[0]):
+        best = np.inf
+        for i in range(start[j], start[j + 1]):
+            if not miss[i]:
+                e0, e1, e2 = S[_SX, i] - P[j, 0], S[_SX + 1, i] - P[j, 1], S[_SX + 2, i] - P[j, 2]
+                best = min(best, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+        out[j] = best
 
 
 @njit(cache=True, inline="always", fastmath=_FAST)
@@ -403,6 +410,15 @@ class SharedSamples:
         """The rows of pixels first..stop-1."""
         return slice(int(self.start[first]), int(self.start[stop]))
 
+    def nearest(self, P) -> np.ndarray:
+        """(k,) each pixel's distance from its point P (k, 3) to its nearest kept hit (inf:
+        none): where the parallax between neighbouring pixels is largest (`reuse`,
+        `preview.smoothing`)."""
+        out = np.empty(len(self.kept))
+        rel = np.ascontiguousarray(np.asarray(P, np.float64) - self.origin, F)
+        _nearest_hits(rel, self.miss, self.start, self.S, out)
+        return out
+
     @property
     def X(self) -> np.ndarray:
         return self.S[_SX:_SX + 3].T
@@ -441,7 +457,8 @@ def point_records(surf, wo, lobe, origin=(0.0, 0.0, 0.0)) -> np.ndarray:
 
 
 def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, *,
-          neighbours=NEIGHBOURS, radius=RADIUS, baseline=None, seed=0, eligible=None):
+          neighbours=NEIGHBOURS, radius=RADIUS, baseline=None, seed=0, eligible=None,
+          nearest=None):
     """Each reflector pixel's mean reflected radiance (k,3) with its neighbours' samples
     reused (the module docstring); `mean` is its own s samples' mean (s: one count, or one
     per pixel), `rpix` the pixels
@@ -450,7 +467,8 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     and shaded (a lobe sharper than its trace_below) keeps its own mean, as the traced
     reference has it. `neighbours`: how many of the pixels within `radius` each pixel
     reuses on average, before the tests (each pair drawn with probability neighbours over
-    the disk's pixel count; as many or more: all of them)."""
+    the disk's pixel count; as many or more: all of them). `nearest`: `samples.nearest`
+    of the pixels' points, where the caller has it."""
     k = len(rpix)
     out = np.empty((k, 3))
     if k == 0 or neighbours <= 0 or samples.slots == 0:
@@ -459,11 +477,10 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     index = np.full(width * height, -1, np.int64)
     index[rpix] = np.arange(k)
     G = point_records(surf, wo, lobe, samples.origin)
-    S, nearest = samples.S, np.empty(k)
-    start, kept = samples.start, samples.kept
-    _own_densities(G, samples.miss, start, S, nearest)
-    # the lobe's angular half-width as a tangent: the cone's, or about 2 alpha for GGX
-    spread = np.where(lobe.is_ggx, 2.0 * lobe.alpha, np.tan(lobe.theta))
+    S, start, kept = samples.S, samples.start, samples.kept
+    _own_densities(G, samples.miss, start, S)
+    nearest = samples.nearest(surf.P) if nearest is None else nearest
+    spread = lobe.spread()
     px, py = (rpix % width).astype(np.int64), (rpix // width).astype(np.int64)
     offsets = disk_offsets(radius)
     chance = min(1.0, float(neighbours) / max(len(offsets), 1))

@@ -94,3 +94,26 @@ def gl():
         return create_context()
     except ViewerError as e:
         pytest.skip(f"no EGL OpenGL 4.3 context: {e}")
+
+
+BALL_SIZE = (64, 36)
+
+
+@pytest.fixture(scope="module")
+def ball(tmp_path_factory):
+    """A ball on a glossy floor (contacts, silhouettes and misses) at BALL_SIZE: its context,
+    a bake and the traced reference at 256 samples (spatial reuse and smoothing are measured
+    against it)."""
+    from bake.pipeline.bakery import bake_scene
+    from preview.reflect import Context, render
+
+    mesh_dir = tmp_path_factory.mktemp("ball")
+    trimesh.creation.box(extents=[4.0, 0.1, 4.0]).export(mesh_dir / "floor.obj")
+    trimesh.creation.icosphere(subdivisions=3, radius=0.5).export(mesh_dir / "ball.obj")
+    d = ball_on_floor(mesh_dir)
+    d["camera"]["resolution"] = list(BALL_SIZE)
+    scene = scene_from_dict(d, mesh_dir / "ball.toml")
+    ctx = Context.build(scene)
+    bm = bake_scene(scene, rate=0.02, geometry=ctx.visible).brickmap
+    ref = render(ctx, "traced", 256, size=BALL_SIZE, seed=99)
+    return ctx, bm, ref

@@ -216,16 +216,17 @@ def _ctx(g, rung="radiance"):
 
 @pytest.mark.parametrize("rung", ["radiance", "material"])
 def test_cached_reflection_of_a_coarse_groom_matches_the_full_one(rung):
+    # unsmoothed (`preview.smoothing`): the yardstick is the 16-sample noise of the pass
     full = _ctx(1.0, rung)
     bm = bake_scene(full.scene, geometry=full.visible).brickmap
-    ref = render(full, "cache", 16, brickmap=bm)
+    ref = render(full, "cache", 16, brickmap=bm, smoothing=0)
     coarse = _ctx(0.1, rung)
     assert len(coarse.reflected.F) < 0.2 * len(full.reflected.F)
     t0 = time.perf_counter()
-    img = render(coarse, "cache", 16, brickmap=bm)
+    img = render(coarse, "cache", 16, brickmap=bm, smoothing=0)
     t_coarse = time.perf_counter() - t0
     bare = Context(coarse.scene, coarse.visible, Geometry(coarse.scene, [0, 1]))  # no fur
-    no_fur = render(bare, "cache", 16, brickmap=bm).image
+    no_fur = render(bare, "cache", 16, brickmap=bm, smoothing=0).image
     # The pixels whose reflection shows fur: where removing the fur changes them.
     mask = ref.reflector & (np.abs(no_fur - ref.image).max(axis=2) > 1e-3)
     assert mask.sum() > 50
@@ -235,7 +236,8 @@ def test_cached_reflection_of_a_coarse_groom_matches_the_full_one(rung):
     print(f"relative RMSE g=0.1 vs g=1 on {int(mask.sum())} fur pixels: {err:.4f} (no fur: "
           f"{err_bare:.4f}); render {t_coarse:.2f} s vs {ref.seconds:.2f} s; trace (embree) "
           f"{coarse.reflected.tracer.seconds:.3f} s vs {full.reflected.tracer.seconds:.3f} s")
-    err_seed = rmse(ref.image, render(full, "cache", 16, brickmap=bm, seed=1).image,
+    err_seed = rmse(ref.image, render(full, "cache", 16, brickmap=bm, seed=1,
+                                      smoothing=0).image,
                     mask) / scale
     print(f"  16-sample noise (another seed, g=1): {err_seed:.4f}")
     assert err < 1.25 * err_seed  # coarse geometry costs no more than the sampling noise

@@ -37,7 +37,7 @@ def baked(ball_scene_dict, mesh_dir):
 def _cached(ctx, bm, d, mesh_dir, near_field):
     scene = _scene(d, mesh_dir, near_field)
     return render(Context(scene, ctx.visible, ctx.reflected), "cache", 8, brickmap=bm,
-                  size=SIZE, seed=3, reuse_neighbours=0)
+                  size=SIZE, seed=3, reuse_neighbours=0, smoothing=0)
 
 
 def test_a_near_field_wider_than_every_read_is_the_traced_render(baked, ball_scene_dict,

@@ -183,9 +183,10 @@ def test_fused_pass_equals_the_reference(mesh_dir, monkeypatch, rung, bins):
     monkeypatch.setattr(reflect_module, "RAYS_PER_BATCH", 1000)
     for method, s, kernel in (("cache", 16, "footprint"), ("cache", 5, "paper"),
                               ("traced", 16, None), ("traced", 3, None)):
-        # the pass before spatial reuse (`preview.reuse`, tested on its own)
+        # the pass before spatial reuse and smoothing (`preview.reuse`, `preview.smoothing`,
+        # tested on their own)
         new = render(ctx, method, s, brickmap=bm, kernel=kernel, size=size, seed=3,
-                     reuse_neighbours=0)
+                     reuse_neighbours=0, smoothing=0)
         old, misses, shaded = reference_render(ctx, method, s, brickmap=bm, kernel=kernel,
                                                size=size, seed=3)
         n_refl = int(new.reflector.sum())

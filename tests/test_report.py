@@ -601,14 +601,15 @@ def test_rows_carry_the_reflection_pass_shares_and_the_table_prints_them(tiny):
         if r.method == "vct":
             assert shares is None
             continue
-        embree, lookup, reused = shares
+        embree, lookup, reused, smoothed = shares
         assert 0 < embree <= 1 and 0 < lookup <= 1
         if r.method == "cache":
-            assert reused > 0 and embree + lookup + reused <= 1 + 1e-9, r
+            assert reused > 0 and smoothed > 0 and r.smoothing_levels > 0
+            assert embree + lookup + reused + smoothed <= 1 + 1e-9, r
         else:
-            assert reused == 0
+            assert reused == 0 and smoothed == 0 and r.smoothing_levels == 0
     table = (out / "report.md").read_text()
-    assert "| of it: embree / lookup / reuse |" in table
+    assert "| of it: embree / lookup / reuse / smoothing |" in table
     c16 = rows["cache", rep["claim"]["kernel"], rep["claim"]["hit_lighting"], 16]
     printed = " / ".join(f"{100 * x:.0f}%" for x in c16.reflect_shares())
     assert f"| {printed} |" in table

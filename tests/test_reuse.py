@@ -31,9 +31,9 @@ from preview.reuse import (
     point_records,
     reuse,
 )
-from tests.conftest import ball_on_floor
+from tests.conftest import BALL_SIZE, ball_on_floor
 
-SIZE = (64, 36)
+SIZE = BALL_SIZE
 
 
 def _plane_pixels(n, obj=None):
@@ -212,22 +212,6 @@ def test_environment_alone_reads_back_exactly(mesh_dir):
                                rtol=1e-5)
 
 
-@pytest.fixture(scope="module")
-def ball(tmp_path_factory):
-    import trimesh
-
-    mesh_dir = tmp_path_factory.mktemp("reuse")
-    trimesh.creation.box(extents=[4.0, 0.1, 4.0]).export(mesh_dir / "floor.obj")
-    trimesh.creation.icosphere(subdivisions=3, radius=0.5).export(mesh_dir / "ball.obj")
-    d = ball_on_floor(mesh_dir)
-    d["camera"]["resolution"] = list(SIZE)
-    scene = scene_from_dict(d, mesh_dir / "ball.toml")
-    ctx = Context.build(scene)
-    bm = bake_scene(scene, rate=0.02, geometry=ctx.visible).brickmap
-    ref = render(ctx, "traced", 256, size=SIZE, seed=99)
-    return ctx, bm, ref
-
-
 def test_kept_samples_are_the_pixels_samples(ball, monkeypatch):
     """With every sample kept (s = SHARED), the kept radiance averages to each pixel's own
     mean, and the kept hits lie on the reflected geometry (the ball, or the floor)."""
@@ -262,9 +246,11 @@ def test_reuse_lowers_the_error_and_keeps_the_mean(ball):
     ctx, bm, ref = ball
     m = ref.reflector
     seeds = range(4)
-    plain = [render(ctx, "cache", 16, brickmap=bm, size=SIZE, seed=s, reuse_neighbours=0)
-             for s in seeds]
-    reused = [render(ctx, "cache", 16, brickmap=bm, size=SIZE, seed=s) for s in seeds]
+    # smoothing (`preview.smoothing`) off in both: the reuse alone
+    plain = [render(ctx, "cache", 16, brickmap=bm, size=SIZE, seed=s, reuse_neighbours=0,
+                    smoothing=0) for s in seeds]
+    reused = [render(ctx, "cache", 16, brickmap=bm, size=SIZE, seed=s, smoothing=0)
+              for s in seeds]
     e_plain = np.mean([rmse(ref.image, r.image, m) for r in plain])
     e_reused = np.mean([rmse(ref.image, r.image, m) for r in reused])
     assert e_reused < 0.8 * e_plain, (e_reused, e_plain)

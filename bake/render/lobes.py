@@ -71,6 +71,11 @@ class Lobe:
     alpha: np.ndarray  # (n,) GGX roughness
     reflectivity: np.ndarray  # (n,)
 
+    def spread(self) -> np.ndarray:
+        """(n,) the lobe's angular half-width as a tangent: the cone's, about 2 alpha for
+        GGX (its reflected directions spread twice its half vectors')."""
+        return np.where(self.is_ggx, 2.0 * self.alpha, np.tan(self.theta))
+
     def subset(self, rows) -> Lobe:
         return Lobe(*(take_rows(x, rows) for x in (self.R, self.is_ggx, self.theta,
                                                      self.alpha, self.reflectivity)))

@@ -31,7 +31,7 @@ from bake.machine import describe
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT = ROOT / "assets" / "kitchen.toml"
 STAGES = ("seconds", "seconds_primary", "seconds_reflect", "seconds_reflect_in_embree",
-          "seconds_reflect_in_lookup", "seconds_reflect_in_reuse")
+          "seconds_reflect_in_lookup", "seconds_reflect_in_reuse", "seconds_reflect_in_smoothing")
 
 
 def steal_jiffies() -> int | None:

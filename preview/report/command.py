@@ -48,7 +48,7 @@ def cmd_report(args):
                         reference_samples=args.reference_samples, repeats=args.repeats,
                         seed=args.seed, progress=progress, hit_lighting=args.hit_lighting,
                         rungs=args.rungs, hard_cases=args.hard_cases,
-                        reuse_neighbours=args.reuse)
+                        reuse_neighbours=args.reuse, smoothing=args.smooth)
     if args.json:
         print(json.dumps(report))
     else:
@@ -78,4 +78,8 @@ def register(sub):
     p.add_argument("--reuse", type=count, default=None,
                    help="neighbours whose samples each cached pixel reuses (0: none; default "
                         "the cache method's, preview.reuse); traced rows never reuse")
+    p.add_argument("--smooth", type=count, default=None,
+                   help="a-trous levels of lobe-guided smoothing of the cached rows (0: none; "
+                        "default the cache method's, preview.smoothing); traced rows never "
+                        "smooth")
     p.set_defaults(func=cmd_report)

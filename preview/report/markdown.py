@@ -32,7 +32,8 @@ def fmt(x, digits=3):
 
 def markdown_table(report) -> str:
     lines = ["| method | kernel | hit lighting | samples | time (s) | reflection pass (s) "
-             "| of it: embree / lookup / reuse | time + bake (s) | rays | RMSE | FLIP |",
+             "| of it: embree / lookup / reuse / smoothing | time + bake (s) | rays | RMSE "
+             "| FLIP |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in Rows.from_dicts(report["rows"]):
         with_bake = fmt(r.seconds_with_bake) if r.uses_bake else ""
@@ -126,6 +127,16 @@ def _reuse_line(rows) -> str:
             f"`preview.reuse`); traced rows average their own samples only.")
 
 
+def _smoothing_line(rows) -> str:
+    """How the cache rows smoothed their reflections (`preview.smoothing`)."""
+    levels = sorted({r.smoothing_levels for r in rows if r.method == "cache"})
+    if levels in ([], [0]):
+        return "- Smoothing: none."
+    return (f"- Smoothing (cache rows): {', '.join(map(str, levels))} a-trous level(s) over "
+            f"the pixels whose lobes see the same reflection (`preview.smoothing`); traced "
+            f"rows are not smoothed.")
+
+
 def _allocation_line(rows) -> str | None:
     """Where the cache rows took fewer samples than their count (`preview.allocate`)."""
     means = {r.samples: r.samples_mean for r in rows
@@ -180,6 +191,7 @@ def markdown(report) -> str:
         f"Errors on the "
         f"{next(iter(rows)).reflector_pixels:,} reflector pixels only.",
         _reuse_line(rows),
+        _smoothing_line(rows),
         *filter(None, [_allocation_line(rows)]),
         "",
         f"**Bake** (one run per hit-lighting rung): "

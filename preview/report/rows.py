@@ -51,13 +51,17 @@ class ReportRow:
     reflector_pixels: int
     # neighbours whose samples each pixel reused (`preview.reuse`); 0 for traced rows
     reuse_neighbours: int = 0
+    # a-trous levels of lobe-guided smoothing (`preview.smoothing`); 0 for traced rows
+    smoothing_levels: int = 0
     # of the reflection pass (medians over the runs, wall seconds as `render --json` has
     # them): inside embree, turning hits into radiance (the cache read and the rung's at-hit
     # evaluation; traced: the shading, its shadow and AO rays included, so it overlaps the
-    # embree figure), and the spatial reuse; 0 where a method does not report them (vct)
+    # embree figure), the spatial reuse and the smoothing; 0 where a method does not
+    # report them (vct)
     seconds_reflect_in_embree: float = 0.0
     seconds_reflect_in_lookup: float = 0.0
     seconds_reflect_in_reuse: float = 0.0
+    seconds_reflect_in_smoothing: float = 0.0
     # reflection rays per reflector pixel on average (`preview.allocate`: the cache rows
     # take fewer where a pilot finds a reflector quiet; 0 where unknown, vct)
     samples_mean: float = 0.0
@@ -71,10 +75,11 @@ class ReportRow:
     def key(self) -> tuple[str, str | None, str | None, int]:
         return (*self.curve_key, self.samples)
 
-    def reflect_shares(self) -> tuple[float, float, float] | None:
-        """(embree, lookup, reuse) as fractions of the reflection pass; None if unknown."""
+    def reflect_shares(self) -> tuple[float, float, float, float] | None:
+        """(embree, lookup, reuse, smoothing) as fractions of the reflection pass; None if
+        unknown."""
         parts = (self.seconds_reflect_in_embree, self.seconds_reflect_in_lookup,
-                 self.seconds_reflect_in_reuse)
+                 self.seconds_reflect_in_reuse, self.seconds_reflect_in_smoothing)
         if self.seconds_reflect <= 0 or not any(parts):
             return None
         return tuple(p / self.seconds_reflect for p in parts)

@@ -68,18 +68,20 @@ REPORT_FIELDS = ("scene", "scene_hash", "size", "seed", "samples", "repeats", "m
                  "camera_pass", "seconds", "cone_tracing")
 
 
-def _render(ctx, method, samples, *, brickmap, kernel, size, seed, progress, reuse_neighbours):
+def _render(ctx, method, samples, *, brickmap, kernel, size, seed, progress, reuse_neighbours,
+            smoothing):
     """One render of a row: the ray methods (`preview.reflect.render`) or the cone march
-    (`preview.vct.render_vct`: no kernel, seed or reuse; its samples are sub-cones)."""
+    (`preview.vct.render_vct`: no kernel, seed, reuse or smoothing; its samples are
+    sub-cones)."""
     if method == "vct":
         return render_vct(ctx, samples, brickmap=brickmap, size=size, progress=progress)
     return render(ctx, method, samples, brickmap=brickmap, kernel=kernel, size=size, seed=seed,
-                  progress=progress, reuse_neighbours=reuse_neighbours)
+                  progress=progress, reuse_neighbours=reuse_neighbours, smoothing=smoothing)
 
 
 # the reflection pass's figures a row keeps, as `render --json` names them
 _REFLECT_PARTS = ("seconds_reflect", "seconds_reflect_in_embree", "seconds_reflect_in_lookup",
-                  "seconds_reflect_in_reuse")
+                  "seconds_reflect_in_reuse", "seconds_reflect_in_smoothing")
 
 
 @dataclass
@@ -92,6 +94,7 @@ class _Timed:
     flip: float
     rays: int
     reuse_neighbours: int
+    smoothing_levels: int
     samples_mean: float
     runs: list = field(default_factory=list)
     parts: dict = field(default_factory=lambda: {k: [] for k in _REFLECT_PARTS})
@@ -116,6 +119,7 @@ def _timed_rounds(plan, repeats, render_row, ref, mask, keep):
             if round_ == 0:
                 timed[row] = _Timed(rmse(ref, r.image, mask), flip(ref, r.image, mask),
                                     int(r.rays), int(r.stats.get("reuse_neighbours", 0)),
+                                    int(r.stats.get("smoothing_levels", 0)),
                                     float(r.stats.get("samples_mean", 0.0)))
                 if keep(row):
                     images[row] = r.image
@@ -131,7 +135,8 @@ def _row(method, kernel, hit_lighting, samples, t: _Timed, bake_seconds, mask) -
                      seconds=sec, seconds_runs=t.runs, seconds_reflect=med["seconds_reflect"],
                      seconds_with_bake=sec + bake_seconds if method != "traced" else sec,
                      rays=t.rays, rmse=t.rmse, flip=t.flip, reflector_pixels=int(mask.sum()),
-                     reuse_neighbours=t.reuse_neighbours, samples_mean=t.samples_mean,
+                     reuse_neighbours=t.reuse_neighbours,
+                     smoothing_levels=t.smoothing_levels, samples_mean=t.samples_mean,
                      **{k: med[k] for k in _REFLECT_PARTS[1:]})
 
 
@@ -161,7 +166,7 @@ def _bake_info(bake) -> dict:
 def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
                reference_samples=DEFAULT_REFERENCE_SAMPLES, repeats=1, seed=0, progress=None,
                bake=None, kernels=KERNELS, hit_lighting=None, rungs=HIT_LIGHTING,
-               hard_cases=False, reuse_neighbours=None) -> dict:
+               hard_cases=False, reuse_neighbours=None, smoothing=None) -> dict:
     """Run the sweep and write report.md/json and the figures into out_dir; returns the dict.
 
     `scene` is a path or a loaded Scene; `bake` an existing BakeResult to reuse for the rung
@@ -169,7 +174,8 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
     `hit_lighting` the rung the claim is made for (default: the scene's); `rungs` those
     swept (default: all); `reuse_neighbours` the cache rows' spatial reuse (None: the cache
     method's default; traced rows never reuse: they are the curve the cache is measured
-    against)."""
+    against); `smoothing` the cache rows' a-trous levels (`preview.smoothing`; None: the
+    cache method's default; traced rows never smooth)."""
 
     t_start = time.perf_counter()
     if not isinstance(scene, (str, os.PathLike)):
@@ -237,7 +243,8 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
         label = f"{method}{'/' + k if k else ''}{'/' + r if r else ''} {s}"
         return _render(ctx, method, s, brickmap=bakes[r].brickmap if r else None, kernel=k,
                        size=size, seed=seed, progress=stage(label),
-                       reuse_neighbours=reuse_neighbours if method == "cache" else 0)
+                       reuse_neighbours=reuse_neighbours if method == "cache" else 0,
+                       smoothing=smoothing if method == "cache" else 0)
 
     timed, kept = _timed_rounds(plan, repeats, render_row, ref, mask, shown.__contains__)
     images = {shown[row]: image for row, image in kept.items()}

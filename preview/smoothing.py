@@ -1,0 +1,184 @@
+"""Lobe-guided smoothing of the cached reflection term: what spatial reuse leaves, averaged
+over the neighbours that see what the pixel sees.
+
+After reuse (`preview.reuse`) the kitchen's cached error at 16 samples is still nearly all
+noise (640x360, 3 seeds against traced@1024: variance 66e-6 of MSE 79e-6), 93% of it on the
+scratched steel counter, where each ray lands on the lit backsplash or on an object in front
+of it. Reuse reaches 3 pixels; the reflection a pixel sees is smooth over its lobe's
+footprint at the nearest thing it reflects, often tens of pixels, except where the mirror
+direction changes: the scratches turn it by more than the lobe's width from one pixel to the
+next, so a plain spatial filter blurs them away (a 5x5 box on the counter: MSE x13).
+
+So the filter is an edge-avoiding a-trous transform (Dammertz et al. 2010, "Edge-avoiding
+A-Trous Wavelet Transform for fast Global Illumination Filtering"): `LEVELS` passes of the
+5x5 B3-spline kernel with holes (steps 1, 2, 4: 29 pixels across), whose edge-stopping
+weights are the reflection's own. Pixel q counts for p with weight
+
+    h(dx) h(dy) exp(-|P_q - P_p|^2 / (2 F^2) - |R_q - R_p|^2 / (2 (KR t)^2))
+
+- F = min over the two of `FOOTPRINT` x t x the nearest kept hit: a pixel shifted by
+  a small part of its lobe's footprint on the nearest thing it reflects sees the same
+  reflection; at a contact the footprint, and the filter, shrink to nothing;
+- t = min of the two lobes' half-widths as tangents (`Lobe.spread`), and R the mirror
+  directions: two pixels whose lobes point within `KR` of their width of each other
+  integrate nearly the same directions (a scratch's pixels share one, so the filter runs
+  along the scratch);
+- and, as reuse requires, the same object, normals within 25 degrees, and neither off the
+  other's tangent plane by more than its distance along it (a step, a crease).
+Weights are normalised, so a constant reflection reads back exactly, and no pixel takes
+anything from another object; a mirror lobe (t = 0) keeps its own value. It is a biased
+estimator (it trades noise for blur where the tests let it average what differs), measured
+against the traced reference: on the kitchen (640x360, 3 seeds against traced@1024) cache@16
+MSE 79.0e-6 -> 57.0e-6 and FLIP 0.0165 -> 0.0150; at 4 samples 459e-6 -> 254e-6, at 64
+45.9e-6 -> 37.0e-6 (README, "Smoothing"). Tried and not kept: a first-order regression on the
+mirror direction (the scratches are not linear in it: MSE x2.2), stopping on the values'
+difference over their variance (SVGF's, no lower than these weights alone), a wider R
+tolerance (0.2: MSE x1.4 at 3 levels), a narrower (0.03: 62.2e-6).
+The traced reference does not smooth by default: it is what the cache is measured against.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from bake.render.lobes import Lobe
+
+LEVELS = 3  # a-trous passes (steps 1, 2, 4): the cache method's default
+FOOTPRINT = 0.5  # the spatial scale over the lobe's footprint at the nearest hit
+KR = 0.06  # largest mirror-direction difference, in lobe widths (the Gaussian's sigma)
+_COS_NORMALS = np.float32(math.cos(math.radians(25.0)))
+_B3 = np.array([1 / 16, 1 / 4, 3 / 8, 1 / 4, 1 / 16], np.float32)
+# The kernel runs over image planes, one field each (float32), so that for each of a level's
+# 25 offsets a row of pixels and its neighbours are contiguous: branch-free (masks instead
+# of `if`), LLVM vectorizes the row loop (a record per pixel with the tests as branches
+# took 85 ms a level on the kitchen, one thread; these planes 8-9). `_FAST` lets it reorder.
+_FAST = {"reassoc", "contract", "nsz", "arcp"}
+_PX, _NG, _R, _IF, _IR, _OBJ = 0, 3, 6, 9, 10, 11
+_PLANES = 12
+_ONE, _ZERO = np.float32(1.0), np.float32(0.0)
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _falloff(e):
+    """exp(-e) as (1 - e/8)^8 (0 past e = 8): without a libm call per pixel, which would
+    keep the loop scalar; within 0.02 of exp, and compact."""
+    u = max(_ONE - np.float32(0.125) * e, _ZERO)
+    u *= u
+    u *= u
+    return u * u
+
+
+@njit(parallel=True, cache=True, fastmath=_FAST, error_model="numpy")
+def _atrous(step, F, src, dst):
+    """One a-trous pass with holes of `step` pixels over the planes F (`_PLANES`, H, W):
+    point, geometric normal, mirror direction, 1 / (2 F^2), 1 / (2 (KR t)^2) and object (-1
+    where the pixel does not take part), of the radiance src (3, H, W) into dst (3, H, W)
+    where F's object is not -1."""
+    H, W = F.shape[1], F.shape[2]
+    centre = _B3[2] * _B3[2]
+    for yy in prange(H):
+        # unsigned indices: numba wraps a possibly negative signed one lane by lane, which
+        # keeps LLVM from loading consecutive pixels as one vector
+        y = np.uint64(yy)
+        acc = np.empty((4, W), np.float32)
+        for x in range(W):  # the pixel itself: its own weight, no test
+            for c in range(3):
+                acc[c, x] = centre * src[c, y, x]
+            acc[3, x] = centre
+        for j in range(5):
+            if yy + (j - 2) * step < 0 or yy + (j - 2) * step >= H:
+                continue
+            qy = np.uint64(yy + (j - 2) * step)
+            for i in range(5):
+                dx = (i - 2) * step
+                lo, hi = max(0, -dx), min(W, W - dx)
+                if (i == 2 and j == 2) or hi <= lo:
+                    continue
+                kw = _B3[i] * _B3[j]
+                first, qfirst = np.uint64(lo), np.uint64(lo + dx)
+                for t in range(hi - lo):
+                    x, qx = first + np.uint64(t), qfirst + np.uint64(t)
+                    e0 = F[_PX, qy, qx] - F[_PX, y, x]
+                    e1 = F[_PX + 1, qy, qx] - F[_PX + 1, y, x]
+                    e2 = F[_PX + 2, qy, qx] - F[_PX + 2, y, x]
+                    d2 = e0 * e0 + e1 * e1 + e2 * e2
+                    nn = F[_NG, y, x] * F[_NG, qy, qx] + F[_NG + 1, y, x] * F[_NG + 1, qy, qx] \
+                        + F[_NG + 2, y, x] * F[_NG + 2, qy, qx]
+                    off_p = abs(e0 * F[_NG, y, x] + e1 * F[_NG + 1, y, x] + e2 * F[_NG + 2, y, x])
+                    off_q = abs(e0 * F[_NG, qy, qx] + e1 * F[_NG + 1, qy, qx]
+                                + e2 * F[_NG + 2, qy, qx])
+                    off = max(off_p, off_q)
+                    rr = _ONE - (F[_R, y, x] * F[_R, qy, qx] + F[_R + 1, y, x] * F[_R + 1, qy, qx]
+                                 + F[_R + 2, y, x] * F[_R + 2, qy, qx])
+                    e = d2 * max(F[_IF, y, x], F[_IF, qy, qx]) \
+                        + np.float32(2.0) * max(rr, _ZERO) * max(F[_IR, y, x], F[_IR, qy, qx])
+                    # q's object is -1 where it does not take part: no pixel that does has it
+                    ok = (F[_OBJ, qy, qx] == F[_OBJ, y, x]) & (nn >= _COS_NORMALS) \
+                        & (np.float32(2.0) * off * off <= d2)
+                    w = kw * _falloff(e) * np.float32(ok)
+                    acc[0, x] += w * src[0, qy, qx]
+                    acc[1, x] += w * src[1, qy, qx]
+                    acc[2, x] += w * src[2, qy, qx]
+                    acc[3, x] += w
+        for x in range(W):
+            if F[_OBJ, y, x] >= _ZERO:
+                for c in range(3):
+                    dst[c, y, x] = acc[c, x] / acc[3, x]
+
+
+@njit(parallel=True, cache=True)
+def _scatter(rpix, width, P, Ng, R, inv_f, inv_r, obj, L, F, out):
+    """The points' fields into their pixels of the planes F and their radiance into out."""
+    for j in prange(rpix.shape[0]):
+        y, x = rpix[j] // width, rpix[j] % width
+        for c in range(3):
+            F[_PX + c, y, x] = P[j, c]
+            F[_NG + c, y, x] = Ng[j, c]
+            F[_R + c, y, x] = R[j, c]
+            out[c, y, x] = L[j, c]
+        F[_IF, y, x], F[_IR, y, x], F[_OBJ, y, x] = inv_f[j], inv_r[j], obj[j]
+
+
+def smooth(reflected, rpix, width, height, surf, lobe: Lobe, nearest, *, levels=LEVELS,
+           footprint=FOOTPRINT, kr=KR, eligible=None) -> np.ndarray:
+    """The reflector pixels' reflected radiance (k, 3) smoothed (the module docstring):
+    `reflected` each pixel's estimate, `rpix` the pixels (flat, row-major, in `reflected`'s
+    order), `surf`/`lobe` their surface and lobe records, `nearest` (k,) the distance to each
+    pixel's nearest kept hit (inf: none, all misses). `eligible` (k,) bool: the pixels that
+    take part (default all); the others keep their value and lend nothing."""
+    reflected = np.asarray(reflected, np.float64)
+    k = len(rpix)
+    if k == 0 or levels <= 0:
+        return reflected.copy()
+    t = lobe.spread()
+    take = np.ones(k, bool) if eligible is None else np.asarray(eligible, bool).copy()
+    take &= t > 0
+    # F and KR t as the reciprocals the kernel multiplies by, capped where float32 would
+    # overflow (a mirror lobe does not take part; a footprint of inf, all misses, gives 0)
+    # (only where the pixel takes part: t = 0 times a nearest hit of inf is no number)
+    f = np.where(take, footprint * t * np.where(take, nearest, 1.0), 1.0)
+    with np.errstate(over="ignore", divide="ignore"):
+        inv_f = np.minimum(1.0 / (2.0 * f * f), 1e30)
+        inv_r = np.minimum(1.0 / (2.0 * (kr * np.where(take, t, 1.0)) ** 2), 1e30)
+    # positions about the pixels' centre: float32 holds them to 6e-8 of their size
+    P = np.asarray(surf.P, np.float64)
+    P = P - P.mean(axis=0)
+    obj = np.where(take, np.asarray(surf.obj, np.float64), -1.0)
+    F = np.zeros((_PLANES, height, width), np.float32)
+    F[_OBJ] = -1.0
+    # two buffers the levels alternate between, zero where no pixel takes part (a weight of
+    # 0 times what lies there must be 0)
+    L = np.zeros((2, 3, height, width), np.float32)
+    _scatter(np.asarray(rpix, np.int64), width, P, np.asarray(surf.Ng, np.float64),
+             np.asarray(lobe.R, np.float64), inv_f, inv_r, obj, reflected, F, L[0])
+    L[1] = L[0]
+    for level in range(int(levels)):
+        _atrous(1 << level, F, L[level % 2], L[(level + 1) % 2])
+    y, x = np.divmod(np.asarray(rpix, np.int64), width)
+    result = L[int(levels) % 2][:, y, x].T.astype(np.float64)
+    # pixels that did not take part keep their value to the bit (float32 planes round it)
+    result[~take] = reflected[~take]
+    return result
