@@ -4,10 +4,11 @@ over the neighbours that see what the pixel sees.
 After reuse (`preview.reuse`) the kitchen's cached error at 16 samples is still nearly all
 noise (640x360, 3 seeds against traced@1024: variance 66e-6 of MSE 79e-6), 93% of it on the
 scratched steel counter, where each ray lands on the lit backsplash or on an object in front
-of it. Reuse reaches 3 pixels; the reflection a pixel sees is smooth over its lobe's
-footprint at the nearest thing it reflects, often tens of pixels, except where the mirror
-direction changes: the scratches turn it by more than the lobe's width from one pixel to the
-next, so a plain spatial filter blurs them away (a 5x5 box on the counter: MSE x13).
+of it. Reuse reaches 3 pixels. Two pixels whose lobes point the same way from nearly the same
+place integrate nearly the same directions, so each estimates the other's reflection; what
+tells them apart is the mirror direction (the scratches turn it by more than the lobe's width
+from one pixel to the next: a plain 5x5 box on the counter took its MSE x13) and parallax
+(a shift of P seen from a surface at distance h turns the directions by |dP| / h).
 
 So the filter is an edge-avoiding a-trous transform (Dammertz et al. 2010, "Edge-avoiding
 A-Trous Wavelet Transform for fast Global Illumination Filtering"): `LEVELS` passes of the
@@ -16,25 +17,32 @@ weights are the reflection's own. Pixel q counts for p with weight
 
     h(dx) h(dy) exp(-|P_q - P_p|^2 / (2 F^2) - |R_q - R_p|^2 / (2 (KR t)^2))
 
-- F = min over the two of `FOOTPRINT` x t x the nearest kept hit: a pixel shifted by
-  a small part of its lobe's footprint on the nearest thing it reflects sees the same
-  reflection; at a contact the footprint, and the filter, shrink to nothing;
-- t = min of the two lobes' half-widths as tangents (`Lobe.spread`), and R the mirror
-  directions: two pixels whose lobes point within `KR` of their width of each other
-  integrate nearly the same directions (a scratch's pixels share one, so the filter runs
-  along the scratch);
+- t = the narrower of the two lobes' half-widths as tangents (`Lobe.spread`), R the mirror
+  directions: lobes within a few hundredths of their width of each other (a scratch's
+  pixels share one, so the filter runs along the scratch);
+- F = `FOOTPRINT` x t x the nearer of the two nearest kept hits (`SharedSamples.nearest`):
+  an eighth of the lobe in parallax, seen from the nearest thing either pixel reflects; at
+  a contact the filter shrinks to the pixel; where every kept ray missed (the environment,
+  at infinity) there is no parallax;
 - and, as reuse requires, the same object, normals within 25 degrees, and neither off the
   other's tangent plane by more than its distance along it (a step, a crease).
 Weights are normalised, so a constant reflection reads back exactly, and no pixel takes
-anything from another object; a mirror lobe (t = 0) keeps its own value. It is a biased
-estimator (it trades noise for blur where the tests let it average what differs), measured
-against the traced reference: on the kitchen (640x360, 3 seeds against traced@1024) cache@16
-MSE 79.0e-6 -> 57.0e-6 and FLIP 0.0165 -> 0.0150; at 4 samples 459e-6 -> 254e-6, at 64
-45.9e-6 -> 37.0e-6 (README, "Smoothing"). Tried and not kept: a first-order regression on the
-mirror direction (the scratches are not linear in it: MSE x2.2), stopping on the values'
-difference over their variance (SVGF's, no lower than these weights alone), a wider R
-tolerance (0.2: MSE x1.4 at 3 levels), a narrower (0.03: 62.2e-6).
-The traced reference does not smooth by default: it is what the cache is measured against.
+anything from another object; a mirror lobe (t = 0), and a pixel whose rays are all traced
+(sharper than trace_below), keep their own value. Averaging shifted lobes blurs the
+reflection by their spread of directions: sigmas of 0.04 t and 0.125 t against a cone's own
+t / 2 per axis widen it by under 4%, so what the filter averages away is mostly noise.
+
+Measured (cache@16, 3 seeds, MSE / FLIP without -> with; kitchen 640x360 against
+traced@1024, shiny and potato 320x180 against traced@256): kitchen 79.0e-6 / 0.0165 ->
+62.5e-6 / 0.0152, shiny 287e-6 / 0.0211 -> 269e-6 / 0.0203, potato 1.37e-6 / 0.0033 ->
+0.84e-6 / 0.0033. Tuned on the kitchen alone (F at half the footprint, KR 0.06) it took the
+kitchen to 56.4e-6 but blurred the shiny objects' tight highlights in the lacquered table
+(751e-6 / 0.0239) and the potato's reflection in the floor (FLIP 0.0048): one scene's
+noise is another's detail. Tried and not kept: a first-order regression on the mirror
+direction (the scratches are not linear in it: MSE x2.2 on the kitchen), stopping on the
+values' difference over their variance (SVGF's; no lower than these weights alone on the
+kitchen). The traced reference does not smooth by default: it is what the cache is
+measured against.
 """
 
 from __future__ import annotations
@@ -47,8 +55,8 @@ from numba import njit, prange
 from bake.render.lobes import Lobe
 
 LEVELS = 3  # a-trous passes (steps 1, 2, 4): the cache method's default
-FOOTPRINT = 0.5  # the spatial scale over the lobe's footprint at the nearest hit
-KR = 0.06  # largest mirror-direction difference, in lobe widths (the Gaussian's sigma)
+FOOTPRINT = 0.125  # the spatial sigma over the lobe's footprint at the nearest hit
+KR = 0.04  # the mirror directions' sigma, in lobe widths
 _COS_NORMALS = np.float32(math.cos(math.radians(25.0)))
 _B3 = np.array([1 / 16, 1 / 4, 3 / 8, 1 / 4, 1 / 16], np.float32)
 # The kernel runs over image planes, one field each (float32), so that for each of a level's
@@ -149,6 +157,8 @@ def smooth(reflected, rpix, width, height, surf, lobe: Lobe, nearest, *, levels=
     order), `surf`/`lobe` their surface and lobe records, `nearest` (k,) the distance to each
     pixel's nearest kept hit (inf: none, all misses). `eligible` (k,) bool: the pixels that
     take part (default all); the others keep their value and lend nothing."""
+    if not (footprint > 0 and kr > 0):
+        raise ValueError(f"footprint and kr must be positive, got {footprint}, {kr}")
     reflected = np.asarray(reflected, np.float64)
     k = len(rpix)
     if k == 0 or levels <= 0:

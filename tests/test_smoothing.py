@@ -106,6 +106,14 @@ def test_mirror_directions_apart_by_much_more_than_the_tolerance_do_not_mix():
         assert (moved > 0.1) == mixes, (tilt, moved)
 
 
+def test_footprint_and_tolerance_must_be_positive():
+    rpix, surf, lobe = _plane()
+    values = np.ones((len(rpix), 3))
+    for bad in ({"footprint": 0.0}, {"kr": 0.0}, {"footprint": float("nan")}):
+        with pytest.raises(ValueError, match="must be positive"):
+            smooth(values, rpix, W, H, surf, lobe, np.full(len(rpix), np.inf), **bad)
+
+
 def test_a_footprint_under_a_pixel_keeps_every_value():
     """The nearest hit so close that the lobe's footprint there is far under the 1 mm between
     pixels (a contact): nothing is averaged."""
@@ -146,12 +154,14 @@ def test_pixels_in_any_order_and_no_levels():
 
 
 def test_smoothing_lowers_the_error_and_keeps_the_mean(ball):
-    """A ball on a glossy floor (contacts, silhouettes, misses), 16 samples against the
-    traced reference at 256: the smoothed render's RMSE is lower, its mean over seeds stays
-    within the noise of where the unsmoothed one is, and the traced method does not smooth."""
-    ctx, bm, ref = ball
+    """A ball on a glossy floor (contacts, silhouettes, misses) at 128x72 (at the fixture's
+    64x36 a pixel is wider than most footprints), 16 samples against the traced reference at
+    256: the smoothed render's RMSE is lower, its mean over seeds stays within the noise of
+    where the unsmoothed one is, and the traced method does not smooth."""
+    ctx, bm, _ = ball
+    size = (128, 72)
+    ref = render(ctx, "traced", 256, size=size, seed=99)
     m = ref.reflector
-    size = ref.image.shape[1], ref.image.shape[0]
     plain = [render(ctx, "cache", 16, brickmap=bm, size=size, seed=s, smoothing=0)
              for s in range(4)]
     smoothed = [render(ctx, "cache", 16, brickmap=bm, size=size, seed=s) for s in range(4)]
@@ -159,9 +169,7 @@ def test_smoothing_lowers_the_error_and_keeps_the_mean(ball):
     assert smoothed[0].stats["seconds_reflect_in_smoothing"] > 0
     e_plain = np.mean([rmse(ref.image, r.image, m) for r in plain])
     e_smooth = np.mean([rmse(ref.image, r.image, m) for r in smoothed])
-    # measured: 0.00328 -> 0.00294 (the floor reflects the ball from close by: the footprint
-    # keeps the filter small there)
-    assert e_smooth < 0.95 * e_plain, (e_smooth, e_plain)
+    assert e_smooth < 0.95 * e_plain, (e_smooth, e_plain)  # measured: 0.00250 -> 0.00228
     noise = np.sqrt(np.var([r.image for r in plain], axis=0, ddof=1)[m].mean())
     assert rmse(np.mean([r.image for r in plain], axis=0),
                 np.mean([r.image for r in smoothed], axis=0), m) < 0.5 * noise
