@@ -610,6 +610,7 @@ def test_rows_carry_the_reflection_pass_shares_and_the_table_prints_them(tiny):
             assert reused == 0 and smoothed == 0 and r.smoothing_levels == 0
     table = (out / "report.md").read_text()
     assert "| of it: embree / lookup / reuse / smoothing |" in table
+    assert "- Smoothing (cache rows): 3 a-trous level(s)" in table
     c16 = rows["cache", rep["claim"]["kernel"], rep["claim"]["hit_lighting"], 16]
     printed = " / ".join(f"{100 * x:.0f}%" for x in c16.reflect_shares())
     assert f"| {printed} |" in table

@@ -117,24 +117,29 @@ def cone_tracing_markdown(ct) -> list[str]:
     return lines
 
 
+def _cache_values(rows, attr) -> str | None:
+    """The cache rows' distinct values of `attr`, listed ("16, 28"); None where all are 0."""
+    values = sorted({getattr(r, attr) for r in rows if r.method == "cache"})
+    return None if values in ([], [0]) else ", ".join(map(str, values))
+
+
 def _reuse_line(rows) -> str:
     """How the cache rows reused their neighbours' samples (`preview.reuse`)."""
-    counts = sorted({r.reuse_neighbours for r in rows if r.method == "cache"})
-    if counts in ([], [0]):
+    counts = _cache_values(rows, "reuse_neighbours")
+    if counts is None:
         return "- Spatial reuse: none (each pixel averages its own samples)."
     return (f"- Spatial reuse (cache rows): each reflector pixel also weighs the samples of "
-            f"up to {', '.join(map(str, counts))} neighbouring pixels (pairwise MIS, "
-            f"`preview.reuse`); traced rows average their own samples only.")
+            f"up to {counts} neighbouring pixels (pairwise MIS, `preview.reuse`); traced rows "
+            f"average their own samples only.")
 
 
 def _smoothing_line(rows) -> str:
     """How the cache rows smoothed their reflections (`preview.smoothing`)."""
-    levels = sorted({r.smoothing_levels for r in rows if r.method == "cache"})
-    if levels in ([], [0]):
+    levels = _cache_values(rows, "smoothing_levels")
+    if levels is None:
         return "- Smoothing: none."
-    return (f"- Smoothing (cache rows): {', '.join(map(str, levels))} a-trous level(s) over "
-            f"the pixels whose lobes see the same reflection (`preview.smoothing`); traced "
-            f"rows are not smoothed.")
+    return (f"- Smoothing (cache rows): {levels} a-trous level(s) over the pixels whose lobes "
+            f"see the same reflection (`preview.smoothing`); traced rows are not smoothed.")
 
 
 def _allocation_line(rows) -> str | None:
