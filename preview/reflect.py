@@ -37,6 +37,10 @@ stages (owner and index arrays repeated per sample, `Surface.subset` copies, per
 passes for h, r and the footprint) used to cost more than the cache read;
 `tests/test_reflect_fused.py` keeps that implementation as the reference the images must
 equal.
+
+After the pass the cache method reuses each pixel's neighbours' samples (`preview.reuse`)
+and smooths what that leaves over the pixels whose lobes see the same reflection
+(`preview.smoothing`); the traced reference does neither unless asked.
 """
 
 from __future__ import annotations

@@ -216,9 +216,9 @@ def _ctx(g, rung="radiance"):
 
 @pytest.mark.parametrize("rung", ["radiance", "material"])
 def test_cached_reflection_of_a_coarse_groom_matches_the_full_one(rung):
-    # unsmoothed (`preview.smoothing`): the yardstick is the 16-sample noise of the pass
     full = _ctx(1.0, rung)
     bm = bake_scene(full.scene, geometry=full.visible).brickmap
+    # unsmoothed (`preview.smoothing`): the yardstick is the 16-sample noise of the pass
     ref = render(full, "cache", 16, brickmap=bm, smoothing=0)
     coarse = _ctx(0.1, rung)
     assert len(coarse.reflected.F) < 0.2 * len(full.reflected.F)
