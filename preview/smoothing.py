@@ -40,8 +40,8 @@ kitchen to 56.4e-6 but blurred the shiny objects' tight highlights in the lacque
 (751e-6 / 0.0239) and the potato's reflection in the floor (FLIP 0.0048): one scene's
 noise is another's detail. Tried and not kept: a first-order regression on the mirror
 direction (the scratches are not linear in it: MSE x2.2 on the kitchen), stopping on the
-values' difference over their variance (SVGF's; no lower than these weights alone on the
-kitchen). The traced reference does not smooth by default: it is what the cache is
+values' difference over their variance (SVGF's; with it, wider constants took the kitchen
+to 58.8e-6 and shiny to 250e-6 but the potato to 0.92e-6 / FLIP 0.0034). The traced reference does not smooth by default: it is what the cache is
 measured against.
 """
 
