@@ -8,8 +8,8 @@ of it. Reuse reaches 3 pixels. Two pixels whose lobes point the same way from ne
 place integrate nearly the same directions, so each estimates the other's reflection; what
 tells them apart is the mirror direction (the scratches turn it by more than the lobe's width
 from one pixel to the next: a tolerance of half to one lobe width took the kitchen's MSE
-x5 to x17) and parallax
-(a shift of P seen from a surface at distance h turns the directions by |dP| / h).
+x5 to x17) and parallax (a shift of P seen from a surface at distance h turns the
+directions by |dP| / h).
 
 So the filter is an edge-avoiding a-trous transform (Dammertz et al. 2010, "Edge-avoiding
 A-Trous Wavelet Transform for fast Global Illumination Filtering"): `LEVELS` passes of the
