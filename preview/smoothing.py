@@ -42,8 +42,8 @@ kitchen to 56.4e-6 but blurred the shiny objects' tight highlights in the lacque
 noise is another's detail. Tried and not kept: a first-order regression on the mirror
 direction (the scratches are not linear in it: MSE x2.2 on the kitchen), stopping on the
 values' difference over their variance (SVGF's; with it, wider constants took the kitchen
-to 58.8e-6 and shiny to 250e-6 but the potato to 0.92e-6 / FLIP 0.0034). The traced reference does not smooth by default: it is what the cache is
-measured against.
+to 58.8e-6 and shiny to 250e-6 but the potato to 0.92e-6 / FLIP 0.0034). The traced
+reference does not smooth by default: it is what the cache is measured against.
 """
 
 from __future__ import annotations
@@ -63,7 +63,8 @@ _B3 = np.array([1 / 16, 1 / 4, 3 / 8, 1 / 4, 1 / 16], np.float32)
 # The kernel runs over image planes, one field each (float32), so that for each of a level's
 # 25 offsets a row of pixels and its neighbours are contiguous: branch-free (masks instead
 # of `if`), LLVM vectorizes the row loop (a record per pixel with the tests as branches
-# took 85 ms a level on the kitchen, one thread; these planes 8-9). `_FAST` lets it reorder.
+# took 85 ms a level on the kitchen, one thread; these planes 28-40). `_FAST` lets it
+# reorder the sums.
 _FAST = {"reassoc", "contract", "nsz", "arcp"}
 _PX, _NG, _R, _IF, _IR, _OBJ = 0, 3, 6, 9, 10, 11
 _PLANES = 12
@@ -73,7 +74,7 @@ _ONE, _ZERO = np.float32(1.0), np.float32(0.0)
 @njit(cache=True, inline="always", fastmath=_FAST)
 def _falloff(e):
     """exp(-e) as (1 - e/8)^8 (0 past e = 8): without a libm call per pixel, which would
-    keep the loop scalar; within 0.02 of exp, and compact."""
+    keep the loop scalar; within 0.036 of exp (at e = 1.9), and compact."""
     u = max(_ONE - np.float32(0.125) * e, _ZERO)
     u *= u
     u *= u
@@ -168,8 +169,8 @@ def smooth(reflected, rpix, width, height, surf, lobe: Lobe, nearest, *, levels=
     take = np.ones(k, bool) if eligible is None else np.asarray(eligible, bool).copy()
     take &= t > 0
     # F and KR t as the reciprocals the kernel multiplies by, capped where float32 would
-    # overflow (a mirror lobe does not take part; a footprint of inf, all misses, gives 0)
-    # (only where the pixel takes part: t = 0 times a nearest hit of inf is no number)
+    # overflow, and only where the pixel takes part (a mirror lobe's t = 0 times an infinite
+    # nearest hit is no number); an infinite footprint (all misses) gives 0
     f = np.where(take, footprint * t * np.where(take, nearest, 1.0), 1.0)
     with np.errstate(over="ignore", divide="ignore"):
         inv_f = np.minimum(1.0 / (2.0 * f * f), 1e30)
