@@ -59,7 +59,8 @@ def test_with_every_weight_one_it_is_the_a_trous_cascade():
     values = rng.random((len(rpix), 3))
     out = smooth(values, rpix, W, H, surf, lobe, np.full(len(rpix), np.inf))
     expect = _cascade(values.reshape(H, W, 3), LEVELS).reshape(-1, 3)
-    np.testing.assert_allclose(out, expect, rtol=2e-6, atol=1e-7)
+    # float32 planes: 3.3e-7 here; a weight off by one tap would be 1e-2
+    np.testing.assert_allclose(out, expect, rtol=1e-5, atol=1e-6)
 
 
 def test_noise_falls_by_the_cascades_sum_of_squares_and_the_mean_stays():
@@ -87,7 +88,7 @@ def test_a_constant_reads_back_exactly_and_objects_do_not_mix():
     values = np.where(obj[:, None] == 0, [0.2, 0.3, 0.4], [5.0, 6.0, 7.0])
     nearest = rng.uniform(0.01, 1.0, len(rpix))
     out = smooth(values, rpix, W, H, surf, lobe, nearest)
-    np.testing.assert_allclose(out, values, rtol=1e-6)
+    np.testing.assert_allclose(out, values, rtol=1e-5)  # float32 sums: 4.4e-7 here
 
 
 def test_mirror_directions_apart_by_much_more_than_the_tolerance_do_not_mix():
