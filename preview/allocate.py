@@ -101,13 +101,14 @@ def _objects_of(obj):
     return objects, group[obj], present[objects]
 
 
-def ladder(s: int, floor: int = FLOOR) -> np.ndarray:
+def ladder(s: int, floor: int | None = None) -> np.ndarray:
     """The counts a pixel may be given for s asked: min(floor, s) doubled while under s,
     and s (s = 16: 4, 8, 16). Never more than s (the module docstring says why); every
     count is a chunk of the pass of its own (fixed costs: a material's relief call, the
-    at-hit set-up), so few of them."""
+    at-hit set-up), so few of them. `floor` None: FLOOR, read at the call (a benchmark can
+    set it; as a default argument it was read once, at import)."""
     s = int(s)
-    lo = min(int(floor), s)
+    lo = min(int(FLOOR if floor is None else floor), s)
     return np.asarray([*(lo << i for i in range(32) if lo << i < s), s], np.int64)
 
 

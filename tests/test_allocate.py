@@ -34,6 +34,16 @@ def test_ladder_doubles_from_the_floor_and_never_passes_s():
         assert steps[-1] == s and steps[0] == min(FLOOR, s) and np.all(np.diff(steps) > 0)
 
 
+def test_the_floor_is_read_when_the_ladder_is_made(monkeypatch):
+    """Regression: as a default argument FLOOR was read once, at import, so a benchmark that
+    set `allocate.FLOOR` changed nothing."""
+    import preview.allocate as allocate
+
+    monkeypatch.setattr(allocate, "FLOOR", 8)
+    assert ladder(16).tolist() == [8, 16]
+    assert ladder(16, floor=2).tolist() == [2, 4, 8, 16]
+
+
 def test_equal_groups_keep_s():
     """Equal sigmas and costs: no group is quieter than another, so none steps down (one
     step of all of them would add far more than TOLERANCE)."""
