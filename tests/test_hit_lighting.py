@@ -20,8 +20,9 @@ from bake.cli import main as bake_main
 from bake.errors import SceneError
 from bake.pipeline.bakery import bake_scene
 from bake.render.geometry import Surface
-from bake.render.hit_lighting import LightMoments, _kappa, at_hit, channels, spread_ratio
+from bake.render.hit_lighting import LightMoments, at_hit, channels
 from bake.render.shade import shade
+from bake.render.specular_kernels import _kappa, spread_ratio
 from bake.scene.load import scene_from_dict
 from bake.scene.types import Light
 from preview.cli import main as preview_main

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bake.render.hit_lighting import specular_from_moments
+from bake.render.specular_kernels import specular_from_moments
 from bake.scene import detail
 
 RNG = np.random.default_rng(12)

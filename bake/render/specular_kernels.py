@@ -1,0 +1,299 @@
+"""The at-hit read's specular kernel (`bake.render.hit_lighting.at_hit`): the hit material's
+lobe towards each light, from the cache's light moments.
+
+The model and its formulas are `bake.render.hit_lighting`'s (module docstring); this module
+is their compiled form. `specular_from_moments` runs over blocks of `BLOCK` hits. A surface
+hit's specular goes through the *lanes*: each block's hits are copied into planes, one
+float64 row of `BLOCK` per field (position, faced normal, view and mirror directions,
+exponent, normalisation, the widening's concentration), and every light point, area
+lights' lattice points and other lights' moment directions alike, is one loop over the
+block's hits. The loop has no branches (selects instead), and `bake.render.vector_math`'s
+log and exp replace libm's, so LLVM runs four hits in the lanes of one AVX2 register. The
+per-hit scalar loop, with libm's calls in it, took about 48 ns an area point on the
+kitchen's reads; the lanes take 27. The same arithmetic either way, to rounding
+(`tests/test_specular_lanes.py` holds them to it). Strands (Kajiya-Kay) keep the scalar
+path: a groom's hits are few, and their lobe is another.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from bake.render.kernels import (
+    blinn_phong_norm,
+    kajiya_kay_specular,
+    lattice_point,
+)
+from bake.render.vector_math import vexp, vlog
+from bake.scene.noise import splitmix64, unit_float
+
+_LOG_TINY = math.log(5e-324)  # the smallest double's log: below it, pow gives 0
+
+
+@njit(cache=True, inline="always")
+def _kappa(rho):
+    """vMF concentration of mean resultant length rho (Banerjee et al. 2005)."""
+    rho = min(max(rho, 1e-6), 1.0 - 1e-7)
+    return rho * (3.0 - rho * rho) / (1.0 - rho * rho)
+
+
+@njit(cache=True, inline="always")
+def cone_kappa(tan_alpha):
+    """vMF concentration of directions uniform in a cone of half-angle alpha (mean resultant
+    length (1 + cos alpha) / 2); inf for a single direction."""
+    if not tan_alpha > 0:
+        return np.inf
+    return _kappa(0.5 * (1.0 + 1.0 / math.sqrt(1.0 + tan_alpha * tan_alpha)))
+
+
+@njit(cache=True, inline="always")
+def combined_kappa(rho, kappa_v):
+    """The light's spread (mean resultant length rho) widened by the ray's own (kappa_v):
+    the concentration of the convolution of two vMFs, kl kv / (kl + kv)."""
+    kl = _kappa(rho)
+    return kl if kappa_v == np.inf else kl * kappa_v / (kl + kappa_v)
+
+
+@njit(cache=True, inline="always")
+def spread_ratio(kl, kappa_s, rmu):
+    """<f>_vMF / f_vMF(mu): the spread light's lobe value over the lobe at the mean direction,
+    for a lobe of concentration kappa_s and light directions of concentration kl
+    (rmu = r.mu). Above 1 off the lobe's peak (a spread light reaches further), below on it."""
+    K = math.sqrt(kl * kl + kappa_s * kappa_s + 2.0 * kl * kappa_s * rmu)
+    return kl / K * math.exp(min(K - kl - kappa_s * rmu, 700.0))
+
+
+@njit(cache=True, inline="always")
+def _strand_lobe(T, i, wo, lx, ly, lz, spec, n):
+    """Kajiya-Kay's specular on strand i (tangent T[i]) towards unit l, seen from wo[i]."""
+    tv = T[i, 0] * wo[i, 0] + T[i, 1] * wo[i, 1] + T[i, 2] * wo[i, 2]
+    tl = T[i, 0] * lx + T[i, 1] * ly + T[i, 2] * lz
+    return kajiya_kay_specular(spec, n, math.sqrt(max(0.0, 1 - tl * tl)),
+                               math.sqrt(max(0.0, 1 - tv * tv)), tl, tv)
+
+
+@njit(cache=True, inline="always")
+def _area_rotation(i, seed, j):
+    """The rotation (sx, sy) of area light j's lattice at hit i (a hash of both and seed)."""
+    h = splitmix64(np.uint64(i) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
+                   + np.uint64(j))
+    return unit_float(h), unit_float(splitmix64(h))
+
+
+@njit(cache=True, inline="always")
+def _strand_area_lobe(i, j, spec, n, T, wo, P, pos, eu, ev, nl, count, seed):
+    """Kajiya-Kay's specular on strand i averaged over `count` points of area light j
+    (corner pos[j], edges eu[j], ev[j], unit emitting normal nl[j]), each weighted by its
+    unshadowed irradiance (cosines and 1/d^2, no receiver cosine: the bake's moments have
+    none on a strand); a surface's is `_area_lanes`."""
+    nlx, nly, nlz = nl[j, 0], nl[j, 1], nl[j, 2]
+    sx, sy = _area_rotation(i, seed, j)
+    num = den = 0.0
+    for k in range(count):
+        x0, x1 = lattice_point(k, count, sx, sy)
+        lx = pos[j, 0] + x0 * eu[j, 0] + x1 * ev[j, 0] - P[i, 0]
+        ly = pos[j, 1] + x0 * eu[j, 1] + x1 * ev[j, 1] - P[i, 1]
+        lz = pos[j, 2] + x0 * eu[j, 2] + x1 * ev[j, 2] - P[i, 2]
+        # one division for the unit direction and the 1/d^2 falloff both
+        inv = 1.0 / math.sqrt(max(lx * lx + ly * ly + lz * lz, 1e-300))
+        lx, ly, lz = lx * inv, ly * inv, lz * inv
+        w = max(-(lx * nlx + ly * nly + lz * nlz), 0.0) * (inv * inv)
+        if not w > 0:
+            continue  # the light's back: no lobe to evaluate
+        num += w * _strand_lobe(T, i, wo, lx, ly, lz, spec, n)
+        den += w
+    return num / den if den > 0 else 0.0
+
+
+# The lanes' planes: per hit of a block, one row of g (FIELDS, BLOCK) per field.
+_PX, _NX, _WX, _RX, _LX = 0, 3, 6, 9, 12  # position, faced normal, view, mirror, light dir
+_SHIN, _NORM, _KL, _WIDEN, _SX, _SY, _NUM, _DEN, _USE = 15, 16, 17, 18, 19, 20, 21, 22, 23
+FIELDS = 24
+BLOCK = 128  # hits a block holds: 24 planes of 1 KiB stay in L1
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
+def _lobe_lane(g, t, lx, ly, lz):
+    """Blinn-Phong's specular spec (n + 8) / (8 pi) (N.h)^n of hit t of a block's planes
+    towards unit l; where g[_WIDEN, t], widened by light directions of concentration
+    kl = g[_KL, t] around l: times `spread_ratio`, in the same exp as the pow, and where
+    (N.h)^n is 0 or under the smallest double, the spread lobe <f>_vMF = kl / K
+    exp(K - kl - kappa_s) itself stands in (mu behind the surface's h). No branches, one
+    exp for every case (module docstring)."""
+    nx, ny, nz = g[_NX, t], g[_NX + 1, t], g[_NX + 2, t]
+    hx, hy, hz = lx + g[_WX, t], ly + g[_WX + 1, t], lz + g[_WX + 2, t]
+    hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
+    nh = max((nx * hx + ny * hy + nz * hz) / hl, 0.0)
+    rmu = g[_RX, t] * lx + g[_RX + 1, t] * ly + g[_RX + 2, t] * lz
+    n = g[_SHIN, t]
+    log_f = n * vlog(max(nh, 1e-300))
+    kl, ks = g[_KL, t], 0.25 * n
+    K = math.sqrt(kl * kl + ks * ks + 2.0 * kl * ks * rmu)
+    exact = (nh > 0.0) & (log_f > _LOG_TINY)
+    widen = g[_WIDEN, t] > 0.5
+    arg = (log_f + min(K - kl - ks * rmu, 700.0) if exact else K - kl - ks) if widen \
+        else log_f
+    scale = kl / K if widen else (1.0 if nh > 0.0 else 0.0)
+    return g[_NORM, t] * scale * vexp(arg)
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
+def _area_lanes(g, m, j, count, pos, eu, ev, nl):
+    """The specular of hits 0..m of a block averaged over `count` points of area light j
+    (corner pos[j], edges eu[j], ev[j], unit emitting normal nl[j]), each weighted by its
+    unshadowed irradiance (cosines and 1/d^2), into g[_NUM]: per lattice point one loop
+    over the hits, summing weight x lobe into g[_NUM] and the weights into g[_DEN]."""
+    nlx, nly, nlz = nl[j, 0], nl[j, 1], nl[j, 2]
+    for t in range(m):
+        g[_NUM, t] = g[_DEN, t] = 0.0
+    for k in range(count):
+        for t in range(m):
+            x0, x1 = lattice_point(k, count, g[_SX, t], g[_SY, t])
+            lx = pos[j, 0] + x0 * eu[j, 0] + x1 * ev[j, 0] - g[_PX, t]
+            ly = pos[j, 1] + x0 * eu[j, 1] + x1 * ev[j, 1] - g[_PX + 1, t]
+            lz = pos[j, 2] + x0 * eu[j, 2] + x1 * ev[j, 2] - g[_PX + 2, t]
+            inv = 1.0 / math.sqrt(max(lx * lx + ly * ly + lz * lz, 1e-300))
+            lx, ly, lz = lx * inv, ly * inv, lz * inv
+            w = max(-(lx * nlx + ly * nly + lz * nlz), 0.0) * (inv * inv) \
+                * max(g[_NX, t] * lx + g[_NX + 1, t] * ly + g[_NX + 2, t] * lz, 0.0)
+            f = _lobe_lane(g, t, lx, ly, lz)
+            lit = w > 0.0
+            g[_NUM, t] += w * f if lit else 0.0
+            g[_DEN, t] += w if lit else 0.0
+    for t in range(m):
+        g[_NUM, t] = g[_NUM, t] / g[_DEN, t] if g[_DEN, t] > 0.0 else 0.0
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
+def _moment_lanes(g, m):
+    """The lobe towards each hit's moment direction g[_LX] (a light that is not an area
+    light, or one as the moments' vMF) for hits 0..m of a block, into g[_NUM]."""
+    for t in range(m):
+        g[_NUM, t] = _lobe_lane(g, t, g[_LX, t], g[_LX + 1, t], g[_LX + 2, t])
+
+
+@njit(cache=True, inline="always")
+def _fill_hit(g, t, i, spec, shin, nx, ny, nz, wo, P):
+    """Hit i's own fields into lane t: position, faced normal, view and mirror directions,
+    exponent and normalisation (the light's own are `_fill_light`'s)."""
+    dn = nx * wo[i, 0] + ny * wo[i, 1] + nz * wo[i, 2]
+    for c in range(3):
+        g[_PX + c, t], g[_WX + c, t] = P[i, c], wo[i, c]
+    g[_NX, t], g[_NX + 1, t], g[_NX + 2, t] = nx, ny, nz
+    g[_RX, t] = 2 * dn * nx - wo[i, 0]
+    g[_RX + 1, t] = 2 * dn * ny - wo[i, 1]
+    g[_RX + 2, t] = 2 * dn * nz - wo[i, 2]
+    g[_SHIN, t], g[_NORM, t] = shin[i], blinn_phong_norm(spec[i], shin[i])
+
+
+@njit(cache=True, inline="always")
+def _fill_light(g, t, i, j, V, spread, kv, as_area, seed):
+    """Light j's fields of hit i into lane t, and whether it lights the hit (g[_USE]): an
+    area light's lattice rotation, widened by the hit's kv alone; another light's moment
+    direction, widened by the moments' spread and kv (as `specular_from_moments` has it)."""
+    e = np.float64(V[i, 3 + 4 * j])
+    use = e > 0
+    if as_area:
+        widen = spread and kv < np.inf
+        g[_KL, t], g[_WIDEN, t] = (kv, 1.0) if widen else (1.0, 0.0)
+        g[_SX, t], g[_SY, t] = _area_rotation(i, seed, j)
+    else:
+        mx = np.float64(V[i, 4 + 4 * j])
+        my = np.float64(V[i, 5 + 4 * j])
+        mz = np.float64(V[i, 6 + 4 * j])
+        ml = math.sqrt(mx * mx + my * my + mz * mz)
+        use = use and ml > 0
+        inv = 1.0 / ml if use else 0.0
+        g[_LX, t], g[_LX + 1, t], g[_LX + 2, t] = mx * inv, my * inv, mz * inv
+        g[_KL, t] = combined_kappa(ml / e, kv) if use and spread else 1.0
+        g[_WIDEN, t] = 1.0 if spread else 0.0
+    g[_USE, t] = 1.0 if use else 0.0
+
+
+@njit(cache=True, inline="always")
+def _strand(out, i, T, wo, V, light_rgb, spec, shin, P, area, area_pos, area_u, area_v,
+            area_n, area_samples, seed):
+    """Strand hit i's specular from every light (Kajiya-Kay, the scalar path)."""
+    for j in range(light_rgb.shape[0]):
+        e = np.float64(V[i, 3 + 4 * j])
+        if not e > 0:
+            continue
+        if area[j] and area_samples > 0:
+            f = _strand_area_lobe(i, j, spec, shin, T, wo, P, area_pos, area_u, area_v, area_n,
+                                  area_samples, seed)
+        else:
+            mx = np.float64(V[i, 4 + 4 * j])
+            my = np.float64(V[i, 5 + 4 * j])
+            mz = np.float64(V[i, 6 + 4 * j])
+            ml = math.sqrt(mx * mx + my * my + mz * mz)
+            if not ml > 0:
+                continue
+            f = _strand_lobe(T, i, wo, mx / ml, my / ml, mz / ml, spec, shin)
+        for c in range(3):
+            out[i, c] += f * e * light_rgb[j, c]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rgb, spread,
+                          tan_view, slope_var, P, area, area_pos, area_u, area_v, area_n,
+                          area_samples, seed):
+    """out[i] += sum_l f_spec(wo, mu_l) * spread * E_l * c_l for the points `rows`, with
+    the shading normal N[i] on the side the ray sees (the geometric normal Ng[i]'s side
+    facing wo[i], as the traced shading faces it), with
+    light l's moments read from the cache values V (k, C), as `LightMoments.channels` lays
+    them out after D: E_l = V[i, 3 + 4 l], M_l = V[i, 4 + 4 l : 7 + 4 l] (the read's float32,
+    not copied), with
+    Blinn-Phong on surfaces and Kajiya-Kay on strands (hair[i]: tangent T[i]). tan_view[i]:
+    tan of the half-angle of the cone of view directions the point's ray stands for (0: one
+    direction); it widens the lobe as the light's own spread does. slope_var[i]: the per-axis
+    variance of the normal's slopes filtered out at the point (`bake.scene.detail`); a tilt
+    of the normal by d turns the mirror direction by 2 d, a vMF of variance 4 slope_var per
+    axis (concentration 1 / variance), convolved with the view's.
+
+    Area lights (area[l]; corner area_pos[l], edges area_u[l], area_v[l], unit normal
+    area_n[l] along area_u x area_v) with
+    area_samples > 0: the lobe is averaged over `area_samples` points of the light's
+    rectangle seen from the hit P[i] (a rank-1 lattice rotated per hit and `seed`), weighted
+    by each point's unshadowed irradiance, times the cache's shadowed E_l (a ratio estimator:
+    exact where the light is all visible or all hidden). The vMF of the moments' spread is a
+    Gaussian bump where the light is a rectangle: it put a highlight's energy at its centre
+    and too little towards its edges (the kitchen's tiles, n = 80, seen in the counter: 23%
+    under the traced specular).
+
+    Surface hits run in the lanes, strands on the scalar path (module docstring)."""
+    blocks = (rows.shape[0] + BLOCK - 1) // BLOCK
+    for b in prange(blocks):
+        lo, hi = b * BLOCK, min((b + 1) * BLOCK, rows.shape[0])
+        m = hi - lo
+        g = np.empty((FIELDS, BLOCK))
+        kvs = np.empty(BLOCK)
+        for t in range(m):
+            i = rows[lo + t]
+            facing = Ng[i, 0] * wo[i, 0] + Ng[i, 1] * wo[i, 1] + Ng[i, 2] * wo[i, 2] < 0
+            side = -1.0 if facing else 1.0
+            nx, ny, nz = N[i, 0] * side, N[i, 1] * side, N[i, 2] * side
+            kv = cone_kappa(tan_view[i]) if spread else np.inf
+            if spread and slope_var[i] > 0:
+                kv = 1.0 / (1.0 / kv + 4.0 * slope_var[i])
+            kvs[t] = kv
+            _fill_hit(g, t, i, spec, shin, nx, ny, nz, wo, P)
+            if hair[i]:
+                _strand(out, i, T, wo, V, light_rgb, spec[i], shin[i], P, area, area_pos,
+                        area_u, area_v, area_n, area_samples, seed)
+        for j in range(light_rgb.shape[0]):
+            as_area = area[j] and area_samples > 0
+            for t in range(m):
+                _fill_light(g, t, rows[lo + t], j, V, spread, kvs[t], as_area, seed)
+            if as_area:
+                _area_lanes(g, m, j, area_samples, area_pos, area_u, area_v, area_n)
+            else:
+                _moment_lanes(g, m)
+            for t in range(m):
+                i = rows[lo + t]
+                if g[_USE, t] > 0.5 and not hair[i]:
+                    f = g[_NUM, t] * np.float64(V[i, 3 + 4 * j])
+                    for c in range(3):
+                        out[i, c] += f * light_rgb[j, c]
