@@ -52,7 +52,11 @@ from bake.render.specular_kernels import specular_from_moments
 from bake.scene.types import HIT_LIGHTING
 
 RUNGS = HIT_LIGHTING  # cached hit-lighting rungs, cheapest first (defined with the scene)
-AREA_SAMPLES = 4  # points per area light a read's specular is averaged over (`at_hit`)
+# Points per area light a read's specular is averaged over (`at_hit`). 8 since the lanes
+# (`specular_kernels`) made a point 27-30 ns instead of 48: they cost what 4 did, and the
+# issue's kitchen report (640x360, cache@16 against traced@1024) went RMSE 0.007887 ->
+# 0.007549, FLIP 0.01509 -> 0.01486, speedup at equal RMSE 7.08x -> 7.5x bake reused.
+AREA_SAMPLES = 8
 
 
 def channels(rung: str, n_lights: int) -> int:
