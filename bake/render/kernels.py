@@ -10,19 +10,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from llvmlite import ir
-from numba import njit, prange, types
-from numba.extending import intrinsic
+from numba import njit, prange
+
+from bake.render.vector_math import float32_bits
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
-
-
-@intrinsic
-def _float_bits(typingctx, x):
-    """The int32 whose bits are float32 x's (a register move, unlike an array view)."""
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(32))
-    return types.int32(types.float32), codegen
 
 
 @njit(nogil=True, cache=True, inline="always")
@@ -32,10 +24,10 @@ def _offset_bits(x, center, scale, nc, use_normals):
     integer add on the float's bits, as in the paper), or nc/65536 within 1/32 of zero."""
     p = np.float32((x - center) / scale)
     if not use_normals:
-        return _float_bits(p)
+        return float32_bits(p)
     of_i = np.int32(np.float32(256.0) * nc)
-    moved = np.int32(_float_bits(p) + (-of_i if p < 0 else of_i))
-    near = _float_bits(np.float32(p + nc * np.float32(1.0 / 65536.0)))
+    moved = np.int32(float32_bits(p) + (-of_i if p < 0 else of_i))
+    near = float32_bits(np.float32(p + nc * np.float32(1.0 / 65536.0)))
     return near if abs(p) < 1.0 / 32.0 else moved
 
 

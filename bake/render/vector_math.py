@@ -37,6 +37,15 @@ _SQRT2 = 1.4142135623730951
 
 
 @intrinsic
+def float32_bits(typingctx, x):
+    """The int32 whose bits are float32 x's (a register move, unlike an array view; the
+    tracer's ray offsets add to them). The bit casts are all here."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(32))
+    return types.int32(types.float32), codegen
+
+
+@intrinsic
 def _as_float(typingctx, bits):
     """The float64 whose bits are the int64 `bits` (an LLVM bitcast: no instruction)."""
     sig = types.float64(types.int64)
@@ -86,3 +95,4 @@ def vlog(x):
         1.0 / 11 + z2 * (1.0 / 13 + z2 * (1.0 / 15 + z2 * (1.0 / 17 + z2 * (
             1.0 / 19 + z2 * (1.0 / 21 + z2 * (1.0 / 23)))))))))))
     return e * _LN2_HI + (2.0 * z * s + e * _LN2_LO)
+
