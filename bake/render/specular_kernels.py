@@ -108,7 +108,10 @@ def _strand_area_lobe(i, j, spec, n, T, wo, P, pos, eu, ev, nl, count, seed):
     return num / den if den > 0 else 0.0
 
 
-# The lanes' planes: per hit of a block, one row of g (FIELDS, BLOCK) per field.
+# The lanes' planes: per hit of a block, one row of g (FIELDS, BLOCK) per field. The lane
+# loops are inlined into the kernel: compiled as functions of their own (11 s to compile
+# instead of 19) they ran at half the speed (a 48k-read batch at 4 points, one thread: 18
+# against 10 ms), the planes reaching them as arrays LLVM could not vectorize over.
 _PX, _NX, _WX, _RX, _LX = 0, 3, 6, 9, 12  # position, faced normal, view, mirror, light dir
 _SHIN, _NORM, _KL, _WIDEN, _SX, _SY, _NUM, _DEN, _USE = 15, 16, 17, 18, 19, 20, 21, 22, 23
 FIELDS = 24
