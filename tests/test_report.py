@@ -582,10 +582,13 @@ def test_reference_key_ignores_cache_settings(ball_scene):
 
 
 def test_rows_count_the_camera_pass_they_reuse(tiny):
-    """Every row's time is what a single render costs: the shared camera pass included."""
+    """Every row's time is what a single render costs: the shared camera pass included,
+    timed once per round (the median of its runs is reported)."""
     _scene, _out, rep = tiny
     cp = rep["camera_pass"]
     assert cp["seconds"] > 0 and cp["rows_reusing_it"] == len(rep["rows"])
+    assert len(cp["seconds_runs"]) == rep["repeats"]
+    assert cp["seconds"] == pytest.approx(float(np.median(cp["seconds_runs"])))
     for row in rep["rows"]:
         assert row["seconds"] >= cp["seconds"] + 0.5 * row["seconds_reflect"]
 
@@ -667,8 +670,9 @@ def test_rows_are_timed_in_rounds():
                                stats=stats)
 
     plan = [("traced", None, None, 4), ("cache", "footprint", "material", 16)]
-    timed, images = _timed_rounds(plan, 3, render_row, ref, mask, lambda row: row[0] == "cache")
-    assert order == plan * 3
+    timed, images = _timed_rounds(plan, 3, render_row, ref, mask, lambda row: row[0] == "cache",
+                                  lambda: order.append("camera pass"))
+    assert order == (["camera pass"] + plan) * 3  # each round's camera pass before its rows
     assert list(images) == [plan[1]] and np.allclose(images[plan[1]], 0.1)
     t = timed[plan[1]]
     assert t.runs == [6.0, 7.0, 8.0] and t.parts["seconds_reflect"] == [0.5, 1.0, 1.5]

@@ -191,8 +191,9 @@ def markdown(report) -> str:
         f"flip-evaluator {m['flip_evaluator']}.",
         f"- Times: wall clock of the whole render (own shading included, identical in both "
         f"methods), median of {report['repeats']} run(s). The camera pass (primary rays and "
-        f"own shading, {fmt(report['camera_pass']['seconds'])} s) is computed once and reused "
-        f"by all {report['camera_pass']['rows_reusing_it']} rows; each row counts its cost. "
+        f"own shading, {fmt(report['camera_pass']['seconds'])} s, the median of its runs) is "
+        f"computed once per round and reused by the round's "
+        f"{report['camera_pass']['rows_reusing_it']} rows; each row counts its round's cost. "
         f"Errors on the "
         f"{next(iter(rows)).reflector_pixels:,} reflector pixels only.",
         _reuse_line(rows),

@@ -105,15 +105,18 @@ class _Timed:
             values.append(r.stats.get(k, 0.0))
 
 
-def _timed_rounds(plan, repeats, render_row, ref, mask, keep):
+def _timed_rounds(plan, repeats, render_row, ref, mask, keep, start_round=None):
     """Every row of `plan` rendered `repeats` times, in rounds of one render per row, so a
     machine whose speed drifts (this VM's spells: 30-40% within minutes) slows each round's
     rows alike and each row's median is over the same stretches of time as every other's
     (back to back, the traced rows ran in one stretch and the cache rows in a later one).
-    The first round measures the errors; only the images `keep(row)` asks for are held.
-    Returns ({row: _Timed}, {row: image})."""
+    `start_round()`, if given, runs before each round's rows (the report times the camera
+    pass there, which the round's rows reuse). The first round measures the errors; only the
+    images `keep(row)` asks for are held. Returns ({row: _Timed}, {row: image})."""
     timed, images = {}, {}
     for round_ in range(repeats):
+        if start_round is not None:
+            start_round()
         for row in plan:
             r = render_row(row)
             if round_ == 0:
@@ -225,9 +228,15 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
     for r in rungs:
         render(ctx, "cache", 1, brickmap=bakes[r].brickmap, kernel=kernel, size=size, seed=seed)
     render_vct(ctx, 1, brickmap=bakes[rung].brickmap, size=size)
-    # The camera pass again, warm: every row reuses it and counts what it cost here.
-    ctx.camera_passes.clear()
-    camera_pass = ctx.camera_pass(*size)[0]
+    camera_runs = []
+
+    def camera_pass_again():
+        # Each round the camera pass again, warm and timed as the rows are: the round's rows
+        # reuse it and count what it cost then. Timed once for all rounds, one spell's speed
+        # at that moment went into every row (0.32-0.34 s in one minute, 0.51-0.62 s in the
+        # next, the same pass in one process).
+        ctx.camera_passes.clear()
+        camera_runs.append(ctx.camera_pass(*size)[0])
 
     plan = [("traced", None, None, s) for s in sorted(set(samples) | {TRACED_SAMPLES})]
     for k in kernels:
@@ -246,7 +255,8 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
                        reuse_neighbours=reuse_neighbours if method == "cache" else 0,
                        smoothing=smoothing if method == "cache" else 0)
 
-    timed, kept = _timed_rounds(plan, repeats, render_row, ref, mask, shown.__contains__)
+    timed, kept = _timed_rounds(plan, repeats, render_row, ref, mask, shown.__contains__,
+                                camera_pass_again)
     images = {shown[row]: image for row, image in kept.items()}
     rows = Rows()
     for method, k, r, s in plan:
@@ -266,8 +276,9 @@ def run_report(scene, out_dir, *, size=None, samples=DEFAULT_SAMPLES,
               "rows": rows.to_dicts(), "kernels": compare_kernels(rows, rung),
               "rungs": compare_rungs(rows, kernel, rung, bake_seconds), "claim": claim,
               "speedup": speedup, "files": files,
-              "camera_pass": {"seconds": camera_pass.seconds, "rays": camera_pass.rays,
-                              "rows_reusing_it": len(plan)},
+              "camera_pass": {"seconds": statistics.median([c.seconds for c in camera_runs]),
+                              "seconds_runs": [c.seconds for c in camera_runs],
+                              "rays": camera_runs[0].rays, "rows_reusing_it": len(plan)},
               "seconds": None,
               "cone_tracing": compare_cone_tracing(rows, kernel, rung, bake_seconds[rung])}
 
