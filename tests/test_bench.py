@@ -19,6 +19,7 @@ from preview.bench import bake_memory as bench_bake_memory
 from preview.bench import brickmap as bench_brickmap
 from preview.bench import hair as bench_hair
 from preview.bench import hits as bench_hits
+from preview.bench import kernels as bench_kernels
 from preview.bench import noise as bench_noise
 from preview.bench import scaling as bench_scaling
 from preview.bench import tiles as bench_tiles
@@ -267,6 +268,31 @@ def test_ab(potato, tmp_path, capsys):
         assert all(re.fullmatch(rf"{NUMBER}-{NUMBER}", c) for c in cells), ln
     with pytest.raises(SystemExit):
         bench_ab.main([str(tmp_path)])  # not a source tree: a usage error
+
+
+def test_kernels(potato, capsys):
+    """One thread's functions of a render, this tree against itself: every round of each
+    method ran in each tree, and the table has the pass's wall time and the top functions
+    with a range per method and tree; the pass holds more than any one function."""
+    results = bench_kernels.main([str(potato), "--method", "cache", "traced", "--other",
+                                  str(ROOT), "--rounds", "1", "--size", "24x14", "--samples",
+                                  "2", "--top", "5"])
+    out = capsys.readouterr().out
+    machine_line(out)
+    assert set(results) == {"other", "this"}
+    for tree in results.values():
+        assert {m: len(r) for m, r in tree.items()} == {"cache": 1, "traced": 1}
+        for run in tree["cache"] + tree["traced"]:
+            own = [v for k, v in run.items() if k != bench_kernels.PASS]
+            assert run[bench_kernels.PASS] > 0 and max(own) <= run[bench_kernels.PASS] * 1.5
+    assert any("lookup_bins_kernel" in k for k in results["this"]["cache"][0])
+    table = [ln for ln in out.splitlines() if ln.startswith("| ")]
+    assert table[0].count("|") == 6 and len(table) == 2 + 5  # header, the pass, 5 functions
+    for ln in table[1:]:
+        cells = [c.strip() for c in ln.strip("|").split("|")[1:]]
+        assert all(re.fullmatch(rf"{NUMBER}-{NUMBER}", c) for c in cells), ln
+    with pytest.raises(SystemExit):
+        bench_kernels.main([str(potato), "--rounds", "0"])
 
 
 def test_allocate(potato, tmp_path, capsys):
