@@ -82,6 +82,30 @@ def rows(out, names):
     return found
 
 
+def interleaved(results, rounds):
+    """Every run of a two-tree benchmark (`ab`, `kernels`): both trees, each with `rounds`
+    runs of both methods."""
+    assert set(results) == {"other", "this"}
+    for tree in results.values():
+        assert {m: len(r) for m, r in tree.items()} == {"cache": rounds, "traced": rounds}
+    return [r for tree in results.values() for m in tree.values() for r in m]
+
+
+def range_table(out):
+    """The markdown table's lines (header first, the |---| rule left out): a label column
+    and one per method and tree."""
+    table = [ln for ln in out.splitlines() if ln.startswith("| ")]
+    assert table[0].count("|") == 6, table[0]
+    return table
+
+
+def ranges(lines):
+    """Each line's cells (after its label) are low-high ranges."""
+    for ln in lines:
+        cells = [c.strip() for c in ln.strip("|").split("|")[1:]]
+        assert all(re.fullmatch(rf"{NUMBER}-{NUMBER}", c) for c in cells), ln
+
+
 def test_trace(potato, capsys):
     bench_trace.main([str(potato), "--rays", "3000", "--repeats", "1"])
     out = capsys.readouterr().out
@@ -254,18 +278,14 @@ def test_ab(potato, tmp_path, capsys):
                              "--samples", "2"])
     out = capsys.readouterr().out
     machine_line(out)
-    assert set(results) == {"other", "this"}
-    for tree in results.values():
-        assert {m: len(r) for m, r in tree.items()} == {"cache": 2, "traced": 2}
-        for r in tree["cache"] + tree["traced"]:
-            assert r["seconds"] >= r["seconds_reflect"] > 0
+    runs = interleaved(results, 2)
+    for r in runs:
+        assert r["seconds"] >= r["seconds_reflect"] > 0
     assert results["this"]["traced"][0]["seconds_reflect_in_reuse"] == 0.0
-    table = [ln for ln in out.splitlines() if ln.startswith("| ")]
     # the header, a row per stage, the steal share (the |---| rule starts otherwise)
-    assert table[0].count("|") == 6 and len(table) == 1 + len(bench_ab.STAGES) + 1
-    for ln in table[1:-1]:
-        cells = [c.strip() for c in ln.strip("|").split("|")[1:]]
-        assert all(re.fullmatch(rf"{NUMBER}-{NUMBER}", c) for c in cells), ln
+    table = range_table(out)
+    assert len(table) == 1 + len(bench_ab.STAGES) + 1
+    ranges(table[1:-1])
     with pytest.raises(SystemExit):
         bench_ab.main([str(tmp_path)])  # not a source tree: a usage error
 
@@ -279,18 +299,13 @@ def test_kernels(potato, capsys):
                                   "2", "--top", "5"])
     out = capsys.readouterr().out
     machine_line(out)
-    assert set(results) == {"other", "this"}
-    for tree in results.values():
-        assert {m: len(r) for m, r in tree.items()} == {"cache": 1, "traced": 1}
-        for run in tree["cache"] + tree["traced"]:
-            own = [v for k, v in run.items() if k != bench_kernels.PASS]
-            assert run[bench_kernels.PASS] > 0 and max(own) <= run[bench_kernels.PASS] * 1.5
+    for run in interleaved(results, 1):
+        own = [v for k, v in run.items() if k != bench_kernels.PASS]
+        assert run[bench_kernels.PASS] > 0 and max(own) <= run[bench_kernels.PASS] * 1.5
     assert any("lookup_bins_kernel" in k for k in results["this"]["cache"][0])
-    table = [ln for ln in out.splitlines() if ln.startswith("| ")]
-    assert table[0].count("|") == 6 and len(table) == 2 + 5  # header, the pass, 5 functions
-    for ln in table[1:]:
-        cells = [c.strip() for c in ln.strip("|").split("|")[1:]]
-        assert all(re.fullmatch(rf"{NUMBER}-{NUMBER}", c) for c in cells), ln
+    table = range_table(out)
+    assert len(table) == 2 + 5  # the header, the pass, 5 functions
+    ranges(table[1:])
     with pytest.raises(SystemExit):
         bench_kernels.main([str(potato), "--rounds", "0"])
 

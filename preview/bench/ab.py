@@ -27,6 +27,7 @@ import tempfile
 from pathlib import Path
 
 from bake.machine import describe
+from preview.bench.common import cache_file
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT = ROOT / "assets" / "kitchen.toml"
@@ -101,11 +102,7 @@ def main(argv=None):
     scene = a.scene.resolve()
     trees = {"other": other, "this": ROOT}
     with tempfile.TemporaryDirectory() as tmp:
-        cache = a.cache
-        if "cache" in a.method and cache is None:
-            cache = Path(tmp) / "ab.rcache"
-            subprocess.run([sys.executable, "-m", "bake.cli", str(scene), "-o", str(cache)],
-                           cwd=ROOT, check=True, capture_output=True)
+        cache = cache_file(a.cache, scene, tmp, "ab.rcache") if "cache" in a.method else None
         results = {t: {m: [] for m in a.method} for t in trees}
         # one untimed render per tree and method first: a tree whose kernels changed (or a
         # fresh checkout) compiles them into numba's cache on its first run (a minute here)

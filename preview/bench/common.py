@@ -4,6 +4,8 @@ on the command line, the loaded context, and a traced reference kept between run
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 from pathlib import Path
 
 from bake.args import image_size
@@ -51,3 +53,15 @@ def load_reference(a, scene, ctx):
     info, image, mask = reference_image(ctx, a.size, a.reference_samples, 0, a.out,
                                         scene_hash(scene))
     return image, mask, info["noise_mse"]
+
+
+def cache_file(cache, scene: Path, folder: Path, name: str) -> Path:
+    """`cache` if given, else a bake of `scene` by this tree into `folder`/`name` (in a
+    process of its own): the file that benchmarks running renders in fresh processes (and
+    other trees) all read."""
+    if cache is not None:
+        return Path(cache)
+    out = Path(folder) / name
+    subprocess.run([sys.executable, "-m", "bake.cli", str(scene), "-o", str(out)], cwd=ROOT,
+                   check=True, capture_output=True)
+    return out

@@ -114,6 +114,8 @@ def main(argv=None):
     if a.child:
         print(json.dumps(profile_render(a.scene, a.method[0], (w, h), a.samples, a.cache)))
         return None
+    # here, not at the top: the child runs this file in trees that may predate the helper
+    from preview.bench.common import cache_file
     if a.rounds < 1 or a.top < 1 or a.samples < 1:
         p.error("--rounds, --top and --samples must be positive")
     trees = {"this": ROOT}
@@ -124,11 +126,8 @@ def main(argv=None):
         trees = {"other": other, "this": ROOT}
     scene = a.scene.resolve()
     with tempfile.TemporaryDirectory() as tmp:
-        cache = a.cache
-        if "cache" in a.method and cache is None:
-            cache = Path(tmp) / "kernels.rcache"
-            subprocess.run([sys.executable, "-m", "bake.cli", str(scene), "-o", str(cache)],
-                           cwd=ROOT, check=True, capture_output=True)
+        cache = cache_file(a.cache, scene, tmp, "kernels.rcache") if "cache" in a.method \
+            else None
         results = {t: {m: [] for m in a.method} for t in trees}
         for _ in range(a.rounds):
             for m in a.method:
