@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import inspect
 import json
 import os
 import pstats
@@ -26,7 +27,11 @@ import sys
 import tempfile
 from pathlib import Path
 
+from bake.cache.cachefile import load_brickmap
 from bake.machine import describe
+from bake.scene.load import load_scene
+from preview.bench.common import cache_file
+from preview.reflect import Context, render
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT = ROOT / "assets" / "kitchen.toml"
@@ -35,11 +40,8 @@ PASS = "reflection pass"  # the row of the pass's own wall time
 
 def profile_render(scene_path, method, size, samples, cache) -> dict:
     """One warm render (after an untimed one) under cProfile: {function: own seconds} and
-    the reflection pass's wall seconds under PASS. Run in the child process."""
-    from bake.cache.cachefile import load_brickmap
-    from bake.scene.load import load_scene
-    from preview.reflect import Context, render
-
+    the reflection pass's wall seconds under PASS. Its source is what a child runs
+    (`run_child`), after `_CHILD_PRELUDE` for the names it uses: nothing else of this file."""
     scene = load_scene(scene_path)
     brickmap = load_brickmap(cache) if method == "cache" else None
     ctx = Context.build(scene, threads=1)
@@ -56,14 +58,24 @@ def profile_render(scene_path, method, size, samples, cache) -> dict:
     return own
 
 
+# What `profile_render` uses, for the child that runs its source in another tree (which may
+# be older than this file, or lack it): the same names as this module's imports above.
+_CHILD_PRELUDE = f"""import cProfile, json, pstats
+from pathlib import Path
+from bake.cache.cachefile import load_brickmap
+from bake.scene.load import load_scene
+from preview.reflect import Context, render
+PASS = {PASS!r}
+"""
+
+
 def run_child(tree: Path, scene: Path, method: str, size: str, samples: int, cache) -> dict:
-    """`profile_render` in a fresh process with `tree` first on the path and one thread.
-    This file's code runs there (the other tree may be older than it), by `runpy`, which
-    leaves this folder off the path (its bake.py would hide the bake package)."""
-    args = ["kernels", "--child", str(scene), "--method", method, "--size", size,
-            "--samples", str(samples), *(["--cache", str(cache)] if cache is not None else [])]
-    code = (f"import runpy, sys; sys.argv = {args!r}; "
-            f"runpy.run_path({str(Path(__file__).resolve())!r}, run_name='__main__')")
+    """`profile_render` in a fresh process with `tree` first on the path and one thread:
+    its source, not this file (the other tree may be older than it)."""
+    w, h = (int(v) for v in size.lower().split("x"))
+    call = (f"print(json.dumps(profile_render({str(scene)!r}, {method!r}, ({w}, {h}), "
+            f"{int(samples)}, {None if cache is None else str(cache)!r})))")
+    code = _CHILD_PRELUDE + inspect.getsource(profile_render) + call
     env = {**os.environ, "PYTHONPATH": str(tree), "NUMBA_NUM_THREADS": "1"}
     done = subprocess.run([sys.executable, "-c", code], env=env, cwd=tree,
                           capture_output=True, text=True)
@@ -105,17 +117,11 @@ def main(argv=None):
     p.add_argument("--cache", type=Path, help="the cache the runs read (default: a bake)")
     p.add_argument("--other", type=Path, help="a checkout to alternate with (optional)")
     p.add_argument("--top", type=int, default=12, help="functions listed (default 12)")
-    p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     try:
-        w, h = (int(v) for v in a.size.lower().split("x"))
+        _w, _h = (int(v) for v in a.size.lower().split("x"))
     except ValueError:
         p.error(f"--size must be WxH, got {a.size!r}")
-    if a.child:
-        print(json.dumps(profile_render(a.scene, a.method[0], (w, h), a.samples, a.cache)))
-        return None
-    # here, not at the top: the child runs this file in trees that may predate the helper
-    from preview.bench.common import cache_file
     if a.rounds < 1 or a.top < 1 or a.samples < 1:
         p.error("--rounds, --top and --samples must be positive")
     trees = {"this": ROOT}
