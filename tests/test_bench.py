@@ -82,12 +82,12 @@ def rows(out, names):
     return found
 
 
-def interleaved(results, rounds):
+def interleaved(results, rounds, methods=("cache", "traced")):
     """Every run of a two-tree benchmark (`ab`, `kernels`): both trees, each with `rounds`
-    runs of both methods."""
+    runs of every method."""
     assert set(results) == {"other", "this"}
     for tree in results.values():
-        assert {m: len(r) for m, r in tree.items()} == {"cache": rounds, "traced": rounds}
+        assert {m: len(r) for m, r in tree.items()} == {m: rounds for m in methods}
     return [r for tree in results.values() for m in tree.values() for r in m]
 
 
@@ -291,20 +291,21 @@ def test_ab(potato, tmp_path, capsys):
 
 
 def test_kernels(potato, capsys):
-    """One thread's functions of a render, this tree against itself: every round of each
-    method ran in each tree, and the table has the pass's wall time and the top functions
-    with a range per method and tree; the pass holds more than any one function."""
-    results = bench_kernels.main([str(potato), "--method", "cache", "traced", "--other",
-                                  str(ROOT), "--rounds", "1", "--size", "24x14", "--samples",
-                                  "2", "--top", "5"])
+    """One thread's functions of a render, this tree against itself: every round ran in
+    each tree, and the table has the pass's wall time and the top functions with a range
+    per tree; the pass holds more than any one function."""
+    # the cache method alone: each run is a fresh process (the suite's time, not the tool's)
+    results = bench_kernels.main([str(potato), "--method", "cache", "--other", str(ROOT),
+                                  "--rounds", "1", "--size", "24x14", "--samples", "2",
+                                  "--top", "5"])
     out = capsys.readouterr().out
     machine_line(out)
-    for run in interleaved(results, 1):
+    for run in interleaved(results, 1, ("cache",)):
         own = [v for k, v in run.items() if k != bench_kernels.PASS]
         assert run[bench_kernels.PASS] > 0 and max(own) <= run[bench_kernels.PASS] * 1.5
     assert any("lookup_bins_kernel" in k for k in results["this"]["cache"][0])
-    table = range_table(out)
-    assert len(table) == 2 + 5  # the header, the pass, 5 functions
+    table = [ln for ln in out.splitlines() if ln.startswith("| ")]
+    assert table[0].count("|") == 4 and len(table) == 2 + 5  # header, the pass, 5 functions
     ranges(table[1:])
     with pytest.raises(SystemExit):
         bench_kernels.main([str(potato), "--rounds", "0"])
