@@ -400,16 +400,19 @@ def render(ctx: Context, method: str, samples: int, *, brickmap=None, cone_deg=N
     # cached pixels whose every ray is shaded (lobes sharper than trace_below) stay as the
     # traced reference has them (asked of the traced method, every pixel takes part)
     eligible = sharp != ALWAYS if method == "cache" else None
+    # what reuse and smoothing both weigh by, made once
     nearest = kept.nearest(rs.P) if kept is not None else None
+    spread = lobe.spread()
     if neighbours > 0:
         t0 = time.perf_counter()
         reflected = reuse(reflected, kept, counts, rpix, w, h, rs, rwo, lobe,
-                          neighbours=neighbours, seed=seed, eligible=eligible, nearest=nearest)
+                          neighbours=neighbours, seed=seed, eligible=eligible, nearest=nearest,
+                          spread=spread)
         clock["reuse"] = time.perf_counter() - t0
     if levels > 0:
         t0 = time.perf_counter()
         reflected = smooth(reflected, rpix, w, h, rs, lobe, nearest, levels=levels,
-                           eligible=eligible)
+                           eligible=eligible, spread=spread)
         clock["smoothing"] = time.perf_counter() - t0
     if moved:  # back to the camera pass's order
         back = np.empty_like(order)

@@ -65,7 +65,7 @@ from bake.scene.noise import splitmix64, unit_float
 NEIGHBOURS = 28
 SHARED = 16  # samples per pixel offered to its neighbours (bounds the memory: k x SHARED)
 RADIUS = 3.0  # pixels: the disk the neighbours come from (28 pixels)
-_COS_NORMALS = math.cos(math.radians(25.0))
+COS_NORMALS = math.cos(math.radians(25.0))  # normals further apart: two surfaces
 _PARALLAX = 1.25  # largest ratio of the two reconnection distances
 # The pair kernels compute in float32 (`F`): 8 lanes to a vector where float64 has 4, and
 # half the bytes to read (1.47x on the kitchen's pairs); their constants are float32 too, or
@@ -230,7 +230,7 @@ def _linked(p, q, G, obj, eligible, spread, nearest, baseline):
     if not (eligible[p] and eligible[q]) or obj[q] != obj[p]:
         return False
     if (G[q, _N] * G[p, _N] + G[q, _N + 1] * G[p, _N + 1]
-            + G[q, _N + 2] * G[p, _N + 2]) < _COS_NORMALS:
+            + G[q, _N + 2] * G[p, _N + 2]) < COS_NORMALS:
         return False
     ex, ey, ez = G[q, _P] - G[p, _P], G[q, _P + 1] - G[p, _P + 1], G[q, _P + 2] - G[p, _P + 2]
     apart2 = ex * ex + ey * ey + ez * ez
@@ -458,7 +458,7 @@ def point_records(surf, wo, lobe, origin=(0.0, 0.0, 0.0)) -> np.ndarray:
 
 def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, *,
           neighbours=NEIGHBOURS, radius=RADIUS, baseline=None, seed=0, eligible=None,
-          nearest=None):
+          nearest=None, spread=None):
     """Each reflector pixel's mean reflected radiance (k,3) with its neighbours' samples
     reused (the module docstring); `mean` is its own s samples' mean (s: one count, or one
     per pixel), `rpix` the pixels
@@ -468,7 +468,7 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     reference has it. `neighbours`: how many of the pixels within `radius` each pixel
     reuses on average, before the tests (each pair drawn with probability neighbours over
     the disk's pixel count; as many or more: all of them). `nearest`: `samples.nearest`
-    of the pixels' points, where the caller has it."""
+    of the pixels' points, and `spread`: `lobe.spread()`, where the caller has them."""
     k = len(rpix)
     out = np.empty((k, 3))
     if k == 0 or neighbours <= 0 or samples.slots == 0:
@@ -480,7 +480,7 @@ def reuse(mean, samples: SharedSamples, s, rpix, width, height, surf, wo, lobe, 
     S, start, kept = samples.S, samples.start, samples.kept
     _own_densities(G, samples.miss, start, S)
     nearest = samples.nearest(surf.P) if nearest is None else nearest
-    spread = lobe.spread()
+    spread = lobe.spread() if spread is None else spread
     px, py = (rpix % width).astype(np.int64), (rpix // width).astype(np.int64)
     offsets = disk_offsets(radius)
     chance = min(1.0, float(neighbours) / max(len(offsets), 1))

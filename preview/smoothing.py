@@ -25,8 +25,10 @@ weights are the reflection's own. Pixel q counts for p with weight
   an eighth of the lobe in parallax, seen from the nearest thing either pixel reflects; at
   a contact the filter shrinks to the pixel; where every kept ray missed (the environment,
   at infinity) there is no parallax;
-- and, as reuse requires, the same object, normals within 25 degrees, and neither off the
-  other's tangent plane by more than its distance along it (a step, a crease).
+- and, as reuse requires, the same object, normals within 25 degrees (reuse's
+  `COS_NORMALS`; here the geometric normals, where reuse compares the shading ones), and
+  neither off the other's tangent plane by more than its distance along it (a step, a
+  crease).
 Weights are normalised, so a constant reflection reads back exactly, and no pixel takes
 anything from another object; a mirror lobe (t = 0), and a pixel whose rays are all traced
 (sharper than trace_below), keep their own value. Averaging shifted lobes blurs the
@@ -48,17 +50,16 @@ reference does not smooth by default: it is what the cache is measured against.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
 from bake.render.lobes import Lobe
+from preview.reuse import COS_NORMALS
 
 LEVELS = 3  # a-trous passes (steps 1, 2, 4): the cache method's default
 FOOTPRINT = 0.125  # the spatial sigma over the lobe's footprint at the nearest hit
 KR = 0.04  # the mirror directions' sigma, in lobe widths
-_COS_NORMALS = np.float32(math.cos(math.radians(25.0)))
+_COS_NORMALS = np.float32(COS_NORMALS)  # reuse's limit, as the planes' float32
 _B3 = np.array([1 / 16, 1 / 4, 3 / 8, 1 / 4, 1 / 16], np.float32)
 # The kernel runs over image planes, one field each (float32), so that for each of a level's
 # 25 offsets a row of pixels and its neighbours are contiguous: branch-free (masks instead
@@ -153,19 +154,20 @@ def _scatter(rpix, width, P, Ng, R, inv_f, inv_r, obj, L, F, out):
 
 
 def smooth(reflected, rpix, width, height, surf, lobe: Lobe, nearest, *, levels=LEVELS,
-           footprint=FOOTPRINT, kr=KR, eligible=None) -> np.ndarray:
+           footprint=FOOTPRINT, kr=KR, eligible=None, spread=None) -> np.ndarray:
     """The reflector pixels' reflected radiance (k, 3) smoothed (the module docstring):
     `reflected` each pixel's estimate, `rpix` the pixels (flat, row-major, in `reflected`'s
     order), `surf`/`lobe` their surface and lobe records, `nearest` (k,) the distance to each
     pixel's nearest kept hit (inf: none, all misses). `eligible` (k,) bool: the pixels that
-    take part (default all); the others keep their value and lend nothing."""
+    take part (default all); the others keep their value and lend nothing. `spread`:
+    `lobe.spread()`, where the caller has it."""
     if not (footprint > 0 and kr > 0):
         raise ValueError(f"footprint and kr must be positive, got {footprint}, {kr}")
     reflected = np.asarray(reflected, np.float64)
     k = len(rpix)
     if k == 0 or levels <= 0:
         return reflected.copy()
-    t = lobe.spread()
+    t = lobe.spread() if spread is None else spread
     take = np.ones(k, bool) if eligible is None else np.asarray(eligible, bool).copy()
     take &= t > 0
     # F and KR t as the reciprocals the kernel multiplies by, capped where float32 would
