@@ -1,8 +1,9 @@
 """The at-hit specular in SIMD lanes (`bake.render.specular_kernels`, `bake.render.vector_math`).
 
-Truth here: numpy's log and exp, and the at-hit model written out again in numpy from its
-definitions (Blinn-Phong, the vMF widening `spread_ratio`, the area light's points weighted
-by their unshadowed irradiance): the lanes must give the same specular to rounding, for
+Truth here: numpy's log and exp in float64, and the at-hit model written out again in numpy
+from its definitions, in float64 (Blinn-Phong, the vMF widening `spread_ratio`, the area
+light's points weighted by their unshadowed irradiance): the lanes, float32, must give the
+same specular to float32's rounding, for
 every case the kernel's selects stand for (a light behind the surface or behind itself,
 (N.h)^n under the smallest double, no widening, no moments), in blocks of any size, and
 strands mixed in must neither take nor give anything.
@@ -17,46 +18,52 @@ import pytest
 from numba import njit
 
 from bake.render.specular_kernels import BLOCK, specular_from_moments
-from bake.render.vector_math import vexp, vlog
+from bake.render.vector_math import vexpf, vlogf
 from bake.scene.noise import splitmix64, unit_float
 
 RNG = np.random.default_rng(11)
 
 
 @njit
-def _vexp_all(x, out):
+def _vexpf_all(x, out):
     for i in range(x.shape[0]):
-        out[i] = vexp(x[i])
+        out[i] = vexpf(x[i])
 
 
 @njit
-def _vlog_all(x, out):
+def _vlogf_all(x, out):
     for i in range(x.shape[0]):
-        out[i] = vlog(x[i])
+        out[i] = vlogf(x[i])
 
 
-def test_vexp_is_libm_exp_to_rounding():
-    x = np.concatenate([RNG.uniform(-708, 709, 200_000), RNG.uniform(-1, 1, 100_000),
-                        [0.0, -708.0, 709.0, 1e-300, -1e-300, math.log(2) / 2]])
+ULP = 2.0 ** -23  # float32's unit in the last place at 1
+
+
+def test_vexpf_is_exp_to_float32_rounding():
+    x = np.concatenate([RNG.uniform(-87.3, 88.3, 200_000), RNG.uniform(-1, 1, 100_000),
+                        [0.0, -87.3, 88.3, 1e-30, -1e-30, math.log(2) / 2]]).astype(np.float32)
     out = np.empty_like(x)
-    _vexp_all(x, out)
-    assert np.max(np.abs(out / np.exp(x) - 1)) < 1e-15
+    _vexpf_all(x, out)
+    exact = np.exp(x.astype(np.float64))
+    assert np.max(np.abs(out / exact - 1)) < ULP  # within 2 half-ulps
     assert out[-6] == 1.0
 
 
-def test_vexp_clamps_where_libm_underflows():
-    out = np.empty(3)
-    _vexp_all(np.array([-745.0, -1e308, -np.inf]), out)
-    assert np.all(out == out[0]) and 0 < out[0] < 1e-307  # about exp(-708)
+def test_vexpf_clamps_where_float32_underflows():
+    out = np.empty(3, np.float32)
+    _vexpf_all(np.array([-100.0, -3e38, -np.inf], np.float32), out)
+    assert np.all(out == out[0]) and 1e-38 < out[0] < 1.3e-38  # about exp(-87.3)
 
 
-def test_vlog_is_libm_log_to_rounding():
-    x = np.concatenate([np.exp(RNG.uniform(-700, 700, 200_000)), RNG.uniform(1e-300, 1, 100_000),
-                        [1.0, 2.0, 0.5, 2.0 ** -1022, math.sqrt(0.5), math.sqrt(2.0),
-                         np.nextafter(math.sqrt(2.0), 0), 1 - 1e-16, 1e-300]])
+def test_vlogf_is_log_to_float32_rounding():
+    x = np.concatenate([np.exp(RNG.uniform(-87, 88, 200_000)), RNG.uniform(1.2e-38, 1, 100_000),
+                        RNG.uniform(0.5, 2, 100_000),
+                        [1.0, 2.0, 0.5, 2.0 ** -126, math.sqrt(0.5), math.sqrt(2.0),
+                         1 - 2 ** -24, 1 + 2 ** -23, 1.2e-38]]).astype(np.float32)
     out = np.empty_like(x)
-    _vlog_all(x, out)
-    assert np.max(np.abs(out - np.log(x)) / np.maximum(np.abs(np.log(x)), 1.0)) < 1e-15
+    _vlogf_all(x, out)
+    exact = np.log(x.astype(np.float64))
+    assert np.max(np.abs(out - exact) / np.maximum(np.abs(exact), 1.0)) < ULP
     assert out[-9] == 0.0
 
 
@@ -177,19 +184,32 @@ def _kernel(case, rows):
     return out
 
 
+def _assert_float32_close(out, truth, n):
+    """The lanes (float32) against the model (float64), row by row: within 4e-5 of the
+    row's largest term, and 2e-7 n more for the exponent n, which multiplies log(N.h), known
+    to about 1e-7 (N.h of float32 unit vectors near 1); rows that are all but 0 within
+    1e-9 of the largest row (the float64 model reaches 5e-324 where float32 stops at
+    1.2e-38)."""
+    scale = np.abs(truth).max(axis=1, keepdims=True)
+    tol = (4e-5 + 2e-7 * n[:, None]) * scale + 1e-9 * np.abs(truth).max()
+    bad = np.abs(out - truth) > tol
+    assert not bad.any(), (f"{bad.any(axis=1).sum()} rows off; worst relative error "
+                           f"{np.max(np.abs(out - truth) / np.maximum(scale, 1e-300)):.2e}")
+
+
 @pytest.mark.parametrize("count, spread", [(4, True), (8, True), (1, True), (4, False),
                                            (0, True)])
 def test_lanes_give_the_models_specular(count, spread):
     """Every hit's specular (area light over `count` points, or its vMF at 0; a moment
-    light) as the model gives it, within 1e-11 of the largest, in blocks not a multiple of
-    the block size; rows the kernel is not given stay 0."""
+    light) as the model gives it, to float32's rounding (`_assert_float32_close`), in blocks
+    not a multiple of the block size; rows the kernel is not given stay 0."""
     k = 2 * BLOCK + 37
     case = _case(k, count, spread)
     rows = np.sort(RNG.choice(k, k - 20, replace=False))
     out = _kernel(case, rows)
     truth = np.array([_reference(case, i) for i in rows])
     assert np.abs(truth).max() > 0 and (truth == 0).any()
-    np.testing.assert_allclose(out[rows], truth, rtol=1e-9, atol=1e-11 * np.abs(truth).max())
+    _assert_float32_close(out[rows], truth, case["shin"][rows])
     assert not np.delete(out, rows, axis=0).any()
 
 
@@ -206,5 +226,5 @@ def test_strands_in_a_block_take_and_give_nothing():
     shuffled = _kernel(case, RNG.permutation(k))
     np.testing.assert_array_equal(together, shuffled)
     surfaces = np.flatnonzero(~case["hair"])
-    np.testing.assert_allclose(together[surfaces], [_reference(case, i) for i in surfaces],
-                               rtol=1e-9, atol=1e-11 * np.abs(together).max())
+    _assert_float32_close(together[surfaces], np.array([_reference(case, i) for i in surfaces]),
+                          case["shin"][surfaces])

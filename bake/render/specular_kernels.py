@@ -4,14 +4,21 @@ lobe towards each light, from the cache's light moments.
 The model and its formulas are `bake.render.hit_lighting`'s (module docstring); this module
 is their compiled form. `specular_from_moments` runs over blocks of `BLOCK` hits. A surface
 hit's specular goes through the *lanes*: each block's hits are copied into planes, one
-float64 row of `BLOCK` per field (position, faced normal, view and mirror directions,
+float32 row of `BLOCK` per field (position, faced normal, view and mirror directions,
 exponent, normalisation, the widening's concentration), and every light point, area
 lights' lattice points and other lights' moment directions alike, is one loop over the
 block's hits. The loop has no branches (selects instead), and `bake.render.vector_math`'s
-log and exp replace libm's, so LLVM runs four hits in the lanes of one AVX2 register. The
-per-hit scalar loop, with libm's calls in it, took about 48 ns an area point on the
-kitchen's reads; the lanes take 27. The same arithmetic either way, to rounding
-(`tests/test_specular_lanes.py` holds them to it). Strands (Kajiya-Kay) keep the scalar
+log and exp replace libm's, so LLVM runs eight hits in the lanes of one AVX2 register.
+On the kitchen's reads an area point took about 48 ns in the per-hit scalar loop with
+libm's calls, 24 ns in float64 lanes (four to a register) and 10 ns in float32 ones.
+
+Float32 is enough for a highlight: its inputs (unit vectors, metres) keep 7 digits, and the
+one place digits would go, the vMF widening's exponent K - kl - kappa_s r.mu (each term up
+to 10^4, the difference of order 1), is written as a quotient that does not cancel
+(`_lobe_lane`). The kitchen's 1.09 M reads of a render agree with the float64 lanes to
+2.7e-5 relative at worst (median 1.4e-6); `tests/test_specular_lanes.py` holds the lanes
+to the model in float64 within float32's rounding, growing with the exponent n (log(N.h)
+is known to 6e-8, and n multiplies it). Strands (Kajiya-Kay) keep the scalar float64
 path: a groom's hits are few, and their lobe is another.
 """
 
@@ -27,10 +34,15 @@ from bake.render.kernels import (
     kajiya_kay_specular,
     lattice_point,
 )
-from bake.render.vector_math import vexp, vlog
+from bake.render.vector_math import vexpf, vlogf
 from bake.scene.noise import splitmix64, unit_float
 
 _LOG_TINY = math.log(5e-324)  # the smallest double's log: below it, pow gives 0
+# the lanes' float32 constants (a Python float would promote their arithmetic to float64)
+_F = np.float32
+_ZERO_F, _HALF_F, _ONE_F, _TWO_F, _QUARTER_F = _F(0.0), _F(0.5), _F(1.0), _F(2.0), _F(0.25)
+_TINY_F, _MIN_NORMAL_F = _F(1e-12), _F(1.2e-38)
+_LOG_TINY_F, _BIG_F = _F(_LOG_TINY), _F(700.0)
 
 
 @njit(cache=True, inline="always")
@@ -121,26 +133,32 @@ BLOCK = 128  # hits a block holds: 24 planes of 1 KiB stay in L1
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
 def _lobe_lane(g, t, lx, ly, lz):
     """Blinn-Phong's specular spec (n + 8) / (8 pi) (N.h)^n of hit t of a block's planes
-    towards unit l; where g[_WIDEN, t], widened by light directions of concentration
-    kl = g[_KL, t] around l: times `spread_ratio`, in the same exp as the pow, and where
-    (N.h)^n is 0 or under the smallest double, the spread lobe <f>_vMF = kl / K
+    towards unit l (float32); where g[_WIDEN, t], widened by light directions of
+    concentration kl = g[_KL, t] around l: times `spread_ratio`, in the same exp as the pow,
+    and where (N.h)^n is 0 or under the smallest double, the spread lobe <f>_vMF = kl / K
     exp(K - kl - kappa_s) itself stands in (mu behind the surface's h). No branches, one
-    exp for every case (module docstring)."""
+    exp for every case. In float32, K - kl - kappa_s r.mu (K ~ kl + kappa_s, both up to
+    10^4) would lose its digits to cancellation, so both differences are written as
+    quotients of what they cancel to: K^2 - (kl + kappa_s r.mu)^2 = kappa_s^2 (1 - r.mu^2)
+    and K^2 - (kl + kappa_s)^2 = -2 kl kappa_s (1 - r.mu) (module docstring)."""
     nx, ny, nz = g[_NX, t], g[_NX + 1, t], g[_NX + 2, t]
     hx, hy, hz = lx + g[_WX, t], ly + g[_WX + 1, t], lz + g[_WX + 2, t]
-    hl = max(math.sqrt(hx * hx + hy * hy + hz * hz), 1e-12)
-    nh = max((nx * hx + ny * hy + nz * hz) / hl, 0.0)
+    hl = max(np.sqrt(hx * hx + hy * hy + hz * hz), _TINY_F)
+    nh = max((nx * hx + ny * hy + nz * hz) / hl, _ZERO_F)
     rmu = g[_RX, t] * lx + g[_RX + 1, t] * ly + g[_RX + 2, t] * lz
     n = g[_SHIN, t]
-    log_f = n * vlog(max(nh, 1e-300))
-    kl, ks = g[_KL, t], 0.25 * n
-    K = math.sqrt(kl * kl + ks * ks + 2.0 * kl * ks * rmu)
-    exact = (nh > 0.0) & (log_f > _LOG_TINY)
-    widen = g[_WIDEN, t] > 0.5
-    arg = (log_f + min(K - kl - ks * rmu, 700.0) if exact else K - kl - ks) if widen \
-        else log_f
-    scale = kl / K if widen else (1.0 if nh > 0.0 else 0.0)
-    return g[_NORM, t] * scale * vexp(arg)
+    log_f = n * vlogf(max(nh, _MIN_NORMAL_F))
+    kl, ks = g[_KL, t], _QUARTER_F * n
+    a = kl + ks * rmu
+    off = max((_ONE_F - rmu) * (_ONE_F + rmu), _ZERO_F)  # 1 - r.mu^2
+    K = np.sqrt(a * a + ks * ks * off)
+    near = ks * ks * off / (K + a) if a > _ZERO_F else K - a  # K - kl - ks r.mu
+    far = -_TWO_F * kl * ks * (_ONE_F - rmu) / (K + kl + ks)  # K - kl - ks
+    exact = (nh > _ZERO_F) & (log_f > _LOG_TINY_F)
+    widen = g[_WIDEN, t] > _HALF_F
+    arg = (log_f + min(near, _BIG_F) if exact else far) if widen else log_f
+    scale = kl / K if widen else (_ONE_F if nh > _ZERO_F else _ZERO_F)
+    return g[_NORM, t] * scale * vexpf(arg)
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
@@ -149,25 +167,30 @@ def _area_lanes(g, m, j, count, pos, eu, ev, nl):
     (corner pos[j], edges eu[j], ev[j], unit emitting normal nl[j]), each weighted by its
     unshadowed irradiance (cosines and 1/d^2), into g[_NUM]: per lattice point one loop
     over the hits, summing weight x lobe into g[_NUM] and the weights into g[_DEN]."""
-    nlx, nly, nlz = nl[j, 0], nl[j, 1], nl[j, 2]
+    F = np.float32
+    nlx, nly, nlz = F(nl[j, 0]), F(nl[j, 1]), F(nl[j, 2])
+    ox, oy, oz = F(pos[j, 0]), F(pos[j, 1]), F(pos[j, 2])
+    ux, uy, uz = F(eu[j, 0]), F(eu[j, 1]), F(eu[j, 2])
+    vx, vy, vz = F(ev[j, 0]), F(ev[j, 1]), F(ev[j, 2])
     for t in range(m):
-        g[_NUM, t] = g[_DEN, t] = 0.0
+        g[_NUM, t] = g[_DEN, t] = _ZERO_F
     for k in range(count):
         for t in range(m):
             x0, x1 = lattice_point(k, count, g[_SX, t], g[_SY, t])
-            lx = pos[j, 0] + x0 * eu[j, 0] + x1 * ev[j, 0] - g[_PX, t]
-            ly = pos[j, 1] + x0 * eu[j, 1] + x1 * ev[j, 1] - g[_PX + 1, t]
-            lz = pos[j, 2] + x0 * eu[j, 2] + x1 * ev[j, 2] - g[_PX + 2, t]
-            inv = 1.0 / math.sqrt(max(lx * lx + ly * ly + lz * lz, 1e-300))
+            x0, x1 = F(x0), F(x1)
+            lx = ox + x0 * ux + x1 * vx - g[_PX, t]
+            ly = oy + x0 * uy + x1 * vy - g[_PX + 1, t]
+            lz = oz + x0 * uz + x1 * vz - g[_PX + 2, t]
+            inv = _ONE_F / np.sqrt(max(lx * lx + ly * ly + lz * lz, _MIN_NORMAL_F))
             lx, ly, lz = lx * inv, ly * inv, lz * inv
-            w = max(-(lx * nlx + ly * nly + lz * nlz), 0.0) * (inv * inv) \
-                * max(g[_NX, t] * lx + g[_NX + 1, t] * ly + g[_NX + 2, t] * lz, 0.0)
+            w = max(-(lx * nlx + ly * nly + lz * nlz), _ZERO_F) * (inv * inv) \
+                * max(g[_NX, t] * lx + g[_NX + 1, t] * ly + g[_NX + 2, t] * lz, _ZERO_F)
             f = _lobe_lane(g, t, lx, ly, lz)
-            lit = w > 0.0
-            g[_NUM, t] += w * f if lit else 0.0
-            g[_DEN, t] += w if lit else 0.0
+            lit = w > _ZERO_F
+            g[_NUM, t] += w * f if lit else _ZERO_F
+            g[_DEN, t] += w if lit else _ZERO_F
     for t in range(m):
-        g[_NUM, t] = g[_NUM, t] / g[_DEN, t] if g[_DEN, t] > 0.0 else 0.0
+        g[_NUM, t] = g[_NUM, t] / g[_DEN, t] if g[_DEN, t] > _ZERO_F else _ZERO_F
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
@@ -271,7 +294,7 @@ def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rg
     for b in prange(blocks):
         lo, hi = b * BLOCK, min((b + 1) * BLOCK, rows.shape[0])
         m = hi - lo
-        g = np.empty((FIELDS, BLOCK))
+        g = np.empty((FIELDS, BLOCK), np.float32)
         kvs = np.empty(BLOCK)
         for t in range(m):
             i = rows[lo + t]

@@ -3,19 +3,21 @@
 numba lowers `math.log` and `math.exp` to calls into libm, and a loop that calls a function
 stays scalar: without Intel's SVML (which numba's llvmlite wheels no longer link) no
 vector version exists. Written out as polynomials over bit fields they are plain
-arithmetic, selects and bit casts, which LLVM turns into AVX2 lanes (4 doubles at once).
-`bake.render.hit_lighting`'s area-light loop runs through them.
+arithmetic, selects and bit casts, which LLVM turns into AVX2 lanes. They are float32, 8
+lanes to a register (`bake.render.specular_kernels`' area-light loop runs through them;
+in float64, 4 lanes, the loop took 2.4 times as long):
 
     exp(x) = 2^k exp(r),   k = round(x / ln 2), r = x - k ln 2 in [-ln2/2, ln2/2]
-             exp(r) by its Taylor series to r^13 (|r|^14 / 14! < 3e-18 there), 2^k by
-             writing k + 1023 into the exponent field;
+             exp(r) by its Taylor series to r^7 (|r|^8 / 8! < 6e-9 there), 2^k by
+             writing k + 127 into the exponent field;
     log(x) = e ln 2 + log(m),   x = m 2^e with m in [sqrt(1/2), sqrt(2))
              log(m) = 2 atanh(z), z = (m - 1) / (m + 1), |z| <= 0.1716, by its series to
-             z^23 (|z|^25 / 25 < 3e-21).
-Both are within a few units in the last place of libm's (tested against numpy over the
-ranges they are used on). Their domains are the at-hit read's: exp's argument is clamped to
-[-708, 709] (below, where libm's result is subnormal or 0, this returns about 3e-308);
-log takes positive normal numbers (callers clamp at 1e-300).
+             z^9 (|z|^11 / 11 < 3e-10).
+Both are within 2 units in the last place of float32 (tested against numpy's float64 over
+the ranges they are used on; ln 2 is split in two so that e ln 2 loses nothing). Their
+domains are the at-hit read's: exp's argument is clamped to [-87.3, 88.3] (below, where
+the result would be subnormal or 0, this returns about 1.2e-38; above, 2^k would be inf);
+log takes positive normal float32s (callers clamp at 1.2e-38).
 """
 
 from __future__ import annotations
@@ -27,14 +29,6 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-_LN2_HI = 6.93147180369123816490e-01  # ln 2 split so that k * _LN2_HI is exact (fdlibm)
-_LN2_LO = 1.90821492927058770002e-10
-_LOG2E = 1.4426950408889634
-_EXP_MIN, _EXP_MAX = -708.0, 709.0
-_MANTISSA = 0x000FFFFFFFFFFFFF
-_ONE_BITS = 0x3FF0000000000000  # the exponent field of 1.0
-_SQRT2 = 1.4142135623730951
-
 
 @intrinsic
 def float32_bits(typingctx, x):
@@ -45,54 +39,51 @@ def float32_bits(typingctx, x):
     return types.int32(types.float32), codegen
 
 
+# Every constant is a float32: a Python float would promote the arithmetic to float64 and
+# halve the lanes.
+_F = np.float32
+_LN2_HI_F = _F(0.693359375)  # ln 2 split so that k * _LN2_HI_F is exact for |k| < 2^15
+_LN2_LO_F = _F(-2.12194440e-4)
+_LOG2E_F = _F(1.44269504)
+_EXPF_MIN, _EXPF_MAX = _F(-87.3), _F(88.3)  # 2^k stays a normal float32
+_HALF_F, _ONE_F, _TWO_F = _F(0.5), _F(1.0), _F(2.0)
+_SQRT2_F = _F(1.41421356)
+_EXPF_C = tuple(_F(1.0 / math.factorial(i)) for i in range(8))  # Taylor to r^7
+_LOGF_C = tuple(_F(1.0 / (2 * i + 1)) for i in range(5))  # atanh's series to z^9
+
+
 @intrinsic
-def _as_float(typingctx, bits):
-    """The float64 whose bits are the int64 `bits` (an LLVM bitcast: no instruction)."""
-    sig = types.float64(types.int64)
-
+def _as_float32(typingctx, bits):
+    """The float32 whose bits are the int32 `bits`."""
     def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.DoubleType())
-
-    return sig, codegen
-
-
-@intrinsic
-def _as_int(typingctx, x):
-    """The int64 bits of the float64 `x`."""
-    sig = types.int64(types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(64))
-
-    return sig, codegen
+        return builder.bitcast(args[0], ir.FloatType())
+    return types.float32(types.int32), codegen
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def vexp(x):
-    """exp(x) for x clamped to [-708, 709] (module docstring)."""
-    x = min(max(x, _EXP_MIN), _EXP_MAX)
-    k = math.floor(x * _LOG2E + 0.5)
-    r = (x - k * _LN2_HI) - k * _LN2_LO
-    p = 1.0 + r * (1.0 + r * (1.0 / 2 + r * (1.0 / 6 + r * (1.0 / 24 + r * (
-        1.0 / 120 + r * (1.0 / 720 + r * (1.0 / 5040 + r * (1.0 / 40320 + r * (
-            1.0 / 362880 + r * (1.0 / 3628800 + r * (1.0 / 39916800 + r * (
-                1.0 / 479001600 + r * (1.0 / 6227020800)))))))))))))
-    return p * _as_float((np.int64(k) + 1023) << 52)
+def vexpf(x):
+    """exp(x) in float32 for x clamped to [-87.3, 88.3] (module docstring)."""
+    x = min(max(x, _EXPF_MIN), _EXPF_MAX)
+    k = np.floor(x * _LOG2E_F + _HALF_F)
+    r = (x - k * _LN2_HI_F) - k * _LN2_LO_F
+    c = _EXPF_C
+    p = c[0] + r * (c[1] + r * (c[2] + r * (c[3] + r * (c[4] + r * (c[5] + r * (
+        c[6] + r * c[7]))))))
+    return p * _as_float32((np.int32(k) + np.int32(127)) << np.int32(23))
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def vlog(x):
-    """log(x) for a positive normal x (module docstring)."""
-    bits = _as_int(x)
-    e = (bits >> 52) - 1023
-    m = _as_float((bits & _MANTISSA) | _ONE_BITS)  # in [1, 2)
-    big = m > _SQRT2
-    m = m * 0.5 if big else m
-    e = e + 1 if big else e
-    z = (m - 1.0) / (m + 1.0)
+def vlogf(x):
+    """log(x) in float32 for a positive normal float32 x (module docstring)."""
+    bits = float32_bits(x)
+    e = (bits >> np.int32(23)) - np.int32(127)
+    m = _as_float32((bits & np.int32(0x007FFFFF)) | np.int32(0x3F800000))  # in [1, 2)
+    big = m > _SQRT2_F
+    m = m * _HALF_F if big else m
+    e = e + np.int32(1) if big else e
+    z = (m - _ONE_F) / (m + _ONE_F)
     z2 = z * z
-    s = 1.0 + z2 * (1.0 / 3 + z2 * (1.0 / 5 + z2 * (1.0 / 7 + z2 * (1.0 / 9 + z2 * (
-        1.0 / 11 + z2 * (1.0 / 13 + z2 * (1.0 / 15 + z2 * (1.0 / 17 + z2 * (
-            1.0 / 19 + z2 * (1.0 / 21 + z2 * (1.0 / 23)))))))))))
-    return e * _LN2_HI + (2.0 * z * s + e * _LN2_LO)
-
+    c = _LOGF_C
+    s = c[0] + z2 * (c[1] + z2 * (c[2] + z2 * (c[3] + z2 * c[4])))
+    ef = _F(e)
+    return ef * _LN2_HI_F + (_TWO_F * z * s + ef * _LN2_LO_F)
