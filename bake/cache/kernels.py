@@ -359,10 +359,10 @@ def _filtered_read(px, py, pz, l0, fr, depth, o, size, data, tk, ti, toff, tbits
             wsum, cov = _read_level(px, py, pz, lvl, o, size, data, tk, ti, toff[tl + lvl],
                                     tbits[tl + lvl], bk, acc)
             if wsum > 0.0:
+                inv = blend / wsum
                 for c in range(C):
-                    v = acc[c] / wsum
-                    if np.isfinite(v):
-                        rgb[i, c] += blend * v
+                    v = acc[c] * inv
+                    rgb[i, c] += v if np.isfinite(v) else 0.0
                 cover[i] += blend * cov
                 break
             lvl -= 1
@@ -447,6 +447,7 @@ def lookup_bins_kernel(P, r, N, o, size, depths, tl, data, tk, ti, toff, tbits, 
                     num[c] += wc * np.float64(one[0, c])
                 den += wc
             if den > 0.0:
+                inv_den = 1.0 / den
                 for c in range(C):
-                    rgb[i, c] = num[c] / den
+                    rgb[i, c] = num[c] * inv_den
             cover[i] = min(den, 1.0)
