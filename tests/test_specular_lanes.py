@@ -228,3 +228,21 @@ def test_strands_in_a_block_take_and_give_nothing():
     surfaces = np.flatnonzero(~case["hair"])
     _assert_float32_close(together[surfaces], np.array([_reference(case, i) for i in surfaces]),
                           case["shin"][surfaces])
+
+
+def test_far_from_the_origin_the_highlight_stays():
+    """The lanes are float32, a scene's coordinates need not be small: the same hits and
+    area light moved 10 km off the origin (a set modelled in centimetres far from its
+    origin) give the specular the model gives there, as near the origin. A float32 position
+    there is known to 1 mm, so the light's direction may not be made from two of them."""
+    k = BLOCK + 9
+    case = _case(k, 8, True)
+    case["shin"] = np.where(case["shin"] > 1000, 1000.0, case["shin"])
+    near = _kernel(case, np.arange(k))
+    offset = np.array([1e4, -2e4, 1.5e4])
+    case["P"] = case["P"] + offset
+    case["pos"] = case["pos"] + offset
+    far = _kernel(case, np.arange(k))
+    truth = np.array([_reference(case, i) for i in range(k)])
+    _assert_float32_close(far, truth, case["shin"])
+    _assert_float32_close(far, near, case["shin"])

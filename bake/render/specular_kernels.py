@@ -124,6 +124,9 @@ def _strand_area_lobe(i, j, spec, n, T, wo, P, pos, eu, ev, nl, count, seed):
 # loops are inlined into the kernel: compiled as functions of their own (11 s to compile
 # instead of 19) they ran at half the speed (a 48k-read batch at 4 points, one thread: 18
 # against 10 ms), the planes reaching them as arrays LLVM could not vectorize over.
+# (position: from an area light's corner, made in float64, so that a light's direction is
+# the difference of two small numbers wherever the scene lies; a float32 position 10 km from
+# the origin is known to 1 mm)
 _PX, _NX, _WX, _RX, _LX = 0, 3, 6, 9, 12  # position, faced normal, view, mirror, light dir
 _SHIN, _NORM, _KL, _WIDEN, _SX, _SY, _NUM, _DEN, _USE = 15, 16, 17, 18, 19, 20, 21, 22, 23
 FIELDS = 24
@@ -162,14 +165,14 @@ def _lobe_lane(g, t, lx, ly, lz):
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def _area_lanes(g, m, j, count, pos, eu, ev, nl):
+def _area_lanes(g, m, j, count, eu, ev, nl):
     """The specular of hits 0..m of a block averaged over `count` points of area light j
-    (corner pos[j], edges eu[j], ev[j], unit emitting normal nl[j]), each weighted by its
+    (edges eu[j], ev[j] from its corner, which the planes' positions are taken from; unit
+    emitting normal nl[j]), each weighted by its
     unshadowed irradiance (cosines and 1/d^2), into g[_NUM]: per lattice point one loop
     over the hits, summing weight x lobe into g[_NUM] and the weights into g[_DEN]."""
     F = np.float32
     nlx, nly, nlz = F(nl[j, 0]), F(nl[j, 1]), F(nl[j, 2])
-    ox, oy, oz = F(pos[j, 0]), F(pos[j, 1]), F(pos[j, 2])
     ux, uy, uz = F(eu[j, 0]), F(eu[j, 1]), F(eu[j, 2])
     vx, vy, vz = F(ev[j, 0]), F(ev[j, 1]), F(ev[j, 2])
     for t in range(m):
@@ -178,9 +181,9 @@ def _area_lanes(g, m, j, count, pos, eu, ev, nl):
         for t in range(m):
             x0, x1 = lattice_point(k, count, g[_SX, t], g[_SY, t])
             x0, x1 = F(x0), F(x1)
-            lx = ox + x0 * ux + x1 * vx - g[_PX, t]
-            ly = oy + x0 * uy + x1 * vy - g[_PX + 1, t]
-            lz = oz + x0 * uz + x1 * vz - g[_PX + 2, t]
+            lx = x0 * ux + x1 * vx - g[_PX, t]
+            ly = x0 * uy + x1 * vy - g[_PX + 1, t]
+            lz = x0 * uz + x1 * vz - g[_PX + 2, t]
             inv = _ONE_F / np.sqrt(max(lx * lx + ly * ly + lz * lz, _MIN_NORMAL_F))
             lx, ly, lz = lx * inv, ly * inv, lz * inv
             w = max(-(lx * nlx + ly * nly + lz * nlz), _ZERO_F) * (inv * inv) \
@@ -202,12 +205,12 @@ def _moment_lanes(g, m):
 
 
 @njit(cache=True, inline="always")
-def _fill_hit(g, t, i, spec, shin, nx, ny, nz, wo, P):
-    """Hit i's own fields into lane t: position, faced normal, view and mirror directions,
-    exponent and normalisation (the light's own are `_fill_light`'s)."""
+def _fill_hit(g, t, i, spec, shin, nx, ny, nz, wo):
+    """Hit i's own fields into lane t: faced normal, view and mirror directions, exponent
+    and normalisation (the light's own, and the position from it, are `_fill_light`'s)."""
     dn = nx * wo[i, 0] + ny * wo[i, 1] + nz * wo[i, 2]
     for c in range(3):
-        g[_PX + c, t], g[_WX + c, t] = P[i, c], wo[i, c]
+        g[_WX + c, t] = wo[i, c]
     g[_NX, t], g[_NX + 1, t], g[_NX + 2, t] = nx, ny, nz
     g[_RX, t] = 2 * dn * nx - wo[i, 0]
     g[_RX + 1, t] = 2 * dn * ny - wo[i, 1]
@@ -216,16 +219,19 @@ def _fill_hit(g, t, i, spec, shin, nx, ny, nz, wo, P):
 
 
 @njit(cache=True, inline="always")
-def _fill_light(g, t, i, j, V, spread, kv, as_area, seed):
+def _fill_light(g, t, i, j, V, spread, kv, as_area, seed, P, pos):
     """Light j's fields of hit i into lane t, and whether it lights the hit (g[_USE]): an
-    area light's lattice rotation, widened by the hit's kv alone; another light's moment
-    direction, widened by the moments' spread and kv (as `specular_from_moments` has it)."""
+    area light's lattice rotation and the hit's position from its corner pos[j], widened by
+    the hit's kv alone; another light's moment direction, widened by the moments' spread
+    and kv (as `specular_from_moments` has it)."""
     e = np.float64(V[i, 3 + 4 * j])
     use = e > 0
     if as_area:
         widen = spread and kv < np.inf
         g[_KL, t], g[_WIDEN, t] = (kv, 1.0) if widen else (1.0, 0.0)
         g[_SX, t], g[_SY, t] = _area_rotation(i, seed, j)
+        for c in range(3):
+            g[_PX + c, t] = P[i, c] - pos[j, c]
     else:
         mx = np.float64(V[i, 4 + 4 * j])
         my = np.float64(V[i, 5 + 4 * j])
@@ -305,16 +311,17 @@ def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rg
             if spread and slope_var[i] > 0:
                 kv = 1.0 / (1.0 / kv + 4.0 * slope_var[i])
             kvs[t] = kv
-            _fill_hit(g, t, i, spec, shin, nx, ny, nz, wo, P)
+            _fill_hit(g, t, i, spec, shin, nx, ny, nz, wo)
             if hair[i]:
                 _strand(out, i, T, wo, V, light_rgb, spec[i], shin[i], P, area, area_pos,
                         area_u, area_v, area_n, area_samples, seed)
         for j in range(light_rgb.shape[0]):
             as_area = area[j] and area_samples > 0
             for t in range(m):
-                _fill_light(g, t, rows[lo + t], j, V, spread, kvs[t], as_area, seed)
+                _fill_light(g, t, rows[lo + t], j, V, spread, kvs[t], as_area, seed, P,
+                            area_pos)
             if as_area:
-                _area_lanes(g, m, j, area_samples, area_pos, area_u, area_v, area_n)
+                _area_lanes(g, m, j, area_samples, area_u, area_v, area_n)
             else:
                 _moment_lanes(g, m)
             for t in range(m):
