@@ -13,7 +13,7 @@ in float64, 4 lanes, the loop took 2.4 times as long):
     log(x) = e ln 2 + log(m),   x = m 2^e with m in [sqrt(1/2), sqrt(2))
              log(m) = 2 atanh(z), z = (m - 1) / (m + 1), |z| <= 0.1716, by its series to
              z^9 (|z|^11 / 11 < 3e-10).
-Both are within 2 units in the last place of float32 (tested against numpy's float64 over
+Both are within one unit in the last place of float32 (tested against numpy's float64 over
 the ranges they are used on; ln 2 is split in two so that e ln 2 loses nothing). Their
 domains are the at-hit read's: exp's argument is clamped to [-87.3, 88.3] (below, where
 the result would be subnormal or 0, this returns about 1.2e-38; above, 2^k would be inf);
