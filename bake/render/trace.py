@@ -38,7 +38,10 @@ from embreex.mesh_construction import TriangleMesh
 from bake.render.kernels import local_distances, spawn_local
 
 # Rays per embree call: large enough to amortize the call, small enough to balance threads.
-CHUNK = 1 << 15
+# 2^16 against 2^15, `python -m preview.bench.trace` (2 M rays, 2 threads, 3 runs of each,
+# alternately): a plain one-thread loop's rate times 1.84x against 1.78-1.83x (intersect)
+# and 1.83-1.84x against 1.77-1.81x (occluded); one thread and the kitchen's renders the same.
+CHUNK = 1 << 16
 
 # Wächter & Binder's constants, valid for coordinates of magnitude ~1 (our local frame).
 _ORIGIN = 1.0 / 32.0
