@@ -70,12 +70,26 @@ def combined_kappa(rho, kappa_v):
 
 
 @njit(cache=True, inline="always")
+def _spread_terms(kl, ks, rmu):
+    """K = |kl mu + ks r| and K - kl - ks r.mu for concentrations kl, ks (rmu = r.mu). The
+    difference is written as the quotient it cancels to, K^2 - (kl + ks r.mu)^2 =
+    ks^2 (1 - r.mu^2) over K + kl + ks r.mu: both terms reach 10^4 where the difference is of
+    order 1, which float32 would lose. The constants are float32 (exact ones), so the lanes'
+    float32 arguments stay float32 and float64 ones float64."""
+    a = kl + ks * rmu
+    off = max((_ONE_F - rmu) * (_ONE_F + rmu), _ZERO_F)  # 1 - r.mu^2
+    K = np.sqrt(a * a + ks * ks * off)
+    return K, (ks * ks * off / (K + a) if a > _ZERO_F else K - a)
+
+
+@njit(cache=True, inline="always")
 def spread_ratio(kl, kappa_s, rmu):
     """<f>_vMF / f_vMF(mu): the spread light's lobe value over the lobe at the mean direction,
     for a lobe of concentration kappa_s and light directions of concentration kl
-    (rmu = r.mu). Above 1 off the lobe's peak (a spread light reaches further), below on it."""
-    K = math.sqrt(kl * kl + kappa_s * kappa_s + 2.0 * kl * kappa_s * rmu)
-    return kl / K * math.exp(min(K - kl - kappa_s * rmu, 700.0))
+    (rmu = r.mu). Above 1 off the lobe's peak (a spread light reaches further), below on it.
+    The lanes (`_lobe_lane`) apply it through the same `_spread_terms`."""
+    K, near = _spread_terms(kl, kappa_s, rmu)
+    return kl / K * math.exp(min(near, 700.0))
 
 
 @njit(cache=True, inline="always")
@@ -142,8 +156,8 @@ def _lobe_lane(g, t, lx, ly, lz):
     exp(K - kl - kappa_s) itself stands in (mu behind the surface's h). No branches, one
     exp for every case. In float32, K - kl - kappa_s r.mu (K ~ kl + kappa_s, both up to
     10^4) would lose its digits to cancellation, so both differences are written as
-    quotients of what they cancel to: K^2 - (kl + kappa_s r.mu)^2 = kappa_s^2 (1 - r.mu^2)
-    and K^2 - (kl + kappa_s)^2 = -2 kl kappa_s (1 - r.mu) (module docstring)."""
+    quotients of what they cancel to (`_spread_terms`; K^2 - (kl + kappa_s)^2 =
+    -2 kl kappa_s (1 - r.mu)) (module docstring)."""
     nx, ny, nz = g[_NX, t], g[_NX + 1, t], g[_NX + 2, t]
     hx, hy, hz = lx + g[_WX, t], ly + g[_WX + 1, t], lz + g[_WX + 2, t]
     hl = max(np.sqrt(hx * hx + hy * hy + hz * hz), _TINY_F)
@@ -152,11 +166,8 @@ def _lobe_lane(g, t, lx, ly, lz):
     n = g[_SHIN, t]
     log_f = n * vlogf(max(nh, _MIN_NORMAL_F))
     kl, ks = g[_KL, t], _QUARTER_F * n
-    a = kl + ks * rmu
-    off = max((_ONE_F - rmu) * (_ONE_F + rmu), _ZERO_F)  # 1 - r.mu^2
-    K = np.sqrt(a * a + ks * ks * off)
-    near = ks * ks * off / (K + a) if a > _ZERO_F else K - a  # K - kl - ks r.mu
-    far = -_TWO_F * kl * ks * (_ONE_F - rmu) / (K + kl + ks)  # K - kl - ks
+    K, near = _spread_terms(kl, ks, rmu)  # near: K - kl - ks r.mu
+    far = -_TWO_F * kl * ks * (_ONE_F - rmu) / (K + kl + ks)  # K - kl - ks, as near is
     exact = (nh > _ZERO_F) & (log_f > _LOG_TINY_F)
     widen = g[_WIDEN, t] > _HALF_F
     arg = (log_f + min(near, _BIG_F) if exact else far) if widen else log_f
