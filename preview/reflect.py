@@ -53,6 +53,7 @@ import numpy as np
 
 from bake.cache.brickmap import lookup
 from bake.digest import digest
+from bake.render.curvature import Footprints
 from bake.render.geometry import Geometry, Surface, reflection_geometry, take_rows
 from bake.render.hit_lighting import at_hit, cache_rung, pattern_seed
 from bake.render.lobes import (
@@ -504,19 +505,22 @@ def near_field_radius(scene, brickmap) -> float:
     return scene.near_field * brickmap.voxel_size(len(brickmap.levels) - 1)
 
 
-def read_at_hits(scene, brickmap, hs: Surface, wo, r, tan_view, seed):
+def read_at_hits(scene, brickmap, hs: Surface, wo, r, tan_view, seed, prim=None,
+                 geometry: Geometry | None = None):
     """Radiance (n, 3) the cache returns at reflection hits `hs` seen along -`wo`: the read
     with filter radius `r`, then on the ``material`` rung the hit's material for the ray's
     own direction (`hit_lighting.at_hit`; `seed`: the batch's light patterns). The ray
     stands for a cone of directions, as wide (`tan_view` = r / h) as the read's filter,
     whose hits spread over the filter's footprint: relief finer than it is averaged into a
-    spread of normals."""
+    spread of normals, and where the hits' triangles `prim` of `geometry` are given, so is
+    the surface's own curvature over it (`bake.render.curvature`)."""
     values, _coverage = lookup(brickmap, hs.P, r, N=hs.N, level_seed=level_seed(seed))
     if cache_rung(brickmap) != "material":
         return values
     detailed = filtered_detail(scene, hs, r)
+    footprints = None if prim is None else Footprints(geometry.shape_operators, prim, r)
     return at_hit(scene, detailed.surface, wo, values, tan_view=tan_view,
-                  slope_var=detailed.slope_var, seed=seed)
+                  slope_var=detailed.slope_var, footprints=footprints, seed=seed)
 
 
 def _sharpness(scene, method, surf, lobe: Lobe):
@@ -573,7 +577,8 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
         hs = geometry.surface_at(buf.read_prim[:n_read], buf.read_u[:n_read],
                                       buf.read_v[:n_read], out=buf.read_surf)
         read_L = read_at_hits(ctx.scene, brickmap, hs, buf.read_wo[:n_read],
-                              buf.read_r[:n_read], buf.read_tan_view[:n_read], seed)
+                              buf.read_r[:n_read], buf.read_tan_view[:n_read], seed,
+                              buf.read_prim[:n_read], geometry)
     clock["lookup"] += time.perf_counter() - t0
     clock["hits_read"] += n_read
     clock["hits_shaded"] += n_shade

@@ -19,6 +19,7 @@ import preview.reflect as reflect_module
 from bake.cache.brickmap import lookup
 from bake.pipeline.bakery import bake_scene
 from bake.render import kernels, reflect_kernels
+from bake.render.curvature import Footprints
 from bake.render.geometry import Surface
 from bake.render.hit_lighting import at_hit, cache_rung, pattern_seed
 from bake.render.lobes import Lobe, face_forward, filter_radius, sample_lobe
@@ -113,8 +114,10 @@ def ref_reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe, rng, clo
         if cache_rung(brickmap) == "material":
             tan_view = r / np.maximum(h, 1e-300)
             detailed = filtered_detail(ctx.scene, hs.subset(soft), r)
+            footprints = Footprints(ctx.reflected.shape_operators, hits.prim[hit[soft]], r)
             values = at_hit(ctx.scene, detailed.surface, -d[hit[soft]], values,
-                            tan_view=tan_view, slope_var=detailed.slope_var, seed=seed)
+                            tan_view=tan_view, slope_var=detailed.slope_var,
+                            footprints=footprints, seed=seed)
         L[hit[soft]] = values[:, :3]
     clock["lookup"] += time.perf_counter() - t0
     return L.reshape(k, s, 3).mean(axis=1), int(np.count_nonzero(~hits.hit)), \

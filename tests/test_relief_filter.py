@@ -71,7 +71,8 @@ def _specular(N, wo, slope_var, n=400.0):
                           np.ascontiguousarray(N, np.float64),
                           np.ascontiguousarray(N, np.float64), np.zeros((k, 3)),
                           np.ascontiguousarray(np.broadcast_to(wo, (k, 3))), V,
-                          np.ones((1, 3)), True, np.zeros(k), slope_var, np.zeros((k, 3)),
+                          np.ones((1, 3)), True, np.zeros(k), slope_var, np.zeros((0, 6)),
+                          np.zeros(0, np.int64), np.zeros(0), np.zeros((k, 3)),
                           np.zeros(1, np.bool_), *np.zeros((4, 1, 3)), 0, 0)
     return out[:, 0]
 

@@ -179,8 +179,9 @@ def _kernel(case, rows):
     specular_from_moments(out, np.asarray(rows, np.int64), case["hair"], case["spec"],
                           case["shin"], case["N"], case["Ng"], case["T"], case["wo"], case["V"],
                           case["rgb"], case["spread"], case["tan_view"], case["slope_var"],
-                          case["P"], case["area"], case["pos"], case["eu"], case["ev"],
-                          case["nl"], case["count"], case["seed"])
+                          np.zeros((0, 6)), np.zeros(0, np.int64), np.zeros(0), case["P"],
+                          case["area"], case["pos"], case["eu"], case["ev"], case["nl"],
+                          case["count"], case["seed"])
     return out
 
 

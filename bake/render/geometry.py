@@ -8,9 +8,11 @@ all the same way.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
+from bake.render.curvature import triangle_shape_operators
 from bake.render.kernels import interpolate_surface
 from bake.render.trace import Hits, Tracer
 
@@ -94,6 +96,12 @@ class Geometry:
         # per triangle: on a coarse stand-in (SceneObject.stand_in), whose hits are read
         self.tri_stand_in = np.array([o.stand_in for o in scene.objects], np.bool_)[self.tri_obj]
         self.tracer = Tracer(self.V, self.F, threads=threads)
+
+    @cached_property
+    def shape_operators(self) -> np.ndarray:
+        """(F, 6) each triangle's shape operator (`curvature.triangle_shape_operators`),
+        made on first use: only the at-hit specular's curvature reads it."""
+        return triangle_shape_operators(self.V, self.F, self.VN, self.FN, _SMOOTH_COS)
 
     def surface_at(self, prim, u, v, out: Surface | None = None) -> Surface:
         """Surface records at barycentric (u, v) of triangles `prim` (u: vertex 1, v: vertex 2).

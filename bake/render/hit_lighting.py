@@ -35,6 +35,12 @@ light spreads; `bake.render.specular_kernels.spread_ratio` is it, and the kernel
 it to the exact lobe at mu (the spread lobe itself stands in where that lobe is 0). The
 measured effect is in the README ("Hit lighting").
 
+A reflection ray stands for a cone, whose hits cover a footprint; on a curved surface the
+normal turns across it, and the mirror direction with it, more around a cylinder's axis than
+along it. The lobe is convolved with that anisotropic spread too (`bake.render.curvature`),
+so a bottle's highlight is the footprint's average rather than a point one sample finds and
+the next misses.
+
 No shadow or AO ray is traced at the hit: visibility is what E_l holds. Textures stay baked
 into D (prefiltered by the cache's own filter radius).
 """
@@ -46,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from bake.render.curvature import SHAPE_FIELDS, Footprints
 from bake.render.kajiya_kay import HairPoints
 from bake.render.kernels import area_light_normal
 from bake.render.specular_kernels import specular_from_moments
@@ -106,14 +113,17 @@ def light_colors(scene) -> np.ndarray:
     return np.array([np.asarray(li.intensity * li.color, np.float64) for li in scene.lights])
 
 
-def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None, spread=True,
-           area_samples=None, seed=0) -> np.ndarray:
+def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None,
+           footprints: Footprints | None = None, spread=True, area_samples=None,
+           seed=0) -> np.ndarray:
     """Radiance (k,3) leaving hit points `surf` (a `Surface` with its dents and scratches
     applied) towards `wo` (k,3), from a cache read `values` (k, C) of a ``material`` map:
     D plus the hit material's specular for the ray's own direction (see the module).
     `tan_view` (k,): the angular footprint of each ray (the cone its sample stands for, the
     same share of the lobe the cache's filter radius is made from); None: exact directions.
     `slope_var` (k,): the relief filtered out of `surf`'s normals (`shade.filtered_detail`).
+    `footprints`: the hits' triangles and footprints, over which a curved surface's normal
+    turns (`bake.render.curvature`); None: flat.
     `area_samples`: points per area light the lobe is averaged over (0: the moments' vMF
     spread instead; None: AREA_SAMPLES, read at the call, so a benchmark can set it);
     `seed` rotates their pattern (`specular_from_moments`)."""
@@ -141,7 +151,7 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None, spread=Tru
     area, pos, eu, ev, nl = _area_lights(scene)
     specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, Ng, T, wo,
                           np.ascontiguousarray(values), light_colors(scene), bool(spread),
-                          _per_point(tan_view, k), _per_point(slope_var, k),
+                          _per_point(tan_view, k), _per_point(slope_var, k), *_shape(footprints),
                           np.ascontiguousarray(surf.P, np.float64), area, pos, eu, ev, nl,
                           int(area_samples), int(seed) & 0xFFFFFFFF)
     return out
@@ -165,6 +175,15 @@ def _area_lights(scene):
             pos[j], eu[j], ev[j] = li.position, li.u, li.v
             nl[j] = area_light_normal(eu[j], ev[j])[:3]
     return area, pos, eu, ev, nl
+
+
+def _shape(footprints):
+    """`specular_from_moments`' shape, prim, radius: empty for flat surfaces."""
+    if footprints is None:
+        return np.zeros((0, SHAPE_FIELDS)), np.zeros(0, np.int64), np.zeros(0)
+    return (np.ascontiguousarray(footprints.shape, np.float64),
+            np.ascontiguousarray(footprints.prim, np.int64),
+            np.ascontiguousarray(footprints.radius, np.float64))
 
 
 def _per_point(x, k):

@@ -20,6 +20,10 @@ to 10^4, the difference of order 1), is written as a quotient that does not canc
 to the model in float64 within float32's rounding, growing with the exponent n (log(N.h)
 is known to 6e-8, and n multiplies it). Strands (Kajiya-Kay) keep the scalar float64
 path: a groom's hits are few, and their lobe is another.
+
+On a curved hit surface each light point's lobe takes the normal of a point of the ray's
+footprint (`bake.render.curvature`), so the points average the highlight over the
+footprint as well as over the light.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from bake.render.curvature import footprint_normals
 from bake.render.kernels import (
     blinn_phong_norm,
     kajiya_kay_specular,
@@ -143,26 +148,33 @@ def _strand_area_lobe(i, j, spec, n, T, wo, P, pos, eu, ev, nl, count, seed):
 # the origin is known to 1 mm)
 _PX, _NX, _WX, _RX, _LX = 0, 3, 6, 9, 12  # position, faced normal, view, mirror, light dir
 _SHIN, _NORM, _KL, _WIDEN, _SX, _SY, _NUM, _DEN, _USE = 15, 16, 17, 18, 19, 20, 21, 22, 23
-FIELDS = 24
-BLOCK = 128  # hits a block holds: 24 planes of 1 KiB stay in L1
+# the normal's turns across the footprint (`curvature.footprint_normals`), and the rotation
+# of the pattern of footprint points the lobe is averaged over (`_footprint_normal`)
+_C1, _C2, _SA, _SB = 24, 27, 30, 31
+FIELDS = 32
+BLOCK = 128  # hits a block holds: 32 planes of 512 B stay in L1
+# the footprint points' pattern: the R2 sequence (Roberts 2018), from another family than
+# the area light's lattice so that a light point and a footprint point do not pair up
+_R2A, _R2B = 0.7548776662466927, 0.5698402909980532
+_FOOTPRINT_STREAM = 0x5851F42D  # `_area_rotation`'s light index for the footprint pattern
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def _lobe_lane(g, t, lx, ly, lz):
+def _lobe_lane(g, t, lx, ly, lz, nx, ny, nz, rx, ry, rz):
     """Blinn-Phong's specular spec (n + 8) / (8 pi) (N.h)^n of hit t of a block's planes
-    towards unit l (float32); where g[_WIDEN, t], widened by light directions of
-    concentration kl = g[_KL, t] around l: times `spread_ratio`, in the same exp as the pow,
-    and where (N.h)^n is 0 or under the smallest double, the spread lobe <f>_vMF = kl / K
-    exp(K - kl - kappa_s) itself stands in (mu behind the surface's h). No branches, one
-    exp for every case. In float32, K - kl - kappa_s r.mu (K ~ kl + kappa_s, both up to
-    10^4) would lose its digits to cancellation, so both differences are written as
-    quotients of what they cancel to (`_spread_terms`; K^2 - (kl + kappa_s)^2 =
-    -2 kl kappa_s (1 - r.mu)) (module docstring)."""
-    nx, ny, nz = g[_NX, t], g[_NX + 1, t], g[_NX + 2, t]
+    towards unit l for the unit normal N = n and its mirror direction r (float32); where
+    g[_WIDEN, t], widened by light directions of concentration kl = g[_KL, t] around l:
+    times `spread_ratio`, in the same exp as the pow, and where (N.h)^n is 0 or under the
+    smallest double, the spread lobe <f>_vMF = kl / K exp(K - kl - kappa_s) itself stands
+    in (mu behind the surface's h). No branches, one exp for every case. In float32,
+    K - kl - kappa_s r.mu (K ~ kl + kappa_s, both up to 10^4) would lose its digits to
+    cancellation, so both differences are written as quotients of what they cancel to
+    (`_spread_terms`; K^2 - (kl + kappa_s)^2 = -2 kl kappa_s (1 - r.mu)) (module
+    docstring)."""
     hx, hy, hz = lx + g[_WX, t], ly + g[_WX + 1, t], lz + g[_WX + 2, t]
     hl = max(np.sqrt(hx * hx + hy * hy + hz * hz), _TINY_F)
     nh = max((nx * hx + ny * hy + nz * hz) / hl, _ZERO_F)
-    rmu = g[_RX, t] * lx + g[_RX + 1, t] * ly + g[_RX + 2, t] * lz
+    rmu = rx * lx + ry * ly + rz * lz
     n = g[_SHIN, t]
     log_f = n * vlogf(max(nh, _MIN_NORMAL_F))
     kl, ks = g[_KL, t], _QUARTER_F * n
@@ -176,12 +188,35 @@ def _lobe_lane(g, t, lx, ly, lz):
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def _area_lanes(g, m, j, count, eu, ev, nl):
+def _footprint_normal(g, t, k):
+    """Point k of hit t's footprint (`curvature.footprint_normals`): its unit normal
+    n + a c1 + b c2 normalised and that normal's mirror direction, (a, b) on [-1, 1]^2 the
+    k-th point of the R2 sequence rotated by (g[_SA, t], g[_SB, t]). Where the surface is
+    flat (c1 = c2 = 0) it is the hit's own normal."""
+    kf = np.float32(k) + _HALF_F
+    a = kf * _F(_R2A) + g[_SA, t]
+    b = kf * _F(_R2B) + g[_SB, t]
+    a = _TWO_F * (a - np.floor(a)) - _ONE_F
+    b = _TWO_F * (b - np.floor(b)) - _ONE_F
+    nx = g[_NX, t] + a * g[_C1, t] + b * g[_C2, t]
+    ny = g[_NX + 1, t] + a * g[_C1 + 1, t] + b * g[_C2 + 1, t]
+    nz = g[_NX + 2, t] + a * g[_C1 + 2, t] + b * g[_C2 + 2, t]
+    inv = _ONE_F / np.sqrt(max(nx * nx + ny * ny + nz * nz, _MIN_NORMAL_F))
+    nx, ny, nz = nx * inv, ny * inv, nz * inv
+    wx, wy, wz = g[_WX, t], g[_WX + 1, t], g[_WX + 2, t]
+    dn = _TWO_F * (nx * wx + ny * wy + nz * wz)
+    return nx, ny, nz, dn * nx - wx, dn * ny - wy, dn * nz - wz
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
+def _area_lanes(g, m, j, count, eu, ev, nl, turns):
     """The specular of hits 0..m of a block averaged over `count` points of area light j
     (edges eu[j], ev[j] from its corner, which the planes' positions are taken from; unit
-    emitting normal nl[j]), each weighted by its
-    unshadowed irradiance (cosines and 1/d^2), into g[_NUM]: per lattice point one loop
-    over the hits, summing weight x lobe into g[_NUM] and the weights into g[_DEN]."""
+    emitting normal nl[j]), each weighted by its unshadowed irradiance (cosines and 1/d^2,
+    the receiver's with the hit's own normal), into g[_NUM]: per lattice point one loop
+    over the hits, summing weight x lobe into g[_NUM] and the weights into g[_DEN]. Light
+    point k is paired with footprint point k (`_footprint_normal`), whose normal the lobe
+    takes where the block's surfaces turn (`turns`; else each hit's own normal)."""
     F = np.float32
     nlx, nly, nlz = F(nl[j, 0]), F(nl[j, 1]), F(nl[j, 2])
     ux, uy, uz = F(eu[j, 0]), F(eu[j, 1]), F(eu[j, 2])
@@ -199,7 +234,12 @@ def _area_lanes(g, m, j, count, eu, ev, nl):
             lx, ly, lz = lx * inv, ly * inv, lz * inv
             w = max(-(lx * nlx + ly * nly + lz * nlz), _ZERO_F) * (inv * inv) \
                 * max(g[_NX, t] * lx + g[_NX + 1, t] * ly + g[_NX + 2, t] * lz, _ZERO_F)
-            f = _lobe_lane(g, t, lx, ly, lz)
+            if turns:
+                nx, ny, nz, rx, ry, rz = _footprint_normal(g, t, k)
+            else:
+                nx, ny, nz = g[_NX, t], g[_NX + 1, t], g[_NX + 2, t]
+                rx, ry, rz = g[_RX, t], g[_RX + 1, t], g[_RX + 2, t]
+            f = _lobe_lane(g, t, lx, ly, lz, nx, ny, nz, rx, ry, rz)
             lit = w > _ZERO_F
             g[_NUM, t] += w * f if lit else _ZERO_F
             g[_DEN, t] += w if lit else _ZERO_F
@@ -208,11 +248,27 @@ def _area_lanes(g, m, j, count, eu, ev, nl):
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath={"contract"})
-def _moment_lanes(g, m):
+def _moment_lanes(g, m, count, turns):
     """The lobe towards each hit's moment direction g[_LX] (a light that is not an area
-    light, or one as the moments' vMF) for hits 0..m of a block, into g[_NUM]."""
+    light, or one as the moments' vMF) for hits 0..m of a block, into g[_NUM]: where the
+    block's surfaces turn (`turns`), averaged over `count` points of each hit's footprint
+    (`_footprint_normal`)."""
+    if not turns:
+        for t in range(m):
+            g[_NUM, t] = _lobe_lane(g, t, g[_LX, t], g[_LX + 1, t], g[_LX + 2, t], g[_NX, t],
+                                    g[_NX + 1, t], g[_NX + 2, t], g[_RX, t], g[_RX + 1, t],
+                                    g[_RX + 2, t])
+        return
     for t in range(m):
-        g[_NUM, t] = _lobe_lane(g, t, g[_LX, t], g[_LX + 1, t], g[_LX + 2, t])
+        g[_NUM, t] = _ZERO_F
+    for k in range(count):
+        for t in range(m):
+            nx, ny, nz, rx, ry, rz = _footprint_normal(g, t, k)
+            g[_NUM, t] += _lobe_lane(g, t, g[_LX, t], g[_LX + 1, t], g[_LX + 2, t], nx, ny,
+                                     nz, rx, ry, rz)
+    share = _ONE_F / np.float32(count)
+    for t in range(m):
+        g[_NUM, t] *= share
 
 
 @njit(cache=True, inline="always")
@@ -279,10 +335,33 @@ def _strand(out, i, T, wo, V, light_rgb, spec, shin, P, area, area_pos, area_u, 
             out[i, c] += f * e * light_rgb[j, c]
 
 
+@njit(cache=True)
+def _curved_first(rows, shape, prim, radius):
+    """`rows` with the hits whose surface turns across their footprint first, in their
+    order, then the others: blocks of flat hits then average other lights' lobes at one
+    point, not `area_samples` (each hit's result is its own whatever its block)."""
+    out = np.empty_like(rows)
+    curved = np.empty(rows.shape[0], np.bool_)
+    n = 0
+    for t in range(rows.shape[0]):
+        i = rows[t]
+        s = shape[prim[i]]
+        curved[t] = radius[i] > 0 and (s[0] != 0 or s[1] != 0 or s[2] != 0 or s[3] != 0
+                                       or s[4] != 0 or s[5] != 0)
+        if curved[t]:
+            out[n] = i
+            n += 1
+    for t in range(rows.shape[0]):
+        if not curved[t]:
+            out[n] = rows[t]
+            n += 1
+    return out
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rgb, spread,
-                          tan_view, slope_var, P, area, area_pos, area_u, area_v, area_n,
-                          area_samples, seed):
+                          tan_view, slope_var, shape, prim, radius, P, area, area_pos,
+                          area_u, area_v, area_n, area_samples, seed):
     """out[i] += sum_l f_spec(wo, mu_l) * spread * E_l * c_l for the points `rows`, with
     the shading normal N[i] on the side the ray sees (the geometric normal Ng[i]'s side
     facing wo[i], as the traced shading faces it), with
@@ -294,7 +373,14 @@ def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rg
     direction); it widens the lobe as the light's own spread does. slope_var[i]: the per-axis
     variance of the normal's slopes filtered out at the point (`bake.scene.detail`); a tilt
     of the normal by d turns the mirror direction by 2 d, a vMF of variance 4 slope_var per
-    axis (concentration 1 / variance), convolved with the view's.
+    axis (concentration 1 / variance), convolved with the view's. shape (F, 6): the hit
+    surfaces' triangles' shape operators (`curvature.triangle_shape_operators`), hit i on
+    triangle prim[i] with a footprint of radius radius[i]: where spread, the lobe is
+    averaged over points of the footprint, each with the normal the surface turns to there
+    (`curvature.footprint_normals`): an area light's k-th point is paired with the
+    footprint's k-th, another light's lobe is averaged over max(area_samples, 1) footprint
+    points (in a block of flat hits, one: their own normal). An empty shape: flat
+    surfaces.
 
     Area lights (area[l]; corner area_pos[l], edges area_u[l], area_v[l], unit normal
     area_n[l] along area_u x area_v) with
@@ -308,11 +394,15 @@ def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rg
 
     Surface hits run in the lanes, strands on the scalar path (module docstring)."""
     blocks = (rows.shape[0] + BLOCK - 1) // BLOCK
+    curved = spread and shape.shape[0] > 0
+    if curved:
+        rows = _curved_first(rows, shape, prim, radius)
     for b in prange(blocks):
         lo, hi = b * BLOCK, min((b + 1) * BLOCK, rows.shape[0])
         m = hi - lo
         g = np.empty((FIELDS, BLOCK), np.float32)
         kvs = np.empty(BLOCK)
+        any_curved = False
         for t in range(m):
             i = rows[lo + t]
             facing = Ng[i, 0] * wo[i, 0] + Ng[i, 1] * wo[i, 1] + Ng[i, 2] * wo[i, 2] < 0
@@ -323,6 +413,15 @@ def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rg
                 kv = 1.0 / (1.0 / kv + 4.0 * slope_var[i])
             kvs[t] = kv
             _fill_hit(g, t, i, spec, shin, nx, ny, nz, wo)
+            turn = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            if curved and not hair[i]:
+                turn = footprint_normals(shape[prim[i]], nx, ny, nz, wo[i, 0], wo[i, 1],
+                                         wo[i, 2], radius[i])
+                any_curved = any_curved or (turn[0] != 0 or turn[1] != 0 or turn[2] != 0
+                                            or turn[3] != 0 or turn[4] != 0 or turn[5] != 0)
+            for c in range(3):
+                g[_C1 + c, t], g[_C2 + c, t] = turn[c], turn[3 + c]
+            g[_SA, t], g[_SB, t] = _area_rotation(i, seed, _FOOTPRINT_STREAM)
             if hair[i]:
                 _strand(out, i, T, wo, V, light_rgb, spec[i], shin[i], P, area, area_pos,
                         area_u, area_v, area_n, area_samples, seed)
@@ -332,9 +431,9 @@ def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rg
                 _fill_light(g, t, rows[lo + t], j, V, spread, kvs[t], as_area, seed, P,
                             area_pos)
             if as_area:
-                _area_lanes(g, m, j, area_samples, area_u, area_v, area_n)
+                _area_lanes(g, m, j, area_samples, area_u, area_v, area_n, any_curved)
             else:
-                _moment_lanes(g, m)
+                _moment_lanes(g, m, max(area_samples, 1), any_curved)
             for t in range(m):
                 i = rows[lo + t]
                 if g[_USE, t] > 0.5 and not hair[i]:

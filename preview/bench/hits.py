@@ -77,7 +77,7 @@ def compare(ctx, brickmap, cp, rows, samples, shade_samples, seed):
     hs, d, h, rep = hs.subset(far), d[far], h[far], rep[far]
     r = filter_radius(scene.kernel, h, ls.tan_theta[hit][far], samples)
     read = read_at_hits(scene, brickmap, hs, -d, r, r / np.maximum(h, 1e-300),
-                        pattern_seed(seed, 0))
+                        pattern_seed(seed, 0), ls.hits.prim[hit][far], ctx.reflected)
     read = np.asarray(read, np.float64)[:, :3]
     shaded = np.asarray(shade(scene, ctx.visible, with_detail(scene, hs), -d, rng,
                               light_samples=shade_samples, ao_samples=shade_samples),
