@@ -175,3 +175,17 @@ def test_flat_footprints_change_nothing():
     flat = _kernel(N, wo, light, 200.0, shape, np.zeros(k, np.int64), np.full(k, r))
     none = _kernel(N, wo, light, 200.0, np.zeros((0, 6)), np.zeros(0, np.int64), np.zeros(0))
     assert np.allclose(flat, none, rtol=1e-6, atol=0)
+
+
+def test_flat_hits_among_curved_ones_keep_their_own_normal():
+    """Flat and curved hits interleaved (one block): the flat ones give what they give with
+    no footprint at all, the curved ones something finite and their own."""
+    N, wo, light, R, r = _hits()
+    k = len(N)
+    shape = np.stack([np.zeros(6), _sphere_shape(R, N[0])])
+    prim = np.arange(k) % 2  # every other hit on the curved triangle
+    got = _kernel(N, wo, light, 200.0, shape, prim, np.full(k, r))
+    none = _kernel(N, wo, light, 200.0, np.zeros((0, 6)), np.zeros(0, np.int64), np.zeros(0))
+    assert np.all(np.isfinite(got))
+    assert np.allclose(got[prim == 0], none[prim == 0], rtol=1e-6, atol=0)
+    assert not np.allclose(got[prim == 1], none[prim == 1], rtol=0.05)

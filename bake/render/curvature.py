@@ -108,6 +108,14 @@ def _dot(ax, ay, az, bx, by, bz):
 
 
 @njit(cache=True, inline="always")
+def turns(s, r):
+    """Whether a surface of shape operator s (6,) turns its normal across a footprint of
+    radius r."""
+    return r > 0 and (s[0] != 0 or s[1] != 0 or s[2] != 0 or s[3] != 0 or s[4] != 0
+                      or s[5] != 0)
+
+
+@njit(cache=True, inline="always")
 def footprint_normals(s, nx, ny, nz, wx, wy, wz, r):
     """The normal's turn across a footprint of radius r (module docstring) at a hit of unit
     faced normal n seen from unit w on a surface of shape operator s (6,):

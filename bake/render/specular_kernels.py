@@ -33,7 +33,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from bake.render.curvature import footprint_normals
+from bake.render.curvature import footprint_normals, turns
 from bake.render.kernels import (
     blinn_phong_norm,
     kajiya_kay_specular,
@@ -345,9 +345,7 @@ def _curved_first(rows, shape, prim, radius):
     n = 0
     for t in range(rows.shape[0]):
         i = rows[t]
-        s = shape[prim[i]]
-        curved[t] = radius[i] > 0 and (s[0] != 0 or s[1] != 0 or s[2] != 0 or s[3] != 0
-                                       or s[4] != 0 or s[5] != 0)
+        curved[t] = turns(shape[prim[i]], radius[i])
         if curved[t]:
             out[n] = i
             n += 1
@@ -414,14 +412,14 @@ def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rg
             kvs[t] = kv
             _fill_hit(g, t, i, spec, shin, nx, ny, nz, wo)
             turn = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-            if curved and not hair[i]:
+            g[_SA, t] = g[_SB, t] = 0.0  # (read in a block of curved hits: not NaN)
+            if curved and not hair[i] and turns(shape[prim[i]], radius[i]):
                 turn = footprint_normals(shape[prim[i]], nx, ny, nz, wo[i, 0], wo[i, 1],
                                          wo[i, 2], radius[i])
-                any_curved = any_curved or (turn[0] != 0 or turn[1] != 0 or turn[2] != 0
-                                            or turn[3] != 0 or turn[4] != 0 or turn[5] != 0)
+                any_curved = True
+                g[_SA, t], g[_SB, t] = _area_rotation(i, seed, _FOOTPRINT_STREAM)
             for c in range(3):
                 g[_C1 + c, t], g[_C2 + c, t] = turn[c], turn[3 + c]
-            g[_SA, t], g[_SB, t] = _area_rotation(i, seed, _FOOTPRINT_STREAM)
             if hair[i]:
                 _strand(out, i, T, wo, V, light_rgb, spec[i], shin[i], P, area, area_pos,
                         area_u, area_v, area_n, area_samples, seed)
