@@ -145,7 +145,7 @@ def test_the_footprints_lobe_averages_to_its_definition():
     footprint's mean highlight, which the hit's own normal alone misses by far."""
     N, wo, light, R, r = _hits()
     k, reps, n = len(N), 512, 200.0
-    shape = np.tile(_sphere_shape(R, N[0]), (1, 1))
+    shape = _sphere_shape(R, N[0])[None]  # every hit on one triangle
     rows = np.repeat(np.arange(k), reps)
     got = _kernel(N[rows], wo[rows], light[rows], n, shape, np.zeros(k * reps, np.int64),
                   np.full(k * reps, r)).reshape(k, reps).mean(axis=1)

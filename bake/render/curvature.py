@@ -43,6 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from bake.render.kernels import _frame_dir
+
 MAX_STRETCH = 4.0  # the footprint's stretch along the ray, 1 / cos theta, at most
 HALF_WIDTH = math.sqrt(3.0) / 2  # a square's half-width of a unit disk's covariance, 1/4
 SHAPE_FIELDS = 6  # xx, yy, zz, xy, xz, yz
@@ -128,10 +130,10 @@ def footprint_normals(s, nx, ny, nz, wx, wy, wz, r):
     c = _dot(nx, ny, nz, wx, wy, wz)
     dx, dy, dz = wx - c * nx, wy - c * ny, wz - c * nz
     dl = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
-    if not dl > 1e-9:  # seen along the normal: any tangent
-        dx, dy, dz = (0.0, -nz, ny) if abs(nx) < 0.9 else (nz, 0.0, -nx)
-        dl = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
-    dx, dy, dz = dx / dl, dy / dl, dz / dl
+    if dl > 1e-9:
+        dx, dy, dz = dx / dl, dy / dl, dz / dl
+    else:  # seen along the normal: any tangent, the kernels' frame's first (theta = 90)
+        dx, dy, dz = _frame_dir(nx, ny, nz, 0.0, 0.0)
     ex, ey, ez = ny * dz - nz * dy, nz * dx - nx * dz, nx * dy - ny * dx  # n x d
     half = HALF_WIDTH * r
     along = half * min(1.0 / max(abs(c), 1e-12), MAX_STRETCH)

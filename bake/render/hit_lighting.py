@@ -36,10 +36,10 @@ it to the exact lobe at mu (the spread lobe itself stands in where that lobe is 
 measured effect is in the README ("Hit lighting").
 
 A reflection ray stands for a cone, whose hits cover a footprint; on a curved surface the
-normal turns across it, and the mirror direction with it, more around a cylinder's axis than
-along it. The lobe is convolved with that anisotropic spread too (`bake.render.curvature`),
-so a bottle's highlight is the footprint's average rather than a point one sample finds and
-the next misses.
+normal turns across it, more around a cylinder's axis than along it. The lobe is averaged
+over points of the footprint, each with the normal the surface turns to there
+(`bake.render.curvature`), so a bottle's highlight is the footprint's average rather than a
+point one sample finds and the next misses.
 
 No shadow or AO ray is traced at the hit: visibility is what E_l holds. Textures stay baked
 into D (prefiltered by the cache's own filter radius).
