@@ -563,7 +563,11 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
                soff, buf.miss_d, buf.read_prim, buf.read_u, buf.read_v, buf.read_r,
                buf.read_tan_view, buf.read_wo, buf.shade_rows)
     n_miss, n_read, n_shade = int(moff[k]), int(roff[k]), int(soff[k])
-    miss_L = environment_radiance(ctx.scene.environment, buf.miss_d[:n_miss])
+    # The buckets' radiance as one type per bucket whatever the environment or the rung
+    # returns (C-ordered float64 misses and reads, float32 shading): each other type of
+    # them compiles the two kernels below again.
+    miss_L = np.ascontiguousarray(environment_radiance(ctx.scene.environment,
+                                                       buf.miss_d[:n_miss]), np.float64)
     t0 = time.perf_counter()
     shade_L = np.zeros((0, 3), np.float32)
     if n_shade:
@@ -572,19 +576,18 @@ def _reflect_batch(ctx, method, s, brickmap, kernel, surf, wo, lobe: Lobe, sharp
         hs = geometry.surface_at(hits.prim[rows], hits.u[rows], hits.v[rows])
         shade_L = shade(ctx.scene, ctx.visible, with_detail(ctx.scene, hs), -d[rows], rng,
                         strata=(rows % s, s, rows // s, k))
-    read_L = np.zeros((0, 3), np.float32)
+    read_L = np.zeros((0, 3))
     if n_read:
         hs = geometry.surface_at(buf.read_prim[:n_read], buf.read_u[:n_read],
                                       buf.read_v[:n_read], out=buf.read_surf)
-        read_L = read_at_hits(ctx.scene, brickmap, hs, buf.read_wo[:n_read],
-                              buf.read_r[:n_read], buf.read_tan_view[:n_read], seed,
-                              buf.read_prim[:n_read], geometry)
+        read_L = np.ascontiguousarray(read_at_hits(
+            ctx.scene, brickmap, hs, buf.read_wo[:n_read], buf.read_r[:n_read],
+            buf.read_tan_view[:n_read], seed, buf.read_prim[:n_read], geometry), np.float64)
     clock["lookup"] += time.perf_counter() - t0
     clock["hits_read"] += n_read
     clock["hits_shaded"] += n_shade
     pixel_means(s, moff, miss_L, roff, read_L, soff, shade_L, out)
     if kept is not None:
-        rows = kept.rows(first, first + k)
         keep_samples(s, int(kept.kept[first]), buf.bucket[:n], moff, miss_L, roff, read_L, soff,
                      shade_L, np.ascontiguousarray(surf.P - kept.origin), d, hits.t,
-                     kept.X[rows], kept.miss[rows], kept.L[rows])
+                     kept.X, kept.miss, kept.L, kept.rows(first, first + k).start)

@@ -20,11 +20,13 @@ def test_spawn_equals_wachter_binder_offset():
     P = np.concatenate([RNG.normal(size=(k // 2, 3)) * 1e3, RNG.normal(size=(k // 2, 3)) * 1e-3])
     n, d = unit(k), unit(k)
     center, scale = np.array([1.0, -2.0, 3.0]), 7.5
-    out = np.empty((k, 3), np.float32)
-    kernels.spawn_local(P, n, d, np.arange(k), 0, center, scale, True, out, out.view(np.int32))
+    out, out_d = np.empty((k, 3), np.float32), np.empty((k, 3), np.float32)
+    kernels.spawn_local(P, n, d, np.arange(k), 0, center, scale, True, out, out.view(np.int32),
+                        out_d)
     side = np.where(np.einsum("ij,ij->i", n, d) < 0, -1.0, 1.0)[:, None]
     ref = offset_ray_origin(((P - center) / scale).astype(np.float32), n * side)
     assert np.array_equal(out, ref)
+    assert np.array_equal(out_d, d.astype(np.float32))
 
 
 def test_lattice_cone_cosine_equal_numpy():

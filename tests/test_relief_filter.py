@@ -64,7 +64,7 @@ def _specular(N, wo, slope_var, n=400.0):
     """One light's Blinn-Phong specular at +y-facing points (a tight light: rho ~ 1)."""
     k = len(N)
     light = np.array([0.3, 1.0, 0.1]) / np.linalg.norm([0.3, 1.0, 0.1])
-    V = np.zeros((k, 7))  # D, then the light's E and M (`LightMoments.channels`)
+    V = np.zeros((k, 7), np.float32)  # D, the light's E and M, as a read gives them
     V[:, 3], V[:, 4:] = 1.0, light * (1 - 1e-6)
     out = np.zeros((k, 3))
     specular_from_moments(out, np.arange(k), np.zeros(k, np.bool_), np.ones(k), np.full(k, n),

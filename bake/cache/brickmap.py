@@ -434,10 +434,20 @@ def _query(P, r):
     if P.shape[-1:] != (3,):
         raise ValueError(f"P must have shape (..., 3), got {P.shape}")
     lead = P.shape[:-1]
-    flat = np.ascontiguousarray(P.reshape(-1, 3))
+    # Writable, C-contiguous float64 whatever the caller holds: numba compiles the read
+    # kernels once per argument type, and a read-only array (a broadcast view, a mapped
+    # file) is another type, 10-20 s of compiling each.
+    flat = _kernel_array(P.reshape(-1, 3))
     r = np.asarray(r, dtype=np.float64)
-    r = r.reshape(1) if r.size == 1 else np.ascontiguousarray(np.broadcast_to(r, lead)).ravel()
-    return flat, r, lead
+    if r.size == 1:
+        return flat, _kernel_array(r.reshape(1)), lead
+    return flat, _kernel_array(r if r.shape == lead else np.broadcast_to(r, lead)).ravel(), lead
+
+
+def _kernel_array(x):
+    """x as the read kernels take it: C-contiguous, writable float64 (a copy only where x
+    is not already)."""
+    return np.require(x, np.float64, "CW")
 
 
 def _read(bm, P, r, fixed, level_seed=None):
@@ -458,9 +468,9 @@ def _read_bins(bm, P, r, N, level_seed=None):
     """The normal-weighted read of bm's bins (`bake.cache.kernels.lookup_bins_kernel`)."""
     flat, r, lead = _query(P, r)
     N = np.asarray(N, dtype=np.float64).reshape(-1, 3)
-    if N.shape[0] != 1:  # one normal for all points, or one per point
+    if N.shape[0] not in (1, flat.shape[0]):  # one normal for all points, or one per point
         N = np.broadcast_to(N, flat.shape)
-    N = np.ascontiguousarray(N)
+    N = _kernel_array(N)
     rgb = np.empty((flat.shape[0], bm.channels), dtype=np.float32)
     cov = np.empty(flat.shape[0], dtype=np.float32)
     b = bm._bins

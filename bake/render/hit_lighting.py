@@ -150,7 +150,8 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None,
         T = np.ascontiguousarray(fur.T, np.float64)
     area, pos, eu, ev, nl = _area_lights(scene)
     specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, Ng, T, wo,
-                          np.ascontiguousarray(values), light_colors(scene), bool(spread),
+                          np.ascontiguousarray(values, np.float32), light_colors(scene),
+                          bool(spread),
                           _per_point(tan_view, k), _per_point(slope_var, k), *_shape(footprints),
                           np.ascontiguousarray(surf.P, np.float64), area, pos, eu, ev, nl,
                           int(area_samples), int(seed) & 0xFFFFFFFF)
@@ -187,6 +188,8 @@ def _shape(footprints):
 
 
 def _per_point(x, k):
-    """A kernel's per-point array: x broadcast to (k,) float64, zeros for None."""
-    return np.zeros(k) if x is None else np.ascontiguousarray(np.broadcast_to(x, (k,)),
-                                                               np.float64)
+    """A kernel's per-point array: x broadcast to (k,) float64, zeros for None. Always
+    writable (a broadcast view is read-only): numba types a read-only array apart, and
+    each type compiles the at-hit kernel again (about 35 s)."""
+    return np.zeros(k) if x is None else np.require(np.broadcast_to(x, (k,)), np.float64,
+                                                    "CW")

@@ -68,14 +68,14 @@ def _spawn_rows(Pf, nf, df, index, start, c0, c1, c2, scale, use_normals, bits, 
 # error_model="numpy": no zero-division check on `/ scale` (scale > 0), which would keep the
 # loop from vectorizing.
 @njit(nogil=True, cache=True, error_model="numpy")
-def spawn_local(P, n, d, index, start, center, scale, use_normals, out, out_bits,
-                out_d=None):
+def spawn_local(P, n, d, index, start, center, scale, use_normals, out, out_bits, out_d):
     """out[i] = float32 local-frame origin of ray start + i, from P[index[start + i]] (an
     empty `index`: from P[start + i]), pushed off the surface along +-n[same row] (the side
     its direction d[start + i] leaves by) by int(256 n) float32 ULPs (Wächter and Binder);
     coordinates near zero move by n/65536 instead. The origins are written as bits through
-    `out_bits`, `out` viewed as int32. `out_d`, if given, gets the rays' float32 directions:
-    d is read here anyway, and a second pass over it costs the tracer about 1% of a trace.
+    `out_bits`, `out` viewed as int32. `out_d` gets the rays' float32 directions: d is read
+    here anyway, and a second pass over it costs the tracer about 1% of a trace. (Always
+    an array, never None or left out: each would be another type to compile, 5-6 s each.)
     P, n, d: C-contiguous (k, 3) float64.
     Serial and GIL-free: the tracer runs it per chunk on its threads, next to the embree
     calls. The arrays are read flat and the per-ray work is on scalars (no array arguments
@@ -83,7 +83,7 @@ def spawn_local(P, n, d, index, start, center, scale, use_normals, out, out_bits
     loop vectorizes: about 3x faster than reading (k, 3) rows."""
     m = out.shape[0]
     bits = out_bits.reshape(-1)
-    d32 = np.empty(3 * m, np.float32) if out_d is None else out_d.reshape(-1)
+    d32 = out_d.reshape(-1)
     Pf, nf, df = P.reshape(-1), n.reshape(-1), d.reshape(-1)[3 * start:3 * (start + m)]
     if use_normals:
         _spawn_rows(Pf, nf, df, index, start, center[0], center[1], center[2], scale, True,

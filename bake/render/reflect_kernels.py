@@ -250,11 +250,13 @@ def kept_slot(q, s, m):
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def keep_samples(s, m, bucket, moff, miss_L, roff, read_L, soff, shade_L, P, d, t, X, miss,
-                 L):
+                 L, first):
     """m (<= s) of each pixel's s samples, spread evenly over them (`kept_slot`), for
     spatial reuse (`preview.reuse`): their radiance L (k*m, 3) gathered back from the
     three buckets (`split_hits`), whether each missed, and X: the hit point P[j] + t d, or a
-    miss's direction d. Pixel j's rows: [j*m, (j + 1) * m). Spread, not the first m: the
+    miss's direction d. Pixel j's rows: first + [j*m, (j + 1) * m) of the whole pass's
+    arrays (handed whole, not sliced: a slice of their column planes is another array
+    type to compile). Spread, not the first m: the
     first m points of an s-point lattice cover only m/s of its first axis (a band of the
     lobe)."""
     for j in prange(moff.shape[0] - 1):
@@ -274,7 +276,7 @@ def keep_samples(s, m, bucket, moff, miss_L, roff, read_L, soff, shade_L, P, d, 
             slot = kept_slot(q, s, m)
             if slot < 0:
                 continue
-            o = j * m + slot
+            o = first + j * m + slot
             L[o, 0], L[o, 1], L[o, 2] = v0, v1, v2
             miss[o] = kind == 0
             if kind == 0:

@@ -124,6 +124,8 @@ class _Rays:
     def spawn(self, tracer, start, out, out_d=None):
         """Local float32 origins of rays start .. start + len(out) into `out`, and their
         float32 directions into `out_d` if given."""
+        if out_d is None:
+            out_d = np.empty(out.shape, np.float32)
         spawn_local(self.P, self.n, self.d, self.index, start, tracer.center, tracer.scale,
                     self.use_normals, out, out.view(np.int32), out_d)
 
@@ -249,7 +251,10 @@ class Tracer:
             value = np.empty(1, np.float32)
             convert(np.full(1, tmax, np.float64), 0, value)
             return lambda s, e, out: out.fill(value[0])
-        far = np.ascontiguousarray(np.broadcast_to(tmax, (k,)), np.float64)
+        # writable, as numba's one compiled type of the kernel takes it (a broadcast is not)
+        tmax = np.asarray(tmax)
+        far = np.require(tmax if tmax.shape == (k,) else np.broadcast_to(tmax, (k,)),
+                         np.float64, "CW")
         return lambda s, e, out: convert(far, s, out)
 
     # -- queries ------------------------------------------------------------------------
