@@ -1,0 +1,71 @@
+"""A cached kernel is recompiled when a module it inlines from changes (`bake.kernel_cache`).
+
+Numba stamps a cached kernel with its own file only: an inlined helper or a constant edited
+in another module kept the old machine code. Two fresh processes over a kernel module that
+inlines a helper and reads a constant from another: between them only the other module
+changes, and the second must compute with it.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+KERNEL = """
+from numba import njit
+
+from kc_helper import OFFSET, helper
+
+
+@njit(cache=True)
+def kernel(x):
+    return helper(x) + OFFSET
+"""
+
+HELPER = """
+from numba import njit
+
+OFFSET = {offset}
+
+
+@njit(inline="always")
+def helper(x):
+    return x * {scale}
+"""
+
+RUN = """
+import sys
+from pathlib import Path
+import bake.kernel_cache as kc
+kc.register()  # as the packages that define kernels do
+kc.ROOTS.append(Path(sys.argv[1]))
+sys.path.insert(0, sys.argv[1])
+import kc_kernel
+print(kc_kernel.kernel(1.0), len(kc_kernel.kernel.stats.cache_hits))
+"""
+
+
+def _run(folder, env):
+    out = subprocess.run([sys.executable, "-c", RUN, str(folder)], capture_output=True,
+                         text=True, cwd=ROOT, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    value, hits = out.stdout.split()
+    return float(value), int(hits)
+
+
+def test_a_kernel_recompiles_when_a_module_it_inlines_from_changes(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    (tmp_path / "kc_kernel.py").write_text(KERNEL)
+    (tmp_path / "kc_helper.py").write_text(HELPER.format(offset=1.0, scale=2.0))
+    assert _run(tmp_path, env) == (3.0, 0)  # compiled and saved
+    assert _run(tmp_path, env) == (3.0, 1)  # the same sources: read back from the cache
+    assert list((tmp_path / "__pycache__").glob("kc_kernel.kernel-*.nbi"))
+    (tmp_path / "kc_helper.py").write_text(HELPER.format(offset=1.0, scale=5.0))
+    assert _run(tmp_path, env) == (6.0, 0)  # the inlined helper changed: compiled again
+    (tmp_path / "kc_helper.py").write_text(HELPER.format(offset=10.0, scale=5.0))
+    assert _run(tmp_path, env) == (15.0, 0)  # a constant it froze changed
+    assert _run(tmp_path, env) == (15.0, 1)
