@@ -40,12 +40,18 @@ def _contents(path: str, mtime_ns: int, size: int) -> bytes:
 
 def _module_file(name: str) -> Path | None:
     """The file of module `name` under one of ROOTS (a module or a package), or None."""
+    return _find_module(name, tuple(ROOTS))
+
+
+@functools.cache
+def _find_module(name: str, roots: tuple[Path, ...]) -> Path | None:
+    """(`_module_file`, once per name: the same few names recur in every module.)"""
     parts = name.split(".")
-    for root in ROOTS:
+    for root in roots:
         for candidate in (root.joinpath(*parts).with_suffix(".py"),
                           root.joinpath(*parts, "__init__.py")):
             if candidate.is_file():
-                return candidate
+                return candidate.resolve()
     return None
 
 
@@ -87,19 +93,19 @@ def dependency_stamp(py_file) -> bytes:
     """One digest of the contents of every project file that `py_file` imports, directly or
     through others (itself excluded: numba's stamp has it). Once per file and process, as
     the modules are imported once: each of a module's kernels asks when it is decorated."""
-    return _dependency_stamp(str(Path(py_file).resolve()))
+    return _dependency_stamp(str(py_file))
 
 
 @functools.cache
 def _dependency_stamp(py_file: str) -> bytes:
-    start = Path(py_file)
+    start = Path(py_file).resolve()
     seen, todo = {start}, [start]
     while todo:
         for name in _imports(todo.pop()):
             found = _module_file(name)
-            if found is not None and found.resolve() not in seen:
-                seen.add(found.resolve())
-                todo.append(found.resolve())
+            if found is not None and found not in seen:
+                seen.add(found)
+                todo.append(found)
     h = hashlib.sha256()
     for f in sorted(seen - {start}):
         h.update(str(f).encode() + b"\0" + _contents(*_stamp(f)))
