@@ -21,6 +21,7 @@ from bake.render.curvature import (
     HALF_WIDTH,
     MAX_STRETCH,
     footprint_normals,
+    ring_averaged,
     triangle_shape_operators,
 )
 from bake.render.specular_kernels import specular_from_moments
@@ -92,6 +93,37 @@ def _sphere_shape(R, n):
     """A sphere's shape operator at unit normal n, as the (6,) row."""
     S = (np.eye(3) - np.outer(n, n)) / R
     return np.array([S[0, 0], S[1, 1], S[2, 2], S[0, 1], S[0, 2], S[1, 2]])
+
+
+def test_the_ring_average_keeps_smooth_shapes_and_evens_out_lumps():
+    """Averaging over one-rings (`ring_averaged`) leaves a sphere's I / R and a tube's 1 / R
+    around its axis, keeps creased and flat triangles at 0, and evens out a lumpy sphere's
+    face-to-face scatter while keeping its mean curvature."""
+    R = 0.5
+    m = trimesh.creation.icosphere(4, radius=R)
+    S = ring_averaged(_operators(m.vertices, m.faces, m.vertex_normals), m.vertices, m.faces)
+    ev = np.linalg.eigvalsh(_matrices(S))
+    assert np.all(np.abs(ev[:, 1:] * R - 1) < 0.1) and abs(np.median(ev[:, 1:]) * R - 1) < 0.01
+    tube_R = 0.04
+    V, F, VN = _tube(tube_R)
+    w = np.linalg.eigvalsh(_matrices(ring_averaged(_operators(V, F, VN), V, F)))
+    # its neighbours' axes turn by 2 pi / 64 around the tube: cos^2 of it is 0.99
+    assert np.allclose(w[:, 2] * tube_R, 1, atol=0.02) and np.abs(w[:, :2]).max() < 0.02 / tube_R
+    box = trimesh.creation.box(extents=[1, 1, 1]).subdivide().subdivide()
+    flat = ring_averaged(_operators(box.vertices, box.faces, box.vertex_normals), box.vertices,
+                         box.faces)
+    assert not flat.any()
+    lumpy = trimesh.creation.icosphere(3, radius=R)
+    lumpy.vertices *= 1 + 0.01 * RNG.standard_normal((len(lumpy.vertices), 1))
+    raw = _operators(lumpy.vertices, lumpy.faces, lumpy.vertex_normals)
+    even = ring_averaged(raw, lumpy.vertices, lumpy.faces)
+    assert raw.any(axis=1).all()  # lumps, not creases: every triangle is curved
+    # the trace is the mean curvature's 2 H = 2 / R: measured scattered by 0.21 / R over
+    # the triangles (0.57 / R from each triangle alone), the means equal to 0.01%
+    trace_raw, trace_even = raw[:, :3].sum(axis=1), even[:, :3].sum(axis=1)
+    assert trace_even.std() < 0.5 * trace_raw.std()
+    assert abs(trace_even.mean() / trace_raw.mean() - 1) < 0.01
+    assert abs(trace_even.mean() * R / 2 - 1) < 0.02
 
 
 @pytest.mark.parametrize("theta", [0.0, 60.0, 85.0])

@@ -28,6 +28,14 @@ Conventions, written once here:
   triangle (`triangle_shape_operators`). It is 0 on a triangle shaded flat: one whose
   vertex normals stray from its face normal by more than the smooth-shading cosine. Such a
   triangle's normal does not turn.
+- **What a hit reads** is that estimate averaged over the triangle's one-ring
+  (`ring_averaged`): each vertex takes the area-weighted mean of its curved triangles'
+  operators (Rusinkiewicz 2004's per-vertex tensors, without the rotation into the vertex's
+  plane: the footprint applies S to tangent vectors only), and a triangle the mean of its
+  three vertices'. One triangle's operator, from three normals, is a noisy estimate on a
+  coarse, lumpy mesh: the potato's lumps took its cached MSE from 0.836e-6 (no curvature)
+  to 0.901e-6; averaged, 0.858e-6 (shiny 207.9e-6 -> 209.8e-6, the kitchen 51.6e-6 ->
+  51.4e-6; interpolating the vertices' operators at the hit instead gave the same to 1%).
 - **The footprint** is a disk of radius r across the ray, laid on the tangent plane: there
   it is stretched by 1 / cos theta along the view's projection (at most `MAX_STRETCH`, at
   grazing angles). It is sampled as the rectangle of the same covariance (half-widths
@@ -94,6 +102,23 @@ def triangle_shape_operators(V, F, VN, FN, smooth_cos) -> np.ndarray:
     for k, (x, y) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
         out[:, k] = (w_tt * t[:, x] * t[:, y] + w_bb * b[:, x] * b[:, y]
                      + w_tb * (t[:, x] * b[:, y] + b[:, x] * t[:, y]))
+    return out
+
+
+def ring_averaged(S, V, F) -> np.ndarray:
+    """Triangles' shape operators S (len(F), 6) averaged over each one's one-ring (module
+    docstring): per vertex the area-weighted mean of the curved (nonzero) operators around
+    it, per triangle the mean of its vertices'; flat triangles stay 0."""
+    curved = np.any(S != 0.0, axis=1)
+    area = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    w = np.where(curved, area, 0.0)
+    corners, weights = F.reshape(-1), np.repeat(w, 3)
+    total = np.bincount(corners, weights, minlength=len(V))
+    per_vertex = np.stack([np.bincount(corners, weights * np.repeat(S[:, c], 3),
+                                       minlength=len(V)) for c in range(SHAPE_FIELDS)], axis=1)
+    per_vertex /= np.where(total > 0.0, total, 1.0)[:, None]
+    out = per_vertex[F].mean(axis=1)
+    out[~curved] = 0.0
     return out
 
 

@@ -12,7 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
-from bake.render.curvature import triangle_shape_operators
+from bake.render.curvature import ring_averaged, triangle_shape_operators
 from bake.render.kernels import interpolate_surface
 from bake.render.trace import Hits, Tracer
 
@@ -99,9 +99,11 @@ class Geometry:
 
     @cached_property
     def shape_operators(self) -> np.ndarray:
-        """(F, 6) each triangle's shape operator (`curvature.triangle_shape_operators`),
-        made on first use: only the at-hit specular's curvature reads it."""
-        return triangle_shape_operators(self.V, self.F, self.VN, self.FN, _SMOOTH_COS)
+        """(F, 6) each triangle's shape operator (`curvature.triangle_shape_operators`)
+        averaged over its one-ring (`curvature.ring_averaged`), made on first use: only the
+        at-hit specular's curvature reads it."""
+        return ring_averaged(triangle_shape_operators(self.V, self.F, self.VN, self.FN,
+                                                      _SMOOTH_COS), self.V, self.F)
 
     def surface_at(self, prim, u, v, out: Surface | None = None) -> Surface:
         """Surface records at barycentric (u, v) of triangles `prim` (u: vertex 1, v: vertex 2).
