@@ -9,9 +9,9 @@ experiments met it: two settings of a cap in `curvature.py` gave images equal to
 
 So a kernel of the project's own files gets a locator whose stamp is numba's together with
 the contents of every project module its module imports, transitively. The imports are read
-from the sources, not executed; a module counts where its file lies under one of
-`ROOTS`. A change to any of them recompiles the kernels downstream of it, and only those: a
-fresh clone has no cache to go stale, and libraries' kernels keep numba's own locators.
+from the sources, not executed; a module counts where it is one of `PACKAGES`' own. A
+change to any of them recompiles the kernels downstream of it, and only those: a fresh
+clone has no cache to go stale, and libraries' kernels keep numba's own locators.
 
 Registered by the packages that define kernels (`bake.scene`, `bake.render`, `bake.cache`,
 `preview`: their `__init__`, which runs before any of their modules' decorators; numba picks
@@ -29,7 +29,10 @@ from pathlib import Path
 
 from numba.core import caching
 
-ROOTS = [Path(__file__).resolve().parents[1]]  # the repository: bake/ and preview/ under it
+# The project's top-level packages (a test adds one of its own). Only their files get these
+# locators and only their modules are followed: installed outside a checkout, the folder
+# above them is site-packages, whose other libraries keep numba's own stamps.
+PACKAGES = [Path(__file__).resolve().parents[1] / name for name in ("bake", "preview")]
 
 
 @functools.cache
@@ -39,18 +42,20 @@ def _contents(path: str, mtime_ns: int, size: int) -> bytes:
 
 
 def _module_file(name: str) -> Path | None:
-    """The file of module `name` under one of ROOTS (a module or a package), or None."""
-    return _find_module(name, tuple(ROOTS))
+    """The file of module `name` of one of PACKAGES (a module or a package), or None."""
+    return _find_module(name, tuple(PACKAGES))
 
 
 @functools.cache
-def _find_module(name: str, roots: tuple[Path, ...]) -> Path | None:
+def _find_module(name: str, packages: tuple[Path, ...]) -> Path | None:
     """(`_module_file`, once per name: the same few names recur in every module.)"""
-    parts = name.split(".")
-    for root in roots:
-        for candidate in (root.joinpath(*parts).with_suffix(".py"),
-                          root.joinpath(*parts, "__init__.py")):
-            if candidate.is_file():
+    top, *rest = name.split(".")
+    for package in packages:
+        if package.name != top:
+            continue
+        for candidate in (package.joinpath(*rest).with_suffix(".py") if rest else None,
+                          package.joinpath(*rest, "__init__.py")):
+            if candidate is not None and candidate.is_file():
                 return candidate.resolve()
     return None
 
@@ -114,7 +119,7 @@ def _dependency_stamp(py_file: str) -> bytes:
 
 def _in_project(py_file) -> bool:
     path = Path(py_file).resolve()
-    return any(path.is_relative_to(root) for root in ROOTS)
+    return any(path.is_relative_to(package) for package in PACKAGES)
 
 
 def _with_dependencies(base):

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 KERNEL = """
 from numba import njit
 
-from kc_helper import OFFSET, helper
+from kcpkg.helper import OFFSET, helper
 
 
 @njit(cache=True)
@@ -42,10 +42,10 @@ import sys
 from pathlib import Path
 import bake.kernel_cache as kc
 kc.register()  # as the packages that define kernels do
-kc.ROOTS.append(Path(sys.argv[1]))
+kc.PACKAGES.append(Path(sys.argv[1]) / "kcpkg")
 sys.path.insert(0, sys.argv[1])
-import kc_kernel
-print(kc_kernel.kernel(1.0), len(kc_kernel.kernel.stats.cache_hits))
+from kcpkg import kernel
+print(kernel.kernel(1.0), len(kernel.kernel.stats.cache_hits))
 """
 
 
@@ -59,13 +59,16 @@ def _run(folder, env):
 
 def test_a_kernel_recompiles_when_a_module_it_inlines_from_changes(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    (tmp_path / "kc_kernel.py").write_text(KERNEL)
-    (tmp_path / "kc_helper.py").write_text(HELPER.format(offset=1.0, scale=2.0))
+    package = tmp_path / "kcpkg"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "kernel.py").write_text(KERNEL)
+    (package / "helper.py").write_text(HELPER.format(offset=1.0, scale=2.0))
     assert _run(tmp_path, env) == (3.0, 0)  # compiled and saved
     assert _run(tmp_path, env) == (3.0, 1)  # the same sources: read back from the cache
-    assert list((tmp_path / "__pycache__").glob("kc_kernel.kernel-*.nbi"))
-    (tmp_path / "kc_helper.py").write_text(HELPER.format(offset=1.0, scale=5.0))
+    assert list((package / "__pycache__").glob("kernel.kernel-*.nbi"))
+    (package / "helper.py").write_text(HELPER.format(offset=1.0, scale=5.0))
     assert _run(tmp_path, env) == (6.0, 0)  # the inlined helper changed: compiled again
-    (tmp_path / "kc_helper.py").write_text(HELPER.format(offset=10.0, scale=5.0))
+    (package / "helper.py").write_text(HELPER.format(offset=10.0, scale=5.0))
     assert _run(tmp_path, env) == (15.0, 0)  # a constant it froze changed
     assert _run(tmp_path, env) == (15.0, 1)

@@ -513,7 +513,7 @@ def test_reference_key_is_the_same_in_every_process():
 
 
 def test_interpolate_time():
-    pts = [(1.0, 0.1), (4.0, 0.05), (16.0, 0.025)]  # error ~ t^-1/2
+    pts = [(s, s, e) for s, e in ((1.0, 0.1), (4.0, 0.05), (16.0, 0.025))]  # error ~ t^-1/2
     t, extra = R.interpolate_time(pts, 0.05)
     assert t == pytest.approx(4.0) and not extra
     t, extra = R.interpolate_time(pts, 0.1 / math.sqrt(2))
@@ -522,6 +522,21 @@ def test_interpolate_time():
     assert t == pytest.approx(64.0) and extra
     t, extra = R.interpolate_time(pts, 0.2)
     assert t == pytest.approx(0.25) and extra
+
+
+def test_interpolate_time_extrapolates_in_samples_and_fits_the_times():
+    """Past the curve, a render costing a fixed part plus the same per sample, whose error
+    falls as a power of the samples, is extrapolated exactly; the time-error segment
+    extended in log-log read 13.3 s for its 14.7 s, and with the last row's time 10% slow
+    1.30x that; the fit moves 1.14x."""
+    pts = [(s, 0.5 + 0.065 * s, 0.12 * s ** -0.53) for s in (16, 32, 64)]
+    target = 0.12 * 219.0 ** -0.53
+    t, extra = R.interpolate_time(pts, target)
+    assert t == pytest.approx(0.5 + 0.065 * 219) and extra
+    slow = [*pts[:2], (64, pts[2][1] * 1.1, pts[2][2])]
+    assert R.interpolate_time(slow, target)[0] / t == pytest.approx(1.139, abs=0.001)
+    t, extra = R.interpolate_time(pts, 0.12 * 8.0 ** -0.53)  # before the first row
+    assert t == pytest.approx(0.5 + 0.065 * 8) and extra
 
 
 def test_cli_report_json(mesh_dir, ball_scene_dict, tmp_path, capsys):

@@ -6,10 +6,17 @@ hit-lighting rung, the scene's defaults (what a user of the scene gets).
 
 *Speedup at equal error*: two methods rarely reach the same error at any sample count, so
 traced's error-time curve is interpolated, linearly in log-log (error falls about as a power
-of time), between its two sample counts that bracket the cache@16 error; where no two do,
-the end segment nearer in error is extended and the result flagged ``extrapolated``. The
-time tracing needs for the cache's error, over the cache's time (with the bake, and with it
-reused), is the speedup.
+of time), between its two sample counts that bracket the cache@16 error. Where no two do,
+the result is flagged ``extrapolated``: the sample count at which traced would reach the
+error comes from its error-samples curve's end segment nearer in error, extended in log-log
+(the renders are seeded, so a row's error has no timing noise in it), and its time from the
+least-squares line of seconds against samples over every traced row (a traced render costs
+a fixed camera pass plus the same per sample). Extending the time-error segment instead
+raised the two end rows' timing noise to the power of its slope: the kitchen's speedup read
+8.86x, 8.87x and 10.5x in three runs of one tree; the fit gives 9.96x, 10.3x and 10.4x on
+the same rows. (On exact rows, a cost of 0.5 s plus 0.065 s a sample, the extended segment
+read 10% low: a fixed cost is no power of the error.) The time tracing needs for the
+cache's error, over the cache's time (with the bake, and with it reused), is the speedup.
 
 *Kernels* and *rungs*: which of the cache's filter kernels (on the default rung), and which
 of its hit-lighting rungs (with the default kernel), is closer to the reference: the lower
@@ -37,30 +44,46 @@ METRICS = ("rmse", "flip")
 
 
 def interpolate_time(points, error):
-    """Time at which a curve of (seconds, error) points, in sample order, reaches `error`:
-    linear in log-log between the first two consecutive points that bracket it, else
-    extrapolated from the nearest end segment. Returns (seconds, extrapolated)."""
-    pts = [(t, e) for t, e in points if t > 0 and e > 0]
+    """Time at which a curve of (samples, seconds, error) points, in sample order, reaches
+    `error`: linear in log-log between the first two consecutive points that bracket it;
+    else extrapolated (the module docstring): the samples from the end segment nearer in
+    error, extended in log-log, and their seconds from the least-squares line of seconds
+    against samples. Returns (seconds, extrapolated)."""
+    pts = [(s, t, e) for s, t, e in points if s > 0 and t > 0 and e > 0]
     if error <= 0 or not pts:
         return None, True
     if len(pts) == 1:
-        return pts[0][0], pts[0][1] != error
-    lt = [math.log(t) for t, _ in pts]
-    le = [math.log(e) for _, e in pts]
+        return pts[0][1], pts[0][2] != error
+    lt = [math.log(t) for _, t, _ in pts]
+    le = [math.log(e) for _, _, e in pts]
     x = math.log(error)
     for i in range(len(pts) - 1):
         lo, hi = sorted((le[i], le[i + 1]))
         if lo <= x <= hi:
             if le[i + 1] == le[i]:
-                return pts[i][0], False
+                return pts[i][1], False
             f = (x - le[i]) / (le[i + 1] - le[i])
             return math.exp(lt[i] + f * (lt[i + 1] - lt[i])), False
-    # Outside the curve's range: extend the end segment whose end is nearer in error.
+    # Outside the curve's range: the end segment whose end is nearer in error gives the
+    # samples, the line through every point the seconds.
     i = len(pts) - 2 if abs(x - le[-1]) < abs(x - le[0]) else 0
     if le[i + 1] == le[i]:
-        return pts[i][0], True
-    slope = (lt[i + 1] - lt[i]) / (le[i + 1] - le[i])
-    return math.exp(lt[i] + slope * (x - le[i])), True
+        return pts[i][1], True
+    ls = [math.log(s) for s, _, _ in pts]
+    samples = math.exp(ls[i] + (ls[i + 1] - ls[i]) / (le[i + 1] - le[i]) * (x - le[i]))
+    return max(_seconds_at(pts, samples), 0.0), True
+
+
+def _seconds_at(pts, samples):
+    """The least-squares line of seconds against samples through (samples, seconds, error)
+    points, at `samples` (one distinct sample count: its mean time)."""
+    n = len(pts)
+    ms, mt = sum(s for s, _, _ in pts) / n, sum(t for _, t, _ in pts) / n
+    var = sum((s - ms) ** 2 for s, _, _ in pts)
+    if var == 0:
+        return mt
+    slope = sum((s - ms) * (t - mt) for s, t, _ in pts) / var
+    return mt + slope * (samples - ms)
 
 
 def _matched(rows: Rows, curves: dict) -> list[tuple[int, dict[str, ReportRow]]]:
@@ -122,10 +145,10 @@ def less_reference_noise(rmse, noise_mse):
 def _speedup(traced, c: ReportRow, bake_seconds, error_of) -> dict:
     """How much longer tracing takes to reach `c`'s error (`error_of(row)`) than `c` takes."""
     error = error_of(c)
-    tt, extra = interpolate_time([(r.seconds, error_of(r) or 0.0) for r in traced],
+    tt, extra = interpolate_time([(r.samples, r.seconds, error_of(r) or 0.0) for r in traced],
                                  error or 0.0)
-    tr, _ = interpolate_time([(r.seconds_reflect, error_of(r) or 0.0) for r in traced],
-                             error or 0.0)
+    tr, _ = interpolate_time([(r.samples, r.seconds_reflect, error_of(r) or 0.0)
+                              for r in traced], error or 0.0)
     return {"cache_error": error, "traced_seconds_at_equal_error": tt, "extrapolated": extra,
             "with_bake": tt / (c.seconds + bake_seconds) if tt else None,
             "bake_reused": tt / c.seconds if tt else None,

@@ -221,7 +221,8 @@ def markdown(report) -> str:
         f"with the bake): {yes[c['holds']]}; with the bake reused: {yes[c['holds_bake_reused']]}.",
         "",
         "Speedup at equal error (traced's time-error curve interpolated in log-log to the "
-        f"cache@{c['cache_samples']} error):",
+        f"cache@{c['cache_samples']} error; extrapolated: its samples from the error-samples "
+        "curve, their time from a line through traced's times against samples):",
         "",
         "| error | cache error | traced time at it (s) | with bake | bake reused "
         "| reflection pass alone |",
