@@ -117,6 +117,15 @@ def _dependency_stamp(py_file: str) -> bytes:
     return h.digest()
 
 
+def _safe_dependency_stamp(py_file) -> bytes:
+    """`dependency_stamp`, or a marker where a source cannot be read or decoded: the kernel
+    is then keyed on its own file as numba keys it, rather than an import failing."""
+    try:
+        return dependency_stamp(py_file)
+    except (OSError, UnicodeDecodeError):
+        return b"unreadable"
+
+
 def _in_project(py_file) -> bool:
     path = Path(py_file).resolve()
     return any(path.is_relative_to(package) for package in PACKAGES)
@@ -127,7 +136,7 @@ def _with_dependencies(base):
 
     class Locator(base):
         def get_source_stamp(self):
-            return base.get_source_stamp(self), dependency_stamp(self._py_file)
+            return base.get_source_stamp(self), _safe_dependency_stamp(self._py_file)
 
         @classmethod
         def from_function(cls, py_func, py_file):
@@ -140,10 +149,12 @@ def _with_dependencies(base):
 
 
 def register() -> None:
-    """Put the project's locators first (NUMBA_CACHE_DIR's, then __pycache__'s, as numba
-    orders its own); idempotent."""
+    """Put the project's locators first, in numba's own order: NUMBA_CACHE_DIR's, then
+    __pycache__'s, then the user-wide cache's (where the package's folder is not writable,
+    an install owned by another user); idempotent."""
     classes = caching.CacheImpl._locator_classes
     if any(c.__name__.startswith("Dependencies") for c in classes):
         return
     classes[:0] = [_with_dependencies(caching.UserProvidedCacheLocator),
-                   _with_dependencies(caching.InTreeCacheLocator)]
+                   _with_dependencies(caching.InTreeCacheLocator),
+                   _with_dependencies(caching.UserWideCacheLocator)]
