@@ -27,6 +27,7 @@ import os
 import re
 from pathlib import Path
 
+import numpy as np
 from numba.core import caching
 
 # The project's top-level packages (a test adds one of its own). Only their files get these
@@ -146,6 +147,19 @@ def _with_dependencies(base):
 
     Locator.__name__ = Locator.__qualname__ = f"Dependencies{base.__name__}"
     return Locator
+
+
+def kernel_array(x, shape=None, dtype=np.float64) -> np.ndarray:
+    """x as a kernel takes it, one compiled type whatever the caller holds: C-contiguous,
+    writable, of `dtype`, broadcast to `shape` if given (copied only where x is not already
+    all that). numba compiles a kernel again for every other type of an argument, and a
+    read-only array (any `np.broadcast_to` view, a mapped file) is another type: the at-hit
+    kernel compiled three times and the cache reads two or three (README, "Compiled
+    kernels")."""
+    x = np.asarray(x)
+    if shape is not None and x.shape != tuple(shape):
+        x = np.broadcast_to(x, shape)
+    return np.require(x, dtype, "CW")
 
 
 def register() -> None:

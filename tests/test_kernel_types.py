@@ -16,6 +16,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from bake.kernel_cache import kernel_array
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # Compiled inside another kernel for two targets on purpose (the float64 accumulator of a
@@ -75,3 +79,14 @@ def test_every_kernel_is_compiled_for_one_type(mesh_dir):
         assert types.get(name), f"{name} never ran"
     many = {k: v for k, v in types.items() if len(v) > (2 if k in TWO_TYPES else 1)}
     assert not many, json.dumps(many, indent=1)
+
+
+def test_kernel_array_copies_only_what_a_kernel_cannot_take():
+    a = np.arange(6.0)
+    assert kernel_array(a) is a and kernel_array(a, (6,)) is a  # already as a kernel takes it
+    view = np.broadcast_to(2.0, (4,))
+    b = kernel_array(view, (4,))
+    assert b.flags.writeable and b.flags.c_contiguous and np.array_equal(b, [2.0] * 4)
+    c = kernel_array(np.ones((3, 2)).T, dtype=np.float32)  # F order, float64
+    assert c.dtype == np.float32 and c.flags.c_contiguous and c.shape == (2, 3)
+    assert kernel_array(0.5, (3,)).tolist() == [0.5, 0.5, 0.5]

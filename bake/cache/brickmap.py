@@ -40,6 +40,7 @@ import numpy as np
 from bake.cache import kernels as K
 from bake.cache.grid import MAX_DEPTH, continuous_level, pack_keys, unpack_keys
 from bake.cache.normal_bins import AXES, BIN_COUNTS, bin_weights
+from bake.kernel_cache import kernel_array
 
 _PAD = 2.0**-10  # relative padding of an automatic root cube: no point on an outer face
 _F64_CONTRIBUTIONS = 16.0  # mean splats per voxel above which a level sums in float64
@@ -434,20 +435,11 @@ def _query(P, r):
     if P.shape[-1:] != (3,):
         raise ValueError(f"P must have shape (..., 3), got {P.shape}")
     lead = P.shape[:-1]
-    # Writable, C-contiguous float64 whatever the caller holds: numba compiles the read
-    # kernels once per argument type, and a read-only array (a broadcast view, a mapped
-    # file) is another type, 10-20 s of compiling each.
-    flat = _kernel_array(P.reshape(-1, 3))
+    flat = kernel_array(P.reshape(-1, 3))
     r = np.asarray(r, dtype=np.float64)
     if r.size == 1:
-        return flat, _kernel_array(r.reshape(1)), lead
-    return flat, _kernel_array(r if r.shape == lead else np.broadcast_to(r, lead)).ravel(), lead
-
-
-def _kernel_array(x):
-    """x as the read kernels take it: C-contiguous, writable float64 (a copy only where x
-    is not already)."""
-    return np.require(x, np.float64, "CW")
+        return flat, kernel_array(r.reshape(1)), lead
+    return flat, kernel_array(r, lead).ravel(), lead
 
 
 def _read(bm, P, r, fixed, level_seed=None):
@@ -470,7 +462,7 @@ def _read_bins(bm, P, r, N, level_seed=None):
     N = np.asarray(N, dtype=np.float64).reshape(-1, 3)
     if N.shape[0] not in (1, flat.shape[0]):  # one normal for all points, or one per point
         N = np.broadcast_to(N, flat.shape)
-    N = _kernel_array(N)
+    N = kernel_array(N)
     rgb = np.empty((flat.shape[0], bm.channels), dtype=np.float32)
     cov = np.empty(flat.shape[0], dtype=np.float32)
     b = bm._bins

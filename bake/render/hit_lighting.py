@@ -52,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from bake.kernel_cache import kernel_array
 from bake.render.curvature import SHAPE_FIELDS, Footprints
 from bake.render.kajiya_kay import HairPoints
 from bake.render.kernels import area_light_normal
@@ -150,7 +151,7 @@ def at_hit(scene, surf, wo, values, *, tan_view=None, slope_var=None,
         T = np.ascontiguousarray(fur.T, np.float64)
     area, pos, eu, ev, nl = _area_lights(scene)
     specular_from_moments(out, rows.astype(np.int64), hair, spec, shin, N, Ng, T, wo,
-                          np.ascontiguousarray(values, np.float32), light_colors(scene),
+                          kernel_array(values, dtype=np.float32), light_colors(scene),
                           bool(spread),
                           _per_point(tan_view, k), _per_point(slope_var, k), *_shape(footprints),
                           np.ascontiguousarray(surf.P, np.float64), area, pos, eu, ev, nl,
@@ -188,8 +189,6 @@ def _shape(footprints):
 
 
 def _per_point(x, k):
-    """A kernel's per-point array: x broadcast to (k,) float64, zeros for None. Always
-    writable (a broadcast view is read-only): numba types a read-only array apart, and
-    each type compiles the at-hit kernel again (about 35 s)."""
-    return np.zeros(k) if x is None else np.require(np.broadcast_to(x, (k,)), np.float64,
-                                                    "CW")
+    """A kernel's per-point array: x broadcast to (k,) float64 (`kernel_array`), zeros for
+    None."""
+    return np.zeros(k) if x is None else kernel_array(x, (k,))

@@ -372,7 +372,7 @@ def specular_from_moments(out, rows, hair, spec, shin, N, Ng, T, wo, V, light_rg
     variance of the normal's slopes filtered out at the point (`bake.scene.detail`); a tilt
     of the normal by d turns the mirror direction by 2 d, a vMF of variance 4 slope_var per
     axis (concentration 1 / variance), convolved with the view's. shape (F, 6): the hit
-    surfaces' triangles' shape operators (`curvature.triangle_shape_operators`), hit i on
+    surfaces' triangles' shape operators (`Geometry.shape_operators`), hit i on
     triangle prim[i] with a footprint of radius radius[i]: where spread, the lobe is
     averaged over points of the footprint, each with the normal the surface turns to there
     (`curvature.footprint_normals`): an area light's k-th point is paired with the

@@ -35,6 +35,7 @@ import numpy as np
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
+from bake.kernel_cache import kernel_array
 from bake.render.kernels import local_distances, spawn_local
 
 # Rays per embree call: large enough to amortize the call, small enough to balance threads.
@@ -251,10 +252,7 @@ class Tracer:
             value = np.empty(1, np.float32)
             convert(np.full(1, tmax, np.float64), 0, value)
             return lambda s, e, out: out.fill(value[0])
-        # writable, as numba's one compiled type of the kernel takes it (a broadcast is not)
-        tmax = np.asarray(tmax)
-        far = np.require(tmax if tmax.shape == (k,) else np.broadcast_to(tmax, (k,)),
-                         np.float64, "CW")
+        far = kernel_array(tmax, (k,))
         return lambda s, e, out: convert(far, s, out)
 
     # -- queries ------------------------------------------------------------------------
